@@ -1,0 +1,39 @@
+"""Error types shared by every package: each carries where the bad value came from."""
+from __future__ import annotations
+
+from typing import Any
+
+_MISSING = object()
+
+
+class GainbenchError(Exception):
+    """Base of every error the workbench raises on purpose (the CLI maps these to exit 2)."""
+
+    exit_code = 2
+
+
+class ConfigError(GainbenchError, ValueError):
+    """A value in a spec or file is missing or not what was expected.
+
+    ``key`` is a dotted path such as ``scenario.dt`` or ``robot.links[1].mass``.
+    """
+
+    def __init__(self, key: str, expected: str, got: Any = _MISSING, file: str | None = None):
+        self.key = key
+        self.expected = expected
+        self.got = got
+        self.file = file
+        super().__init__(self._text())
+
+    def _text(self) -> str:
+        where = f"{self.file}: " if self.file else ""
+        found = "" if self.got is _MISSING else f", got {self.got!r}"
+        return f"{where}{self.key}: expected {self.expected}{found}"
+
+    def in_file(self, file: str) -> "ConfigError":
+        """The same error, naming the file it came from."""
+        return ConfigError(self.key, self.expected, self.got, file=str(file))
+
+
+class CompileError(GainbenchError, RuntimeError):
+    """The generated C code could not be compiled or loaded."""

@@ -1,0 +1,115 @@
+"""A plain numpy reference of the closed loop, written independently of the CasADi model.
+
+M, its partial derivatives and g come from hand-derived planar-chain Jacobians (no automatic
+differentiation), C from the Christoffel symbols of those derivatives. The tests check the
+compiled simulator against this, integrated by scipy's solve_ivp; the speed benchmark uses it
+as the baseline "what most users would write".
+"""
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from .robot import RobotSpec
+from .scenario import Scenario
+
+
+def _bodies(robot: RobotSpec, payload: float):
+    bodies = [(link.mass, i, link.com, link.inertia) for i, link in enumerate(robot.links)]
+    bodies += [(pm.mass, pm.link, pm.position, 0.0) for pm in robot.point_masses]
+    if robot.payload is not None:
+        bodies.append((payload, robot.payload.link, robot.payload.position, 0.0))
+    return bodies
+
+
+def _jacobians(robot: RobotSpec, q: np.ndarray, link: int, dist: float):
+    """Position p, Jacobian J (2 x n) and dJ/dq_m (n x 2 x n) of a point on ``link``."""
+    n = robot.n
+    phi = np.cumsum(q)
+    reach = np.array([robot.links[j].length for j in range(link)] + [dist])
+    cos, sin = np.cos(phi[: link + 1]), np.sin(phi[: link + 1])
+    p = np.array([reach @ cos, reach @ sin])
+    J = np.zeros((2, n))
+    H = np.zeros((n, 2, n))
+    for k in range(link + 1):
+        J[0, k] = -(reach[k:] @ sin[k:])
+        J[1, k] = reach[k:] @ cos[k:]
+        for m in range(link + 1):
+            lo = max(k, m)
+            H[m, 0, k] = -(reach[lo:] @ cos[lo:])
+            H[m, 1, k] = -(reach[lo:] @ sin[lo:])
+    return p, J, H
+
+
+def model(robot: RobotSpec, q: np.ndarray, payload: float):
+    """(M, dM/dq as n x n x n with dM[m] = dM/dq_m, g) at configuration q."""
+    n = robot.n
+    M = np.zeros((n, n))
+    dM = np.zeros((n, n, n))
+    g = np.zeros(n)
+    for mass, link, dist, inertia in _bodies(robot, payload):
+        _, J, H = _jacobians(robot, q, link, dist)
+        M += mass * J.T @ J
+        for m in range(n):
+            dM[m] += mass * (H[m].T @ J + J.T @ H[m])
+        g += mass * robot.gravity * J[1]
+        if inertia:
+            w = np.array([1.0 if j <= link else 0.0 for j in range(n)])
+            M += inertia * np.outer(w, w)
+    return M, dM, g
+
+
+def christoffel(dM: np.ndarray) -> np.ndarray:
+    """c[i, j, k] = 1/2 (dM_kj/dq_i + dM_ki/dq_j - dM_ij/dq_k)."""
+    return 0.5 * (np.einsum("ikj->ijk", dM) + np.einsum("jki->ijk", dM) - np.einsum("kij->ijk", dM))
+
+
+def coriolis(dM: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """C(q, v) with C_kj = sum_i c_ijk v_i."""
+    return np.einsum("ijk,i->kj", christoffel(dM), v)
+
+
+def closed_loop_rhs(robot: RobotSpec, trajectory: Callable, feedback: Callable, scenario: Scenario,
+                    payload: float, payload_nominal: float) -> Callable:
+    """f(t, y) for y = [q, v, ISE_i, IAE_i, ITAE_i]; ``trajectory(t) -> (q_d, v_d, a_d)``,
+    ``feedback(e, ed) -> u_fb`` in numpy."""
+    n = robot.n
+    fr = robot.friction
+    dist = scenario.disturbance
+    limits = None if scenario.torque_limits is None else np.asarray(scenario.torque_limits, float)
+
+    def rhs(t: float, y: np.ndarray) -> np.ndarray:
+        q, v = y[:n], y[n:2 * n]
+        qd, vd, ad = trajectory(t)
+        e, ed = qd - q, vd - v
+        Mn, dMn, gn = model(robot, q, payload_nominal)
+        u = Mn @ ad + coriolis(dMn, v) @ vd + gn + feedback(e, ed)
+        if scenario.saturate:
+            u = np.clip(u, -limits, limits)
+        M, dM, g = model(robot, q, payload)
+        rest = u - coriolis(dM, v) @ v - g
+        if fr is not None:
+            coulomb = np.tanh(v / fr.smooth_velocity) if fr.smooth_velocity > 0 else np.sign(v)
+            rest -= np.asarray(fr.viscous) * v + np.asarray(fr.coulomb) * coulomb
+        if dist is not None:
+            rest -= np.asarray(dist.bias) + np.asarray(dist.amplitude) * np.sin(np.asarray(dist.frequency) * t + np.asarray(dist.phase))
+        accel = np.linalg.solve(M, rest)
+        return np.concatenate([v, accel, e**2, np.abs(e), t * np.abs(e)])
+
+    return rhs
+
+
+def simulate(robot: RobotSpec, trajectory: Callable, feedback: Callable, scenario: Scenario,
+             payload: float, payload_nominal: float, method: str = "DOP853", rtol: float = 1e-10,
+             atol: float = 1e-12, max_step: float = np.inf):
+    """Integrate the reference closed loop with solve_ivp; returns (final y, solve_ivp result)."""
+    n = robot.n
+    q0 = np.zeros(n) if scenario.q0 is None else np.asarray(scenario.q0, float)
+    v0 = np.zeros(n) if scenario.v0 is None else np.asarray(scenario.v0, float)
+    y0 = np.concatenate([q0, v0, np.zeros(3 * n)])
+    rhs = closed_loop_rhs(robot, trajectory, feedback, scenario, payload, payload_nominal)
+    horizon = scenario.steps * scenario.dt
+    sol = solve_ivp(rhs, (0.0, horizon), y0, method=method, rtol=rtol, atol=atol, max_step=max_step)
+    return sol.y[:, -1], sol

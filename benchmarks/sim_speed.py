@@ -278,6 +278,8 @@ def measure(repeats: int, runs: int, baseline_repeats: int, quiet: bool) -> dict
             "batch": (lambda: sim.run_batch(thetas, payloads), 1),
         }, repeats)
 
+        accurate = accurate_configuration(design, y_ref, y_rk45, thetas, payloads, repeats, runs, quiet)
+
     single_ms = best["single"][0] * 1e3
     plain_c_ms = best["plain_c"][0] * 1e3
     baseline_ms = baseline_s * 1e3
@@ -319,13 +321,52 @@ def measure(repeats: int, runs: int, baseline_repeats: int, quiet: bool) -> dict
         "scenario": {"horizon_s": sc.steps * sc.dt, "dt": sc.dt, "steps": sc.steps,
                      "payload": sc.payload, "payload_nominal": sc.payload_nominal},
         "machine": machine_info(),
+        **accurate,
     }
+    out["accurate_single_ratio"] = baseline_ms / accurate["accurate_single_ms"]
+    out["accurate_batch_ratio"] = baseline_ms / accurate["accurate_batch_ms_per_sim"]
     floors = {name: check(out[key], op, bound) for name, (key, op, bound) in FLOORS.items()}
-    floors["compiled_error < baseline_error"] = out["compiled_error"] < out["baseline_error"]
+    dt_ms = out["accurate_dt"] * 1e3
+    floors[f"at dt = {dt_ms:g} ms: compiled_error < baseline_error"] = out["accurate_error"] < out["baseline_error"]
+    floors[f"at dt = {dt_ms:g} ms: single_ratio >= 100"] = out["accurate_single_ratio"] >= 100
+    floors[f"at dt = {dt_ms:g} ms: batch_ratio >= 200"] = out["accurate_batch_ratio"] >= 200
     floors["cached start does not compile"] = not (out["cached_compiled_subprocess"] or out["cached_compiled_inprocess"])
     floors["plain C agrees to 1e-9"] = out["plain_c_agrees_1e-9"]
     out["floors"] = floors
     return out
+
+
+def accurate_configuration(design, y_ref, y_rk45, thetas, payloads, repeats: int, runs: int, quiet: bool) -> dict:
+    """The speed-up at better accuracy than the baseline.
+
+    Fixed-step RK4 at 1 ms is about 5x less accurate on the final velocity than RK45 at
+    rtol 1e-8 (the start of the paper's run is violent: k_p11(0) = 971 N m/rad). Halving the
+    step divides RK4's error by about 16, so the first step in 1, 1/2, 1/4 ms that beats the
+    baseline's error is timed too, single and batched: that is the fair speed-up.
+    """
+    from dataclasses import replace
+
+    from sim.simulator import Simulator
+
+    baseline_error = float(np.max(np.abs(y_rk45[:4] - y_ref[:4])))
+    for dt in (1e-3, 5e-4, 2.5e-4, 1.25e-4):
+        sim = Simulator(design.closed_loop(replace(design.scenario, dt=dt)))
+        result = sim.run(design.theta)
+        error = float(np.max(np.abs(np.array(result.final_state) - y_ref[:4])))
+        log(f"dt = {dt * 1e3:g} ms: final-state error {error:.2e} (baseline {baseline_error:.2e})", quiet)
+        if error < baseline_error:
+            break
+    sim.run_batch(thetas, payloads)
+    best = interleaved_best({"single": (lambda: sim.run(design.theta), runs),
+                             "batch": (lambda: sim.run_batch(thetas, payloads), 1)}, repeats)
+    ise_ref = float(y_ref[4:6].sum())
+    return {
+        "accurate_dt": dt,
+        "accurate_error": error,
+        "accurate_ise_rel_error": abs(result.ise - ise_ref) / abs(ise_ref),
+        "accurate_single_ms": best["single"][0] * 1e3,
+        "accurate_batch_ms_per_sim": best["batch"][0] / len(payloads) * 1e3,
+    }
 
 
 def floor_lines(out: dict) -> list[str]:
@@ -361,6 +402,11 @@ def table(out: dict) -> str:
         f"plain C vs compiled final state: max |dx| = {out['plain_c_state_diff']:.3e} "
         f"({'agrees' if out['plain_c_agrees_1e-9'] else 'DISAGREES'} to 1e-9); ISE diff {out['plain_c_ise_diff']:.3e}",
         f"run_batch vs run (payload sweep entry): max |dx| = {out['batch_vs_single_diff']:.3e}",
+        "",
+        f"at better accuracy than the baseline (dt = {out['accurate_dt'] * 1e3:g} ms: final state error "
+        f"{out['accurate_error']:.3e}, ISE relative {out['accurate_ise_rel_error']:.3e}):",
+        f"  one run {out['accurate_single_ms']:.4f} ms = {out['accurate_single_ratio']:.1f}x baseline; "
+        f"batch {out['accurate_batch_ms_per_sim']:.4f} ms/sim = {out['accurate_batch_ratio']:.1f}x baseline",
         "",
     ]
     return "\n".join(lines + floor_lines(out))

@@ -28,6 +28,12 @@ angles = st.floats(-np.pi, np.pi)
 speeds = st.floats(-5.0, 5.0)
 
 
+def _draw_state(data, n):
+    q = np.array(data.draw(st.lists(angles, min_size=n, max_size=n)))
+    v = np.array(data.draw(st.lists(speeds, min_size=n, max_size=n)))
+    return q, v, data.draw(st.floats(0.0, 2.0))
+
+
 def _arrays(dyn, q, v, m):
     n = dyn.n
     M = np.array(dyn.M(q, m))
@@ -42,10 +48,7 @@ def _arrays(dyn, q, v, m):
 @given(data=st.data())
 def test_property1_mdot_is_c_plus_ct(name, data):
     dyn = ROBOTS[name]
-    n = dyn.n
-    q = np.array(data.draw(st.lists(angles, min_size=n, max_size=n)))
-    v = np.array(data.draw(st.lists(speeds, min_size=n, max_size=n)))
-    m = data.draw(st.floats(0.0, 2.0))
+    q, v, m = _draw_state(data, dyn.n)
     eps = 1e-6
     Mdot = (np.array(dyn.M(q + eps * v, m)) - np.array(dyn.M(q - eps * v, m))) / (2 * eps)
     C = np.array(dyn.C(q, v, m))
@@ -57,10 +60,7 @@ def test_property1_mdot_is_c_plus_ct(name, data):
 @given(data=st.data())
 def test_casadi_model_matches_numpy_reference(name, data):
     dyn = ROBOTS[name]
-    n = dyn.n
-    q = np.array(data.draw(st.lists(angles, min_size=n, max_size=n)))
-    v = np.array(data.draw(st.lists(speeds, min_size=n, max_size=n)))
-    m = data.draw(st.floats(0.0, 2.0))
+    q, v, m = _draw_state(data, dyn.n)
     M, C, g, c = _arrays(dyn, q, v, m)
     Mr, dMr, gr = reference.model(dyn.robot, q, m)
     np.testing.assert_allclose(M, Mr, atol=1e-12)

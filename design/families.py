@@ -24,7 +24,11 @@ NUMPY_OPS = SimpleNamespace(abs=np.abs, tanh=np.tanh, exp=np.exp, sqrt=np.sqrt, 
 
 @dataclass(frozen=True)
 class Parameter:
-    """A per-joint parameter vector of a family: search bounds, scale, unit."""
+    """A parameter vector of a family: search bounds, scale, unit.
+
+    Its length is the number of joints, or n(n-1)/2 for ``per="pair"`` (a coupling for every
+    pair i < j, in the order (1,2), (1,3), ..., (2,3), ...).
+    """
 
     key: str
     lower: float
@@ -32,9 +36,15 @@ class Parameter:
     log_scale: bool = False
     unit: str = ""
     doc: str = ""
+    per: str = "joint"  # "joint" or "pair"
+
+    def length(self, n: int) -> int:
+        return n if self.per == "joint" else n * (n - 1) // 2
 
 
 GainsFn = Callable[[object, object, Mapping[str, object], SimpleNamespace], tuple[object, object]]
+# Bounds of (16) and Property 5 valid for all errors: (kp_min, kp_max, kd_min, kd_max) per joint
+GlobalBoundsFn = Callable[[Mapping[str, np.ndarray]], tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]
 
 
 @dataclass(frozen=True)
@@ -50,19 +60,30 @@ class GainFamily:
     parameters: tuple[Parameter, ...]
     gains: GainsFn
     description: str = ""
+    global_bounds: GlobalBoundsFn | None = None  # None: (16) holds only on a bounded region
 
     @property
     def n_params(self) -> int:
-        return self.n_joints * len(self.parameters)
+        return sum(p.length(self.n_joints) for p in self.parameters)
 
     @property
     def keys(self) -> tuple[str, ...]:
         return tuple(p.key for p in self.parameters)
 
     def split(self, theta) -> dict[str, object]:
-        """Parameter vector -> {key: per-joint slice} (works on numpy and CasADi vectors)."""
-        n = self.n_joints
-        return {p.key: theta[i * n:(i + 1) * n] for i, p in enumerate(self.parameters)}
+        """Parameter vector -> {key: slice} (works on numpy and CasADi vectors)."""
+        out, start = {}, 0
+        for p in self.parameters:
+            size = p.length(self.n_joints)
+            out[p.key] = theta[start:start + size]
+            start += size
+        return out
+
+    def lower_bounds(self) -> np.ndarray:
+        return np.concatenate([np.full(p.length(self.n_joints), p.lower) for p in self.parameters])
+
+    def upper_bounds(self) -> np.ndarray:
+        return np.concatenate([np.full(p.length(self.n_joints), p.upper) for p in self.parameters])
 
     def theta(self, values: Mapping[str, Sequence[float]]) -> np.ndarray:
         """{key: per-joint list} -> parameter vector, checking names and lengths."""
@@ -72,10 +93,12 @@ class GainFamily:
         parts = []
         for p in self.parameters:
             if p.key not in values:
-                raise ConfigError(f"controller.gains.{p.key}", f"{self.n_joints} numbers", None)
+                raise ConfigError(f"controller.gains.{p.key}", f"{p.length(self.n_joints)} numbers", None)
             vec = values[p.key]
-            if not isinstance(vec, (list, tuple, np.ndarray)) or len(vec) != self.n_joints:
-                raise ConfigError(f"controller.gains.{p.key}", f"a list of {self.n_joints} numbers (one per joint)", vec)
+            size = p.length(self.n_joints)
+            what = "one per joint" if p.per == "joint" else "one per pair of joints"
+            if not isinstance(vec, (list, tuple, np.ndarray)) or len(vec) != size:
+                raise ConfigError(f"controller.gains.{p.key}", f"a list of {size} numbers ({what})", vec)
             for v in vec:
                 if not isinstance(v, (int, float)) or isinstance(v, bool) or not np.isfinite(v):
                     raise ConfigError(f"controller.gains.{p.key}", "finite numbers", vec)
@@ -99,14 +122,61 @@ class GainFamily:
         return Kp @ e + Kd @ ed
 
 
+def couplings(values, n: int, ops=NUMPY_OPS):
+    """The symmetric matrix with zero diagonal whose upper triangle is ``values`` (pairs i < j)."""
+    pairs = [(i, j) for i in range(n) for j in range(i + 1, n)]
+    if ops is CASADI_OPS:
+        K = ca.SX.zeros(n, n)
+    else:
+        K = np.zeros((n, n), dtype=object if not isinstance(values, np.ndarray) else float)
+    for index, (i, j) in enumerate(pairs):
+        K[i, j] = values[index]
+        K[j, i] = values[index]
+    return K
+
+
 def _linear_pd(e, ed, p, ops):
     return ops.diag(p["kp"]), ops.diag(p["kd"])
 
 
+def _linear_global(p):
+    return p["kp"], p["kp"], p["kd"], p["kd"]
+
+
+def _paper_kp(e, p, ops):
+    return p["kp_num"] / (p["kp_off"] + ops.abs(e))
+
+
+def _paper_kd(e, ed, p, ops):
+    return p["kd_num"] / ((p["kd_off"] + ops.abs(e)) * (1 + p["kd_vel"] * ops.abs(ed)))
+
+
 def _paper_nonlinear(e, ed, p, ops):
-    kp = p["kp_num"] / (p["kp_off"] + ops.abs(e))
-    kd = p["kd_num"] / ((p["kd_off"] + ops.abs(e)) * (1 + p["kd_vel"] * ops.abs(ed)))
+    return ops.diag(_paper_kp(e, p, ops)), ops.diag(_paper_kd(e, ed, p, ops))
+
+
+def _paper_coupled(e, ed, p, ops):
+    n = e.shape[0]
+    return ops.diag(_paper_kp(e, p, ops)) + couplings(p["kp_cpl"], n, ops), ops.diag(_paper_kd(e, ed, p, ops))
+
+
+def _floored(e, ed, p, ops):
+    kp = p["kp_lo"] + p["kp_hi"] / (1 + ops.abs(e) / p["kp_w"])
+    kd = p["kd_lo"] + p["kd_hi"] / ((1 + ops.abs(e) / p["kd_w"]) * (1 + p["kd_vel"] * ops.abs(ed)))
     return ops.diag(kp), ops.diag(kd)
+
+
+def _floored_global(p):
+    return p["kp_lo"], p["kp_lo"] + p["kp_hi"], p["kd_lo"], p["kd_lo"] + p["kd_hi"]
+
+
+_PAPER_PARAMETERS = (
+    Parameter("kp_num", 1.0, 2000.0, True, "N m", "numerator of k_pii"),
+    Parameter("kp_off", 0.01, 5.0, True, "rad", "offset of k_pii"),
+    Parameter("kd_num", 0.1, 500.0, True, "N m s", "numerator of k_dii"),
+    Parameter("kd_off", 0.01, 5.0, True, "rad", "offset of k_dii"),
+    Parameter("kd_vel", 0.0, 2.0, False, "s/rad", "velocity softening of k_dii"),
+)
 
 
 def linear_pd(n: int) -> GainFamily:
@@ -114,21 +184,51 @@ def linear_pd(n: int) -> GainFamily:
     return GainFamily("linear_pd", n, (
         Parameter("kp", 1.0, 2000.0, True, "N m/rad", "proportional gain k_pii"),
         Parameter("kd", 0.1, 500.0, True, "N m s/rad", "derivative gain k_dii"),
-    ), _linear_pd, "K_p = diag(kp), K_d = diag(kd)")
+    ), _linear_pd, "K_p = diag(kp), K_d = diag(kd)", _linear_global)
 
 
 def paper_nonlinear(n: int) -> GainFamily:
-    """Section V: k_pii = kp_num/(kp_off + |q~_i|), k_dii = kd_num/((kd_off + |q~_i|)(1 + kd_vel |q~'_i|))."""
-    return GainFamily("paper_nonlinear", n, (
-        Parameter("kp_num", 1.0, 2000.0, True, "N m", "numerator of k_pii"),
-        Parameter("kp_off", 0.01, 5.0, True, "rad", "offset of k_pii"),
-        Parameter("kd_num", 0.1, 500.0, True, "N m s", "numerator of k_dii"),
-        Parameter("kd_off", 0.01, 5.0, True, "rad", "offset of k_dii"),
-        Parameter("kd_vel", 0.0, 2.0, False, "s/rad", "velocity softening of k_dii"),
-    ), _paper_nonlinear, "k_pii = kp_num/(kp_off+|e_i|), k_dii = kd_num/((kd_off+|e_i|)(1+kd_vel|ed_i|))")
+    """Section V: k_pii = kp_num/(kp_off + |q~_i|), k_dii = kd_num/((kd_off + |q~_i|)(1 + kd_vel |q~'_i|)).
+
+    k_pii tends to 0 as |q~_i| grows: (16) holds on a bounded region only (regional scope).
+    """
+    return GainFamily("paper_nonlinear", n, _PAPER_PARAMETERS, _paper_nonlinear,
+                      "k_pii = kp_num/(kp_off+|e_i|), k_dii = kd_num/((kd_off+|e_i|)(1+kd_vel|ed_i|))")
 
 
-FAMILIES: dict[str, Callable[[int], GainFamily]] = {"linear_pd": linear_pd, "paper_nonlinear": paper_nonlinear}
+def paper_coupled(n: int) -> GainFamily:
+    """The Section V gains plus constant symmetric couplings k_pij (structure (15)).
+
+    With couplings K_p^m is no longer diagonal, so K_p^m > 0 is a real matrix condition.
+    """
+    return GainFamily("paper_coupled", n, _PAPER_PARAMETERS + (
+        Parameter("kp_cpl", -200.0, 200.0, False, "N m/rad", "coupling k_pij, i < j", per="pair"),
+    ), _paper_coupled, "paper_nonlinear diagonal plus constant symmetric off-diagonal k_pij")
+
+
+def floored_nonlinear(n: int) -> GainFamily:
+    """High gain near zero error that decays to a positive floor: bounds (16) hold for all errors.
+
+    k_pii = kp_lo + kp_hi / (1 + |q~_i|/kp_w) lies in [kp_lo, kp_lo + kp_hi] on all of R, and
+    k_dii = kd_lo + kd_hi / ((1 + |q~_i|/kd_w)(1 + kd_vel |q~'_i|)) in [kd_lo, kd_lo + kd_hi],
+    so its certificate can be global.
+    """
+    return GainFamily("floored_nonlinear", n, (
+        Parameter("kp_lo", 1.0, 1000.0, True, "N m/rad", "floor of k_pii (large errors)"),
+        Parameter("kp_hi", 0.0, 2000.0, False, "N m/rad", "extra k_pii at zero error"),
+        Parameter("kp_w", 0.01, 5.0, True, "rad", "error at which the extra gain halves"),
+        Parameter("kd_lo", 0.1, 500.0, True, "N m s/rad", "floor of k_dii"),
+        Parameter("kd_hi", 0.0, 500.0, False, "N m s/rad", "extra k_dii at zero error"),
+        Parameter("kd_w", 0.01, 5.0, True, "rad", "error at which the extra damping halves"),
+        Parameter("kd_vel", 0.0, 2.0, False, "s/rad", "velocity softening of the extra damping"),
+    ), _floored, "k_pii = kp_lo + kp_hi/(1+|e_i|/kp_w), k_dii = kd_lo + kd_hi/((1+|e_i|/kd_w)(1+kd_vel|ed_i|))",
+        _floored_global)
+
+
+FAMILIES: dict[str, Callable[[int], GainFamily]] = {
+    "linear_pd": linear_pd, "paper_nonlinear": paper_nonlinear,
+    "paper_coupled": paper_coupled, "floored_nonlinear": floored_nonlinear,
+}
 
 
 def register_family(name: str, factory: Callable[[int], GainFamily]) -> None:

@@ -38,6 +38,15 @@ class Parameter:
     doc: str = ""
     per: str = "joint"  # "joint" or "pair"
 
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.lower) and np.isfinite(self.upper)) or self.lower > self.upper:
+            raise ConfigError(f"bounds.{self.key}", f"lower <= upper, got lower {self.lower} and upper {self.upper}",
+                              [self.lower, self.upper])
+        if self.log_scale and self.lower <= 0:
+            raise ConfigError(f"bounds.{self.key}", "a positive lower bound for a log-scale parameter", self.lower)
+        if self.per not in ("joint", "pair"):
+            raise ConfigError(f"bounds.{self.key}.per", "'joint' or 'pair'", self.per)
+
     def length(self, n: int) -> int:
         return n if self.per == "joint" else n * (n - 1) // 2
 

@@ -19,7 +19,36 @@ from sim.robot import RobotSpec
 from sim.scenario import Scenario
 from sim.trajectory import Trajectory
 
+from .bounds import MODES, Region, UncertaintySet
 from .families import GainFamily, get_family
+
+
+@dataclass(frozen=True)
+class CertificateSpec:
+    """The [certificate] table: the uncertainty set, the operating region and the bounds mode."""
+
+    uncertainty: UncertaintySet
+    region: Region
+    mode: str = "paper"
+
+
+def parse_certificate(data: Mapping[str, Any] | None, scenario: Scenario, n: int) -> CertificateSpec:
+    """Read [certificate]; the payload interval defaults to the one spanned by actual and nominal."""
+    if data is None:
+        raise ConfigError("certificate", "a [certificate] table with error_bound and velocity_error_bound "
+                          "(the operating region) to certify against")
+    t = Table(data, "certificate")
+    low = min(scenario.payload, scenario.payload_nominal)
+    high = max(scenario.payload, scenario.payload_nominal)
+    uncertainty = UncertaintySet(t.number("payload_min", low, minimum=0.0), t.number("payload_max", high, minimum=0.0),
+                                 scenario.payload_nominal)
+    region = Region(t.vector("error_bound", n), t.vector("velocity_error_bound", n))
+    mode = t.string("bounds", "paper", choices=MODES)
+    t.finish()
+    if not uncertainty.payload_min <= scenario.payload <= uncertainty.payload_max:
+        raise ConfigError("certificate.payload_max", f"an interval containing the actual payload {scenario.payload}",
+                          [uncertainty.payload_min, uncertainty.payload_max])
+    return CertificateSpec(uncertainty, region, mode)
 
 
 @dataclass(frozen=True)
@@ -37,6 +66,9 @@ class Design:
 
     def closed_loop(self, scenario: Scenario | None = None) -> ClosedLoop:
         return ClosedLoop(self.robot, self.trajectory, self.family, scenario or self.scenario)
+
+    def certificate_spec(self) -> CertificateSpec:
+        return parse_certificate((self.extra or {}).get("certificate"), self.scenario, self.robot.n)
 
 
 def read_toml(path: str | Path) -> dict:
@@ -71,6 +103,8 @@ def parse_design(data: Mapping[str, Any], extra_tables: tuple[str, ...] = ("cert
     top.finish()
     design = Design(name, robot, trajectory, scenario, family, theta, description, extra)
     design.closed_loop()  # cross-checks joint counts and the payload mount
+    if "certificate" in extra:
+        design.certificate_spec()  # validate it now, with everything else
     return design
 
 

@@ -44,6 +44,46 @@ def _simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _certify(args: argparse.Namespace) -> int:
+    from design.certificate import certify
+    from design.files import load_design
+    from sim.errors import ConfigError
+
+    design = load_design(args.file)
+    try:
+        spec = design.certificate_spec()
+    except ConfigError as exc:
+        raise exc.in_file(args.file) from None
+    mode = args.bounds or spec.mode
+    cert = certify(design.robot, design.trajectory, design.scenario, design.family, design.theta,
+                   spec.uncertainty, spec.region, mode)
+    if args.json:
+        print(json.dumps({"design": design.name, "family": design.family.name, **cert.to_dict()}, indent=2))
+    else:
+        print(_certificate_text(design.name, design.family.name, cert))
+    return 0
+
+
+def _certificate_text(name: str, family: str, cert) -> str:
+    b, g, c = cert.bounds, cert.gains, cert.constants
+    lines = [f"design {name} ({family}): {'CERTIFIED' if cert.certified else 'NOT CERTIFIED'} "
+             f"(Theorem 1, {g.scope} scope, bounds mode {b.mode})",
+             f"  model: m1 {b.m1:.4g}  m2 {b.m2:.4g}  k_C {b.k_C:.4g}  k_C_delta {b.k_C_delta:.4g}  "
+             f"delta_C {b.delta_C:.4g}  delta_M {b.delta_M:.4g}  delta_g {b.delta_g:.4g}  "
+             f"k_qd1 {b.k_qd1:.4g}  k_qd2 {b.k_qd2:.4g}",
+             f"  gains: k_p1 {g.k_p1:.4g}  k_p2 {g.k_p2:.4g}  k_d1 {g.k_d1:.4g}  k_d2 {g.k_d2:.4g}  "
+             f"k_pii^m {_fmt(g.kp_min)}  k_pii^M {_fmt(g.kp_max)}",
+             "  conditions:"]
+    for cond in cert.conditions:
+        lines.append(f"    [{'ok' if cond.holds else 'FAIL'}] {cond.name}: margin {cond.margin:.4g}")
+    if c is not None:
+        lines.append(f"  alpha {c.alpha:.4g}  rho {c.rho:.4g}  beta2 {c.beta2:.4g}  rate mu {c.mu:.4g} 1/s  "
+                     f"epsilon {c.epsilon:.4g}  radius r {c.r:.4g}")
+    lines.append(f"  region invariant: {'yes' if cert.region_invariant else 'NO'}")
+    lines += [f"  note: {note}" for note in cert.notes]
+    return "\n".join(lines)
+
+
 def _fmt(values) -> str:
     return "[" + ", ".join(f"{v:.4g}" for v in values) + "]"
 
@@ -71,6 +111,11 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--payload", type=float, help="actual payload mass in kg (overrides the file)")
     sim.add_argument("--plot", metavar="OUT.png", help="write the Figure 1 panels of this run")
     sim.set_defaults(run=_simulate)
+    cert = sub.add_parser("certify", help="check Theorem 1 for one design file")
+    cert.add_argument("file", help="design TOML file with a [certificate] table")
+    cert.add_argument("--bounds", choices=("paper", "tight"), help="bounds mode (default: the file's, else paper)")
+    cert.add_argument("--json", action="store_true", help="print one JSON object")
+    cert.set_defaults(run=_certify)
     return parser
 
 

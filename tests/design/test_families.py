@@ -12,17 +12,18 @@ from sim.errors import ConfigError
 from sim.simulator import Simulator
 
 
-@pytest.mark.parametrize("name", ["linear_pd", "paper_nonlinear"])
-def test_casadi_and_numpy_backends_agree(name):
-    family = get_family(name, 2)
+@pytest.mark.parametrize("n", [2, 3])
+@pytest.mark.parametrize("name", sorted(FAMILIES))
+def test_casadi_and_numpy_backends_agree(name, n):
+    family = get_family(name, n)
     rng = np.random.default_rng(0)
-    lo = np.array([p.lower for p in family.parameters for _ in range(2)])
-    hi = np.array([p.upper for p in family.parameters for _ in range(2)])
-    e, ed, th = ca.SX.sym("e", 2), ca.SX.sym("ed", 2), ca.SX.sym("th", family.n_params)
+    lo, hi = family.lower_bounds(), family.upper_bounds()
+    assert lo.size == hi.size == family.n_params
+    e, ed, th = ca.SX.sym("e", n), ca.SX.sym("ed", n), ca.SX.sym("th", family.n_params)
     fn = ca.Function("u", [e, ed, th], [family.feedback(e, ed, th)])
     for _ in range(20):
         theta = lo + (hi - lo) * rng.random(lo.size)
-        x, xd = rng.normal(size=2), rng.normal(scale=3, size=2)
+        x, xd = rng.normal(size=n), rng.normal(scale=3, size=n)
         np.testing.assert_allclose(np.array(fn(x, xd, theta)).ravel(), family.feedback_numpy(x, xd, theta), rtol=1e-13)
 
 
@@ -67,3 +68,32 @@ def test_a_user_family_runs_without_touching_the_simulator(paper_linear, monkeyp
     scenario = replace(design.scenario, horizon=2.0, tail_start=None)
     r = Simulator(design.closed_loop(scenario)).run(theta)
     assert not r.diverged and r.ise > 0
+
+
+def test_coupled_family_builds_a_symmetric_k_p():
+    family = get_family("paper_coupled", 3)
+    values = {"kp_num": [100, 50, 20], "kp_off": [0.2] * 3, "kd_num": [50, 10, 5], "kd_off": [0.5] * 3,
+              "kd_vel": [0.0] * 3, "kp_cpl": [1.0, 2.0, 3.0]}
+    Kp, _ = family.gain_matrices(np.zeros(3), np.zeros(3), family.theta(values))
+    np.testing.assert_allclose(Kp, Kp.T)
+    assert (Kp[0, 1], Kp[0, 2], Kp[1, 2]) == (1.0, 2.0, 3.0)
+    with pytest.raises(ConfigError, match="3 numbers .one per pair"):
+        family.theta({**values, "kp_cpl": [1.0, 2.0]})
+
+
+def test_floored_family_gains_stay_within_its_global_bounds():
+    family = get_family("floored_nonlinear", 2)
+    theta = family.theta({"kp_lo": [20, 10], "kp_hi": [300, 100], "kp_w": [0.1, 0.2], "kd_lo": [5, 3],
+                          "kd_hi": [40, 10], "kd_w": [0.3, 0.3], "kd_vel": [0.1, 0.1]})
+    kp_min, kp_max, kd_min, kd_max = family.global_bounds(family.split(theta))
+    for scale in (0.0, 1e-3, 1.0, 1e3, 1e9):
+        Kp, Kd = family.gain_matrices(np.array([scale, -scale]), np.array([scale, 2 * scale]), theta)
+        assert np.all(kp_min <= np.diag(Kp) + 1e-12) and np.all(np.diag(Kp) <= kp_max + 1e-12)
+        assert np.all(kd_min <= np.diag(Kd) + 1e-12) and np.all(np.diag(Kd) <= kd_max + 1e-12)
+
+
+def test_inconsistent_parameter_bounds_are_refused():
+    with pytest.raises(ConfigError, match="bounds.kp.*lower <= upper"):
+        Parameter("kp", 10.0, 1.0)
+    with pytest.raises(ConfigError, match="bounds.kp.*positive lower bound"):
+        Parameter("kp", 0.0, 1.0, log_scale=True)

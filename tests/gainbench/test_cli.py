@@ -85,3 +85,48 @@ def test_a_real_process_exits_2_without_traceback(tmp_path):
                           text=True, env=env, timeout=120)
     assert proc.returncode == 2
     assert "Traceback" not in proc.stderr and "controller.gains.kp" in proc.stderr
+
+
+CERT_KEYS = {"k_C", "k_C_delta", "delta_C", "delta_M", "delta_g", "m1", "m2", "k_qd1", "k_qd2", "k_p1", "k_p2",
+             "k_d1", "k_d2", "alpha", "rho", "mu", "epsilon", "r", "conditions", "certified", "scope",
+             "region_invariant", "bounds_mode"}
+
+
+@pytest.mark.parametrize("mode", ["paper", "tight"])
+def test_certify_json(capsys, mode):
+    assert main(["certify", str(ROOT / "examples" / "paper_nonlinear.toml"), "--json", "--bounds", mode]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert CERT_KEYS <= set(out)
+    assert out["bounds_mode"] == mode and out["certified"] is True and out["scope"] == "regional"
+    assert out["region_invariant"] is False
+    assert all({"name", "holds", "margin"} <= set(c) for c in out["conditions"])
+    assert mode in out["methods"]["delta_C"]
+
+
+def test_certify_text_says_when_the_region_is_not_invariant(capsys):
+    assert main(["certify", str(ROOT / "examples" / "paper_nonlinear.toml")]) == 0
+    text = capsys.readouterr().out
+    assert "CERTIFIED" in text and "region invariant: NO" in text and "NOT GUARANTEED" in text
+
+
+CERT_BAD = {
+    "no_table": (LINEAR.split("# Theorem 1")[0] + LINEAR.split("bounds = \"paper\"")[1].split("\n", 1)[1],
+                 ["certificate", "[certificate] table"]),
+    "inverted_interval": (LINEAR.replace("payload_min = 0.0", "payload_min = 2.0"), ["certificate.payload_min", "at most"]),
+    "negative_mass": (LINEAR.replace("payload_min = 0.0", "payload_min = -1.0"), ["certificate.payload_min", ">= 0.0"]),
+    "empty_region": (LINEAR.replace("error_bound = [1.6, 1.6]", "error_bound = []"), ["certificate.error_bound"]),
+    "zero_region": (LINEAR.replace("velocity_error_bound = [10.0, 10.0]", "velocity_error_bound = [0.0, 10.0]"),
+                    ["certificate.velocity_error_bound", "positive"]),
+    "bad_mode": (LINEAR.replace('bounds = "paper"', 'bounds = "loose"'), ["certificate.bounds", "paper"]),
+}
+
+
+@pytest.mark.parametrize("case", CERT_BAD)
+def test_certify_bad_input(case, tmp_path, capsys):
+    text, needles = CERT_BAD[case]
+    path = _write(tmp_path, text)
+    assert main(["certify", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert str(path) in err
+    for needle in needles:
+        assert needle in err, err

@@ -1,0 +1,301 @@
+"""Guaranteed bounds of Sections II-III: model uncertainty (2)-(7), (10)-(12) and gains (16)-(18).
+
+Every number is an upper (or, for m1 and the gain minima, a lower) bound obtained by interval
+evaluation of the CasADi model over a grid of cells, never a sampled extreme. Two modes:
+
+- ``paper``: the paper's recipe: k_C and k_C_delta by the Christoffel bound (3),
+  k_C >= n^2 max |c_ijk|, and the componentwise velocity bound ||(sup |q_d,i'|)_i||; for
+  Section V this gives k_C_delta = 2 and delta_C = 2 * 1.11 = 2.22 (the paper prints 2.2);
+- ``tight``: the same quantities as close to the true suprema as a guaranteed bound allows:
+  ||C(q, y) z|| <= sqrt(sum_k ||Gamma_k(q)||^2) ||y|| ||z|| with (Gamma_k)_ij = c_ijk, and
+  sup_t ||q_d'(t)|| itself.
+
+m1, m2, delta_M, delta_g and the friction and disturbance bounds do not depend on the mode.
+The ``methods`` field says how each number was obtained.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from sim.dynamics import build_dynamics
+from sim.errors import ConfigError
+from sim.robot import RobotSpec
+from sim.scenario import Scenario
+from sim.trajectory import Trajectory
+
+from .families import GainFamily
+from .interval import enclose
+
+MODES = ("paper", "tight")
+
+
+@dataclass(frozen=True)
+class UncertaintySet:
+    """The payload lies in [payload_min, payload_max]; the feedforward uses payload_nominal."""
+
+    payload_min: float
+    payload_max: float
+    payload_nominal: float
+
+    def __post_init__(self) -> None:
+        for key in ("payload_min", "payload_max", "payload_nominal"):
+            value = getattr(self, key)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+                raise ConfigError(f"certificate.{key}", "a non-negative mass in kg", value)
+        if self.payload_min > self.payload_max:
+            raise ConfigError("certificate.payload_min", f"at most payload_max = {self.payload_max}", self.payload_min)
+
+    @property
+    def max_deviation(self) -> float:
+        """max |m - m_n| over the set."""
+        return max(abs(self.payload_max - self.payload_nominal), abs(self.payload_min - self.payload_nominal))
+
+
+@dataclass(frozen=True)
+class Region:
+    """The operating region |q~_i| <= error_i rad, |q~'_i| <= velocity_error_i rad/s."""
+
+    error: tuple[float, ...]
+    velocity_error: tuple[float, ...]
+
+    def __post_init__(self) -> None:
+        for key in ("error", "velocity_error"):
+            values = getattr(self, key)
+            if len(values) == 0 or any(not (isinstance(v, (int, float)) and v > 0 and math.isfinite(v)) for v in values):
+                raise ConfigError(f"certificate.{key}_bound", "positive half-widths, one per joint", list(values))
+
+    @property
+    def smallest_half_width(self) -> float:
+        return min(min(self.error), min(self.velocity_error))
+
+
+@dataclass(frozen=True)
+class ModelBounds:
+    """Constants of Properties 2-3 and bounds (5)-(7), (10)-(12)."""
+
+    mode: str
+    m1: float
+    m2: float
+    k_C: float
+    k_C_delta: float
+    delta_M: float
+    delta_C: float
+    delta_g: float
+    k_qd1: float
+    k_qd2: float
+    k_fd1: float
+    k_fd2: float
+    k_fs: float
+    k_ud: float
+    methods: dict = field(default_factory=dict)
+
+
+def _cells_per_dim(dims: int, budget: int = 200_000, most: int = 512) -> int:
+    return max(4, min(most, int(budget ** (1.0 / max(dims, 1)))))
+
+
+def _enclose_over_q(fn_of_q, n: int, budget: int = 200_000):
+    """Enclose an SX function of q over [-pi, pi]^n, gridding only the angles it depends on."""
+    q = ca.SX.sym("q", n)
+    out = ca.densify(ca.vec(fn_of_q(q)))
+    depends = [bool(ca.depends_on(out, q[i])) for i in range(n)]
+    per = _cells_per_dim(sum(depends), budget)
+    counts = [per if d else 1 for d in depends]
+    return enclose(ca.Function("f", [q], [out]), [-math.pi] * n, [math.pi] * n, counts)
+
+
+def _upper_abs(lo, hi):
+    return np.maximum(np.abs(lo), np.abs(hi))
+
+
+def _eig_bounds(lo, hi, n):
+    """Guaranteed (lambda_min lower, lambda_max upper) of symmetric matrices in each cell (Weyl)."""
+    lo, hi = lo.reshape(-1, n, n), hi.reshape(-1, n, n)
+    mid, rad = 0.5 * (lo + hi), 0.5 * (hi - lo)
+    mid = 0.5 * (mid + np.swapaxes(mid, 1, 2))
+    eig = np.linalg.eigvalsh(mid)
+    spread = np.linalg.norm(rad, ord=2, axis=(1, 2))
+    return eig[:, 0] - spread, eig[:, -1] + spread
+
+
+def _spectral_upper(absmax, n):
+    """||X||_2 <= || A ||_2 for every X with |X| <= A entrywise (cells x n x n)."""
+    return np.linalg.norm(absmax.reshape(-1, n, n), ord=2, axis=(1, 2))
+
+
+def trajectory_bounds(trajectory: Trajectory, horizon: float, cells: int = 20000) -> dict[str, float]:
+    """Guaranteed sup over [0, horizon] of |q_d,i'|, ||q_d'||, |q_d,i''|, ||q_d''||."""
+    t = ca.SX.sym("t")
+    _, v, a = trajectory.function(t)
+    fn = ca.Function("va", [t], [ca.densify(ca.vertcat(v, a))])
+    lo, hi = enclose(fn, [0.0], [horizon], cells)
+    n = trajectory.n
+    absmax = _upper_abs(lo, hi)
+    v_abs, a_abs = absmax[:, :n], absmax[:, n:]
+    return {
+        "velocity_componentwise": float(np.linalg.norm(v_abs.max(axis=0))),
+        "velocity_norm": float(np.linalg.norm(v_abs, axis=1).max()),
+        "acceleration_componentwise": float(np.linalg.norm(a_abs.max(axis=0))),
+        "acceleration_norm": float(np.linalg.norm(a_abs, axis=1).max()),
+    }
+
+
+def model_bounds(robot: RobotSpec, trajectory: Trajectory, scenario: Scenario, uncertainty: UncertaintySet,
+                 mode: str = "paper") -> ModelBounds:
+    """All model-side constants of Theorem 1 for a robot, reference and uncertainty set."""
+    if mode not in MODES:
+        raise ConfigError("certificate.bounds", f"one of {list(MODES)}", mode)
+    n = robot.n
+    dyn = build_dynamics(robot)
+    lo_m, hi_m, dev = uncertainty.payload_min, uncertainty.payload_max, uncertainty.max_deviation
+    methods = {}
+
+    # Property 3: the payload adds m * J^T J (positive semidefinite), so M(q, m) grows with m.
+    lo, hi = _enclose_over_q(lambda q: dyn.M(q, lo_m), n)
+    m1 = float(_eig_bounds(lo, hi, n)[0].min())
+    lo, hi = _enclose_over_q(lambda q: dyn.M(q, hi_m), n)
+    m2 = float(_eig_bounds(lo, hi, n)[1].max())
+    methods["m1"] = methods["m2"] = "interval enclosure of M(q) over q cells, Weyl bound; payload at its extremes"
+
+    # (10), (12): M - M_n = (m - m_n) B(q), g - g_n = (m - m_n) g_B(q)
+    lo, hi = _enclose_over_q(lambda q: dyn.M(q, 1.0) - dyn.M(q, 0.0), n)
+    delta_M = dev * float(_eig_bounds(lo, hi, n)[1].max()) if robot.payload else 0.0
+    lo, hi = _enclose_over_q(lambda q: dyn.g(q, 1.0) - dyn.g(q, 0.0), n)
+    delta_g = dev * float(np.linalg.norm(_upper_abs(lo, hi), axis=1).max()) if robot.payload else 0.0
+    methods["delta_M"] = "max|m - m_n| * sup_q lambda_max(B(q)), interval"
+    methods["delta_g"] = "max|m - m_n| * sup_q ||g_B(q)||, interval"
+
+    # Property 2 through the Christoffel symbols; c_ijk is affine in the payload mass.
+    def christoffel_bounds(payload_fn):
+        lo, hi = _enclose_over_q(payload_fn, n)
+        absmax = _upper_abs(lo, hi)  # cells x n^3, entry (i*n + j)*n + k
+        paper = n**2 * float(absmax.max())
+        per_k = absmax.reshape(-1, n, n, n)  # cells, i, j, k
+        gamma = np.stack([_spectral_upper(per_k[:, :, :, k].reshape(-1, n * n), n) for k in range(n)], axis=1)
+        tight = float(np.sqrt((gamma**2).sum(axis=1)).max())
+        return paper, tight
+
+    actual = [christoffel_bounds(lambda q, m=m: dyn.christoffel(q, m)) for m in {lo_m, hi_m}]
+    k_C_paper, k_C_tight = max(a[0] for a in actual), max(a[1] for a in actual)
+    if robot.payload:
+        b_paper, b_tight = christoffel_bounds(lambda q: dyn.christoffel(q, 1.0) - dyn.christoffel(q, 0.0))
+    else:
+        b_paper = b_tight = 0.0
+    traj = trajectory_bounds(trajectory, scenario.steps * scenario.dt)
+    if mode == "paper":
+        k_C, k_C_delta = k_C_paper, dev * b_paper
+        k_qd1, k_qd2 = traj["velocity_componentwise"], traj["acceleration_componentwise"]
+        methods["k_C"] = methods["k_C_delta"] = "paper: eq. (3), n^2 max |c_ijk| (interval), payload extremes"
+        methods["k_qd1"] = methods["k_qd2"] = "paper: componentwise sup over [0, T], norm of the vector of sups"
+    else:
+        k_C, k_C_delta = k_C_tight, dev * b_tight
+        k_qd1, k_qd2 = traj["velocity_norm"], traj["acceleration_norm"]
+        methods["k_C"] = methods["k_C_delta"] = "tight: sup_q sqrt(sum_k ||Gamma_k(q)||_2^2) (interval, Perron bound)"
+        methods["k_qd1"] = methods["k_qd2"] = "tight: sup over [0, T] of the norm (interval over time cells)"
+    delta_C = k_C_delta * k_qd1
+    methods["delta_C"] = f"{mode}: k_C_delta * k_qd1 (eq. 11 via Property 2)"
+
+    f = robot.friction
+    viscous = np.asarray(f.viscous) if f else np.zeros(n)
+    coulomb = np.asarray(f.coulomb) if f else np.zeros(n)
+    d = scenario.disturbance
+    k_ud = float(np.linalg.norm(np.abs(d.bias) + np.abs(d.amplitude))) if d else 0.0
+    methods.update(k_fd1="min F_d", k_fd2="max F_d", k_fs="||f_s amplitudes||", k_ud="||(|bias| + |amplitude|)_i||")
+    return ModelBounds(mode, m1, m2, k_C, k_C_delta, delta_M, delta_C, delta_g, k_qd1, k_qd2,
+                       float(viscous.min()), float(viscous.max()), float(np.linalg.norm(coulomb)), k_ud, methods)
+
+
+@dataclass(frozen=True)
+class GainBounds:
+    """Bounds (16)-(18) and Properties 4-5 for one family and parameter vector."""
+
+    scope: str  # "global" or "regional"
+    kp_min: tuple[float, ...]  # k_pii^m
+    kp_max: tuple[float, ...]  # k_pii^M
+    Kp_m: np.ndarray
+    Kp_M: np.ndarray
+    couplings: np.ndarray  # constant off-diagonal part of K_p
+    k_p1: float
+    k_p2: float
+    k_d1: float
+    k_d2: float
+    structure_ok: bool  # off-diagonal K_p constant and symmetric, K_d symmetric
+    structure_note: str
+    scope_note: str
+
+
+def _gain_function(family: GainFamily, theta):
+    n = family.n_joints
+    e, ed = ca.SX.sym("e", n), ca.SX.sym("ed", n)
+    Kp, Kd = family.gains(e, ed, family.split(ca.DM(np.asarray(theta, float))), _casadi_ops())
+    Kp, Kd = ca.densify(ca.SX(Kp)), ca.densify(ca.SX(Kd))
+    x = ca.vertcat(e, ed)
+    out = ca.vertcat(ca.vec(Kp), ca.vec(Kd), ca.vec(Kd - Kd.T), ca.vec(Kp - Kp.T))
+    return x, out
+
+
+def _casadi_ops():
+    from .families import CASADI_OPS
+    return CASADI_OPS
+
+
+def gain_bounds(family: GainFamily, theta, region: Region, budget: int = 120_000) -> GainBounds:
+    """k_pii^m, k_pii^M, K_p^m, K_p^M, k_p1, k_p2, k_d1, k_d2 over the region (or globally)."""
+    n = family.n_joints
+    if len(region.error) != n or len(region.velocity_error) != n:
+        raise ConfigError("certificate.error_bound", f"{n} half-widths (one per joint)", list(region.error))
+    x, out = _gain_function(family, theta)
+    depends = [bool(ca.depends_on(out, x[i])) for i in range(2 * n)]
+    per = _cells_per_dim(sum(depends), budget, most=256)
+    counts = [per if dep else 1 for dep in depends]
+    box = np.concatenate([region.error, region.velocity_error])
+    lo, hi = enclose(ca.Function("gains", [x], [out]), -box, box, counts)
+    nn = n * n
+    kp_lo, kp_hi = lo[:, :nn].reshape(-1, n, n), hi[:, :nn].reshape(-1, n, n)
+    kd_lo, kd_hi = lo[:, nn:2 * nn].reshape(-1, n, n), hi[:, nn:2 * nn].reshape(-1, n, n)
+    asym = _upper_abs(lo[:, 2 * nn:], hi[:, 2 * nn:]).max() if n > 1 else 0.0
+
+    off = ~np.eye(n, dtype=bool)
+    spread = (kp_hi.max(axis=0) - kp_lo.min(axis=0))[off]
+    couplings = 0.5 * (kp_hi.max(axis=0) + kp_lo.min(axis=0)) * off
+    kp_constant = bool(np.all(spread <= 1e-9 * (1 + np.abs(couplings[off]))))
+    kp_symmetric = bool(np.allclose(couplings, couplings.T, atol=1e-12))
+    structure_ok = kp_constant and kp_symmetric and asym <= 1e-9
+    notes = []
+    if not kp_constant:
+        notes.append("off-diagonal entries of K_p vary with the error: not structure (15)")
+    if not kp_symmetric:
+        notes.append("K_p is not symmetric")
+    if asym > 1e-9:
+        notes.append("K_d is not symmetric")
+
+    kp_min = np.array([kp_lo[:, i, i].min() for i in range(n)])
+    kp_max = np.array([kp_hi[:, i, i].max() for i in range(n)])
+    kd_absmax = np.maximum(np.abs(kd_lo), np.abs(kd_hi)) * off
+    gersh_lo = np.stack([kd_lo[:, i, i] for i in range(n)], axis=1) - kd_absmax.sum(axis=2)
+    gersh_hi = np.stack([kd_hi[:, i, i] for i in range(n)], axis=1) + kd_absmax.sum(axis=2)
+    k_d1, k_d2 = float(gersh_lo.min()), float(gersh_hi.max())
+
+    scope, scope_note = "regional", "bounds (16) and k_d1 hold on the operating region only"
+    if family.global_bounds is not None:
+        g_kp_min, g_kp_max, g_kd_min, g_kd_max = (np.asarray(v, float) for v in family.global_bounds(family.split(np.asarray(theta, float))))
+        if np.all(g_kp_min > 0) and np.all(g_kd_min > 0) and not np.any(kd_absmax > 1e-9):
+            scope = "global"
+            scope_note = "bounds (16) and Property 5 hold for all errors (family's analytic bounds)"
+            kp_min, kp_max = g_kp_min, g_kp_max
+            k_d1, k_d2 = float(g_kd_min.min()), float(g_kd_max.max())
+        else:
+            scope_note = "the family's global bounds are not positive for these parameters: regional only"
+    Kp_m = couplings + np.diag(kp_min)
+    Kp_M = couplings + np.diag(kp_max)
+    return GainBounds(
+        scope=scope, kp_min=tuple(float(v) for v in kp_min), kp_max=tuple(float(v) for v in kp_max),
+        Kp_m=Kp_m, Kp_M=Kp_M, couplings=couplings,
+        k_p1=float(np.linalg.eigvalsh(Kp_m)[0]), k_p2=float(np.linalg.eigvalsh(Kp_M)[-1]),
+        k_d1=k_d1, k_d2=k_d2, structure_ok=structure_ok, structure_note="; ".join(notes) or "structure (15) holds",
+        scope_note=scope_note,
+    )

@@ -1,0 +1,50 @@
+"""The matrix conditions of Theorem 1 as semidefinite programs (cvxpy).
+
+``psd_margin`` returns the largest t with K - t I >= 0, so a condition reports by how much it
+holds or fails, not just whether. ``project_couplings`` is the optimiser's repair: the
+nearest off-diagonal couplings (Frobenius norm) that make K_p^m positive definite with a
+margin.
+"""
+from __future__ import annotations
+
+import cvxpy as cp
+import numpy as np
+
+
+def _solve(problem: cp.Problem) -> None:
+    try:
+        problem.solve(solver=cp.CLARABEL)
+    except (cp.error.SolverError, ValueError):
+        problem.solve(solver=cp.SCS, eps=1e-9)
+    if problem.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
+        raise RuntimeError(f"SDP solver status: {problem.status}")
+
+
+def psd_margin(K: np.ndarray) -> float:
+    """max t such that sym(K) - t I is positive semidefinite (= lambda_min, solved as an SDP)."""
+    K = np.asarray(K, float)
+    n = K.shape[0]
+    t = cp.Variable()
+    sym = 0.5 * (K + K.T)
+    problem = cp.Problem(cp.Maximize(t), [sym - t * np.eye(n) >> 0])
+    _solve(problem)
+    return float(t.value)
+
+
+def project_couplings(diagonal: np.ndarray, couplings: np.ndarray, margin: float) -> np.ndarray:
+    """The symmetric zero-diagonal matrix X nearest ``couplings`` with diag(diagonal) + X >= margin I.
+
+    Feasible whenever min(diagonal) >= margin (X = 0 then qualifies).
+    """
+    diagonal = np.asarray(diagonal, float)
+    n = diagonal.size
+    if diagonal.min() < margin:
+        raise ValueError(f"no couplings can help: a diagonal lower bound {diagonal.min():.4g} is below the margin {margin:.4g}")
+    X = cp.Variable((n, n), symmetric=True)
+    target = 0.5 * (np.asarray(couplings, float) + np.asarray(couplings, float).T)
+    constraints = [cp.diag(X) == 0, np.diag(diagonal) + X - margin * np.eye(n) >> 0]
+    problem = cp.Problem(cp.Minimize(cp.sum_squares(X - target)), constraints)
+    _solve(problem)
+    X = 0.5 * (X.value + X.value.T)
+    np.fill_diagonal(X, 0.0)
+    return X

@@ -1,0 +1,120 @@
+"""Model and gain bounds: the paper's numbers in paper mode, and guaranteed bounds (never below a sample)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from design.bounds import Region, UncertaintySet, gain_bounds, model_bounds, trajectory_bounds
+from design.families import get_family
+from sim.dynamics import build_dynamics
+from sim.errors import ConfigError
+
+PAPER_SET = UncertaintySet(0.0, 1.0, 0.5)
+PAPER_REGION = Region((1.6, 1.6), (10.0, 10.0))
+
+
+@pytest.fixture(scope="module")
+def bounds(paper_nonlinear):
+    d = paper_nonlinear
+    return {mode: model_bounds(d.robot, d.trajectory, d.scenario, PAPER_SET, mode) for mode in ("paper", "tight")}
+
+
+def test_section_v_in_paper_mode(bounds):
+    """Section V: k_C = 2 from C - C_n, and delta_C = k_C * ||q_d'|| with ||q_d'|| <= 1.1."""
+    b = bounds["paper"]
+    assert b.k_C_delta == pytest.approx(2.0, rel=1e-3)
+    assert b.k_qd1 == pytest.approx(1.1, rel=0.02)  # sqrt(2) * pi / 4 = 1.1107, printed as 1.1
+    assert b.delta_C == pytest.approx(2.2, rel=0.02)
+    assert 2.0 <= b.k_C_delta <= 2.0 * (1 + 1e-4)  # a guaranteed bound, within 1e-4 of the exact 2
+
+
+def test_tight_mode_is_no_larger(bounds):
+    paper, tight = bounds["paper"], bounds["tight"]
+    for key in ("k_C", "k_C_delta", "delta_C", "k_qd1", "k_qd2"):
+        assert getattr(tight, key) <= getattr(paper, key) * (1 + 1e-12), key
+    assert tight.delta_C < 0.5 * paper.delta_C
+    assert "paper" in paper.methods["delta_C"] and "tight" in tight.methods["delta_C"]
+
+
+def _samples(paper_nonlinear, count=4000, seed=1):
+    rng = np.random.default_rng(seed)
+    d = paper_nonlinear
+    dyn = build_dynamics(d.robot)
+    qs = rng.uniform(-np.pi, np.pi, size=(count, 2))
+    ms = rng.choice([0.0, 1.0, 0.5], size=count)
+    return dyn, qs, ms, rng
+
+
+def test_bounds_are_never_below_sampled_values(bounds, paper_nonlinear):
+    dyn, qs, ms, rng = _samples(paper_nonlinear)
+    eig = np.array([np.linalg.eigvalsh(np.array(dyn.M(q, m))) for q, m in zip(qs, ms)])
+    for b in bounds.values():
+        assert b.m1 <= eig[:, 0].min() and b.m2 >= eig[:, -1].max()
+        assert b.m1 >= 0.999 * eig[:, 0].min() - 1e-3  # and tight
+    ratio_C, ratio_dC, dM, dg = 0.0, 0.0, 0.0, 0.0
+    for q, m in zip(qs[:1000], ms[:1000]):
+        y, z = rng.normal(size=2), rng.normal(size=2)
+        C = np.array(dyn.C(q, y, m))
+        ratio_C = max(ratio_C, np.linalg.norm(C @ z) / (np.linalg.norm(y) * np.linalg.norm(z)))
+        for extreme in (0.0, 1.0):
+            dC = np.array(dyn.C(q, y, extreme)) - np.array(dyn.C(q, y, 0.5))
+            ratio_dC = max(ratio_dC, np.linalg.norm(dC, 2) / np.linalg.norm(y))
+            dM = max(dM, np.linalg.norm(np.array(dyn.M(q, extreme)) - np.array(dyn.M(q, 0.5)), 2))
+            dg = max(dg, np.linalg.norm(np.array(dyn.g(q, extreme)) - np.array(dyn.g(q, 0.5))))
+    for b in bounds.values():
+        assert b.k_C >= ratio_C and b.k_C_delta >= ratio_dC
+        assert b.delta_M >= dM and b.delta_g >= dg
+    assert bounds["tight"].delta_M <= 1.001 * dM + 1e-9  # the tight enclosure is close to the truth
+
+
+def test_trajectory_bounds_enclose_the_samples(paper_nonlinear):
+    t = np.linspace(0, 10, 20001)
+    _, v, a = paper_nonlinear.trajectory.evaluate(t)
+    tb = trajectory_bounds(paper_nonlinear.trajectory, 10.0)
+    assert np.linalg.norm(v, axis=1).max() <= tb["velocity_norm"] <= 1.001 * np.linalg.norm(v, axis=1).max()
+    assert np.linalg.norm(a, axis=1).max() <= tb["acceleration_norm"]
+    assert tb["velocity_componentwise"] == pytest.approx(np.sqrt(2) * np.pi / 4, rel=1e-3)
+
+
+def test_paper_gains_satisfy_kd1_above_delta_c(paper_linear, paper_nonlinear, bounds):
+    """The paper: for |q~_i| <= 1.6 and |q~'_i| <= 10 'it is readily verified that ... k_d1 > delta_C'."""
+    delta_C = bounds["paper"].delta_C
+    for design in (paper_linear, paper_nonlinear):
+        g = gain_bounds(design.family, design.theta, PAPER_REGION)
+        assert g.k_d1 > delta_C and g.structure_ok
+    nl = gain_bounds(paper_nonlinear.family, paper_nonlinear.theta, PAPER_REGION)
+    assert nl.scope == "regional"
+    assert nl.k_d1 == pytest.approx(7.6 / ((0.1 + 1.6) * (1 + 0.07 * 10)), rel=1e-9)
+
+
+def test_gain_bounds_enclose_sampled_gains(paper_nonlinear):
+    d = paper_nonlinear
+    g = gain_bounds(d.family, d.theta, PAPER_REGION)
+    rng = np.random.default_rng(3)
+    for _ in range(2000):
+        e, ed = rng.uniform(-1.6, 1.6, 2), rng.uniform(-10, 10, 2)
+        Kp, Kd = d.family.gain_matrices(e, ed, d.theta)
+        assert np.all(np.array(g.kp_min) <= np.diag(Kp)) and np.all(np.diag(Kp) <= np.array(g.kp_max))
+        eig = np.linalg.eigvalsh(Kd)
+        assert g.k_d1 <= eig[0] and eig[-1] <= g.k_d2
+
+
+def test_floored_family_is_global(paper_nonlinear):
+    family = get_family("floored_nonlinear", 2)
+    theta = family.theta({"kp_lo": [40, 20], "kp_hi": [300, 100], "kp_w": [0.1, 0.2], "kd_lo": [10, 4],
+                          "kd_hi": [40, 10], "kd_w": [0.3, 0.3], "kd_vel": [0.1, 0.1]})
+    g = gain_bounds(family, theta, PAPER_REGION)
+    assert g.scope == "global" and g.kp_min == (40.0, 20.0) and g.k_d1 == 4.0
+
+
+@pytest.mark.parametrize("make, key", [
+    (lambda: UncertaintySet(1.0, 0.0, 0.5), "certificate.payload_min"),
+    (lambda: UncertaintySet(-0.1, 1.0, 0.5), "certificate.payload_min"),
+    (lambda: Region((), ()), "certificate.error_bound"),
+    (lambda: Region((1.6, 0.0), (10.0, 10.0)), "certificate.error_bound"),
+    (lambda: Region((1.6, 1.6), (10.0, -1.0)), "certificate.velocity_error_bound"),
+])
+def test_bad_sets_name_their_key(make, key):
+    with pytest.raises(ConfigError) as info:
+        make()
+    assert info.value.key == key

@@ -1,0 +1,141 @@
+"""The Theorem 1 certificate: conditions with margins, constants, and what the simulator shows."""
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from design.bounds import Region, UncertaintySet
+from design.certificate import certify, potential_at
+from design.families import get_family, linear_pd
+from design.sdp import project_couplings, psd_margin
+from sim.closed_loop import ClosedLoop
+from sim.dynamics import build_dynamics
+from sim.robot import Link, PayloadMount, RobotSpec
+from sim.scenario import Disturbance, Scenario
+from sim.simulator import Simulator
+from sim.trajectory import Sinusoids
+
+PAPER_SET = UncertaintySet(0.0, 1.0, 0.5)
+PAPER_REGION = Region((1.6, 1.6), (10.0, 10.0))
+
+
+def _certify(design, theta=None, family=None, mode="paper"):
+    return certify(design.robot, design.trajectory, design.scenario, family or design.family,
+                   design.theta if theta is None else theta, PAPER_SET, PAPER_REGION, mode)
+
+
+@pytest.fixture(scope="module")
+def nonlinear_certificate(paper_nonlinear):
+    return _certify(paper_nonlinear)
+
+
+def test_paper_designs_meet_the_conditions(paper_linear, nonlinear_certificate):
+    linear = _certify(paper_linear)
+    for cert in (linear, nonlinear_certificate):
+        assert cert.certified, cert.notes
+        assert all(c.holds and c.margin >= 0 for c in cert.conditions)
+        assert 0 < cert.constants.alpha <= cert.constants.alpha_max_27 and cert.mu > 0 and cert.r > 0
+    assert linear.scope == "global" and linear.region_invariant
+    nl = nonlinear_certificate
+    assert nl.scope == "regional"
+    # the theorem's ball is far larger than the region: the certificate must say so plainly
+    assert not nl.region_invariant and not nl.ball_in_region
+    assert any(note.startswith("NOT GUARANTEED") for note in nl.notes)
+    d = nl.to_dict()
+    for key in ("k_C", "k_C_delta", "delta_C", "delta_M", "delta_g", "m1", "m2", "k_qd1", "k_qd2", "k_p1", "k_p2",
+                "k_d1", "k_d2", "alpha", "rho", "mu", "epsilon", "r", "conditions", "certified", "scope",
+                "region_invariant", "bounds_mode"):
+        assert key in d, key
+
+
+def test_the_simulated_errors_end_up_inside_the_ball(paper_nonlinear, nonlinear_sim, nonlinear_certificate):
+    ts = nonlinear_sim.series(paper_nonlinear.theta)
+    state = np.hstack([ts.error, ts.velocity_error])
+    tail = np.linalg.norm(state[ts.t >= 5.0], axis=1).max()
+    assert tail <= nonlinear_certificate.r
+
+
+def _lyapunov(design, ts, alpha, payload):
+    """V of (26) along a simulated run, at the actual payload."""
+    dyn = build_dynamics(design.robot)
+    values = []
+    for k in range(0, len(ts.t), 50):
+        e, ed = ts.error[k], ts.velocity_error[k]
+        M = np.array(dyn.M(ts.q[k], payload))
+        values.append(0.5 * ed @ M @ ed + potential_at(design.family, design.theta, e) + alpha * e @ M @ ed)
+    return ts.t[::50], np.array(values)
+
+
+def test_lyapunov_function_obeys_the_comparison_bound(paper_nonlinear, nonlinear_sim, nonlinear_certificate):
+    """Lemma 2: V(t) <= V0 exp(-mu t) + eps/mu (1 - exp(-mu t)), and V(t) >= c_lo ||x(t)||^2."""
+    c = nonlinear_certificate.constants
+    ts = nonlinear_sim.series(paper_nonlinear.theta)
+    t, V = _lyapunov(paper_nonlinear, ts, c.alpha, paper_nonlinear.scenario.payload)
+    assert V[0] <= c.V0 * (1 + 1e-9)
+    envelope = c.V0 * np.exp(-c.mu * t) + c.epsilon / c.mu * (1 - np.exp(-c.mu * t))
+    assert np.all(V <= envelope)
+    state = np.hstack([ts.error, ts.velocity_error])[::50]
+    assert np.all(c.c_lo * (state**2).sum(axis=1) <= V + 1e-12)
+
+
+def test_a_small_ball_that_the_simulation_checks_closely():
+    """One link, no Coriolis, a constant worst-case disturbance: the steady error is d/k_p exactly,
+    and the theorem's r is within a factor 10 of it, so an r computed too small would fail here."""
+    robot = RobotSpec("pendulum", (Link(1.0, 1.0, 0.5, 1.0),), payload=PayloadMount(0, 1.0), gravity=0.0)
+    traj = Sinusoids((0.0,), ((0.0,),), ((1.0,),), ((0.0,),))
+    scenario = Scenario(horizon=40.0, payload=0.5, payload_nominal=0.5,
+                        disturbance=Disturbance((2.0,), (0.0,), (0.0,), (0.0,)))
+    family = linear_pd(1)
+    theta = family.theta({"kp": [5.0], "kd": [20.0]})
+    cert = certify(robot, traj, scenario, family, theta, UncertaintySet(0.5, 0.5, 0.5), Region((2.0,), (10.0,)), "tight")
+    ts = Simulator(ClosedLoop(robot, traj, family, scenario)).series(theta)
+    steady = np.linalg.norm(np.hstack([ts.error, ts.velocity_error])[ts.t >= 35.0], axis=1).max()
+    assert steady == pytest.approx(2.0 / 5.0, rel=1e-3)
+    assert cert.certified and steady <= cert.r <= 10 * steady
+
+
+def test_a_non_positive_definite_kp_m_is_refused_with_its_margin(paper_nonlinear):
+    family = get_family("paper_coupled", 2)
+    values = {**paper_nonlinear.family.as_dict(paper_nonlinear.theta), "kp_cpl": [500.0]}
+    theta = family.theta(values)
+    cert = _certify(paper_nonlinear, theta, family)
+    assert not cert.certified and cert.constants is None
+    kp_m = next(c for c in cert.conditions if c.name.startswith("K_p^m"))
+    assert not kp_m.holds
+    assert kp_m.margin == pytest.approx(np.linalg.eigvalsh(cert.gains.Kp_m)[0], abs=1e-5)
+    assert kp_m.margin < -300
+    assert any("K_p^m" in note for note in cert.notes)
+    # the repair projects the couplings back to a positive definite K_p^m
+    X = project_couplings(np.array(cert.gains.kp_min), cert.gains.couplings, margin=1.0)
+    assert np.linalg.eigvalsh(np.diag(cert.gains.kp_min) + X)[0] == pytest.approx(1.0, abs=1e-5)
+    d1, d2 = np.array(cert.gains.kp_min) - 1.0
+    assert abs(X[0, 1]) == pytest.approx(math.sqrt(d1 * d2), rel=1e-5)  # the nearest feasible coupling
+
+
+def test_too_little_damping_fails_kd1_above_delta_c(paper_nonlinear):
+    values = paper_nonlinear.family.as_dict(paper_nonlinear.theta)
+    values["kd_num"] = [74.4, 5.0]
+    cert = _certify(paper_nonlinear, paper_nonlinear.family.theta(values))
+    cond = next(c for c in cert.conditions if c.name == "k_d1 > delta_C")
+    assert not cond.holds and cond.margin == pytest.approx(5.0 / (1.7 * 1.7) - cert.bounds.delta_C, rel=1e-6)
+    assert not cert.certified
+    assert _certify(paper_nonlinear, paper_nonlinear.family.theta(values), mode="tight").certified  # tight delta_C ~ 0.93
+
+
+def test_a_floored_design_gets_a_global_certificate(paper_nonlinear):
+    family = get_family("floored_nonlinear", 2)
+    theta = family.theta({"kp_lo": [60, 20], "kp_hi": [150, 50], "kp_w": [0.3, 0.3], "kd_lo": [20, 5],
+                          "kd_hi": [40, 5], "kd_w": [0.5, 0.5], "kd_vel": [0.05, 0.05]})
+    cert = _certify(paper_nonlinear, theta, family)
+    assert cert.certified and cert.scope == "global" and cert.region_invariant
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_sdp_margin_is_the_smallest_eigenvalue(seed):
+    rng = np.random.default_rng(seed)
+    A = rng.normal(size=(3, 3))
+    K = A + A.T
+    assert psd_margin(K) == pytest.approx(np.linalg.eigvalsh(K)[0], abs=1e-6)

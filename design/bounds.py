@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import casadi as ca
 import numpy as np
@@ -28,7 +29,7 @@ from sim.scenario import Scenario
 from sim.trajectory import Trajectory
 
 from .families import GainFamily
-from .interval import enclose
+from .interval import cells, enclose, evaluate
 
 MODES = ("paper", "tight")
 
@@ -216,6 +217,7 @@ class GainBounds:
     scope: str  # "global" or "regional"
     kp_min: tuple[float, ...]  # k_pii^m
     kp_max: tuple[float, ...]  # k_pii^M
+    kd_max: tuple[float, ...]  # largest k_dii (what an actuator's damping cap limits)
     Kp_m: np.ndarray
     Kp_M: np.ndarray
     couplings: np.ndarray  # constant off-diagonal part of K_p
@@ -227,38 +229,60 @@ class GainBounds:
     structure_note: str
     scope_note: str
 
-
-def _gain_function(family: GainFamily, theta):
-    n = family.n_joints
-    e, ed = ca.SX.sym("e", n), ca.SX.sym("ed", n)
-    Kp, Kd = family.gains(e, ed, family.split(ca.DM(np.asarray(theta, float))), _casadi_ops())
-    Kp, Kd = ca.densify(ca.SX(Kp)), ca.densify(ca.SX(Kd))
-    x = ca.vertcat(e, ed)
-    out = ca.vertcat(ca.vec(Kp), ca.vec(Kd), ca.vec(Kd - Kd.T), ca.vec(Kp - Kp.T))
-    return x, out
+    @property
+    def has_couplings(self) -> bool:
+        return bool(np.any(self.couplings != 0.0))
 
 
-def _casadi_ops():
+@lru_cache(maxsize=64)
+def _gain_enclosure_function(family: GainFamily) -> tuple[ca.Function, tuple[bool, ...]]:
+    """SX function [e; ed; theta] -> [vec K_p; vec K_d; vec(K_d - K_d^T)], and which of e, ed it uses."""
     from .families import CASADI_OPS
-    return CASADI_OPS
+
+    n = family.n_joints
+    e, ed, th = ca.SX.sym("e", n), ca.SX.sym("ed", n), ca.SX.sym("theta", family.n_params)
+    Kp, Kd = family.gains(e, ed, family.split(th), CASADI_OPS)
+    Kp, Kd = ca.densify(ca.SX(Kp)), ca.densify(ca.SX(Kd))
+    x = ca.vertcat(e, ed, th)
+    out = ca.vertcat(ca.vec(Kp), ca.vec(Kd), ca.vec(Kd - Kd.T))
+    depends = tuple(bool(ca.depends_on(out, x[i])) for i in range(2 * n))
+    return ca.Function("gains", [x], [out]), depends
+
+
+def gain_bounds_population(family: GainFamily, thetas, region: Region, budget: int = 256) -> list[GainBounds]:
+    """Gain bounds of many parameter vectors in one vectorised interval evaluation.
+
+    ``budget`` is the number of cells of the (e, ed) grid per candidate: every bound is
+    guaranteed whatever the budget; more cells only make it tighter.
+    """
+    n = family.n_joints
+    if len(region.error) != n or len(region.velocity_error) != n:
+        raise ConfigError("certificate.error_bound", f"{n} half-widths (one per joint)", list(region.error))
+    thetas = np.atleast_2d(np.asarray(thetas, float))
+    fn, depends = _gain_enclosure_function(family)
+    per = _cells_per_dim(sum(depends), budget, most=256)
+    box = np.concatenate([region.error, region.velocity_error])
+    cell_lo, cell_hi = cells(-box, box, [per if dep else 1 for dep in depends])
+    count, P = cell_lo.shape[0], thetas.shape[0]
+    lo = np.hstack([np.tile(cell_lo, (P, 1)), np.repeat(thetas, count, axis=0)])
+    hi = np.hstack([np.tile(cell_hi, (P, 1)), np.repeat(thetas, count, axis=0)])
+    out_lo, out_hi = evaluate(fn, lo, hi)
+    out_lo, out_hi = out_lo.reshape(P, count, -1), out_hi.reshape(P, count, -1)
+    return [_reduce(family, thetas[i], out_lo[i], out_hi[i]) for i in range(P)]
 
 
 def gain_bounds(family: GainFamily, theta, region: Region, budget: int = 120_000) -> GainBounds:
     """k_pii^m, k_pii^M, K_p^m, K_p^M, k_p1, k_p2, k_d1, k_d2 over the region (or globally)."""
+    return gain_bounds_population(family, [theta], region, budget)[0]
+
+
+def _reduce(family: GainFamily, theta: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> GainBounds:
+    """Reduce per-cell enclosures (cells x outputs) of one candidate to its GainBounds."""
     n = family.n_joints
-    if len(region.error) != n or len(region.velocity_error) != n:
-        raise ConfigError("certificate.error_bound", f"{n} half-widths (one per joint)", list(region.error))
-    x, out = _gain_function(family, theta)
-    depends = [bool(ca.depends_on(out, x[i])) for i in range(2 * n)]
-    per = _cells_per_dim(sum(depends), budget, most=256)
-    counts = [per if dep else 1 for dep in depends]
-    box = np.concatenate([region.error, region.velocity_error])
-    lo, hi = enclose(ca.Function("gains", [x], [out]), -box, box, counts)
     nn = n * n
     kp_lo, kp_hi = lo[:, :nn].reshape(-1, n, n), hi[:, :nn].reshape(-1, n, n)
     kd_lo, kd_hi = lo[:, nn:2 * nn].reshape(-1, n, n), hi[:, nn:2 * nn].reshape(-1, n, n)
-    asym = _upper_abs(lo[:, 2 * nn:], hi[:, 2 * nn:]).max() if n > 1 else 0.0
-
+    asym = float(_upper_abs(lo[:, 2 * nn:], hi[:, 2 * nn:]).max())
     off = ~np.eye(n, dtype=bool)
     spread = (kp_hi.max(axis=0) - kp_lo.min(axis=0))[off]
     couplings = 0.5 * (kp_hi.max(axis=0) + kp_lo.min(axis=0)) * off
@@ -272,21 +296,21 @@ def gain_bounds(family: GainFamily, theta, region: Region, budget: int = 120_000
         notes.append("K_p is not symmetric")
     if asym > 1e-9:
         notes.append("K_d is not symmetric")
-
-    kp_min = np.array([kp_lo[:, i, i].min() for i in range(n)])
-    kp_max = np.array([kp_hi[:, i, i].max() for i in range(n)])
+    diag = np.arange(n)
+    kp_min = kp_lo[:, diag, diag].min(axis=0)
+    kp_max = kp_hi[:, diag, diag].max(axis=0)
+    kd_max = kd_hi[:, diag, diag].max(axis=0)
     kd_absmax = np.maximum(np.abs(kd_lo), np.abs(kd_hi)) * off
-    gersh_lo = np.stack([kd_lo[:, i, i] for i in range(n)], axis=1) - kd_absmax.sum(axis=2)
-    gersh_hi = np.stack([kd_hi[:, i, i] for i in range(n)], axis=1) + kd_absmax.sum(axis=2)
-    k_d1, k_d2 = float(gersh_lo.min()), float(gersh_hi.max())
+    k_d1 = float((kd_lo[:, diag, diag] - kd_absmax.sum(axis=2)).min())
+    k_d2 = float((kd_hi[:, diag, diag] + kd_absmax.sum(axis=2)).max())
 
     scope, scope_note = "regional", "bounds (16) and k_d1 hold on the operating region only"
     if family.global_bounds is not None:
-        g_kp_min, g_kp_max, g_kd_min, g_kd_max = (np.asarray(v, float) for v in family.global_bounds(family.split(np.asarray(theta, float))))
+        g_kp_min, g_kp_max, g_kd_min, g_kd_max = (np.asarray(v, float) for v in family.global_bounds(family.split(theta)))
         if np.all(g_kp_min > 0) and np.all(g_kd_min > 0) and not np.any(kd_absmax > 1e-9):
             scope = "global"
             scope_note = "bounds (16) and Property 5 hold for all errors (family's analytic bounds)"
-            kp_min, kp_max = g_kp_min, g_kp_max
+            kp_min, kp_max, kd_max = g_kp_min, g_kp_max, g_kd_max
             k_d1, k_d2 = float(g_kd_min.min()), float(g_kd_max.max())
         else:
             scope_note = "the family's global bounds are not positive for these parameters: regional only"
@@ -294,7 +318,7 @@ def gain_bounds(family: GainFamily, theta, region: Region, budget: int = 120_000
     Kp_M = couplings + np.diag(kp_max)
     return GainBounds(
         scope=scope, kp_min=tuple(float(v) for v in kp_min), kp_max=tuple(float(v) for v in kp_max),
-        Kp_m=Kp_m, Kp_M=Kp_M, couplings=couplings,
+        kd_max=tuple(float(v) for v in kd_max), Kp_m=Kp_m, Kp_M=Kp_M, couplings=couplings,
         k_p1=float(np.linalg.eigvalsh(Kp_m)[0]), k_p2=float(np.linalg.eigvalsh(Kp_M)[-1]),
         k_d1=k_d1, k_d2=k_d2, structure_ok=structure_ok, structure_note="; ".join(notes) or "structure (15) holds",
         scope_note=scope_note,

@@ -194,6 +194,31 @@ def best_constants(b: ModelBounds, g: GainBounds, potential0: float, e0, ed0) ->
     return at(*x)
 
 
+def hypotheses(b: ModelBounds, g: GainBounds) -> list[Condition]:
+    """The hypotheses of Theorem 1, each with its margin (margin > 0: it holds).
+
+    The matrix conditions are SDPs (cvxpy); for a diagonal K_p^m the SDP margin is its
+    smallest diagonal entry, which is used directly (the optimiser calls this per candidate).
+    """
+    if g.has_couplings:
+        kp_m_margin, kp_M_margin = psd_margin(g.Kp_m), psd_margin(g.Kp_M)
+        how = "SDP margin: largest t with K - t I >= 0"
+    else:
+        kp_m_margin, kp_M_margin = min(g.kp_min), min(g.kp_max)
+        how = "diagonal: the SDP margin is the smallest diagonal entry"
+    tol = 1e-7 * max(1.0, float(np.abs(g.Kp_M).max()))
+    return [
+        Condition("structure (15): K_p symmetric with constant off-diagonal entries, K_d symmetric",
+                  g.structure_ok, 0.0 if g.structure_ok else -1.0, g.structure_note),
+        Condition("(16): k_pii^m > 0", min(g.kp_min) > 0, min(g.kp_min), f"k_pii^m = {list(g.kp_min)}"),
+        Condition("K_d positive definite: k_d1 > 0", g.k_d1 > 0, g.k_d1, g.scope_note),
+        Condition("k_d1 > delta_C", g.k_d1 > b.delta_C, g.k_d1 - b.delta_C,
+                  f"k_d1 = {g.k_d1:.6g}, delta_C = {b.delta_C:.6g} ({b.mode})"),
+        Condition("K_p^m positive definite (SDP margin)", kp_m_margin > tol, kp_m_margin, how),
+        Condition("K_p^M positive definite (SDP margin)", kp_M_margin > tol, kp_M_margin, how),
+    ]
+
+
 def certify(robot: RobotSpec, trajectory: Trajectory, scenario: Scenario, family: GainFamily, theta,
             uncertainty: UncertaintySet, region: Region, mode: str = "paper") -> Certificate:
     """The Theorem 1 certificate of one design."""
@@ -205,18 +230,7 @@ def certify(robot: RobotSpec, trajectory: Trajectory, scenario: Scenario, family
     v0 = np.zeros(n) if scenario.v0 is None else np.asarray(scenario.v0, float)
     e0, ed0 = qd0[0] - q0, vd0[0] - v0
 
-    kp_m_margin, kp_M_margin = psd_margin(g.Kp_m), psd_margin(g.Kp_M)
-    tol = 1e-7 * max(1.0, float(np.abs(g.Kp_M).max()))
-    conditions = [
-        Condition("structure (15): K_p symmetric with constant off-diagonal entries, K_d symmetric",
-                  g.structure_ok, 0.0 if g.structure_ok else -1.0, g.structure_note),
-        Condition("(16): k_pii^m > 0", min(g.kp_min) > 0, min(g.kp_min), f"k_pii^m = {list(g.kp_min)}"),
-        Condition("K_d positive definite: k_d1 > 0", g.k_d1 > 0, g.k_d1, g.scope_note),
-        Condition("k_d1 > delta_C", g.k_d1 > b.delta_C, g.k_d1 - b.delta_C,
-                  f"k_d1 = {g.k_d1:.6g}, delta_C = {b.delta_C:.6g} ({b.mode})"),
-        Condition("K_p^m positive definite (SDP margin)", kp_m_margin > tol, kp_m_margin, "largest t with K_p^m - t I >= 0"),
-        Condition("K_p^M positive definite (SDP margin)", kp_M_margin > tol, kp_M_margin, "largest t with K_p^M - t I >= 0"),
-    ]
+    conditions = hypotheses(b, g)
     notes: list[str] = []
     constants = None
     if all(c.holds for c in conditions):

@@ -7,6 +7,8 @@ margin.
 """
 from __future__ import annotations
 
+from functools import lru_cache
+
 import cvxpy as cp
 import numpy as np
 
@@ -20,13 +22,19 @@ def _solve(problem: cp.Problem) -> None:
         raise RuntimeError(f"SDP solver status: {problem.status}")
 
 
+@lru_cache(maxsize=16)
+def _margin_problem(n: int) -> tuple[cp.Problem, cp.Parameter, cp.Variable]:
+    """One parametrised SDP per size, compiled once and re-solved for every matrix (DPP)."""
+    K = cp.Parameter((n, n), symmetric=True)
+    t = cp.Variable()
+    return cp.Problem(cp.Maximize(t), [K - t * np.eye(n) >> 0]), K, t
+
+
 def psd_margin(K: np.ndarray) -> float:
     """max t such that sym(K) - t I is positive semidefinite (= lambda_min, solved as an SDP)."""
     K = np.asarray(K, float)
-    n = K.shape[0]
-    t = cp.Variable()
-    sym = 0.5 * (K + K.T)
-    problem = cp.Problem(cp.Maximize(t), [sym - t * np.eye(n) >> 0])
+    problem, parameter, t = _margin_problem(K.shape[0])
+    parameter.value = 0.5 * (K + K.T)
     _solve(problem)
     return float(t.value)
 

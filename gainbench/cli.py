@@ -84,6 +84,42 @@ def _certificate_text(name: str, family: str, cert) -> str:
     return "\n".join(lines)
 
 
+def _run(args: argparse.Namespace) -> int:
+    from optimize.campaign import run_campaign, summary_table
+    from optimize.spec import load_campaign
+    from sim.errors import ConfigError
+
+    campaign = load_campaign(args.file)
+    if args.workers is not None and args.workers < 1:
+        raise ConfigError("--workers", "a positive number of worker processes", args.workers)
+    if args.scheduler and args.backend != "dask":
+        raise ConfigError("--scheduler", "--backend dask (a scheduler address is a dask.distributed one)", args.scheduler)
+    out = args.out or campaign.output
+    start = time.perf_counter()
+    try:
+        result = run_campaign(campaign, out=out, workers=args.workers, backend=args.backend,
+                              scheduler=args.scheduler, resume=args.resume, progress=not args.quiet)
+    except KeyboardInterrupt:
+        print(f"gainbench: interrupted; whole generations are stored in {out}: continue with --resume",
+              file=sys.stderr)
+        return 130
+    print(summary_table(result))
+    print(f"campaign {campaign.name}: {time.perf_counter() - start:.1f} s, results in {out}")
+    if not args.no_report:
+        report = _report_after_run(result.folder)
+        if report:
+            print(f"report written to {report}")
+    return 0
+
+
+def _report_after_run(folder):
+    try:
+        from reports.campaign_report import write_campaign_report
+    except ImportError:
+        return None
+    return write_campaign_report(folder, folder / "report.pdf")
+
+
 def _fmt(values) -> str:
     return "[" + ", ".join(f"{v:.4g}" for v in values) + "]"
 
@@ -116,6 +152,16 @@ def build_parser() -> argparse.ArgumentParser:
     cert.add_argument("--bounds", choices=("paper", "tight"), help="bounds mode (default: the file's, else paper)")
     cert.add_argument("--json", action="store_true", help="print one JSON object")
     cert.set_defaults(run=_certify)
+    run = sub.add_parser("run", help="run (or resume) an optimisation campaign")
+    run.add_argument("file", help="campaign TOML file")
+    run.add_argument("--out", help="output folder (overrides the campaign's)")
+    run.add_argument("--workers", type=int, help="worker processes (default: all cores; 1 = in this process)")
+    run.add_argument("--backend", choices=("loky", "dask"), default="loky", help="where evaluations run")
+    run.add_argument("--scheduler", metavar="ADDRESS", help="dask.distributed scheduler (default: a local cluster)")
+    run.add_argument("--resume", action="store_true", help="continue the campaign stored in the output folder")
+    run.add_argument("--quiet", action="store_true", help="no progress bars")
+    run.add_argument("--no-report", action="store_true", help="do not write report.pdf at the end")
+    run.set_defaults(run=_run)
     return parser
 
 

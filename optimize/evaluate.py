@@ -1,0 +1,162 @@
+"""Evaluating candidates: certify first, simulate only what can be certified, rank by feasibility.
+
+An evaluation record is immutable. Its ``fitness`` encodes the feasibility-first ranking in one
+number that both optimisers compare consistently: a feasible candidate scores
+objective / (1 + objective) in [0, 1), an infeasible one 1 + its total violation, so every
+feasible candidate beats every infeasible one, infeasible ones are ordered by how far they
+miss, and no arbitrary penalty constant is involved.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import numpy as np
+
+from design.bounds import ModelBounds, gain_bounds_population, model_bounds
+from design.certificate import hypotheses
+from sim.simulator import SimResult, Simulator
+
+from .spec import Campaign, FamilySearch, Objective, Study
+
+STATUSES = ("ok", "diverged", "uncertified", "over_cap", "error")
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """One candidate, judged. ``constraints`` holds every margin (> 0: satisfied)."""
+
+    theta: tuple[float, ...]
+    objective: float
+    violation: float
+    feasible: bool
+    status: str
+    constraints: dict = field(default_factory=dict)
+    metrics: dict = field(default_factory=dict)
+    wall_ms: float = 0.0
+
+    @property
+    def fitness(self) -> float:
+        if self.feasible:
+            return self.objective / (1.0 + self.objective)
+        return 1.0 + self.violation
+
+
+def objective_value(objective: Objective, results: list[SimResult]) -> float:
+    """The campaign's objective for one candidate's runs (one per payload)."""
+    def single(r: SimResult) -> float:
+        values = {"ise": r.ise, "iae": r.iae, "itae": r.itae, "tail": max(r.tail_max_error)}
+        if objective.kind == "weighted":
+            return sum(w * values[k] for k, w in objective.weights.items())
+        return values[objective.kind]
+    scores = [single(r) for r in results]
+    if objective.robust == "mean":
+        return float(np.mean(scores))
+    return float(max(scores))
+
+
+def _torque_violation(r: SimResult, scenario) -> float:
+    if scenario.torque_limits is None:
+        return 0.0
+    slack = 1.0 + scenario.torque_tolerance
+    return float(sum(max(0.0, peak / (limit * slack) - 1.0) for peak, limit in zip(r.peak_torque, scenario.torque_limits)))
+
+
+class Evaluator:
+    """Judges populations of one family on one study; built once per process (workers too)."""
+
+    def __init__(self, study: Study, search: FamilySearch, objective: Objective, threads: int | None = None):
+        self.study, self.search, self.objective = study, search, objective
+        self.threads = threads
+        self.payloads = objective.payloads if objective.robust != "none" else (study.scenario.payload,)
+
+    @cached_property
+    def bounds(self) -> ModelBounds:
+        cert = self.study.certificate
+        return model_bounds(self.study.robot, self.study.trajectory, self.study.scenario, cert.uncertainty, cert.mode)
+
+    @cached_property
+    def simulator(self) -> Simulator:
+        from sim.closed_loop import ClosedLoop
+        loop = ClosedLoop(self.study.robot, self.study.trajectory, self.search.family, self.study.scenario)
+        return Simulator(loop, threads=self.threads)
+
+    def screen(self, thetas: np.ndarray) -> list[tuple[float, dict, str]]:
+        """(violation, margins, status) of the certificate hypotheses and the caps, before simulating."""
+        out = []
+        for g in gain_bounds_population(self.search.family, thetas, self.study.certificate.region):
+            margins, violation = {}, 0.0
+            for cond in hypotheses(self.bounds, g):
+                key = cond.name.split(":")[0]
+                margins[key] = cond.margin
+                if not cond.holds:
+                    scale = self.bounds.delta_C if "delta_C" in cond.name else 1.0
+                    violation += max(-cond.margin, 1e-9) / (1.0 + abs(scale))
+            status = "ok" if violation == 0 else "uncertified"
+            cap_violation = 0.0
+            for name, values, caps in (("kp_cap", g.kp_max, self.search.kp_cap), ("kd_cap", g.kd_max, self.search.kd_cap)):
+                if caps is not None:
+                    margins[name] = min(c - v for v, c in zip(values, caps))
+                    cap_violation += sum(max(0.0, v / c - 1.0) for v, c in zip(values, caps))
+            if cap_violation > 0 and status == "ok":
+                status = "over_cap"
+            margins["scope"] = g.scope
+            out.append((violation + cap_violation, margins, status))
+        return out
+
+    def evaluate(self, thetas) -> list[Evaluation]:
+        """Judge a population: screen all, simulate the admissible ones in one batch."""
+        start = time.perf_counter()
+        thetas = np.atleast_2d(np.asarray(thetas, float))
+        screened = self.screen(thetas)
+        admissible = [i for i, (v, _, _) in enumerate(screened) if v == 0]
+        results: dict[int, list[SimResult]] = {}
+        if admissible:
+            P = len(self.payloads)
+            batch = np.repeat(thetas[admissible], P, axis=0)
+            payloads = np.tile(self.payloads, len(admissible))
+            runs = self.simulator.run_batch(batch, payloads)
+            for k, i in enumerate(admissible):
+                results[i] = runs[k * P:(k + 1) * P]
+        per = (time.perf_counter() - start) * 1e3 / len(thetas)
+        records = []
+        for i, theta in enumerate(thetas):
+            violation, margins, status = screened[i]
+            metrics: dict = {}
+            objective = math.inf
+            if i in results:
+                runs = results[i]
+                worst = max(runs, key=lambda r: r.ise)
+                metrics = {"ise": max(r.ise for r in runs), "iae": max(r.iae for r in runs),
+                           "itae": max(r.itae for r in runs), "tail": max(max(r.tail_max_error) for r in runs),
+                           "tail_max_error": list(worst.tail_max_error),
+                           "peak_torque": [max(r.peak_torque[j] for r in runs) for j in range(len(worst.peak_torque))],
+                           "initial_torque": list(worst.initial_torque), "payloads": list(self.payloads)}
+                torque = max(_torque_violation(r, self.study.scenario) for r in runs)
+                margins["torque"] = -torque
+                if any(r.diverged for r in runs):
+                    status, violation = "diverged", max(torque, 1.0)
+                else:
+                    objective = objective_value(self.objective, runs)
+                    violation = torque
+            feasible = status == "ok" and violation == 0.0 and math.isfinite(objective)
+            records.append(Evaluation(tuple(float(v) for v in theta), objective, violation, feasible, status,
+                                      margins, metrics, per))
+        return records
+
+
+_EVALUATORS: dict[tuple, Evaluator] = {}
+
+
+def evaluate_chunk(campaign_text: str, campaign_file: str, family: str, thetas, threads: int = 1) -> list[Evaluation]:
+    """Worker entry point: rebuild (once per process) the evaluator from the campaign text."""
+    key = (hash(campaign_text), campaign_file, family, threads)
+    if key not in _EVALUATORS:
+        from .spec import parse_campaign
+        import tomllib
+        from pathlib import Path
+        campaign: Campaign = parse_campaign(tomllib.loads(campaign_text), campaign_text, Path(campaign_file))
+        _EVALUATORS[key] = Evaluator(campaign.study, campaign.family(family), campaign.objective, threads=threads)
+    return _EVALUATORS[key].evaluate(thetas)

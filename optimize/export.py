@@ -1,0 +1,26 @@
+"""Best designs exported as design files that `gainbench simulate` and `certify` accept."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import tomli_w
+
+from .spec import Campaign, FamilySearch
+from .store import StoredEvaluation
+
+
+def write_design(path: Path, campaign: Campaign, search: FamilySearch, theta: np.ndarray,
+                 best: StoredEvaluation, certified: bool) -> None:
+    data = {
+        "name": f"{campaign.name}_{search.name}",
+        "description": (f"best {search.name} design of campaign {campaign.name} (evaluation {best.eval_id}, "
+                        f"objective {best.record.objective:.6g}, certified {certified})"),
+        **{key: value for key, value in campaign.study.tables.items()},
+        "controller": {"family": search.name, "gains": search.family.as_dict(theta)},
+    }
+    header = (f"# Exported by gainbench from campaign {campaign.name} (config {campaign.config_hash[:12]}).\n"
+              f"# Simulate: gainbench simulate {path.name}    Certify: gainbench certify {path.name}\n")
+    tmp = path.with_suffix(".toml.tmp")
+    tmp.write_text(header + tomli_w.dumps(data))
+    tmp.replace(path)

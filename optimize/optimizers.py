@@ -1,0 +1,149 @@
+"""Optimisers behind one ask/tell interface, working in the unit cube of a family's parameters.
+
+- ``CMAES``: pycma's CMAEvolutionStrategy with IPOP restarts (the population doubles at each
+  restart, as in Auger and Hansen 2005), bounded to [0, 1] by pycma's own boundary handling.
+- ``DifferentialEvolution``: scipy's ``differential_evolution`` with ``vectorized=True`` (one
+  call per generation for the whole population). scipy drives its own loop, so it runs in a
+  background thread and its objective hands each population over to ``ask`` and waits for
+  ``tell``; nothing of the algorithm is rewritten here.
+
+Both are deterministic for a given seed and sequence of fitness values, which is what makes a
+stopped campaign resumable by replaying its stored generations.
+"""
+from __future__ import annotations
+
+import queue
+import threading
+import warnings
+from typing import Protocol
+
+import numpy as np
+
+from .spec import OptimizerSpec
+
+
+class AskTell(Protocol):
+    def ask(self) -> np.ndarray:
+        """The next population, rows in the unit cube."""
+
+    def tell(self, X: np.ndarray, fitness: np.ndarray) -> None:
+        """Fitness of the population that ``ask`` returned (lower is better)."""
+
+    def stop(self) -> bool:
+        """True when the optimiser has nothing more to try."""
+
+    def close(self) -> None:
+        """Release threads or other resources."""
+
+
+class CMAES:
+    """CMA-ES (pycma) with IPOP restarts."""
+
+    def __init__(self, dim: int, seed: int, spec: OptimizerSpec, x0: np.ndarray | None = None):
+        self.dim, self.seed, self.spec = dim, seed, spec
+        self.x0 = np.full(dim, 0.5) if x0 is None else np.clip(np.asarray(x0, float), 0.0, 1.0)
+        self.restarts_done = 0
+        self.popsize = spec.popsize
+        self._start()
+
+    def _start(self) -> None:
+        import cma
+
+        options = {
+            "bounds": [0.0, 1.0], "popsize": self.popsize,
+            "seed": (self.seed + 7919 * self.restarts_done) % (2**32 - 1) + 1,
+            "verbose": -9, "verb_log": 0, "verb_disp": 0, "tolfun": 1e-12, "tolx": 1e-8,
+            "tolflatfitness": 10, "maxiter": 10**9,
+        }
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            self.es = cma.CMAEvolutionStrategy(self.x0, self.spec.sigma0, options)
+
+    def ask(self) -> np.ndarray:
+        if self.es.stop() and self.restarts_done < self.spec.restarts:
+            self.restarts_done += 1
+            self.popsize *= 2
+            self._start()
+        self._asked = self.es.ask()
+        return np.array(self._asked)
+
+    def tell(self, X: np.ndarray, fitness: np.ndarray) -> None:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            self.es.tell(self._asked, list(map(float, fitness)))
+
+    def stop(self) -> bool:
+        return bool(self.es.stop()) and self.restarts_done >= self.spec.restarts
+
+    def close(self) -> None:
+        pass
+
+
+class _Abandoned(Exception):
+    """Raised inside scipy's loop when the campaign stops asking."""
+
+
+class DifferentialEvolution:
+    """scipy.optimize.differential_evolution, generation by generation."""
+
+    def __init__(self, dim: int, seed: int, spec: OptimizerSpec, x0: np.ndarray | None = None):
+        self._asks: queue.Queue = queue.Queue(maxsize=1)
+        self._tells: queue.Queue = queue.Queue(maxsize=1)
+        self._finished = threading.Event()
+        self.dim, self.seed, self.spec = dim, seed, spec
+        multiplier = max(1, int(np.ceil(spec.popsize / dim)))
+        self._thread = threading.Thread(target=self._run, args=(multiplier, x0), daemon=True)
+        self._thread.start()
+        self._pending: np.ndarray | None = None
+
+    def _objective(self, X: np.ndarray) -> np.ndarray:
+        self._asks.put(np.array(X.T))
+        answer = self._tells.get()
+        if answer is None:
+            raise _Abandoned()
+        return answer
+
+    def _run(self, multiplier: int, x0) -> None:
+        from scipy.optimize import differential_evolution
+
+        try:
+            differential_evolution(
+                self._objective, [(0.0, 1.0)] * self.dim, popsize=multiplier, maxiter=10**6, tol=1e-10, atol=0,
+                mutation=tuple(self.spec.mutation), recombination=self.spec.recombination, polish=False,
+                vectorized=True, updating="deferred", rng=np.random.default_rng(self.seed), x0=x0,
+            )
+        except _Abandoned:
+            pass
+        finally:
+            self._finished.set()
+            self._asks.put(None)
+
+    def ask(self) -> np.ndarray:
+        X = self._asks.get()
+        if X is None:
+            self._finished.set()
+            return np.zeros((0, self.dim))
+        self._pending = X
+        return X
+
+    def tell(self, X: np.ndarray, fitness: np.ndarray) -> None:
+        self._pending = None
+        self._tells.put(np.asarray(fitness, float))
+
+    def stop(self) -> bool:
+        return self._finished.is_set() and self._asks.empty()
+
+    def close(self) -> None:
+        if self._thread.is_alive():
+            if self._pending is not None or not self._finished.is_set():
+                try:
+                    self._tells.put_nowait(None)
+                except queue.Full:
+                    pass
+            self._thread.join(timeout=5)
+
+
+def make_optimizer(spec: OptimizerSpec, dim: int, seed: int, x0: np.ndarray | None = None) -> AskTell:
+    if spec.name == "cmaes":
+        return CMAES(dim, seed, spec, x0)
+    return DifferentialEvolution(dim, seed, spec, x0)

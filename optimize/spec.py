@@ -1,0 +1,215 @@
+"""Campaign files: a study, gain families with search bounds and hardware caps, an objective,
+an optimiser, a budget, seeds and an output folder. Validated completely before any work."""
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+
+from design.files import CertificateSpec, Design, load_design, parse_certificate, read_toml
+from design.families import GainFamily, get_family
+from sim.config import Table, parse_robot, parse_scenario, parse_trajectory
+from sim.errors import ConfigError
+from sim.robot import RobotSpec
+from sim.scenario import Scenario
+from sim.trajectory import Trajectory
+
+OBJECTIVES = ("ise", "iae", "itae", "tail", "weighted")
+ROBUST = ("none", "worst", "mean")
+OPTIMIZERS = ("cmaes", "de")
+
+
+@dataclass(frozen=True)
+class Study:
+    """The robot, reference, scenario and certificate set-up every candidate is judged on."""
+
+    robot: RobotSpec
+    trajectory: Trajectory
+    scenario: Scenario
+    certificate: CertificateSpec
+    tables: Mapping[str, Any]  # the raw TOML tables, for exported design files
+
+
+@dataclass(frozen=True)
+class Objective:
+    """What to minimise: a metric (or a weighted sum), at the scenario's payload or over several."""
+
+    kind: str = "ise"
+    weights: Mapping[str, float] = field(default_factory=dict)
+    robust: str = "none"
+    payloads: tuple[float, ...] = ()
+
+
+@dataclass(frozen=True)
+class FamilySearch:
+    """One family to search: the unit cube maps to [lower, upper] (log-scaled where flagged)."""
+
+    family: GainFamily
+    lower: np.ndarray
+    upper: np.ndarray
+    log_scale: np.ndarray
+    kp_cap: tuple[float, ...] | None
+    kd_cap: tuple[float, ...] | None
+    baseline: Design | None = None
+
+    @property
+    def name(self) -> str:
+        return self.family.name
+
+    @property
+    def dim(self) -> int:
+        return self.lower.size
+
+    def decode(self, unit: np.ndarray) -> np.ndarray:
+        """Unit-cube points (rows) to parameter vectors."""
+        u = np.clip(np.atleast_2d(unit), 0.0, 1.0)
+        linear = self.lower + u * (self.upper - self.lower)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            logs = np.exp(np.log(self.lower) + u * (np.log(self.upper) - np.log(self.lower)))
+        return np.where(self.log_scale, logs, linear)
+
+    def encode(self, theta: np.ndarray) -> np.ndarray:
+        theta = np.atleast_2d(np.asarray(theta, float))
+        span = np.where(self.upper > self.lower, self.upper - self.lower, 1.0)
+        linear = (theta - self.lower) / span
+        with np.errstate(divide="ignore", invalid="ignore"):
+            logs = (np.log(theta) - np.log(self.lower)) / np.where(self.upper > self.lower,
+                                                                   np.log(self.upper) - np.log(self.lower), 1.0)
+        return np.clip(np.where(self.log_scale, logs, linear), 0.0, 1.0)
+
+
+@dataclass(frozen=True)
+class OptimizerSpec:
+    name: str = "cmaes"
+    popsize: int = 16
+    sigma0: float = 0.25  # CMA-ES step size in the unit cube
+    restarts: int = 3  # CMA-ES IPOP restarts (population doubles each time)
+    mutation: tuple[float, float] = (0.5, 1.0)  # DE
+    recombination: float = 0.7  # DE
+
+
+@dataclass(frozen=True)
+class Campaign:
+    name: str
+    description: str
+    study: Study
+    objective: Objective
+    optimizer: OptimizerSpec
+    families: tuple[FamilySearch, ...]
+    budget: int
+    seeds: tuple[int, ...]
+    output: Path
+    text: str
+    file: Path
+
+    @property
+    def config_hash(self) -> str:
+        return hashlib.sha256(self.text.encode()).hexdigest()
+
+    def family(self, name: str) -> FamilySearch:
+        return next(f for f in self.families if f.name == name)
+
+
+def _search(t: Table, study: Study, base: Path) -> FamilySearch:
+    n = study.robot.n
+    family = get_family(t.string("name"), n)
+    lower, upper = family.lower_bounds(), family.upper_bounds()
+    log_scale = np.concatenate([np.full(p.length(n), p.log_scale) for p in family.parameters])
+    bt = t.table("bounds", {})
+    offset = 0
+    for p in family.parameters:
+        size = p.length(n)
+        if bt.has(p.key):
+            pair = bt.vector(p.key, 2)
+            if pair[0] > pair[1]:
+                raise ConfigError(bt.key(p.key), "[lower, upper] with lower <= upper", list(pair))
+            if p.log_scale and pair[0] <= 0:
+                raise ConfigError(bt.key(p.key), "a positive lower bound (this parameter is searched on a log scale)", list(pair))
+            lower[offset:offset + size], upper[offset:offset + size] = pair
+        offset += size
+    bt.finish()
+    caps = t.table("caps", {})
+    kp_cap = caps.vector("kp_max", n, None, minimum=0.0)
+    kd_cap = caps.vector("kd_max", n, None, minimum=0.0)
+    caps.finish()
+    baseline = None
+    source = t.string("baseline", "")
+    if source:
+        path = (base / source).resolve()
+        try:
+            baseline = load_design(path)
+        except ConfigError as exc:
+            raise ConfigError(t.key("baseline"), f"a valid design file ({exc})", source) from None
+        if baseline.family.name != family.name or baseline.robot != study.robot:
+            raise ConfigError(t.key("baseline"), f"a {family.name} design for the study's robot", source)
+    t.finish()
+    return FamilySearch(family, lower, upper, log_scale, kp_cap, kd_cap, baseline)
+
+
+def parse_campaign(data: Mapping[str, Any], text: str, file: Path) -> Campaign:
+    top = Table(data, "")
+    name = top.string("name")
+    description = top.string("description", "")
+    robot = parse_robot(top.table("robot"))
+    trajectory = parse_trajectory(top.table("trajectory"), robot.n)
+    scenario = parse_scenario(top.table("scenario"), robot.n)
+    certificate = parse_certificate(top.raw("certificate", None), scenario, robot.n)
+    tables = {key: data[key] for key in ("robot", "trajectory", "scenario", "certificate") if key in data}
+    study = Study(robot, trajectory, scenario, certificate, tables)
+
+    ot = top.table("objective", {})
+    kind = ot.string("kind", "ise", choices=OBJECTIVES)
+    weights = {}
+    wt = ot.table("weights", {})
+    for metric in ("ise", "iae", "itae", "tail"):
+        value = wt.number(metric, 0.0, minimum=0.0)
+        if value:
+            weights[metric] = value
+    wt.finish()
+    if kind == "weighted" and not weights:
+        raise ConfigError("objective.weights", "at least one positive weight among ise, iae, itae, tail")
+    robust = ot.string("robust", "none", choices=ROBUST)
+    payloads = ot.vector("payloads", None, [], minimum=0.0)
+    if robust != "none" and not payloads:
+        raise ConfigError("objective.payloads", f"the payloads (kg) to take the {robust} case over")
+    ot.finish()
+    objective = Objective(kind, weights, robust, tuple(payloads))
+
+    pt = top.table("optimizer", {})
+    optimizer = OptimizerSpec(
+        name=pt.string("name", "cmaes", choices=OPTIMIZERS), popsize=pt.integer("popsize", 16, minimum=4),
+        sigma0=pt.number("sigma0", 0.25, positive=True), restarts=pt.integer("restarts", 3, minimum=0),
+        mutation=tuple(pt.vector("mutation", 2, [0.5, 1.0], minimum=0.0)),
+        recombination=pt.number("recombination", 0.7, minimum=0.0),
+    )
+    pt.finish()
+
+    budget = top.integer("budget", minimum=1)
+    seeds = top.raw("seeds")
+    if not isinstance(seeds, list) or not seeds or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in seeds):
+        raise ConfigError("seeds", "a non-empty list of non-negative integers", seeds)
+    if len(set(seeds)) != len(seeds):
+        raise ConfigError("seeds", "distinct seeds", seeds)
+    families = tuple(_search(ft, study, file.parent) for ft in top.tables("family"))
+    if not families:
+        raise ConfigError("family", "at least one [[family]] table")
+    names = [f.name for f in families]
+    if len(set(names)) != len(names):
+        raise ConfigError("family", "each family at most once", names)
+    output = top.string("output", f"runs/{name}")
+    top.finish()
+    # the output folder is relative to where the campaign is run from, like any command's output
+    return Campaign(name, description, study, objective, optimizer, families, budget, tuple(seeds), Path(output), text, file)
+
+
+def load_campaign(path: str | Path) -> Campaign:
+    """Read and validate a campaign file; every error names the file and the key."""
+    path = Path(path)
+    data = read_toml(path)
+    try:
+        return parse_campaign(data, path.read_text(), path.resolve())
+    except ConfigError as exc:
+        raise exc.in_file(str(path)) from None

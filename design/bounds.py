@@ -267,8 +267,7 @@ def gain_bounds_population(family: GainFamily, thetas, region: Region, budget: i
     lo = np.hstack([np.tile(cell_lo, (P, 1)), np.repeat(thetas, count, axis=0)])
     hi = np.hstack([np.tile(cell_hi, (P, 1)), np.repeat(thetas, count, axis=0)])
     out_lo, out_hi = evaluate(fn, lo, hi)
-    out_lo, out_hi = out_lo.reshape(P, count, -1), out_hi.reshape(P, count, -1)
-    return [_reduce(family, thetas[i], out_lo[i], out_hi[i]) for i in range(P)]
+    return _reduce(family, thetas, out_lo.reshape(P, count, -1), out_hi.reshape(P, count, -1))
 
 
 def gain_bounds(family: GainFamily, theta, region: Region, budget: int = 120_000) -> GainBounds:
@@ -276,50 +275,56 @@ def gain_bounds(family: GainFamily, theta, region: Region, budget: int = 120_000
     return gain_bounds_population(family, [theta], region, budget)[0]
 
 
-def _reduce(family: GainFamily, theta: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> GainBounds:
-    """Reduce per-cell enclosures (cells x outputs) of one candidate to its GainBounds."""
+def _reduce(family: GainFamily, thetas: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> list[GainBounds]:
+    """Reduce per-cell enclosures (candidates x cells x outputs) to each candidate's GainBounds."""
     n = family.n_joints
-    nn = n * n
-    kp_lo, kp_hi = lo[:, :nn].reshape(-1, n, n), hi[:, :nn].reshape(-1, n, n)
-    kd_lo, kd_hi = lo[:, nn:2 * nn].reshape(-1, n, n), hi[:, nn:2 * nn].reshape(-1, n, n)
-    asym = float(_upper_abs(lo[:, 2 * nn:], hi[:, 2 * nn:]).max())
+    nn, P = n * n, thetas.shape[0]
+    kp_lo, kp_hi = lo[:, :, :nn].reshape(P, -1, n, n), hi[:, :, :nn].reshape(P, -1, n, n)
+    kd_lo, kd_hi = lo[:, :, nn:2 * nn].reshape(P, -1, n, n), hi[:, :, nn:2 * nn].reshape(P, -1, n, n)
+    asym = _upper_abs(lo[:, :, 2 * nn:], hi[:, :, 2 * nn:]).reshape(P, -1).max(axis=1, initial=0.0)
     off = ~np.eye(n, dtype=bool)
-    spread = (kp_hi.max(axis=0) - kp_lo.min(axis=0))[off]
-    couplings = 0.5 * (kp_hi.max(axis=0) + kp_lo.min(axis=0)) * off
-    kp_constant = bool(np.all(spread <= 1e-9 * (1 + np.abs(couplings[off]))))
-    kp_symmetric = bool(np.allclose(couplings, couplings.T, atol=1e-12))
-    structure_ok = kp_constant and kp_symmetric and asym <= 1e-9
-    notes = []
-    if not kp_constant:
-        notes.append("off-diagonal entries of K_p vary with the error: not structure (15)")
-    if not kp_symmetric:
-        notes.append("K_p is not symmetric")
-    if asym > 1e-9:
-        notes.append("K_d is not symmetric")
+    kp_top, kp_bottom = kp_hi.max(axis=1), kp_lo.min(axis=1)  # P x n x n
+    couplings = 0.5 * (kp_top + kp_bottom) * off
+    spread = (kp_top - kp_bottom) * off
+    kp_constant = np.all(spread <= 1e-9 * (1 + np.abs(couplings)), axis=(1, 2))
+    kp_symmetric = np.all(np.abs(couplings - np.swapaxes(couplings, 1, 2)) <= 1e-12, axis=(1, 2))
     diag = np.arange(n)
-    kp_min = kp_lo[:, diag, diag].min(axis=0)
-    kp_max = kp_hi[:, diag, diag].max(axis=0)
-    kd_max = kd_hi[:, diag, diag].max(axis=0)
+    kp_min = kp_lo[:, :, diag, diag].min(axis=1)  # P x n
+    kp_max = kp_hi[:, :, diag, diag].max(axis=1)
+    kd_max = kd_hi[:, :, diag, diag].max(axis=1)
     kd_absmax = np.maximum(np.abs(kd_lo), np.abs(kd_hi)) * off
-    k_d1 = float((kd_lo[:, diag, diag] - kd_absmax.sum(axis=2)).min())
-    k_d2 = float((kd_hi[:, diag, diag] + kd_absmax.sum(axis=2)).max())
-
-    scope, scope_note = "regional", "bounds (16) and k_d1 hold on the operating region only"
-    if family.global_bounds is not None:
-        g_kp_min, g_kp_max, g_kd_min, g_kd_max = (np.asarray(v, float) for v in family.global_bounds(family.split(theta)))
-        if np.all(g_kp_min > 0) and np.all(g_kd_min > 0) and not np.any(kd_absmax > 1e-9):
-            scope = "global"
-            scope_note = "bounds (16) and Property 5 hold for all errors (family's analytic bounds)"
-            kp_min, kp_max, kd_max = g_kp_min, g_kp_max, g_kd_max
-            k_d1, k_d2 = float(g_kd_min.min()), float(g_kd_max.max())
-        else:
-            scope_note = "the family's global bounds are not positive for these parameters: regional only"
-    Kp_m = couplings + np.diag(kp_min)
-    Kp_M = couplings + np.diag(kp_max)
-    return GainBounds(
-        scope=scope, kp_min=tuple(float(v) for v in kp_min), kp_max=tuple(float(v) for v in kp_max),
-        kd_max=tuple(float(v) for v in kd_max), Kp_m=Kp_m, Kp_M=Kp_M, couplings=couplings,
-        k_p1=float(np.linalg.eigvalsh(Kp_m)[0]), k_p2=float(np.linalg.eigvalsh(Kp_M)[-1]),
-        k_d1=k_d1, k_d2=k_d2, structure_ok=structure_ok, structure_note="; ".join(notes) or "structure (15) holds",
-        scope_note=scope_note,
-    )
+    kd_offdiag = kd_absmax.sum(axis=3)  # P x cells x n
+    k_d1 = (kd_lo[:, :, diag, diag] - kd_offdiag).min(axis=(1, 2))
+    k_d2 = (kd_hi[:, :, diag, diag] + kd_offdiag).max(axis=(1, 2))
+    kd_coupled = kd_absmax.reshape(P, -1).max(axis=1) > 1e-9
+    out = []
+    for i in range(P):
+        notes = []
+        if not kp_constant[i]:
+            notes.append("off-diagonal entries of K_p vary with the error: not structure (15)")
+        if not kp_symmetric[i]:
+            notes.append("K_p is not symmetric")
+        if asym[i] > 1e-9:
+            notes.append("K_d is not symmetric")
+        p_min, p_max, d_max, d1, d2 = kp_min[i], kp_max[i], kd_max[i], float(k_d1[i]), float(k_d2[i])
+        scope, scope_note = "regional", "bounds (16) and k_d1 hold on the operating region only"
+        if family.global_bounds is not None:
+            g = [np.asarray(v, float) for v in family.global_bounds(family.split(thetas[i]))]
+            if np.all(g[0] > 0) and np.all(g[2] > 0) and not kd_coupled[i]:
+                scope = "global"
+                scope_note = "bounds (16) and Property 5 hold for all errors (family's analytic bounds)"
+                p_min, p_max, d_max = g[0], g[1], g[3]
+                d1, d2 = float(g[2].min()), float(g[3].max())
+            else:
+                scope_note = "the family's global bounds are not positive for these parameters: regional only"
+        Kp_m = couplings[i] + np.diag(p_min)
+        Kp_M = couplings[i] + np.diag(p_max)
+        out.append(GainBounds(
+            scope=scope, kp_min=tuple(p_min.tolist()), kp_max=tuple(p_max.tolist()), kd_max=tuple(d_max.tolist()),
+            Kp_m=Kp_m, Kp_M=Kp_M, couplings=couplings[i],
+            k_p1=float(np.linalg.eigvalsh(Kp_m)[0]) if n > 1 else float(Kp_m[0, 0]),
+            k_p2=float(np.linalg.eigvalsh(Kp_M)[-1]) if n > 1 else float(Kp_M[0, 0]),
+            k_d1=d1, k_d2=d2, structure_ok=bool(kp_constant[i] and kp_symmetric[i] and asym[i] <= 1e-9),
+            structure_note="; ".join(notes) or "structure (15) holds", scope_note=scope_note,
+        ))
+    return out

@@ -245,9 +245,10 @@ def register_family(name: str, factory: Callable[[int], GainFamily]) -> None:
     FAMILIES[name] = factory
 
 
-def get_family(name: str, n_joints: int) -> GainFamily:
+def get_family(name: str, n_joints: int, key: str = "controller.family") -> GainFamily:
+    """The family registered under ``name``; ``key`` names where the name came from in errors."""
     try:
         factory = FAMILIES[name]
     except KeyError:
-        raise ConfigError("controller.family", f"one of {sorted(FAMILIES)}", name) from None
+        raise ConfigError(key, f"one of {sorted(FAMILIES)}", name) from None
     return factory(n_joints)

@@ -86,26 +86,36 @@ def _error_records(thetas: np.ndarray, message: str) -> list[Evaluation]:
 
 
 class _Population:
-    """Evaluates a population on a backend, in chunks, retrying a failed chunk once."""
+    """Evaluates populations on a backend, in chunks, retrying a failed chunk once.
+
+    Several runs' populations go out in one call, so with W workers W runs advance together,
+    each worker judging a whole population: the per-call cost is paid once per population
+    rather than once per candidate.
+    """
 
     def __init__(self, campaign: Campaign, backend, evaluate_fn: Callable):
         self.campaign, self.backend, self.evaluate_fn = campaign, backend, evaluate_fn
         self.threads = None if isinstance(backend, InProcess) else 1
         self.retries = 0
 
-    def __call__(self, family: str, thetas: np.ndarray) -> list[Evaluation]:
-        chunks = [c for c in np.array_split(np.arange(len(thetas)), self.backend.workers) if len(c)]
-        tasks = [(self.campaign.text, str(self.campaign.file), family, thetas[c], self.threads) for c in chunks]
+    def __call__(self, work: list[tuple[str, np.ndarray]]) -> list[list[Evaluation]]:
+        pieces = max(1, self.backend.workers // max(1, len(work)))
+        tasks, owners = [], []
+        for index, (family, thetas) in enumerate(work):
+            for chunk in np.array_split(np.arange(len(thetas)), pieces):
+                if len(chunk):
+                    tasks.append((self.campaign.text, str(self.campaign.file), family, thetas[chunk], self.threads))
+                    owners.append((index, chunk))
         results = self.backend.map(self.evaluate_fn, tasks)
-        records: list[Evaluation] = []
-        for task, chunk, result in zip(tasks, chunks, results):
+        out: list[list[Evaluation]] = [[] for _ in work]
+        for task, (index, chunk), result in zip(tasks, owners, results):
             if isinstance(result, Exception):
                 self.retries += 1
                 result = self.backend.map(self.evaluate_fn, [task])[0]
             if isinstance(result, Exception):
-                result = _error_records(thetas[chunk], f"{type(result).__name__}: {result}")
-            records.extend(result)
-        return records
+                result = _error_records(work[index][1][chunk], f"{type(result).__name__}: {result}")
+            out[index].extend(result)
+        return out
 
 
 def _progress(total: int, desc: str, enabled: bool):
@@ -113,54 +123,108 @@ def _progress(total: int, desc: str, enabled: bool):
     return tqdm(total=total, desc=desc, unit="eval", leave=False, disable=not enabled, file=sys.stderr)
 
 
-def _run_one(store: Store, campaign: Campaign, search: FamilySearch, index: int, seed: int,
-             population: _Population, progress: bool) -> None:
-    run_id = store.run_id(search.name, seed)
-    row = store.run(run_id)
-    if row["status"] in ("done", "no_certified_design", "converged"):
-        return
-    stored = store.generations(run_id)
-    optimizer = make_optimizer(campaign.optimizer, search.dim, run_seed(seed, index))
-    evaluations, generation, certified_seen = 0, 0, False
-    started = time.perf_counter()
-    status, message = "done", "budget used"
-    patience = max(5 * campaign.optimizer.popsize, campaign.budget // 10)
-    bar = _progress(campaign.budget, f"{search.name} seed {seed}", progress)
-    try:
-        while evaluations < campaign.budget:
-            if optimizer.stop():
-                status, message = "converged", "the optimiser stopped (converged after its restarts)"
-                break
-            U = optimizer.ask()
+class _Run:
+    """One (family, seed) run as a state machine: ask, absorb, until its budget is used."""
+
+    FINISHED = ("done", "no_certified_design", "converged")
+
+    def __init__(self, store: Store, campaign: Campaign, search: FamilySearch, index: int, seed: int):
+        self.store, self.campaign, self.search, self.seed = store, campaign, search, seed
+        self.run_id = store.run_id(search.name, seed)
+        self.finished = store.run(self.run_id)["status"] in self.FINISHED
+        self.stored = store.generations(self.run_id) if not self.finished else {}
+        self.optimizer = None if self.finished else make_optimizer(campaign.optimizer, search.dim, run_seed(seed, index))
+        self.evaluations, self.generation, self.certified_seen = 0, 0, False
+        self.status, self.message = "done", "budget used"
+        self.patience = max(5 * campaign.optimizer.popsize, campaign.budget // 10)
+        self.started = time.perf_counter()
+        self.pending: np.ndarray | None = None
+
+    def ask(self, bar) -> np.ndarray | None:
+        """The next population to evaluate (stored generations are replayed here), or None when done."""
+        while not self.finished:
+            if self.evaluations >= self.campaign.budget:
+                return self._finish()
+            if self.optimizer.stop():
+                return self._finish("converged", "the optimiser stopped (converged after its restarts)")
+            U = self.optimizer.ask()
             if len(U) == 0:
-                status, message = "converged", "the optimiser stopped"
-                break
-            if evaluations and evaluations + len(U) > campaign.budget:
-                break  # whole generations only
-            if generation in stored:
-                done = stored[generation]
-                if len(done) != len(U) or not np.allclose(np.array([d.unit for d in done]), U, rtol=0, atol=1e-12):
-                    raise ReplayMismatch(f"run {search.name} seed {seed}: generation {generation} differs from the store")
-                records = [d.record for d in done]
-            else:
-                records = population(search.name, search.decode(U))
-                store.write_generation(run_id, generation, U, records)
-            optimizer.tell(U, np.array([r.fitness for r in records]))
-            evaluations += len(U)
-            generation += 1
-            bar.update(len(U))
-            certified_seen = certified_seen or any(r.status not in ("uncertified", "error") for r in records)
-            if not certified_seen and evaluations >= patience:
-                best = min(records, key=lambda r: r.violation)
-                failed = [k for k, v in best.constraints.items() if isinstance(v, float) and v <= 0]
-                status = "no_certified_design"
-                message = (f"no candidate could be certified in {evaluations} evaluations (smallest violation "
-                           f"{best.violation:.3g}, failing {failed}): the bounds seem to exclude every certified design")
-                break
+                return self._finish("converged", "the optimiser stopped")
+            if self.evaluations and self.evaluations + len(U) > self.campaign.budget:
+                return self._finish()  # whole generations only
+            if self.generation not in self.stored:
+                self.pending = U
+                return U
+            done = self.stored[self.generation]
+            if len(done) != len(U) or not np.allclose(np.array([d.unit for d in done]), U, rtol=0, atol=1e-12):
+                raise ReplayMismatch(f"run {self.search.name} seed {self.seed}: generation {self.generation} "
+                                     "differs from the store")
+            self._tell(U, [d.record for d in done], bar)
+        return None
+
+    def absorb(self, records: list[Evaluation], bar) -> None:
+        U, self.pending = self.pending, None
+        self.store.write_generation(self.run_id, self.generation, U, records)
+        self._tell(U, records, bar)
+
+    def _tell(self, U: np.ndarray, records: list[Evaluation], bar) -> None:
+        self.optimizer.tell(U, np.array([r.fitness for r in records]))
+        self.evaluations += len(U)
+        self.generation += 1
+        bar.update(len(U))
+        self.certified_seen = self.certified_seen or any(r.status not in ("uncertified", "error") for r in records)
+        if not self.certified_seen and self.evaluations >= self.patience:
+            best = min(records, key=lambda r: r.violation)
+            failed = [k for k, v in best.constraints.items() if isinstance(v, float) and v <= 0]
+            self._finish("no_certified_design",
+                         f"no candidate could be certified in {self.evaluations} evaluations (smallest violation "
+                         f"{best.violation:.3g}, failing {failed}): the bounds seem to exclude every certified design")
+
+    def _finish(self, status: str | None = None, message: str | None = None) -> None:
+        if status:
+            self.status, self.message = status, message
+        if not self.finished:
+            self.finished = True
+            self.optimizer.close()
+            self.store.finish_run(self.run_id, self.status, self.message, time.perf_counter() - self.started)
+        return None
+
+    def close(self) -> None:
+        if self.optimizer is not None:
+            self.optimizer.close()
+
+
+def _run_all(store: Store, campaign: Campaign, population: _Population, lanes: int, progress: bool) -> None:
+    """Advance up to ``lanes`` runs together until every run is finished."""
+    from tqdm import tqdm
+
+    pairs = [(i, search, seed) for i, search in enumerate(campaign.families) for seed in campaign.seeds]
+    total = len(pairs) * campaign.budget
+    runs_bar = tqdm(total=len(pairs), desc="runs", unit="run", disable=not progress, file=sys.stderr, position=0)
+    bar = tqdm(total=total, desc="evaluations", unit="eval", disable=not progress, file=sys.stderr, position=1)
+    waiting, active = list(pairs), []
+    try:
+        while waiting or active:
+            while waiting and len(active) < lanes:
+                index, search, seed = waiting.pop(0)
+                active.append(_Run(store, campaign, search, index, seed))
+            asked = []
+            for run in active:
+                U = run.ask(bar)
+                if U is not None:
+                    asked.append((run, U))
+            if asked:
+                results = population([(run.search.name, run.search.decode(U)) for run, U in asked])
+                for (run, _), records in zip(asked, results):
+                    run.absorb(records, bar)
+            for run in [r for r in active if r.finished]:
+                active.remove(run)
+                runs_bar.update(1)
     finally:
+        for run in active:
+            run.close()
         bar.close()
-        optimizer.close()
-    store.finish_run(run_id, status, message, time.perf_counter() - started)
+        runs_bar.close()
 
 
 def run_campaign(campaign: Campaign, out: str | Path | None = None, workers: int | None = None,
@@ -174,9 +238,7 @@ def run_campaign(campaign: Campaign, out: str | Path | None = None, workers: int
         pool = make_backend(backend, workers, scheduler)
         store.set_meta("backend", f"{pool.name} x{pool.workers}")
         population = _Population(campaign, pool, evaluate_fn)
-        pairs = [(i, search, seed) for i, search in enumerate(campaign.families) for seed in campaign.seeds]
-        for index, search, seed in pairs:
-            _run_one(store, campaign, search, index, seed, population, progress)
+        _run_all(store, campaign, population, pool.workers, progress)
         _baselines(store, campaign)
         _export(store, campaign, folder)
     finally:

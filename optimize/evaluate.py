@@ -67,13 +67,17 @@ def _torque_violation(r: SimResult, scenario) -> float:
 class Evaluator:
     """Judges populations of one family on one study; built once per process (workers too)."""
 
-    def __init__(self, study: Study, search: FamilySearch, objective: Objective, threads: int | None = None):
+    def __init__(self, study: Study, search: FamilySearch, objective: Objective, threads: int | None = None,
+                 bounds: ModelBounds | None = None):
         self.study, self.search, self.objective = study, search, objective
         self.threads = threads
         self.payloads = objective.payloads if objective.robust != "none" else (study.scenario.payload,)
+        if bounds is not None:
+            self.__dict__["bounds"] = bounds
 
     @cached_property
     def bounds(self) -> ModelBounds:
+        """Model bounds: they depend on the study only, so every family of a campaign shares them."""
         cert = self.study.certificate
         return model_bounds(self.study.robot, self.study.trajectory, self.study.scenario, cert.uncertainty, cert.mode)
 
@@ -148,15 +152,21 @@ class Evaluator:
 
 
 _EVALUATORS: dict[tuple, Evaluator] = {}
+_BOUNDS: dict[tuple, ModelBounds] = {}
 
 
-def evaluate_chunk(campaign_text: str, campaign_file: str, family: str, thetas, threads: int = 1) -> list[Evaluation]:
+def evaluate_chunk(campaign_text: str, campaign_file: str, family: str, thetas, threads: int | None = 1) -> list[Evaluation]:
     """Worker entry point: rebuild (once per process) the evaluator from the campaign text."""
     key = (hash(campaign_text), campaign_file, family, threads)
     if key not in _EVALUATORS:
-        from .spec import parse_campaign
         import tomllib
         from pathlib import Path
+
+        from .spec import parse_campaign
         campaign: Campaign = parse_campaign(tomllib.loads(campaign_text), campaign_text, Path(campaign_file))
-        _EVALUATORS[key] = Evaluator(campaign.study, campaign.family(family), campaign.objective, threads=threads)
+        study_key = (hash(campaign_text), campaign_file)
+        evaluator = Evaluator(campaign.study, campaign.family(family), campaign.objective, threads=threads,
+                              bounds=_BOUNDS.get(study_key))
+        _BOUNDS[study_key] = evaluator.bounds
+        _EVALUATORS[key] = evaluator
     return _EVALUATORS[key].evaluate(thetas)

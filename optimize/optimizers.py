@@ -49,7 +49,11 @@ class CMAES:
     def _start(self) -> None:
         import cma
 
+        # pycma draws from numpy's global generator unless given its own: runs that advance side
+        # by side in one process would then disturb each other's samples.
+        rng = np.random.default_rng([self.seed, self.restarts_done])
         options = {
+            "randn": lambda *shape: rng.standard_normal(shape),
             "bounds": [0.0, 1.0], "popsize": self.popsize,
             "seed": (self.seed + 7919 * self.restarts_done) % (2**32 - 1) + 1,
             "verbose": -9, "verb_log": 0, "verb_disp": 0, "tolfun": 1e-12, "tolx": 1e-8,
@@ -87,8 +91,8 @@ class DifferentialEvolution:
     """scipy.optimize.differential_evolution, generation by generation."""
 
     def __init__(self, dim: int, seed: int, spec: OptimizerSpec, x0: np.ndarray | None = None):
-        self._asks: queue.Queue = queue.Queue(maxsize=1)
-        self._tells: queue.Queue = queue.Queue(maxsize=1)
+        self._asks: queue.Queue = queue.Queue()
+        self._tells: queue.Queue = queue.Queue()
         self._finished = threading.Event()
         self.dim, self.seed, self.spec = dim, seed, spec
         multiplier = max(1, int(np.ceil(spec.popsize / dim)))
@@ -135,12 +139,8 @@ class DifferentialEvolution:
 
     def close(self) -> None:
         if self._thread.is_alive():
-            if self._pending is not None or not self._finished.is_set():
-                try:
-                    self._tells.put_nowait(None)
-                except queue.Full:
-                    pass
-            self._thread.join(timeout=5)
+            self._tells.put(None)  # queued after any fitness not yet taken: scipy's next request ends it
+            self._thread.join(timeout=30)
 
 
 def make_optimizer(spec: OptimizerSpec, dim: int, seed: int, x0: np.ndarray | None = None) -> AskTell:

@@ -115,7 +115,7 @@ class Campaign:
 
 def _search(t: Table, study: Study, base: Path) -> FamilySearch:
     n = study.robot.n
-    family = get_family(t.string("name"), n)
+    family = get_family(t.string("name"), n, key=t.key("name"))
     lower, upper = family.lower_bounds(), family.upper_bounds()
     log_scale = np.concatenate([np.full(p.length(n), p.log_scale) for p in family.parameters])
     bt = t.table("bounds", {})

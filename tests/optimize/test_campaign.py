@@ -1,0 +1,235 @@
+"""Campaigns end to end: storage, export, determinism across backends, resume, faults."""
+from __future__ import annotations
+
+import os
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from design.files import load_design
+from gainbench.cli import main
+from optimize.campaign import load_results, run_campaign
+from optimize.evaluate import evaluate_chunk
+from optimize.spec import load_campaign
+from optimize.store import Store, StoreError
+
+from conftest import ROOT, small_campaign_text
+
+
+def _campaign(tmp_path, budget=48, optimizer="cmaes", name="small.toml"):
+    path = tmp_path / name
+    path.write_text(small_campaign_text(budget, optimizer))
+    return load_campaign(path)
+
+
+def _bests(result):
+    return {family: b.record.theta for family, b in result.best.items()}
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    """The small campaign run once in this process: the result every other way must reproduce."""
+    tmp = tmp_path_factory.mktemp("ref")
+    campaign = _campaign(tmp)
+    return campaign, run_campaign(campaign, out=tmp / "out", workers=1, progress=False)
+
+
+def test_store_holds_everything(reference):
+    campaign, result = reference
+    with Store(result.folder / Store.FILE, readonly=True) as store:
+        assert store.meta("config_hash") == campaign.config_hash
+        assert store.meta("config_text") == campaign.text
+        assert "casadi" in store.meta("versions") and store.meta("seeds") == "[1, 2]"
+        rows = store.evaluations()
+        assert len(rows) == sum(r.evaluations for r in result.runs) == 4 * 48
+        assert {r.record.status for r in rows} <= {"ok", "uncertified", "over_cap", "diverged"}
+        mode = store.db.execute("PRAGMA journal_mode").fetchone()[0]
+        assert mode == "wal"
+    assert [(r.family, r.seed) for r in result.runs] == [("linear_pd", 1), ("linear_pd", 2),
+                                                          ("paper_nonlinear", 1), ("paper_nonlinear", 2)]
+    assert all(r.status == "done" for r in result.runs)
+    assert set(result.baselines) == {"linear_pd", "paper_nonlinear"}
+
+
+def test_best_designs_are_exported_as_design_files(reference, capsys):
+    _, result = reference
+    for family, best in result.best.items():
+        design = load_design(best.design_file)
+        np.testing.assert_allclose(design.theta, best.record.theta, rtol=1e-15)
+        assert design.family.name == family and best.certificate["certified"] is True
+        assert main(["simulate", str(best.design_file), "--json"]) == 0
+        assert main(["certify", str(best.design_file), "--json"]) == 0
+    capsys.readouterr()
+
+
+def test_same_results_whatever_the_workers(reference, tmp_path):
+    campaign, expected = reference
+    loky = run_campaign(campaign, out=tmp_path / "loky", workers=2, progress=False)
+    assert _bests(loky) == _bests(expected)
+    with Store(tmp_path / "loky" / Store.FILE, readonly=True) as a, Store(expected.folder / Store.FILE, readonly=True) as b:
+        def key(store):
+            return sorted((e.run_id, e.generation, e.member, e.record.theta, e.record.fitness) for e in store.evaluations())
+        assert key(a) == key(b)  # the same evaluations, written in another order by the two lanes
+
+
+def test_dask_local_cluster_gives_the_same_results(reference, tmp_path):
+    campaign, expected = reference
+    result = run_campaign(campaign, out=tmp_path / "dask", workers=2, backend="dask", progress=False)
+    assert _bests(result) == _bests(expected)
+
+
+def test_differential_evolution_campaign(tmp_path):
+    campaign = _campaign(tmp_path, budget=64, optimizer="de")
+    result = run_campaign(campaign, out=tmp_path / "de", workers=1, progress=False)
+    assert all(r.evaluations > 0 for r in result.runs)
+    assert "linear_pd" in result.best
+    with Store(result.folder / Store.FILE, readonly=True) as store:
+        sizes = {r["family"]: len(store.generations(r["run_id"])[0]) for r in store.runs()}
+    assert sizes == {"linear_pd": 8, "paper_nonlinear": 10}  # scipy's popsize multiplier times the dimension
+
+
+def test_a_folder_holding_another_campaign_is_refused(reference, tmp_path):
+    campaign, expected = reference
+    other = _campaign(tmp_path, budget=40, name="other.toml")
+    with pytest.raises(StoreError, match="different campaign"):
+        run_campaign(other, out=expected.folder, workers=1, progress=False, resume=True)
+    with pytest.raises(StoreError, match="--resume"):
+        run_campaign(campaign, out=expected.folder, workers=1, progress=False)
+    (tmp_path / "junk").mkdir()
+    (tmp_path / "junk" / "notes.txt").write_text("mine")
+    with pytest.raises(StoreError, match="not empty"):
+        run_campaign(campaign, out=tmp_path / "junk", workers=1, progress=False)
+    assert (tmp_path / "junk" / "notes.txt").read_text() == "mine"
+
+
+def test_resume_of_a_finished_campaign_evaluates_nothing(reference):
+    campaign, expected = reference
+    calls = []
+
+    def counting(*task):
+        calls.append(len(task[3]))
+        return evaluate_chunk(*task)
+
+    again = run_campaign(campaign, out=expected.folder, workers=1, progress=False, resume=True, evaluate_fn=counting)
+    assert calls == [] and _bests(again) == _bests(expected)
+
+
+def _stored_generations(db: Path) -> int:
+    if not db.exists():
+        return 0
+    try:
+        with sqlite3.connect(f"file:{db}?mode=ro", uri=True, timeout=1) as con:
+            return con.execute("SELECT COUNT(DISTINCT run_id || '-' || generation) FROM evaluations").fetchone()[0]
+    except sqlite3.OperationalError:
+        return 0
+
+
+def test_a_killed_campaign_resumes_to_the_same_result(tmp_path):
+    campaign = _campaign(tmp_path, budget=240)
+    out = tmp_path / "killed"
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    proc = subprocess.Popen([sys.executable, "-m", "gainbench", "run", str(campaign.file), "--out", str(out),
+                             "--workers", "1", "--quiet", "--no-report"], env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 120
+    while _stored_generations(out / Store.FILE) < 12 and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.05)
+    assert proc.poll() is None, "the campaign finished before it could be killed"
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    with Store(out / Store.FILE, readonly=True) as store:
+        stored = len(store.evaluations())
+        assert 0 < stored < 4 * 240
+    calls = []
+
+    def counting(*task):
+        calls.append(len(task[3]))
+        return evaluate_chunk(*task)
+
+    resumed = run_campaign(campaign, out=out, workers=1, progress=False, resume=True, evaluate_fn=counting)
+    uninterrupted = run_campaign(campaign, out=tmp_path / "whole", workers=1, progress=False)
+    assert _bests(resumed) == _bests(uninterrupted)
+    total = sum(r.evaluations for r in resumed.runs)
+    assert total == sum(r.evaluations for r in uninterrupted.runs)
+    assert sum(calls) == total - stored  # nothing stored was evaluated again
+
+
+def test_a_worker_that_dies_mid_generation_is_retried(reference, tmp_path):
+    import cloudpickle
+
+    import faults
+
+    campaign, expected = reference
+    faults.MARKER = str(tmp_path / "died")
+    cloudpickle.register_pickle_by_value(faults)
+    try:
+        result = run_campaign(campaign, out=tmp_path / "faulty", workers=2, progress=False, evaluate_fn=faults.die_once)
+    finally:
+        cloudpickle.unregister_pickle_by_value(faults)
+        faults.MARKER = ""
+    assert Path(faults.__file__).exists() and (tmp_path / "died").exists()  # a worker really died
+    assert _bests(result) == _bests(expected)
+    assert "error" not in result.status_counts
+
+
+def test_bounds_that_exclude_every_certified_design_stop_the_run(tmp_path):
+    text = small_campaign_text(400) + "\n[family.bounds]\nkd_num = [0.1, 1.0]\n"  # for paper_nonlinear
+    path = tmp_path / "hopeless.toml"
+    path.write_text(text)
+    result = run_campaign(load_campaign(path), out=tmp_path / "hopeless", workers=1, progress=False)
+    nl = [r for r in result.runs if r.family == "paper_nonlinear"]
+    assert all(r.status == "no_certified_design" and r.evaluations < 400 for r in nl)
+    assert "exclude every certified design" in nl[0].message and "k_d1 > delta_C" in nl[0].message
+    assert "paper_nonlinear" not in result.best
+
+
+@pytest.mark.slow
+def test_the_paper_campaign(tmp_path):
+    """Section V redone: the optimised nonlinear design beats the optimised linear one (ISE and
+    tail error), both hold the torque limits and are certified, and neither is worse than the
+    paper's own gains evaluated the same way (with the 0.05 % torque tolerance of the file)."""
+    campaign = load_campaign(ROOT / "examples" / "paper_campaign.toml")
+    result = run_campaign(campaign, out=tmp_path / "paper", progress=False)
+    lin, nl = result.best["linear_pd"], result.best["paper_nonlinear"]
+    assert nl.record.metrics["ise"] < lin.record.metrics["ise"]
+    assert nl.record.metrics["tail"] < lin.record.metrics["tail"]
+    for best in (lin, nl):
+        assert best.record.feasible and best.certificate["certified"] is True
+        limits = np.array(campaign.study.scenario.torque_limits) * (1 + campaign.study.scenario.torque_tolerance)
+        assert np.all(np.array(best.record.metrics["peak_torque"]) <= limits)
+        baseline = result.baselines[best.family]
+        assert baseline.feasible  # the paper's gains count, within the rounding tolerance
+        assert best.record.objective <= baseline.objective
+
+
+def test_ctrl_c_stops_cleanly_and_says_how_to_resume(tmp_path):
+    campaign = _campaign(tmp_path, budget=240)
+    out = tmp_path / "interrupted"
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    proc = subprocess.Popen([sys.executable, "-m", "gainbench", "run", str(campaign.file), "--out", str(out),
+                             "--workers", "1", "--quiet", "--no-report"], env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 120
+    while _stored_generations(out / Store.FILE) < 6 and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130 and "--resume" in err and "Traceback" not in err
+    resumed = run_campaign(campaign, out=out, workers=1, progress=False, resume=True)
+    assert all(r.status == "done" for r in resumed.runs)
+
+
+def test_cli_run_prints_the_summary(tmp_path, capsys):
+    campaign = _campaign(tmp_path, budget=32)
+    assert main(["run", str(campaign.file), "--out", str(tmp_path / "cli"), "--workers", "1", "--quiet",
+                 "--no-report"]) == 0
+    out = capsys.readouterr().out
+    assert "best linear_pd" in out and "paper's gains" in out and "evaluations by status" in out
+    assert main(["run", str(campaign.file), "--out", str(tmp_path / "cli"), "--quiet", "--no-report"]) == 2
+    assert "--resume" in capsys.readouterr().err

@@ -1,0 +1,77 @@
+"""Candidates are certified before they are simulated, and ranked feasibility first."""
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from optimize.evaluate import Evaluation, Evaluator
+from optimize.spec import Objective, load_campaign
+
+
+@pytest.fixture(scope="module")
+def campaign(tmp_path_factory):
+    from conftest import small_campaign_text
+    path = tmp_path_factory.mktemp("c") / "small.toml"
+    path.write_text(small_campaign_text())
+    return load_campaign(path)
+
+
+def _evaluator(campaign, family="paper_nonlinear", objective=None):
+    return Evaluator(campaign.study, campaign.family(family), objective or campaign.objective)
+
+
+def test_fitness_ranks_feasible_first_then_by_violation():
+    feasible = [Evaluation((0,), obj, 0.0, True, "ok") for obj in (0.1, 5.0, 1e6)]
+    infeasible = [Evaluation((0,), math.inf, v, False, "uncertified") for v in (1e-9, 0.5, 30.0)]
+    fitness = [r.fitness for r in feasible + infeasible]
+    assert fitness == sorted(fitness)
+    assert max(r.fitness for r in feasible) < 1.0 < min(r.fitness for r in infeasible)
+
+
+def test_uncertifiable_candidates_are_never_simulated(campaign, monkeypatch):
+    ev = _evaluator(campaign)
+    base = np.array(campaign.family("paper_nonlinear").baseline.theta)
+    weak = base.copy()
+    weak[5] = 1.0  # kd_num of joint 2: k_d1 = 1/2.89 < delta_C
+    simulated = []
+    real = ev.simulator.run_batch
+    monkeypatch.setattr(ev.simulator, "run_batch", lambda th, p: simulated.append(len(th)) or real(th, p))
+    good, bad = ev.evaluate([base, weak])
+    assert good.feasible and good.status == "ok" and math.isfinite(good.objective)
+    assert bad.status == "uncertified" and not bad.feasible and bad.violation > 0 and bad.metrics == {}
+    assert bad.constraints["k_d1 > delta_C"] < 0
+    assert simulated == [1]  # only the certified one went to the simulator
+
+
+def test_caps_and_torque_limits_are_constraints(campaign):
+    ev = _evaluator(campaign)
+    base = np.array(campaign.family("paper_nonlinear").baseline.theta)
+    stiff = base.copy()
+    stiff[2] = 0.05  # kp_off of joint 1: k_p11^M = 194.2/0.05 > the 1000 cap
+    strong = base.copy()
+    strong[0] = 199.0  # kp_num of joint 1: k_p11^M = 995 is within its cap, the t = 0 torque is not
+    over, loud = ev.evaluate([stiff, strong])
+    assert over.status == "over_cap" and over.constraints["kp_cap"] < 0 and not over.feasible
+    assert loud.status == "ok" and not loud.feasible and loud.constraints["torque"] < 0
+    assert loud.metrics["peak_torque"][0] > 200
+
+
+def test_robust_worst_case_is_no_better_than_nominal(campaign):
+    base = campaign.family("linear_pd").baseline.theta
+    nominal = _evaluator(campaign, "linear_pd").evaluate([base])[0]
+    worst = _evaluator(campaign, "linear_pd", Objective("ise", {}, "worst", (0.0, 0.5, 1.0))).evaluate([base])[0]
+    mean = _evaluator(campaign, "linear_pd", Objective("ise", {}, "mean", (0.0, 0.5, 1.0))).evaluate([base])[0]
+    assert worst.objective >= nominal.objective - 1e-12 and mean.objective <= worst.objective
+    assert worst.metrics["payloads"] == [0.0, 0.5, 1.0]
+
+
+def test_a_diverging_candidate_is_infeasible_not_a_crash(campaign):
+    # a certified design cannot diverge, but a too-coarse integration step can: RK4 at 0.1 s
+    study = replace(campaign.study, scenario=replace(campaign.study.scenario, dt=0.1))
+    ev = Evaluator(study, campaign.family("paper_nonlinear"), campaign.objective)
+    record = ev.evaluate([campaign.family("paper_nonlinear").baseline.theta])[0]
+    assert record.status == "diverged" and not record.feasible and record.violation >= 1.0
+    assert math.isinf(record.objective)

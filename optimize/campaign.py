@@ -237,6 +237,8 @@ def run_campaign(campaign: Campaign, out: str | Path | None = None, workers: int
     try:
         pool = make_backend(backend, workers, scheduler)
         store.set_meta("backend", f"{pool.name} x{pool.workers}")
+        if store.meta("started_at") is None:
+            store.set_meta("started_at", repr(time.time()))
         population = _Population(campaign, pool, evaluate_fn)
         _run_all(store, campaign, population, pool.workers, progress)
         _baselines(store, campaign)

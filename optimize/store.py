@@ -32,7 +32,7 @@ CREATE TABLE IF NOT EXISTS evaluations (
     generation INTEGER NOT NULL, member INTEGER NOT NULL, unit TEXT NOT NULL, params TEXT NOT NULL,
     objective REAL, fitness REAL NOT NULL, violation REAL NOT NULL, feasible INTEGER NOT NULL,
     status TEXT NOT NULL, constraints TEXT NOT NULL, metrics TEXT NOT NULL, wall_ms REAL NOT NULL,
-    UNIQUE (run_id, generation, member));
+    written_at REAL NOT NULL, UNIQUE (run_id, generation, member));
 CREATE TABLE IF NOT EXISTS baselines (family TEXT PRIMARY KEY, source TEXT NOT NULL, record TEXT NOT NULL);
 CREATE TABLE IF NOT EXISTS certificates (family TEXT PRIMARY KEY, eval_id INTEGER, certificate TEXT NOT NULL);
 """
@@ -50,6 +50,7 @@ class StoredEvaluation:
     member: int
     unit: tuple[float, ...]
     record: Evaluation
+    written_at: float = 0.0  # epoch seconds when its generation was stored
 
 
 def _dumps(value) -> str:
@@ -143,14 +144,15 @@ class Store:
     def write_generation(self, run_id: int, generation: int, units: np.ndarray, records: Iterable[Evaluation]) -> None:
         """All evaluations of one generation, and the run's counters, in one transaction."""
         records = list(records)
+        now = time.time()
         with self.transaction():
             for member, (u, r) in enumerate(zip(units, records)):
                 self.db.execute(
                     "INSERT INTO evaluations (run_id, generation, member, unit, params, objective, fitness, violation,"
-                    " feasible, status, constraints, metrics, wall_ms) VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?)",
+                    " feasible, status, constraints, metrics, wall_ms, written_at) VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?)",
                     (run_id, generation, member, _dumps([float(x) for x in u]), _dumps(list(r.theta)),
                      _objective(r.objective), r.fitness, r.violation, int(r.feasible), r.status,
-                     _dumps(r.constraints), _dumps(r.metrics), r.wall_ms))
+                     _dumps(r.constraints), _dumps(r.metrics), r.wall_ms, now))
             self.db.execute("UPDATE runs SET evaluations = evaluations + ?, generations = ?, status = 'running'"
                             " WHERE run_id = ?", (len(records), generation + 1, run_id))
 
@@ -209,7 +211,7 @@ class Store:
             violation=row["violation"], feasible=bool(row["feasible"]), status=row["status"],
             constraints=json.loads(row["constraints"]), metrics=json.loads(row["metrics"]), wall_ms=row["wall_ms"])
         return StoredEvaluation(row["eval_id"], row["run_id"], row["generation"], row["member"],
-                                tuple(json.loads(row["unit"])), record)
+                                tuple(json.loads(row["unit"])), record, row["written_at"])
 
 
 def _record_dict(r: Evaluation) -> dict:

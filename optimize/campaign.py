@@ -64,13 +64,18 @@ class CampaignResult:
 
 
 def versions() -> dict:
+    from importlib.metadata import PackageNotFoundError, version
+
     import casadi
     import cma
     import cvxpy
     import scipy
 
-    import gainbench
-    return {"gainbench": gainbench.__version__, "python": platform.python_version(), "numpy": np.__version__,
+    try:
+        own = version("gainbench")
+    except PackageNotFoundError:  # running from a source tree that is not installed
+        own = "unknown"
+    return {"gainbench": own, "python": platform.python_version(), "numpy": np.__version__,
             "scipy": scipy.__version__, "casadi": casadi.__version__, "cma": cma.__version__,
             "cvxpy": cvxpy.__version__, "platform": platform.platform()}
 

@@ -113,11 +113,31 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _report_after_run(folder):
-    try:
-        from reports.campaign_report import write_campaign_report
-    except ImportError:
-        return None
+    from reports.campaign_report import write_campaign_report
+
     return write_campaign_report(folder, folder / "report.pdf")
+
+
+def _report(args: argparse.Namespace) -> int:
+    from reports.campaign_report import write_campaign_report
+
+    path = write_campaign_report(args.run_dir, args.output, args.figures)
+    print(f"report written to {path}")
+    return 0
+
+
+def _compare(args: argparse.Namespace) -> int:
+    from reports.analysis import format_table
+    from reports.compare import compare_designs
+
+    rows, pdf = compare_designs(args.files, args.output)
+    if args.json:
+        print(json.dumps({"designs": rows, "pdf": str(pdf) if pdf else None}, indent=2))
+    else:
+        print(format_table(rows))
+        if pdf:
+            print(f"comparison written to {pdf}")
+    return 0
 
 
 def _fmt(values) -> str:
@@ -162,6 +182,16 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--quiet", action="store_true", help="no progress bars")
     run.add_argument("--no-report", action="store_true", help="do not write report.pdf at the end")
     run.set_defaults(run=_run)
+    rep = sub.add_parser("report", help="write the PDF report of a stored campaign")
+    rep.add_argument("run_dir", help="the campaign's output folder")
+    rep.add_argument("-o", "--output", help="PDF file (default RUN_DIR/report.pdf)")
+    rep.add_argument("--figures", metavar="DIR", help="also write the figures as PNG files into DIR")
+    rep.set_defaults(run=_report)
+    cmp_ = sub.add_parser("compare", help="compare design files side by side on the first one's scenario")
+    cmp_.add_argument("files", nargs="+", help="design TOML files (the same robot)")
+    cmp_.add_argument("-o", "--output", help="also write a PDF with the Figure 1 panels overlaid")
+    cmp_.add_argument("--json", action="store_true", help="print one JSON object")
+    cmp_.set_defaults(run=_compare)
     return parser
 
 

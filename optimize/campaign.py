@@ -244,6 +244,7 @@ def run_campaign(campaign: Campaign, out: str | Path | None = None, workers: int
         store.set_meta("backend", f"{pool.name} x{pool.workers}")
         if store.meta("started_at") is None:
             store.set_meta("started_at", repr(time.time()))
+            store.set_meta("campaign_file", str(campaign.file))
         population = _Population(campaign, pool, evaluate_fn)
         _run_all(store, campaign, population, pool.workers, progress)
         _baselines(store, campaign)

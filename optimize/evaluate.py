@@ -163,7 +163,8 @@ def evaluate_chunk(campaign_text: str, campaign_file: str, family: str, thetas, 
         from pathlib import Path
 
         from .spec import parse_campaign
-        campaign: Campaign = parse_campaign(tomllib.loads(campaign_text), campaign_text, Path(campaign_file))
+        campaign: Campaign = parse_campaign(tomllib.loads(campaign_text), campaign_text, Path(campaign_file),
+                                            load_baselines=False)
         study_key = (hash(campaign_text), campaign_file)
         evaluator = Evaluator(campaign.study, campaign.family(family), campaign.objective, threads=threads,
                               bounds=_BOUNDS.get(study_key))

@@ -113,7 +113,7 @@ class Campaign:
         return next(f for f in self.families if f.name == name)
 
 
-def _search(t: Table, study: Study, base: Path) -> FamilySearch:
+def _search(t: Table, study: Study, base: Path, load_baselines: bool = True) -> FamilySearch:
     n = study.robot.n
     family = get_family(t.string("name"), n, key=t.key("name"))
     lower, upper = family.lower_bounds(), family.upper_bounds()
@@ -137,7 +137,7 @@ def _search(t: Table, study: Study, base: Path) -> FamilySearch:
     caps.finish()
     baseline = None
     source = t.string("baseline", "")
-    if source:
+    if source and load_baselines:
         path = (base / source).resolve()
         try:
             baseline = load_design(path)
@@ -149,7 +149,9 @@ def _search(t: Table, study: Study, base: Path) -> FamilySearch:
     return FamilySearch(family, lower, upper, log_scale, kp_cap, kd_cap, baseline)
 
 
-def parse_campaign(data: Mapping[str, Any], text: str, file: Path) -> Campaign:
+def parse_campaign(data: Mapping[str, Any], text: str, file: Path, load_baselines: bool = True) -> Campaign:
+    """Build a Campaign; ``load_baselines=False`` skips reading baseline design files (reports
+    read a stored campaign whose baselines are in its store, wherever the files are now)."""
     top = Table(data, "")
     name = top.string("name")
     description = top.string("description", "")
@@ -193,7 +195,7 @@ def parse_campaign(data: Mapping[str, Any], text: str, file: Path) -> Campaign:
         raise ConfigError("seeds", "a non-empty list of non-negative integers", seeds)
     if len(set(seeds)) != len(seeds):
         raise ConfigError("seeds", "distinct seeds", seeds)
-    families = tuple(_search(ft, study, file.parent) for ft in top.tables("family"))
+    families = tuple(_search(ft, study, file.parent, load_baselines) for ft in top.tables("family"))
     if not families:
         raise ConfigError("family", "at least one [[family]] table")
     names = [f.name for f in families]

@@ -211,7 +211,8 @@ class Store:
             violation=row["violation"], feasible=bool(row["feasible"]), status=row["status"],
             constraints=json.loads(row["constraints"]), metrics=json.loads(row["metrics"]), wall_ms=row["wall_ms"])
         return StoredEvaluation(row["eval_id"], row["run_id"], row["generation"], row["member"],
-                                tuple(json.loads(row["unit"])), record, row["written_at"])
+                                tuple(json.loads(row["unit"])), record,
+                                row["written_at"] if "written_at" in row.keys() else 0.0)
 
 
 def _record_dict(r: Evaluation) -> dict:
@@ -242,4 +243,9 @@ def open_existing(folder: Path) -> Store:
     path = Path(folder) / Store.FILE
     if not path.exists():
         raise ConfigError("RUN_DIR", f"a campaign output folder holding {Store.FILE}", str(folder))
-    return Store(path, readonly=True)
+    try:
+        store = Store(path, readonly=True)
+        store.meta("config_hash")
+    except sqlite3.DatabaseError as exc:
+        raise ConfigError("RUN_DIR", f"a readable campaign store ({exc})", str(path)) from None
+    return store

@@ -19,7 +19,7 @@ from optimize.evaluate import evaluate_chunk
 from optimize.spec import load_campaign
 from optimize.store import Store, StoreError
 
-from conftest import ROOT, small_campaign_text
+from campaign_files import ROOT, small_campaign_text
 
 
 def _campaign(tmp_path, budget=48, optimizer="cmaes", name="small.toml"):

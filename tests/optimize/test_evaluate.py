@@ -13,7 +13,7 @@ from optimize.spec import Objective, load_campaign
 
 @pytest.fixture(scope="module")
 def campaign(tmp_path_factory):
-    from conftest import small_campaign_text
+    from campaign_files import small_campaign_text
     path = tmp_path_factory.mktemp("c") / "small.toml"
     path.write_text(small_campaign_text())
     return load_campaign(path)

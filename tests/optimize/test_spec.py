@@ -8,7 +8,7 @@ from gainbench.cli import main
 from optimize.spec import load_campaign
 from sim.errors import ConfigError
 
-from conftest import small_campaign_text
+from campaign_files import small_campaign_text
 
 
 def _load(tmp_path, text):

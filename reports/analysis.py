@@ -1,0 +1,123 @@
+"""What a report says about a design: its run, its certificates, its robustness to the payload."""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from design.certificate import Certificate, certify
+from design.families import GainFamily
+from design.files import CertificateSpec
+from sim.closed_loop import ClosedLoop
+from sim.robot import RobotSpec
+from sim.scenario import Scenario
+from sim.simulator import SimResult, Simulator, TimeSeries
+from sim.trajectory import Trajectory
+
+BAND = 0.01  # rad: the band whose entry time the comparison reports
+
+
+@dataclass(frozen=True)
+class DesignView:
+    label: str
+    family: GainFamily
+    theta: np.ndarray
+    series: TimeSeries
+    result: SimResult
+    settle_time: tuple  # per joint: when |q~_i| enters the band for good (None: never)
+    certificates: dict = field(default_factory=dict)  # mode -> Certificate
+    sweep: dict = field(default_factory=dict)  # payloads, ise, tail, peak (payloads x joints)
+
+    @property
+    def certified(self) -> bool | None:
+        if not self.certificates:
+            return None
+        return next(iter(self.certificates.values())).certified
+
+
+def settle_time(ts: TimeSeries, band: float = BAND) -> tuple:
+    """Per joint, the time after which |q~_i| stays within the band (None if it never does)."""
+    times = []
+    for joint in range(ts.error.shape[1]):
+        outside = np.abs(ts.error[:, joint]) > band
+        if outside[-1]:
+            times.append(None)
+        elif not outside.any():
+            times.append(0.0)
+        else:
+            times.append(float(ts.t[int(np.nonzero(outside)[0][-1]) + 1]))
+    return tuple(times)
+
+
+def band_text(times) -> str:
+    return ", ".join("never" if t is None else f"{t:.2f} s" for t in times)
+
+
+class Views:
+    """Builds DesignViews, compiling one simulator per family (and reusing it)."""
+
+    def __init__(self, robot: RobotSpec, trajectory: Trajectory, scenario: Scenario,
+                 certificate: CertificateSpec | None = None, modes: tuple[str, ...] = ("paper", "tight")):
+        self.robot, self.trajectory, self.scenario = robot, trajectory, scenario
+        self.certificate, self.modes = certificate, modes
+        self._simulators: dict[str, Simulator] = {}
+
+    def simulator(self, family: GainFamily) -> Simulator:
+        if family.name not in self._simulators:
+            self._simulators[family.name] = Simulator(ClosedLoop(self.robot, self.trajectory, family, self.scenario))
+        return self._simulators[family.name]
+
+    def view(self, label: str, family: GainFamily, theta, sweep_points: int = 11) -> DesignView:
+        theta = np.asarray(theta, float)
+        sim = self.simulator(family)
+        ts = sim.series(theta)
+        certificates: dict[str, Certificate] = {}
+        sweep: dict = {}
+        if self.certificate is not None:
+            spec = self.certificate
+            for mode in self.modes:
+                certificates[mode] = certify(self.robot, self.trajectory, self.scenario, family, theta,
+                                             spec.uncertainty, spec.region, mode)
+            low, high = spec.uncertainty.payload_min, spec.uncertainty.payload_max
+        else:
+            low = high = self.scenario.payload
+        payloads = np.linspace(low, high, sweep_points) if high > low else np.array([low])
+        runs = sim.run_batch(np.repeat(theta[None, :], len(payloads), axis=0), payloads)
+        sweep = {"payloads": payloads, "ise": np.array([r.ise for r in runs]),
+                 "tail": np.array([max(r.tail_max_error) for r in runs]),
+                 "peak": np.array([r.peak_torque for r in runs])}
+        return DesignView(label, family, theta, ts, ts.result, settle_time(ts), certificates, sweep)
+
+
+def comparison_rows(views: list[DesignView]) -> list[dict]:
+    """ISE, IAE, peak torque per joint, tail error, time into the band, certified: one dict per design."""
+    rows = []
+    for v in views:
+        r = v.result
+        rows.append({
+            "design": v.label, "family": v.family.name, "ise": r.ise, "iae": r.iae,
+            "peak_torque": list(r.peak_torque), "tail_max_error": list(r.tail_max_error),
+            "time_into_band": list(v.settle_time), "band": BAND, "torque_limits_ok": r.torque_limits_ok,
+            "certified": v.certified, "diverged": r.diverged,
+        })
+    return rows
+
+
+def format_table(rows: list[dict]) -> str:
+    """The comparison as a plain-text table for the terminal."""
+    head = f"{'design':<28} {'ISE':>9} {'IAE':>9} {'peak torque, N m':>20} {'tail error, rad':>18} " \
+           f"{'into 0.01 rad':>18} {'limits':>7} {'certified':>9}"
+    lines = [head]
+    for row in rows:
+        peak = ", ".join(f"{p:.1f}" for p in row["peak_torque"])
+        tail = ", ".join(f"{t:.4f}" for t in row["tail_max_error"])
+        band = band_text(row["time_into_band"])
+        cert = {True: "yes", False: "no", None: "-"}[row["certified"]]
+        lines.append(f"{row['design']:<28} {row['ise']:>9.4g} {row['iae']:>9.4g} {peak:>20} {tail:>18} "
+                     f"{band:>18} {'held' if row['torque_limits_ok'] else 'EXCEED':>7} {cert:>9}")
+    return "\n".join(lines)
+
+
+def finite(value) -> bool:
+    return isinstance(value, (int, float)) and math.isfinite(value)

@@ -1,0 +1,136 @@
+"""Reports read back: page count, the text they carry, a rendered page, and bad input."""
+from __future__ import annotations
+
+import os
+import sqlite3
+import sys
+from pathlib import Path
+
+import numpy as np
+import pypdfium2 as pdfium
+import pytest
+
+from gainbench.cli import main
+from optimize.campaign import run_campaign
+from optimize.evaluate import evaluate_chunk
+from optimize.spec import load_campaign
+from optimize.store import Store
+from reports.campaign_report import _g, write_campaign_report
+
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT / "tests" / "optimize"))
+from campaign_files import small_campaign_text  # noqa: E402
+
+
+def _text(pdf_path: Path) -> tuple[int, str]:
+    pdf = pdfium.PdfDocument(str(pdf_path))
+    text = "\n".join(pdf[i].get_textpage().get_text_range() for i in range(len(pdf)))
+    return len(pdf), text
+
+
+def _campaign(tmp_path, budget=48):
+    path = tmp_path / "small.toml"
+    path.write_text(small_campaign_text(budget))
+    return load_campaign(path)
+
+
+@pytest.fixture(scope="module")
+def finished(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("report")
+    result = run_campaign(_campaign(tmp), out=tmp / "out", workers=1, progress=False)
+    return result
+
+
+def test_report_names_families_gains_and_verdicts(finished, tmp_path):
+    pdf = write_campaign_report(finished.folder, tmp_path / "r.pdf", figures=tmp_path / "figs")
+    pages, text = _text(pdf)
+    assert pages == 9
+    for needle in ("linear_pd", "paper_nonlinear", "Theorem 1 certificates", "paper's gains", "Provenance",
+                   "Set-up", "Verdict", finished.config_hash):
+        assert needle in text, needle
+    for family, best in finished.best.items():  # the gains in the store are the gains in the report
+        gains = best.record.theta
+        assert all(_g(v, 5) in text for v in gains), family
+        assert "certified yes" in text
+    assert {p.name for p in (tmp_path / "figs").iterdir()} == {"figure1.png", "convergence.png", "robustness.png"}
+
+
+def test_a_rendered_page_is_not_blank(finished, tmp_path):
+    pdf = pdfium.PdfDocument(str(write_campaign_report(finished.folder, tmp_path / "r.pdf")))
+    image = np.asarray(pdf[4].render(scale=1).to_pil().convert("L"), dtype=float)  # the Figure 1 page
+    assert image.std() > 20 and (image < 128).mean() > 0.01
+
+
+def test_the_report_is_reproducible_with_source_date_epoch(finished, tmp_path, monkeypatch):
+    monkeypatch.setenv("SOURCE_DATE_EPOCH", "1700000000")
+    a = write_campaign_report(finished.folder, tmp_path / "a.pdf").read_bytes()
+    b = write_campaign_report(finished.folder, tmp_path / "b.pdf").read_bytes()
+    assert a == b
+    assert "2023-11-14 22:13 UTC" in _text(tmp_path / "a.pdf")[1]
+
+
+def _fails_for_nonlinear(*task):
+    if task[2] == "paper_nonlinear":
+        raise RuntimeError("injected failure")
+    return evaluate_chunk(*task)
+
+
+def test_a_campaign_with_failed_evaluations_still_reports_them(tmp_path):
+    result = run_campaign(_campaign(tmp_path), out=tmp_path / "failing", workers=1, progress=False,
+                          evaluate_fn=_fails_for_nonlinear)
+    assert result.status_counts.get("error", 0) > 0
+    _, text = _text(write_campaign_report(result.folder, tmp_path / "r.pdf"))
+    assert f"failed (error) {result.status_counts['error']}" in text
+    assert "paper_nonlinear: no feasible design was found" in text
+
+
+def test_an_empty_or_half_written_campaign_reports_what_is_there(tmp_path, finished):
+    campaign = _campaign(tmp_path)
+    Store.open_for(tmp_path / "empty", campaign.text, campaign.config_hash, {}, campaign.seeds, False).close()
+    _, text = _text(write_campaign_report(tmp_path / "empty", tmp_path / "e.pdf"))
+    assert "INCOMPLETE" in text and "no run has started" in text
+    half = tmp_path / "half"
+    half.mkdir()
+    (half / Store.FILE).write_bytes((finished.folder / Store.FILE).read_bytes())
+    with sqlite3.connect(half / Store.FILE) as con:
+        con.execute("UPDATE runs SET status = 'running' WHERE seed = 2")
+    assert main(["report", str(half)]) == 0
+    _, text = _text(half / "report.pdf")
+    assert "INCOMPLETE" in text and "seed 2" in text
+
+
+def test_a_folder_that_is_not_a_campaign_is_a_clear_error(tmp_path, capsys):
+    assert main(["report", str(tmp_path)]) == 2
+    assert "RUN_DIR" in capsys.readouterr().err
+    (tmp_path / Store.FILE).write_text("not a database")
+    assert main(["report", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "readable campaign store" in err and "Traceback" not in err
+
+
+def test_compare_the_paper_designs(tmp_path, capsys):
+    import json
+    out = tmp_path / "compare.pdf"
+    assert main(["compare", str(ROOT / "examples" / "paper_linear.toml"),
+                 str(ROOT / "examples" / "paper_nonlinear.toml"), "-o", str(out), "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    lin, nl = data["designs"]
+    assert lin["design"] == "paper_linear" and nl["design"] == "paper_nonlinear"
+    assert nl["ise"] < lin["ise"] and max(nl["tail_max_error"]) < max(lin["tail_max_error"])
+    assert lin["certified"] is True and nl["certified"] is True
+    pages, text = _text(out)
+    assert pages == 3 and "paper_linear" in text and "paper_nonlinear" in text
+    assert main(["compare", str(ROOT / "examples" / "paper_linear.toml"), str(ROOT / "examples" / "paper_nonlinear.toml")]) == 0
+    assert "paper_nonlinear" in capsys.readouterr().out
+
+
+def test_compare_refuses_another_robot(tmp_path, capsys):
+    text = (ROOT / "examples" / "paper_linear.toml").read_text().replace(
+        'builtin = "paper_two_link"',
+        "[[robot.links]]\nlength = 1.0\nmass = 2.0\ncom = 0.5\ninertia = 0.1\n[[robot.links]]\nlength = 1.0\n"
+        "mass = 1.0\ncom = 0.5\ninertia = 0.1\n[robot.payload]\nlink = 2\nposition = 1.0")
+    other = tmp_path / "other.toml"
+    other.write_text(text)
+    assert main(["compare", str(ROOT / "examples" / "paper_linear.toml"), str(other)]) == 2
+    err = capsys.readouterr().err
+    assert str(other) in err and "robot" in err and "same robot" in err

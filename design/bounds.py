@@ -25,7 +25,7 @@ import numpy as np
 from sim.dynamics import build_dynamics
 from sim.errors import ConfigError
 from sim.robot import RobotSpec
-from sim.scenario import Scenario
+from sim.scenario import Scenario, plant_friction
 from sim.trajectory import Trajectory
 
 from .families import GainFamily
@@ -200,7 +200,7 @@ def model_bounds(robot: RobotSpec, trajectory: Trajectory, scenario: Scenario, u
     delta_C = k_C_delta * k_qd1
     methods["delta_C"] = f"{mode}: k_C_delta * k_qd1 (eq. 11 via Property 2)"
 
-    f = robot.friction
+    f = plant_friction(robot, scenario)
     viscous = np.asarray(f.viscous) if f else np.zeros(n)
     coulomb = np.asarray(f.coulomb) if f else np.zeros(n)
     d = scenario.disturbance

@@ -249,6 +249,7 @@ def run_campaign(campaign: Campaign, out: str | Path | None = None, workers: int
         _run_all(store, campaign, population, pool.workers, progress)
         _baselines(store, campaign)
         _export(store, campaign, folder)
+        _run_checks(store, campaign)
     finally:
         if pool is not None:
             pool.close()
@@ -261,6 +262,29 @@ def _baselines(store: Store, campaign: Campaign) -> None:
         if search.baseline is not None:
             record = Evaluator(campaign.study, search, campaign.objective).evaluate([search.baseline.theta])[0]
             store.set_baseline(search.name, search.baseline.name, record)
+
+
+def _run_checks(store: Store, campaign: Campaign) -> None:
+    """Re-evaluate the best designs and the baselines on every [[check]] / [sweep] scenario."""
+    from dataclasses import replace
+
+    if not campaign.checks:
+        return
+    for search in campaign.families:
+        designs = []
+        best = store.best(family=search.name)
+        if best is not None:
+            designs.append(("best", best.record.theta))
+        if search.baseline is not None:
+            designs.append(("baseline", tuple(search.baseline.theta)))
+        for position, check in enumerate(campaign.checks):
+            if not designs:
+                break
+            study = replace(campaign.study, scenario=check.scenario)
+            evaluator = Evaluator(study, search, campaign.objective)
+            records = evaluator.evaluate([theta for _, theta in designs])
+            for (label, _), record in zip(designs, records):
+                store.set_check(search.name, label, check.name, position, record)
 
 
 def _export(store: Store, campaign: Campaign, folder: Path) -> None:

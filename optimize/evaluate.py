@@ -71,7 +71,9 @@ class Evaluator:
                  bounds: ModelBounds | None = None):
         self.study, self.search, self.objective = study, search, objective
         self.threads = threads
-        self.payloads = objective.payloads if objective.robust != "none" else (study.scenario.payload,)
+        self.payloads = objective.payloads if objective.payloads else (study.scenario.payload,)
+        noisy = study.scenario.noise is not None and study.scenario.noise.active
+        self.noise_seeds = (objective.noise_seeds or (study.scenario.noise.seed,)) if noisy else (None,)
         if bounds is not None:
             self.__dict__["bounds"] = bounds
 
@@ -118,10 +120,12 @@ class Evaluator:
         admissible = [i for i, (v, _, _) in enumerate(screened) if v == 0]
         results: dict[int, list[SimResult]] = {}
         if admissible:
-            P = len(self.payloads)
+            cases = [(m, s) for m in self.payloads for s in self.noise_seeds]
+            P = len(cases)
             batch = np.repeat(thetas[admissible], P, axis=0)
-            payloads = np.tile(self.payloads, len(admissible))
-            runs = self.simulator.run_batch(batch, payloads)
+            payloads = np.tile([m for m, _ in cases], len(admissible))
+            seeds = None if self.noise_seeds == (None,) else np.tile([s for _, s in cases], len(admissible))
+            runs = self.simulator.run_batch(batch, payloads, noise_seeds=seeds)
             for k, i in enumerate(admissible):
                 results[i] = runs[k * P:(k + 1) * P]
         per = (time.perf_counter() - start) * 1e3 / len(thetas)
@@ -137,7 +141,8 @@ class Evaluator:
                            "itae": max(r.itae for r in runs), "tail": max(max(r.tail_max_error) for r in runs),
                            "tail_max_error": list(worst.tail_max_error),
                            "peak_torque": [max(r.peak_torque[j] for r in runs) for j in range(len(worst.peak_torque))],
-                           "initial_torque": list(worst.initial_torque), "payloads": list(self.payloads)}
+                           "initial_torque": list(worst.initial_torque), "payloads": list(self.payloads),
+                           "noise_seeds": [s for s in self.noise_seeds if s is not None]}
                 torque = max(_torque_violation(r, self.study.scenario) for r in runs)
                 margins["torque"] = -torque
                 if any(r.diverged for r in runs):

@@ -35,12 +35,22 @@ class Study:
 
 @dataclass(frozen=True)
 class Objective:
-    """What to minimise: a metric (or a weighted sum), at the scenario's payload or over several."""
+    """What to minimise: a metric (or a weighted sum), at the scenario's payload or over several
+    payloads and measurement-noise seeds (worst case or mean)."""
 
     kind: str = "ise"
     weights: Mapping[str, float] = field(default_factory=dict)
     robust: str = "none"
     payloads: tuple[float, ...] = ()
+    noise_seeds: tuple[int, ...] = ()
+
+
+@dataclass(frozen=True)
+class Check:
+    """A scenario the best designs (and the baselines) are re-evaluated on after the search."""
+
+    name: str
+    scenario: Scenario
 
 
 @dataclass(frozen=True)
@@ -104,6 +114,7 @@ class Campaign:
     output: Path
     text: str
     file: Path
+    checks: tuple[Check, ...] = ()
 
     @property
     def config_hash(self) -> str:
@@ -111,6 +122,38 @@ class Campaign:
 
     def family(self, name: str) -> FamilySearch:
         return next(f for f in self.families if f.name == name)
+
+
+def _checks(top: Table, scenario_table: Mapping[str, Any], n: int) -> list[Check]:
+    """[[check]] tables (a name and scenario keys that replace the study's; "none" removes a
+    sub-table) and [sweep] rates = [...] (the study's scenario sampled at each rate, Hz)."""
+    out: list[Check] = []
+    for ct in top.tables("check"):
+        name = ct.string("name")
+        merged = dict(scenario_table)
+        for key in list(ct.data):
+            if key == "name":
+                continue
+            value = ct.raw(key)
+            if value == "none":
+                merged.pop(key, None)
+            else:
+                merged[key] = value
+        ct.finish()
+        out.append(Check(name, parse_scenario(Table(merged, f"{ct.path}"), n)))
+    st = top.table("sweep", None)
+    if st is not None:
+        rates = st.vector("rates", None, minimum=1e-9)
+        delay = st.boolean("delay", True)
+        st.finish()
+        for rate in rates:
+            merged = dict(scenario_table)
+            merged["sampling"] = {**scenario_table.get("sampling", {}), "rate": rate, "delay": delay}
+            out.append(Check(f"{rate:g} Hz", parse_scenario(Table(merged, "sweep"), n)))
+    names = [c.name for c in out]
+    if len(set(names)) != len(names):
+        raise ConfigError("check", "distinct check names", names)
+    return out
 
 
 def _search(t: Table, study: Study, base: Path, load_baselines: bool = True) -> FamilySearch:
@@ -175,10 +218,16 @@ def parse_campaign(data: Mapping[str, Any], text: str, file: Path, load_baseline
         raise ConfigError("objective.weights", "at least one positive weight among ise, iae, itae, tail")
     robust = ot.string("robust", "none", choices=ROBUST)
     payloads = ot.vector("payloads", None, [], minimum=0.0)
-    if robust != "none" and not payloads:
-        raise ConfigError("objective.payloads", f"the payloads (kg) to take the {robust} case over")
+    seeds_raw = ot.raw("noise_seeds", [])
+    if not isinstance(seeds_raw, list) or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in seeds_raw):
+        raise ConfigError("objective.noise_seeds", "a list of non-negative integers", seeds_raw)
+    if robust != "none" and not payloads and not seeds_raw:
+        raise ConfigError("objective.payloads", f"the payloads (kg) or noise_seeds to take the {robust} case over")
+    if seeds_raw and (scenario.noise is None or not scenario.noise.active):
+        raise ConfigError("objective.noise_seeds", "a [scenario.noise] table with non-zero noise to draw them for", seeds_raw)
     ot.finish()
-    objective = Objective(kind, weights, robust, tuple(payloads))
+    objective = Objective(kind, weights, robust if (payloads or seeds_raw) else "none", tuple(payloads), tuple(seeds_raw))
+    checks = tuple(_checks(top, data.get("scenario", {}), robot.n))
 
     pt = top.table("optimizer", {})
     optimizer = OptimizerSpec(
@@ -204,7 +253,8 @@ def parse_campaign(data: Mapping[str, Any], text: str, file: Path, load_baseline
     output = top.string("output", f"runs/{name}")
     top.finish()
     # the output folder is relative to where the campaign is run from, like any command's output
-    return Campaign(name, description, study, objective, optimizer, families, budget, tuple(seeds), Path(output), text, file)
+    return Campaign(name, description, study, objective, optimizer, families, budget, tuple(seeds), Path(output), text, file,
+                    checks)
 
 
 def load_campaign(path: str | Path) -> Campaign:

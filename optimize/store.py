@@ -35,6 +35,8 @@ CREATE TABLE IF NOT EXISTS evaluations (
     written_at REAL NOT NULL, UNIQUE (run_id, generation, member));
 CREATE TABLE IF NOT EXISTS baselines (family TEXT PRIMARY KEY, source TEXT NOT NULL, record TEXT NOT NULL);
 CREATE TABLE IF NOT EXISTS certificates (family TEXT PRIMARY KEY, eval_id INTEGER, certificate TEXT NOT NULL);
+CREATE TABLE IF NOT EXISTS checks (family TEXT NOT NULL, design TEXT NOT NULL, check_name TEXT NOT NULL,
+    position INTEGER NOT NULL, record TEXT NOT NULL, PRIMARY KEY (family, design, check_name));
 """
 
 
@@ -202,6 +204,19 @@ class Store:
 
     def certificates(self) -> dict[str, dict]:
         return {r["family"]: json.loads(r["certificate"]) for r in self.db.execute("SELECT * FROM certificates")}
+
+    def set_check(self, family: str, design: str, check: str, position: int, record: Evaluation) -> None:
+        with self.transaction():
+            self.db.execute("INSERT OR REPLACE INTO checks VALUES (?, ?, ?, ?, ?)",
+                            (family, design, check, position, _dumps(_record_dict(record))))
+
+    def checks(self) -> list[tuple[str, str, str, Evaluation]]:
+        """(family, design, check name, record), in the campaign file's order of checks."""
+        try:
+            rows = self.db.execute("SELECT * FROM checks ORDER BY family, design, position").fetchall()
+        except sqlite3.OperationalError:  # a store written before checks existed
+            return []
+        return [(r["family"], r["design"], r["check_name"], _record(json.loads(r["record"]))) for r in rows]
 
     @staticmethod
     def _stored(row: sqlite3.Row) -> StoredEvaluation:

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from .analysis import Views, band_text, comparison_rows, finite
-from .figures import convergence_figure, figure1, robustness_figure, table_page, text_page
+from .figures import convergence_figure, figure1, rate_sweep_figure, robustness_figure, table_page, text_page
 from .run_data import RunData, load_run
 
 
@@ -121,6 +121,48 @@ def _certificate_rows(views) -> list[list[str]]:
     return rows
 
 
+def _scenario_text(sc) -> str:
+    parts = ["continuous control" if sc.sampling is None else
+             f"sampled at {sc.sampling.rate:g} Hz" + (" with a one-sample delay" if sc.sampling.delay else "")
+             + (", finite-difference velocity" if sc.sampling.velocity == "finite_difference" else "")]
+    if sc.noise is not None and sc.noise.active:
+        parts.append(f"noise q {list(sc.noise.position_std)} rad, q' {list(sc.noise.velocity_std)} rad/s")
+    if sc.friction is not None:
+        parts.append(f"friction viscous {list(sc.friction.viscous)}, Coulomb {list(sc.friction.coulomb)}")
+    if sc.disturbance is not None:
+        parts.append("disturbance")
+    return "; ".join(parts)
+
+
+def _realism_pages(data: RunData) -> list:
+    """The re-checks of the best designs and the paper's gains on other scenarios, and the
+    control-rate sweep, when the campaign asked for them."""
+    if not data.checks:
+        return []
+    labels = {"best": "best", "baseline": "paper's"}
+    reference = {}
+    for f in data.families:
+        if f.best is not None:
+            reference[f"best {f.name}"] = (f.best.record.metrics.get("ise"), f.best.record.metrics.get("tail"))
+    rows, sweep = [], {}
+    for family, design, check, record in data.checks:
+        label = f"{labels.get(design, design)} {family}"
+        m = record.metrics
+        rows.append([label, check, record.status, _g(m.get("ise")), _g(m.get("tail")),
+                     ", ".join(f"{p:.1f}" for p in m.get("peak_torque", [])) or "-", _g(record.feasible)])
+        if check.endswith(" Hz") and finite(m.get("ise")):
+            sweep.setdefault(label, []).append((float(check[:-3]), m["ise"], m["tail"]))
+    checks = {c.name: c for c in data.campaign.checks}
+    notes = [f"study scenario: {_scenario_text(data.campaign.study.scenario)}"]
+    notes += [f"{name}: {_scenario_text(c.scenario)}" for name, c in checks.items()][:4]
+    pages = [table_page("Re-checks on other scenarios (realism)",
+                        ["design", "scenario", "status", "ISE", "tail max |error|", "peak torque [N m]", "feasible"],
+                        rows, notes=notes)]
+    if sweep:
+        pages.append(rate_sweep_figure(sweep, reference))
+    return pages
+
+
 def write_campaign_report(folder: str | Path, output: str | Path | None = None, figures: str | Path | None = None) -> Path:
     """Build the report of the campaign stored in ``folder``; returns the PDF's path."""
     import matplotlib.pyplot as plt
@@ -181,6 +223,7 @@ def write_campaign_report(folder: str | Path, output: str | Path | None = None, 
               ", ".join(f"{t:.4f}" for t in r["tail_max_error"]),
               band_text(r["time_into_band"]),
               "held" if r["torque_limits_ok"] else "EXCEEDED", _g(r["certified"])] for r in rows]))
+    pages.extend(_realism_pages(data))
     run_lines = [f"{f.name:<18} seed {r.seed:>4}: {r.status:<20} {r.evaluations:>6} evaluations, {r.wall_s:6.1f} s"
                  + (f"  ({r.message})" if r.status != "done" else "") for f in data.families for r in f.runs]
     pages.append(text_page("Provenance", [

@@ -157,3 +157,26 @@ def robustness_figure(views, torque_limits: Sequence[float] | None):
         _legend(ax)
     fig.suptitle("Robustness across the payload interval", fontsize=14, weight="bold")
     return fig
+
+
+def rate_sweep_figure(series: dict[str, list[tuple[float, float, float]]], reference: dict[str, tuple[float, float]]):
+    """ISE and tail error against the control rate, one line per design; dashed: the design on
+    the study's own scenario."""
+    fig, (a_ise, a_tail) = plt.subplots(1, 2, figsize=LANDSCAPE, constrained_layout=True)
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for index, (label, points) in enumerate(series.items()):
+        c = colours[index % len(colours)]
+        points = sorted(points)
+        rates = [p[0] for p in points]
+        a_ise.semilogx(rates, [p[1] for p in points], marker="o", color=c, label=label)
+        a_tail.semilogx(rates, [p[2] for p in points], marker="o", color=c, label=label)
+        if label in reference:
+            a_ise.axhline(reference[label][0], color=c, ls="--", lw=0.8)
+            a_tail.axhline(reference[label][1], color=c, ls="--", lw=0.8)
+    a_ise.set(title="ISE against the control rate", xlabel="control rate [Hz]", ylabel="ISE [rad^2 s]")
+    a_tail.set(title="tail max |error| against the control rate", xlabel="control rate [Hz]", ylabel="[rad]")
+    for ax in (a_ise, a_tail):
+        ax.grid(True, alpha=0.3, which="both")
+        _legend(ax)
+    fig.suptitle("Sampled-data control: accuracy as sampling slows", fontsize=14, weight="bold")
+    return fig

@@ -50,6 +50,7 @@ class RunData:
     status_counts: dict
     complete: bool
     notes: tuple[str, ...] = field(default=())
+    checks: tuple = ()  # (family, design, check name, Evaluation), in the file's order
 
     def outcome(self, name: str) -> FamilyOutcome:
         return next(f for f in self.families if f.name == name)
@@ -101,4 +102,5 @@ def load_run(folder: str | Path) -> RunData:
         if missing:
             notes.insert(0, "INCOMPLETE campaign: " + ", ".join(f"{f} seed {s}" for f, s in missing)
                          + " not finished; this report shows what is stored so far")
-        return RunData(folder, campaign, meta, tuple(families), store.status_counts(), not missing, tuple(notes))
+        return RunData(folder, campaign, meta, tuple(families), store.status_counts(), not missing, tuple(notes),
+                       tuple(store.checks()))

@@ -19,7 +19,7 @@ from .dynamics import Dynamics, build_dynamics
 from .errors import ConfigError
 from .linalg import spd_solve
 from .robot import RobotSpec
-from .scenario import Scenario
+from .scenario import Scenario, plant_friction
 from .trajectory import Trajectory
 
 
@@ -40,8 +40,9 @@ class Layout:
 
     n: int
     n_params: int
+    extra: int = 0  # extra states of the sampled-data loop (held torque, last sampled q)
 
-    # augmented state: x | ise | iae | itae | k | peak |u| | tail max |e| | max |e| | p
+    # augmented state: x | ise | iae | itae | k | peak |u| | tail max |e| | max |e| | extra | p
     def x(self) -> slice: return slice(0, 2 * self.n)
     def ise(self) -> slice: return slice(2 * self.n, 3 * self.n)
     def iae(self) -> slice: return slice(3 * self.n, 4 * self.n)
@@ -51,11 +52,12 @@ class Layout:
     def peak(self) -> slice: return slice(5 * self.n + 1, 6 * self.n + 1)
     def tail(self) -> slice: return slice(6 * self.n + 1, 7 * self.n + 1)
     def max_error(self) -> int: return 7 * self.n + 1
-    def p(self) -> slice: return slice(7 * self.n + 2, 7 * self.n + 2 + self.p_size)
+    def extras(self) -> slice: return slice(7 * self.n + 2, 7 * self.n + 2 + self.extra)
+    def p(self) -> slice: return slice(7 * self.n + 2 + self.extra, 7 * self.n + 2 + self.extra + self.p_size)
 
     @property
     def z_size(self) -> int:
-        return 7 * self.n + 2 + self.p_size
+        return 7 * self.n + 2 + self.extra + self.p_size
 
     # parameters: theta | payload | payload_nominal | tail_start | torque limits
     @property
@@ -125,7 +127,7 @@ class ClosedLoop:
         return build_dynamics(self.robot)
 
     def _friction(self, v):
-        f = self.robot.friction
+        f = plant_friction(self.robot, self.scenario)
         if f is None:
             return ca.SX.zeros(self.n)
         coulomb = [ca.tanh(v[i] / f.smooth_velocity) if f.smooth_velocity > 0 else ca.sign(v[i]) for i in range(self.n)]
@@ -138,14 +140,14 @@ class ClosedLoop:
         return ca.vertcat(*[d.bias[i] + d.amplitude[i] * ca.sin(d.frequency[i] * t + d.phase[i]) for i in range(self.n)])
 
     @cached_property
-    def rhs(self) -> ca.Function:
-        """(y, t, p) -> (y', u_cmd, u_applied, e): y = [q, q', ISE, IAE, ITAE integrals]."""
+    def controller(self) -> ca.Function:
+        """(t, q, v, p) -> (u_cmd, u_applied): feedforward (9) from the nominal model plus u_fb,
+        evaluated at the state the controller sees."""
         n, lay = self.n, self.layout
-        y = ca.SX.sym("y", 5 * n)
         t = ca.SX.sym("t")
+        q, v = ca.SX.sym("q", n), ca.SX.sym("v", n)
         p = ca.SX.sym("p", lay.p_size)
-        q, v = y[0:n], y[n:2 * n]
-        m, mn = p[lay.payload()], p[lay.payload_nominal()]
+        mn = p[lay.payload_nominal()]
         qd, vd, ad = self.trajectory.function(t)
         e, ed = qd - q, vd - v
         dyn = self.dynamics
@@ -156,10 +158,35 @@ class ClosedLoop:
         u = u_ff + u_fb
         umax = p[lay.torque_limits()]
         u_applied = ca.fmin(ca.fmax(u, -umax), umax) if self.scenario.saturate else u
-        rest = u_applied - dyn.C(q, v, m) @ v - dyn.g(q, m) - self._friction(v) - self._disturbance(t)
+        return ca.Function("controller", [t, q, v, p], [u, u_applied])
+
+    @cached_property
+    def plant(self) -> ca.Function:
+        """(y, t, u_applied, p) -> (y', e): model (1) with the actual payload, friction and
+        disturbance, and the cost integrands of the true error."""
+        n, lay = self.n, self.layout
+        y = ca.SX.sym("y", 5 * n)
+        t = ca.SX.sym("t")
+        u = ca.SX.sym("u", n)
+        p = ca.SX.sym("p", lay.p_size)
+        q, v = y[0:n], y[n:2 * n]
+        m = p[lay.payload()]
+        dyn = self.dynamics
+        rest = u - dyn.C(q, v, m) @ v - dyn.g(q, m) - self._friction(v) - self._disturbance(t)
         accel = spd_solve(dyn.M(q, m), rest)
+        e = self.trajectory.function(t)[0] - q
         abs_e = ca.fabs(e)
-        ydot = ca.vertcat(v, accel, e**2, abs_e, t * abs_e)
+        return ca.Function("plant", [y, t, u, p], [ca.vertcat(v, accel, e**2, abs_e, t * abs_e), e])
+
+    @cached_property
+    def rhs(self) -> ca.Function:
+        """(y, t, p) -> (y', u_cmd, u_applied, e): the continuous closed loop, y = [q, q', integrals]."""
+        n, lay = self.n, self.layout
+        y = ca.SX.sym("y", 5 * n)
+        t = ca.SX.sym("t")
+        p = ca.SX.sym("p", lay.p_size)
+        u, u_applied = self.controller(t, y[0:n], y[n:2 * n], p)
+        ydot, e = self.plant(y, t, u_applied, p)
         return ca.Function("rhs", [y, t, p], [ydot, u, u_applied, e], ["y", "t", "p"], ["ydot", "u", "u_applied", "e"])
 
     def _advance(self, z, t):

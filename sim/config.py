@@ -10,7 +10,7 @@ from typing import Any, Mapping
 
 from .errors import ConfigError
 from .robot import BUILTIN_ROBOTS, Friction, Link, PayloadMount, PointMass, RobotSpec, builtin_robot
-from .scenario import Disturbance, Scenario
+from .scenario import Disturbance, Noise, Sampling, Scenario
 from .trajectory import Expression, Quintic, Sinusoids, Trajectory, paper_trajectory
 
 _REQUIRED = object()
@@ -179,6 +179,25 @@ def parse_scenario(t: Table, n: int) -> Scenario:
         disturbance = Disturbance(bias=dt_.vector("bias", n, zeros), amplitude=dt_.vector("amplitude", n, zeros),
                                   frequency=dt_.vector("frequency", n, zeros), phase=dt_.vector("phase", n, zeros))
         dt_.finish()
+    sampling = None
+    st = t.table("sampling", None)
+    if st is not None:
+        sampling = Sampling(rate=st.number("rate", positive=True), delay=st.boolean("delay", False),
+                            velocity=st.string("velocity", "measured", choices=("measured", "finite_difference")))
+        st.finish()
+    noise = None
+    nt = t.table("noise", None)
+    if nt is not None:
+        noise = Noise(position_std=nt.vector("position_std", n, [0.0] * n, minimum=0.0),
+                      velocity_std=nt.vector("velocity_std", n, [0.0] * n, minimum=0.0),
+                      seed=nt.integer("seed", 0, minimum=0))
+        nt.finish()
+    friction = None
+    ft = t.table("friction", None)
+    if ft is not None:
+        friction = Friction(viscous=ft.vector("viscous", n, minimum=0.0), coulomb=ft.vector("coulomb", n, minimum=0.0),
+                            smooth_velocity=ft.number("smooth_velocity", 0.0, minimum=0.0))
+        ft.finish()
     scenario = Scenario(
         horizon=t.number("horizon", 10.0, positive=True), dt=t.number("dt", 1e-3, positive=True),
         q0=t.vector("q0", n, None), v0=t.vector("v0", n, None),
@@ -186,6 +205,7 @@ def parse_scenario(t: Table, n: int) -> Scenario:
         torque_limits=t.vector("torque_limits", n, None), torque_tolerance=t.number("torque_tolerance", 0.0, minimum=0.0),
         saturate=t.boolean("saturate", False), tail_start=t.number("tail_start", None, minimum=0.0),
         disturbance=disturbance, divergence_limit=t.number("divergence_limit", 100.0, positive=True),
+        sampling=sampling, noise=noise, friction=friction,
     )
     t.finish()
     return scenario

@@ -4,7 +4,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
+
 from .errors import ConfigError
+from .robot import Friction
 
 
 @dataclass(frozen=True)
@@ -19,6 +22,47 @@ class Disturbance:
     @property
     def n(self) -> int:
         return len(self.bias)
+
+
+@dataclass(frozen=True)
+class Sampling:
+    """A digital controller: it samples at ``rate`` Hz and holds its torque (zero-order hold)
+    until the next sample, while the plant integrates at the scenario's ``dt``.
+
+    ``delay``: the torque computed at one sample is applied at the next (one-sample computation
+    delay; zero torque before the first). ``velocity``: "measured" (the velocity signal, with its
+    noise) or "finite_difference" of the sampled (noisy) positions.
+    """
+
+    rate: float
+    delay: bool = False
+    velocity: str = "measured"
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.rate, (int, float)) and math.isfinite(self.rate) and self.rate > 0):
+            raise ConfigError("scenario.sampling.rate", "a positive control rate in Hz", self.rate)
+        if self.velocity not in ("measured", "finite_difference"):
+            raise ConfigError("scenario.sampling.velocity", "'measured' or 'finite_difference'", self.velocity)
+
+
+@dataclass(frozen=True)
+class Noise:
+    """White Gaussian measurement noise at every sample (standard deviations per joint), seeded."""
+
+    position_std: tuple[float, ...]
+    velocity_std: tuple[float, ...]
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        for key in ("position_std", "velocity_std"):
+            if any(not (isinstance(v, (int, float)) and v >= 0) for v in getattr(self, key)):
+                raise ConfigError(f"scenario.noise.{key}", "non-negative standard deviations", list(getattr(self, key)))
+        if not (isinstance(self.seed, int) and self.seed >= 0):
+            raise ConfigError("scenario.noise.seed", "a non-negative integer", self.seed)
+
+    @property
+    def active(self) -> bool:
+        return any(v > 0 for v in self.position_std + self.velocity_std)
 
 
 @dataclass(frozen=True)
@@ -44,6 +88,9 @@ class Scenario:
     tail_start: float | None = None
     disturbance: Disturbance | None = None
     divergence_limit: float = 100.0
+    sampling: Sampling | None = None
+    noise: Noise | None = None
+    friction: Friction | None = None  # the plant's friction, overriding the robot data's
 
     def __post_init__(self) -> None:
         for key in ("horizon", "dt", "divergence_limit"):
@@ -64,11 +111,48 @@ class Scenario:
             raise ConfigError("scenario.torque_tolerance", "a relative tolerance in [0, 1)", self.torque_tolerance)
         if self.saturate and self.torque_limits is None:
             raise ConfigError("scenario.saturate", "torque_limits to saturate at", None)
+        if self.noise is not None and self.noise.active and self.sampling is None:
+            raise ConfigError("scenario.noise", "a [scenario.sampling] table: noise enters at the controller's samples")
+        if self.sampling is not None:
+            period = 1.0 / self.sampling.rate
+            ratio = period / self.dt
+            if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-6 * ratio:
+                raise ConfigError("scenario.dt", f"a whole fraction of the control period {period:g} s "
+                                  "(the plant integrates in whole steps between samples)", self.dt)
 
     @property
     def steps(self) -> int:
-        """Number of fixed steps; the horizon is rounded to a whole number of steps."""
+        """Number of fixed plant steps; the horizon is rounded to a whole number of steps."""
+        if self.sampling is not None:
+            return self.periods * self.substeps
         return max(1, round(self.horizon / self.dt))
+
+    @property
+    def periods(self) -> int:
+        """Number of control periods (sampled-data scenarios)."""
+        return max(1, round(self.horizon * self.sampling.rate))
+
+    @property
+    def substeps(self) -> int:
+        """Plant steps per control period (sampled-data scenarios)."""
+        return max(1, round(1.0 / (self.sampling.rate * self.dt)))
+
+    @property
+    def plant_dt(self) -> float:
+        return 1.0 / (self.sampling.rate * self.substeps) if self.sampling is not None else self.dt
+
+    @property
+    def realistic(self) -> bool:
+        """True when the controller is sampled (the sampled-data simulator is used)."""
+        return self.sampling is not None
+
+    def noise_matrix(self, n: int, seed: int | None = None) -> np.ndarray:
+        """The (2n x periods) measurement noise of one run: row i < n on q_i, row n + i on q_i'."""
+        if self.noise is None or not self.noise.active:
+            return np.zeros((2 * n, self.periods))
+        rng = np.random.default_rng(self.noise.seed if seed is None else seed)
+        std = np.concatenate([self.noise.position_std, self.noise.velocity_std])[:, None]
+        return rng.standard_normal((2 * n, self.periods)) * std
 
     @property
     def tail_time(self) -> float:
@@ -80,8 +164,21 @@ class Scenario:
             value = getattr(self, key)
             if value is not None and len(value) != n:
                 raise ConfigError(f"scenario.{key}", f"{n} values (one per joint)", list(value))
+        if self.noise is not None:
+            for key in ("position_std", "velocity_std"):
+                if len(getattr(self.noise, key)) != n:
+                    raise ConfigError(f"scenario.noise.{key}", f"{n} values (one per joint)", list(getattr(self.noise, key)))
+        if self.friction is not None:
+            for key in ("viscous", "coulomb"):
+                if len(getattr(self.friction, key)) != n:
+                    raise ConfigError(f"scenario.friction.{key}", f"{n} values (one per joint)", list(getattr(self.friction, key)))
         if self.disturbance is not None:
             for key in ("bias", "amplitude", "frequency", "phase"):
                 value = getattr(self.disturbance, key)
                 if len(value) != n:
                     raise ConfigError(f"scenario.disturbance.{key}", f"{n} values (one per joint)", list(value))
+
+
+def plant_friction(robot, scenario: Scenario) -> Friction | None:
+    """The friction the plant has: the scenario's when it states one, else the robot's."""
+    return scenario.friction if scenario.friction is not None else robot.friction

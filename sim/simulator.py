@@ -11,6 +11,7 @@ import casadi as ca
 import numpy as np
 
 from .closed_loop import SERIES_FIELDS, ClosedLoop, MetricsLayout
+from .sampled import SampledLoop
 from .compile import DEFAULT_FLAGS, CompiledFunction, load_compiled
 
 
@@ -96,8 +97,11 @@ class Simulator:
         self.require_compiler = require_compiler
         self.threads = threads or _threads()
         self._out = MetricsLayout(loop.n)
+        self._sampled = SampledLoop(loop) if loop.scenario.realistic else None
+        self._noisy = self._sampled is not None and self._sampled.noisy
+        builder = self._sampled or loop
         start = time.perf_counter()
-        self._metrics: CompiledFunction = load_compiled(loop.metrics_function(), flags, require_compiler)
+        self._metrics: CompiledFunction = load_compiled(builder.metrics_function(), flags, require_compiler)
         self.start_seconds = time.perf_counter() - start
         self._maps: dict[int, ca.Function] = {}
 
@@ -118,14 +122,18 @@ class Simulator:
         return self.loop.parameters(theta, sc.payload if payload is None else payload,
                                     sc.payload_nominal if payload_nominal is None else payload_nominal)
 
-    def run(self, theta, payload: float | None = None, payload_nominal: float | None = None) -> SimResult:
-        """One simulation; payloads default to the scenario's."""
+    def _noise(self, seed: int | None) -> list:
+        return [self.loop.scenario.noise_matrix(self.loop.n, seed)] if self._noisy else []
+
+    def run(self, theta, payload: float | None = None, payload_nominal: float | None = None,
+            noise_seed: int | None = None) -> SimResult:
+        """One simulation; payloads default to the scenario's, the noise seed to its noise table's."""
         p = self._p(theta, payload, payload_nominal)
-        raw = np.array(self._metrics.function(self.loop.initial_state(), p)).ravel()
+        raw = np.array(self._metrics.function(self.loop.initial_state(), p, *self._noise(noise_seed))).ravel()
         return self._result(raw, p)
 
-    def run_batch(self, thetas, payloads=None, payload_nominals=None) -> list[SimResult]:
-        """Many (theta, payload) pairs in one call, spread over ``threads`` threads."""
+    def run_batch(self, thetas, payloads=None, payload_nominals=None, noise_seeds=None) -> list[SimResult]:
+        """Many (theta, payload[, noise seed]) runs in one call, spread over ``threads`` threads."""
         thetas = np.atleast_2d(np.asarray(thetas, dtype=float))
         count = thetas.shape[0]
         sc = self.loop.scenario
@@ -135,18 +143,24 @@ class Simulator:
         if count not in self._maps:
             self._maps[count] = self._metrics.function.map(count, "thread", min(self.threads, count))
         X0 = np.repeat(self.loop.initial_state()[:, None], count, axis=1)
-        raw = np.array(self._maps[count](X0, P))
+        extra = []
+        if self._noisy:
+            seeds = np.broadcast_to(np.asarray(self.loop.scenario.noise.seed if noise_seeds is None else noise_seeds), (count,))
+            extra = [np.hstack([self.loop.scenario.noise_matrix(self.loop.n, int(s)) for s in seeds])]
+        raw = np.array(self._maps[count](X0, P, *extra))
         return [self._result(raw[:, i], P[:, i]) for i in range(count)]
 
     @cached_property
     def _series(self) -> CompiledFunction:
-        return load_compiled(self.loop.series_function(), self.flags, self.require_compiler)
+        return load_compiled((self._sampled or self.loop).series_function(), self.flags, self.require_compiler)
 
-    def series(self, theta, payload: float | None = None, payload_nominal: float | None = None) -> TimeSeries:
+    def series(self, theta, payload: float | None = None, payload_nominal: float | None = None,
+               noise_seed: int | None = None) -> TimeSeries:
         """The full time series of one run (for plots), with its metrics."""
         p = self._p(theta, payload, payload_nominal)
         x0 = self.loop.initial_state()
-        X, Y = (np.array(a) for a in self._series.function(x0, p))
+        noise = self._noise(noise_seed)
+        X, Y = (np.array(a) for a in self._series.function(x0, p, *noise))
         n, steps = self.loop.n, self.loop.scenario.steps
         sizes = {"t": 1, "q": n, "v": n, "q_d": n, "v_d": n, "u": n, "u_applied": n}
         fields, row = {}, 0
@@ -154,7 +168,7 @@ class Simulator:
             fields[name] = Y[row:row + sizes[name], :].T
             row += sizes[name]
         # append the final sample so the series covers [0, horizon]
-        t_end = np.array([steps * self.loop.scenario.dt])
+        t_end = np.array([steps * self.loop.scenario.plant_dt])
         q_end, v_end = X[0:n, -1], X[n:2 * n, -1]
         qd_end, vd_end, _ = self.loop.trajectory.evaluate(t_end)
         fields["t"] = np.append(fields["t"].ravel(), t_end)
@@ -164,7 +178,7 @@ class Simulator:
         fields["v_d"] = np.vstack([fields["v_d"], vd_end])
         fields["u"] = np.vstack([fields["u"], fields["u"][-1]])
         fields["u_applied"] = np.vstack([fields["u_applied"], fields["u_applied"][-1]])
-        raw = np.array(self._metrics.function(x0, p)).ravel()
+        raw = np.array(self._metrics.function(x0, p, *noise)).ravel()
         return TimeSeries(**fields, result=self._result(raw, p))
 
     def _result(self, raw: np.ndarray, p: np.ndarray) -> SimResult:
@@ -182,7 +196,7 @@ class Simulator:
         ok = (not diverged) and (limits is None or all(pk <= lim * slack for pk, lim in zip(peak, limits)))
         ise, iae, itae = err(out.ise()), err(out.iae()), err(out.itae())
         return SimResult(
-            horizon=sc.steps * sc.dt, dt=sc.dt,
+            horizon=sc.steps * sc.plant_dt, dt=sc.plant_dt,
             payload=float(p[lay.payload()]), payload_nominal=float(p[lay.payload_nominal()]),
             tail_start=float(p[lay.tail_start()]),
             ise=sum(ise), iae=sum(iae), itae=sum(itae),

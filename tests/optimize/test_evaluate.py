@@ -38,7 +38,7 @@ def test_uncertifiable_candidates_are_never_simulated(campaign, monkeypatch):
     weak[5] = 1.0  # kd_num of joint 2: k_d1 = 1/2.89 < delta_C
     simulated = []
     real = ev.simulator.run_batch
-    monkeypatch.setattr(ev.simulator, "run_batch", lambda th, p: simulated.append(len(th)) or real(th, p))
+    monkeypatch.setattr(ev.simulator, "run_batch", lambda th, p, **kw: simulated.append(len(th)) or real(th, p, **kw))
     good, bad = ev.evaluate([base, weak])
     assert good.feasible and good.status == "ok" and math.isfinite(good.objective)
     assert bad.status == "uncertified" and not bad.feasible and bad.violation > 0 and bad.metrics == {}

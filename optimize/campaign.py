@@ -23,7 +23,7 @@ from sim.errors import GainbenchError
 from .evaluate import Evaluation, Evaluator, evaluate_chunk
 from .optimizers import make_optimizer
 from .parallel import InProcess, make_backend
-from .spec import Campaign, FamilySearch
+from .spec import Campaign, FamilySearch, pareto_envelope, pareto_scale
 from .store import StoredEvaluation, Store, StoreError
 
 
@@ -61,6 +61,7 @@ class CampaignResult:
     baselines: dict
     status_counts: dict
     config_hash: str
+    pareto: dict = None  # family -> [(torque-limit factor, best Evaluation or None)], factor 1 = the campaign
 
 
 def versions() -> dict:
@@ -103,13 +104,14 @@ class _Population:
         self.threads = None if isinstance(backend, InProcess) else 1
         self.retries = 0
 
-    def __call__(self, work: list[tuple[str, np.ndarray]]) -> list[list[Evaluation]]:
+    def __call__(self, work: list[tuple[str, np.ndarray, str]]) -> list[list[Evaluation]]:
         pieces = max(1, self.backend.workers // max(1, len(work)))
         tasks, owners = [], []
-        for index, (family, thetas) in enumerate(work):
+        for index, (family, thetas, variant) in enumerate(work):
             for chunk in np.array_split(np.arange(len(thetas)), pieces):
                 if len(chunk):
-                    tasks.append((self.campaign.text, str(self.campaign.file), family, thetas[chunk], self.threads))
+                    task = (self.campaign.text, str(self.campaign.file), family, thetas[chunk], self.threads)
+                    tasks.append(task + ((variant,) if variant else ()))
                     owners.append((index, chunk))
         results = self.backend.map(self.evaluate_fn, tasks)
         out: list[list[Evaluation]] = [[] for _ in work]
@@ -133,29 +135,33 @@ class _Run:
 
     FINISHED = ("done", "no_certified_design", "converged")
 
-    def __init__(self, store: Store, campaign: Campaign, search: FamilySearch, index: int, seed: int):
+    def __init__(self, store: Store, campaign: Campaign, search: FamilySearch, index: int, seed: int,
+                 variant: str = "", budget: int | None = None, x0: np.ndarray | None = None):
         self.store, self.campaign, self.search, self.seed = store, campaign, search, seed
-        self.run_id = store.run_id(search.name, seed)
+        self.variant = variant
+        self.budget = campaign.budget if budget is None else budget
+        self.run_id = store.run_id(search.name, seed, variant)
         self.finished = store.run(self.run_id)["status"] in self.FINISHED
         self.stored = store.generations(self.run_id) if not self.finished else {}
-        self.optimizer = None if self.finished else make_optimizer(campaign.optimizer, search.dim, run_seed(seed, index))
+        self.optimizer = None if self.finished else make_optimizer(campaign.optimizer, search.dim,
+                                                                   run_seed(seed, index), x0)
         self.evaluations, self.generation, self.certified_seen = 0, 0, False
         self.status, self.message = "done", "budget used"
-        self.patience = max(5 * campaign.optimizer.popsize, campaign.budget // 10)
+        self.patience = max(5 * campaign.optimizer.popsize, self.budget // 10)
         self.started = time.perf_counter()
         self.pending: np.ndarray | None = None
 
     def ask(self, bar) -> np.ndarray | None:
         """The next population to evaluate (stored generations are replayed here), or None when done."""
         while not self.finished:
-            if self.evaluations >= self.campaign.budget:
+            if self.evaluations >= self.budget:
                 return self._finish()
             if self.optimizer.stop():
                 return self._finish("converged", "the optimiser stopped (converged after its restarts)")
             U = self.optimizer.ask()
             if len(U) == 0:
                 return self._finish("converged", "the optimiser stopped")
-            if self.evaluations and self.evaluations + len(U) > self.campaign.budget:
+            if self.evaluations and self.evaluations + len(U) > self.budget:
                 return self._finish()  # whole generations only
             if self.generation not in self.stored:
                 self.pending = U
@@ -199,27 +205,39 @@ class _Run:
             self.optimizer.close()
 
 
-def _run_all(store: Store, campaign: Campaign, population: _Population, lanes: int, progress: bool) -> None:
+def _pareto_pairs(store: Store, campaign: Campaign) -> list:
+    """The epsilon-constraint runs, each started from its family's best design of the main runs
+    (read from the store after those runs finished, so the start is the same however they ran)."""
+    pairs = []
+    for i, search in enumerate(campaign.families):
+        best = store.best(family=search.name)
+        x0 = search.encode(np.array(best.record.theta))[0] if best is not None else None
+        pairs += [(i, search, campaign.pareto.seed, campaign.pareto.variant(scale), campaign.pareto.budget, x0)
+                  for scale in campaign.pareto.scales]
+    return pairs
+
+
+def _run_all(store: Store, campaign: Campaign, population: _Population, lanes: int, progress: bool,
+             pairs: list) -> None:
     """Advance up to ``lanes`` runs together until every run is finished."""
     from tqdm import tqdm
 
-    pairs = [(i, search, seed) for i, search in enumerate(campaign.families) for seed in campaign.seeds]
-    total = len(pairs) * campaign.budget
+    total = sum(p[4] for p in pairs)
     runs_bar = tqdm(total=len(pairs), desc="runs", unit="run", disable=not progress, file=sys.stderr, position=0)
     bar = tqdm(total=total, desc="evaluations", unit="eval", disable=not progress, file=sys.stderr, position=1)
     waiting, active = list(pairs), []
     try:
         while waiting or active:
             while waiting and len(active) < lanes:
-                index, search, seed = waiting.pop(0)
-                active.append(_Run(store, campaign, search, index, seed))
+                index, search, seed, variant, budget, x0 = waiting.pop(0)
+                active.append(_Run(store, campaign, search, index, seed, variant, budget, x0))
             asked = []
             for run in active:
                 U = run.ask(bar)
                 if U is not None:
                     asked.append((run, U))
             if asked:
-                results = population([(run.search.name, run.search.decode(U)) for run, U in asked])
+                results = population([(run.search.name, run.search.decode(U), run.variant) for run, U in asked])
                 for (run, _), records in zip(asked, results):
                     run.absorb(records, bar)
             for run in [r for r in active if r.finished]:
@@ -246,7 +264,11 @@ def run_campaign(campaign: Campaign, out: str | Path | None = None, workers: int
             store.set_meta("started_at", repr(time.time()))
             store.set_meta("campaign_file", str(campaign.file))
         population = _Population(campaign, pool, evaluate_fn)
-        _run_all(store, campaign, population, pool.workers, progress)
+        main = [(i, search, seed, "", campaign.budget, None)
+                for i, search in enumerate(campaign.families) for seed in campaign.seeds]
+        _run_all(store, campaign, population, pool.workers, progress, main)
+        if campaign.pareto is not None:
+            _run_all(store, campaign, population, pool.workers, progress, _pareto_pairs(store, campaign))
         _baselines(store, campaign)
         _export(store, campaign, folder)
         _run_checks(store, campaign)
@@ -322,8 +344,17 @@ def load_results(folder: str | Path) -> CampaignResult:
                 best[family] = BestDesign(family, seed, b.record, folder / f"best_{family}.toml",
                                           certificates.get(family, {}))
         baselines = {k: v[1] for k, v in store.baselines().items()}
+        pareto: dict = {}
+        for row in store.runs(variant=None):
+            if row["variant"].startswith("pareto "):
+                b = store.best(run_id=row["run_id"])
+                pareto.setdefault(row["family"], []).append((pareto_scale(row["variant"]), b.record if b else None))
+        for family, points in pareto.items():
+            main = best.get(family)
+            points.append((1.0, main.record if main else None))
+            pareto[family] = pareto_envelope(points)
         return CampaignResult(store.meta("config_text").split("\n", 1)[0], folder, tuple(runs), best, baselines,
-                              store.status_counts(), store.meta("config_hash"))
+                              store.status_counts(), store.meta("config_hash"), pareto)
 
 
 def summary_table(result: CampaignResult, torque_tolerance: float = 0.0) -> str:
@@ -350,6 +381,9 @@ def summary_table(result: CampaignResult, torque_tolerance: float = 0.0) -> str:
     for r in result.runs:
         if r.status == "no_certified_design":
             lines.append(f"{r.family} seed {r.seed}: {r.message}")
+    for family, points in (result.pareto or {}).items():
+        front = ", ".join(f"x{s:g}: {p.objective:.4g}" if p else f"x{s:g}: none" for s, p in points)
+        lines.append(f"Pareto front of {family} (torque limits scaled, best objective): {front}")
     counts = ", ".join(f"{k} {v}" for k, v in sorted(result.status_counts.items()))
     lines.append(f"evaluations by status: {counts}")
     return "\n".join(lines)

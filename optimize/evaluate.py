@@ -160,9 +160,10 @@ _EVALUATORS: dict[tuple, Evaluator] = {}
 _BOUNDS: dict[tuple, ModelBounds] = {}
 
 
-def evaluate_chunk(campaign_text: str, campaign_file: str, family: str, thetas, threads: int | None = 1) -> list[Evaluation]:
+def evaluate_chunk(campaign_text: str, campaign_file: str, family: str, thetas, threads: int | None = 1,
+                   variant: str = "") -> list[Evaluation]:
     """Worker entry point: rebuild (once per process) the evaluator from the campaign text."""
-    key = (hash(campaign_text), campaign_file, family, threads)
+    key = (hash(campaign_text), campaign_file, family, threads, variant)
     if key not in _EVALUATORS:
         import tomllib
         from pathlib import Path
@@ -171,8 +172,8 @@ def evaluate_chunk(campaign_text: str, campaign_file: str, family: str, thetas, 
         campaign: Campaign = parse_campaign(tomllib.loads(campaign_text), campaign_text, Path(campaign_file),
                                             load_baselines=False)
         study_key = (hash(campaign_text), campaign_file)
-        evaluator = Evaluator(campaign.study, campaign.family(family), campaign.objective, threads=threads,
-                              bounds=_BOUNDS.get(study_key))
+        evaluator = Evaluator(campaign.study_for(variant), campaign.family(family), campaign.objective, threads=threads,
+                              bounds=_BOUNDS.get(study_key))  # the torque limits do not enter the bounds
         _BOUNDS[study_key] = evaluator.bounds
         _EVALUATORS[key] = evaluator
     return _EVALUATORS[key].evaluate(thetas)

@@ -46,6 +46,35 @@ class Objective:
 
 
 @dataclass(frozen=True)
+class Pareto:
+    """An epsilon-constraint sweep: the search rerun with the torque limits scaled by each factor."""
+
+    scales: tuple[float, ...]
+    budget: int
+    seed: int
+
+    def variant(self, scale: float) -> str:
+        return f"pareto {scale:g}"
+
+
+def pareto_envelope(points: list[tuple[float, object]]) -> list[tuple[float, object]]:
+    """The non-dominated front of (limit factor, best record) points: a design found under
+    tighter limits also meets looser ones, so each point keeps the best record at or below its
+    factor."""
+    out, best = [], None
+    for scale, record in sorted(points, key=lambda p: p[0]):
+        if record is not None and (best is None or record.objective < best.objective):
+            best = record
+        out.append((scale, best))
+    return out
+
+
+def pareto_scale(variant: str) -> float:
+    """The torque-limit factor of a Pareto variant ("" -> 1)."""
+    return float(variant.split()[1]) if variant.startswith("pareto ") else 1.0
+
+
+@dataclass(frozen=True)
 class Check:
     """A scenario the best designs (and the baselines) are re-evaluated on after the search."""
 
@@ -115,6 +144,16 @@ class Campaign:
     text: str
     file: Path
     checks: tuple[Check, ...] = ()
+    pareto: Pareto | None = None
+
+    def study_for(self, variant: str) -> Study:
+        """The study of a run variant: a Pareto point scales the torque limits."""
+        scale = pareto_scale(variant)
+        if scale == 1.0:
+            return self.study
+        from dataclasses import replace
+        sc = self.study.scenario
+        return replace(self.study, scenario=replace(sc, torque_limits=tuple(l * scale for l in sc.torque_limits)))
 
     @property
     def config_hash(self) -> str:
@@ -251,10 +290,20 @@ def parse_campaign(data: Mapping[str, Any], text: str, file: Path, load_baseline
     if len(set(names)) != len(names):
         raise ConfigError("family", "each family at most once", names)
     output = top.string("output", f"runs/{name}")
+    pareto = None
+    pt_ = top.table("pareto", None)
+    if pt_ is not None:
+        scales = pt_.vector("torque_scales", None, minimum=1e-6)
+        if not scales or any(not 0 < x < 1 for x in scales):
+            raise ConfigError("pareto.torque_scales", "factors in (0, 1) to scale the torque limits by", list(scales))
+        if scenario.torque_limits is None:
+            raise ConfigError("pareto", "torque limits in [scenario] to scale")
+        pareto = Pareto(tuple(sorted(scales)), pt_.integer("budget", budget, minimum=1), pt_.integer("seed", seeds[0], minimum=0))
+        pt_.finish()
     top.finish()
     # the output folder is relative to where the campaign is run from, like any command's output
     return Campaign(name, description, study, objective, optimizer, families, budget, tuple(seeds), Path(output), text, file,
-                    checks)
+                    checks, pareto)
 
 
 def load_campaign(path: str | Path) -> Campaign:

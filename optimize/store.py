@@ -23,10 +23,10 @@ from .evaluate import Evaluation
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
 CREATE TABLE IF NOT EXISTS runs (
-    run_id INTEGER PRIMARY KEY, family TEXT NOT NULL, seed INTEGER NOT NULL,
+    run_id INTEGER PRIMARY KEY, family TEXT NOT NULL, seed INTEGER NOT NULL, variant TEXT NOT NULL DEFAULT '',
     status TEXT NOT NULL DEFAULT 'pending', evaluations INTEGER NOT NULL DEFAULT 0,
     generations INTEGER NOT NULL DEFAULT 0, best_eval INTEGER, message TEXT DEFAULT '',
-    wall_s REAL DEFAULT 0, UNIQUE (family, seed));
+    wall_s REAL DEFAULT 0, UNIQUE (family, seed, variant));
 CREATE TABLE IF NOT EXISTS evaluations (
     eval_id INTEGER PRIMARY KEY, run_id INTEGER NOT NULL REFERENCES runs(run_id),
     generation INTEGER NOT NULL, member INTEGER NOT NULL, unit TEXT NOT NULL, params TEXT NOT NULL,
@@ -132,13 +132,18 @@ class Store:
         row = self.db.execute("SELECT value FROM meta WHERE key = ?", (key,)).fetchone()
         return None if row is None else row["value"]
 
-    def run_id(self, family: str, seed: int) -> int:
+    def run_id(self, family: str, seed: int, variant: str = "") -> int:
+        """The run of (family, seed); ``variant`` names an extra run (e.g. a Pareto point)."""
         with self.transaction():
-            self.db.execute("INSERT OR IGNORE INTO runs (family, seed) VALUES (?, ?)", (family, seed))
-        return self.db.execute("SELECT run_id FROM runs WHERE family = ? AND seed = ?", (family, seed)).fetchone()[0]
+            self.db.execute("INSERT OR IGNORE INTO runs (family, seed, variant) VALUES (?, ?, ?)", (family, seed, variant))
+        return self.db.execute("SELECT run_id FROM runs WHERE family = ? AND seed = ? AND variant = ?",
+                               (family, seed, variant)).fetchone()[0]
 
-    def runs(self) -> list[sqlite3.Row]:
-        return self.db.execute("SELECT * FROM runs ORDER BY run_id").fetchall()
+    def runs(self, variant: str | None = "") -> list[sqlite3.Row]:
+        """The main runs (``variant=""``), the runs of one variant, or all (``None``)."""
+        if variant is None:
+            return self.db.execute("SELECT * FROM runs ORDER BY run_id").fetchall()
+        return self.db.execute("SELECT * FROM runs WHERE variant = ? ORDER BY run_id", (variant,)).fetchall()
 
     def run(self, run_id: int) -> sqlite3.Row:
         return self.db.execute("SELECT * FROM runs WHERE run_id = ?", (run_id,)).fetchone()
@@ -179,12 +184,13 @@ class Store:
         query = "SELECT * FROM evaluations" + (" WHERE run_id = ?" if run_id is not None else "") + " ORDER BY eval_id"
         return [self._stored(r) for r in self.db.execute(query, () if run_id is None else (run_id,))]
 
-    def best(self, run_id: int | None = None, family: str | None = None) -> StoredEvaluation | None:
-        """The feasible evaluation with the lowest objective (ties: the earliest)."""
+    def best(self, run_id: int | None = None, family: str | None = None, variant: str = "") -> StoredEvaluation | None:
+        """The feasible evaluation with the lowest objective (ties: the earliest), of one run or
+        of a family's runs of one variant (the main runs by default)."""
         query = ("SELECT e.* FROM evaluations e JOIN runs r ON e.run_id = r.run_id WHERE e.feasible = 1"
-                 + (" AND e.run_id = ?" if run_id is not None else "") + (" AND r.family = ?" if family else "")
-                 + " ORDER BY e.objective, e.eval_id LIMIT 1")
-        args = tuple(a for a in (run_id, family) if a is not None)
+                 + (" AND e.run_id = ?" if run_id is not None else " AND r.variant = ?")
+                 + (" AND r.family = ?" if family else "") + " ORDER BY e.objective, e.eval_id LIMIT 1")
+        args = tuple(a for a in ((run_id if run_id is not None else variant), family) if a is not None)
         row = self.db.execute(query, args).fetchone()
         return None if row is None else self._stored(row)
 

@@ -9,7 +9,8 @@ from pathlib import Path
 import numpy as np
 
 from .analysis import Views, band_text, comparison_rows, finite
-from .figures import convergence_figure, figure1, rate_sweep_figure, robustness_figure, table_page, text_page
+from .figures import (convergence_figure, figure1, pareto_figure, rate_sweep_figure, robustness_figure, table_page,
+                      text_page)
 from .run_data import RunData, load_run
 
 
@@ -224,6 +225,8 @@ def write_campaign_report(folder: str | Path, output: str | Path | None = None, 
               band_text(r["time_into_band"]),
               "held" if r["torque_limits_ok"] else "EXCEEDED", _g(r["certified"])] for r in rows]))
     pages.extend(_realism_pages(data))
+    if data.pareto and study.scenario.torque_limits:
+        pages.append(pareto_figure(data.pareto, study.scenario.torque_limits))
     run_lines = [f"{f.name:<18} seed {r.seed:>4}: {r.status:<20} {r.evaluations:>6} evaluations, {r.wall_s:6.1f} s"
                  + (f"  ({r.message})" if r.status != "done" else "") for f in data.families for r in f.runs]
     pages.append(text_page("Provenance", [

@@ -180,3 +180,24 @@ def rate_sweep_figure(series: dict[str, list[tuple[float, float, float]]], refer
         _legend(ax)
     fig.suptitle("Sampled-data control: accuracy as sampling slows", fontsize=14, weight="bold")
     return fig
+
+
+def pareto_figure(fronts: dict[str, list[tuple[float, object]]], limits: Sequence[float]):
+    """The trade-off between tracking error and the torque the actuators may use: the best
+    objective found with the limits scaled by each factor, one front per family."""
+    fig, (a_obj, a_tail) = plt.subplots(1, 2, figsize=LANDSCAPE, constrained_layout=True)
+    for family, points in fronts.items():
+        pts = [(s, r) for s, r in points if r is not None]
+        if not pts:
+            continue
+        x = [s * limits[0] for s, _ in pts]
+        a_obj.plot(x, [r.objective for _, r in pts], marker="o", label=family)
+        a_tail.plot(x, [r.metrics.get("tail", np.nan) for _, r in pts], marker="o", label=family)
+    a_obj.set(title="best objective against the torque limit", xlabel=f"limit of joint 1 [N m] (all joints scaled alike)",
+              ylabel="best objective (ISE [rad^2 s])")
+    a_tail.set(title="tail error of those designs", xlabel="limit of joint 1 [N m]", ylabel="tail max |error| [rad]")
+    for ax in (a_obj, a_tail):
+        ax.grid(True, alpha=0.3)
+        _legend(ax)
+    fig.suptitle("Pareto front: tracking error against torque (epsilon-constraint sweep)", fontsize=14, weight="bold")
+    return fig

@@ -11,7 +11,7 @@ import numpy as np
 
 from design.families import GainFamily
 from optimize.evaluate import Evaluation
-from optimize.spec import Campaign, parse_campaign
+from optimize.spec import Campaign, parse_campaign, pareto_envelope, pareto_scale
 from optimize.store import StoredEvaluation, open_existing
 from sim.errors import ConfigError
 
@@ -51,6 +51,7 @@ class RunData:
     complete: bool
     notes: tuple[str, ...] = field(default=())
     checks: tuple = ()  # (family, design, check name, Evaluation), in the file's order
+    pareto: dict = field(default_factory=dict)  # family -> [(torque-limit factor, best Evaluation or None)]
 
     def outcome(self, name: str) -> FamilyOutcome:
         return next(f for f in self.families if f.name == name)
@@ -102,5 +103,14 @@ def load_run(folder: str | Path) -> RunData:
         if missing:
             notes.insert(0, "INCOMPLETE campaign: " + ", ".join(f"{f} seed {s}" for f, s in missing)
                          + " not finished; this report shows what is stored so far")
+        pareto: dict = {}
+        for row in store.runs(variant=None):
+            if row["variant"].startswith("pareto "):
+                b = store.best(run_id=row["run_id"])
+                pareto.setdefault(row["family"], []).append((pareto_scale(row["variant"]), b.record if b else None))
+        for f in families:
+            if f.name in pareto:
+                pareto[f.name].append((1.0, f.best.record if f.best else None))
+                pareto[f.name] = pareto_envelope(pareto[f.name])
         return RunData(folder, campaign, meta, tuple(families), store.status_counts(), not missing, tuple(notes),
-                       tuple(store.checks()))
+                       tuple(store.checks()), pareto)

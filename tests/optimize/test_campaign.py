@@ -233,3 +233,47 @@ def test_cli_run_prints_the_summary(tmp_path, capsys):
     assert "best linear_pd" in out and "paper's gains" in out and "evaluations by status" in out
     assert main(["run", str(campaign.file), "--out", str(tmp_path / "cli"), "--quiet", "--no-report"]) == 2
     assert "--resume" in capsys.readouterr().err
+
+
+REALISM = """
+[[check]]
+name = "digital"
+sampling = { rate = 250.0, delay = true }
+noise = { position_std = [1e-4, 1e-4], velocity_std = [1e-2, 1e-2], seed = 1 }
+
+[sweep]
+rates = [1000.0, 250.0]
+
+[pareto]
+torque_scales = [0.6, 0.8]
+budget = 32
+"""
+
+
+def test_checks_sweeps_and_the_pareto_front(tmp_path, capsys):
+    from optimize.store import Store
+    from reports.campaign_report import write_campaign_report
+
+    path = tmp_path / "realism.toml"
+    path.write_text(small_campaign_text(32) + REALISM)
+    campaign = load_campaign(path)
+    assert [c.name for c in campaign.checks] == ["digital", "1000 Hz", "250 Hz"]
+    assert campaign.checks[0].scenario.sampling.rate == 250.0 and campaign.checks[0].scenario.noise.active
+    result = run_campaign(campaign, out=tmp_path / "out", workers=1, progress=False)
+    with Store(result.folder / Store.FILE, readonly=True) as store:
+        checks = store.checks()
+        assert {(f, d, c) for f, d, c, _ in checks} >= {("linear_pd", "best", "digital"), ("linear_pd", "baseline", "250 Hz")}
+        assert len(store.runs(variant=None)) == 4 + 2 * 2
+    for family, front in result.pareto.items():
+        assert [s for s, _ in front] == [0.6, 0.8, 1.0]
+        objectives = [r.objective for _, r in front if r is not None]
+        assert objectives == sorted(objectives, reverse=True)  # looser limits never track worse
+        for scale, record in front:
+            if record is not None:
+                limits = np.array(campaign.study.scenario.torque_limits) * scale * 1.0005
+                assert np.all(np.array(record.metrics["peak_torque"]) <= limits + 1e-9) or scale == 1.0
+    pdf = write_campaign_report(result.folder, tmp_path / "r.pdf")
+    import pypdfium2 as pdfium
+    doc = pdfium.PdfDocument(str(pdf))
+    text = "\n".join(doc[i].get_textpage().get_text_range() for i in range(len(doc)))
+    assert "Re-checks on other scenarios" in text and "Pareto front" in text and "digital" in text

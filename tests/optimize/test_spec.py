@@ -65,3 +65,12 @@ def test_bad_campaigns_name_file_and_key(case, tmp_path, capsys):
     assert main(["run", str(path), "--quiet", "--out", str(tmp_path / "out")]) == 2
     assert str(path) in capsys.readouterr().err
     assert not (tmp_path / "out").exists()  # nothing started
+
+
+def test_the_realistic_campaign_loads():
+    c = load_campaign("examples/realistic_campaign.toml")
+    sc = c.study.scenario
+    assert sc.sampling.rate == 250.0 and sc.sampling.delay and sc.noise.active and sc.friction is not None
+    assert c.objective.noise_seeds == (1, 2, 3) and c.objective.robust == "worst"
+    ideal = c.checks[0].scenario
+    assert ideal.sampling is None and ideal.noise is None and ideal.friction is None

@@ -1,0 +1,79 @@
+"""Designing against realism: the rate a design is optimised for, and robust payload designs."""
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from optimize.campaign import run_campaign
+from optimize.evaluate import Evaluator
+from optimize.spec import Objective, load_campaign
+from sim.scenario import Sampling
+
+from campaign_files import ROOT
+
+LINEAR = """
+name = "{name}"
+budget = {budget}
+seeds = [1]
+[robot]
+builtin = "paper_two_link"
+[trajectory]
+kind = "paper"
+[scenario]
+horizon = 10.0
+dt = 0.001
+payload = 1.0
+payload_nominal = 0.5
+torque_limits = [200.0, 80.0]
+torque_tolerance = 0.0005
+tail_start = 5.0
+{sampling}
+[certificate]
+payload_min = 0.0
+payload_max = 1.0
+error_bound = [1.6, 1.6]
+velocity_error_bound = [10.0, 10.0]
+[objective]
+kind = "ise"
+{objective}
+[[family]]
+name = "{family}"
+[family.caps]
+kp_max = [1000.0, 400.0]
+kd_max = [150.0, 80.0]
+"""
+
+
+def _best(tmp_path, name, sampling="", objective="", budget=640, family="linear_pd"):
+    path = tmp_path / f"{name}.toml"
+    path.write_text(LINEAR.format(name=name, budget=budget, sampling=sampling, objective=objective, family=family))
+    campaign = load_campaign(path)
+    result = run_campaign(campaign, out=tmp_path / name, workers=1, progress=False)
+    return campaign, np.array(result.best[family].record.theta)
+
+
+@pytest.mark.slow
+def test_a_design_optimised_for_250_hz_beats_the_1_khz_one_at_250_hz(tmp_path):
+    fast_campaign, fast = _best(tmp_path, "at1000", "[scenario.sampling]\nrate = 1000.0\ndelay = true",
+                                budget=1500, family="paper_nonlinear")
+    slow_campaign, slow = _best(tmp_path, "at250", "[scenario.sampling]\nrate = 250.0\ndelay = true",
+                                budget=1500, family="paper_nonlinear")
+    assert not np.allclose(fast, slow)
+    at_250 = Evaluator(slow_campaign.study, slow_campaign.families[0], slow_campaign.objective)
+    fast_there, slow_there = at_250.evaluate([fast, slow])
+    assert slow_there.feasible
+    print(f"at 250 Hz: 1 kHz-optimised {fast_there.status} {fast_there.feasible} {fast_there.objective:.4f}, "
+          f"250 Hz-optimised {slow_there.objective:.4f}")
+    assert (not fast_there.feasible) or slow_there.objective < fast_there.objective
+
+
+@pytest.mark.slow
+def test_the_robust_design_has_the_smaller_worst_case(tmp_path):
+    single_campaign, single = _best(tmp_path, "single")
+    _, robust = _best(tmp_path, "robust", objective='robust = "worst"\npayloads = [0.0, 0.25, 0.5, 0.75, 1.0]')
+    worst = Objective("ise", {}, "worst", (0.0, 0.25, 0.5, 0.75, 1.0))
+    judge = Evaluator(single_campaign.study, single_campaign.families[0], worst)
+    single_worst, robust_worst = judge.evaluate([single, robust])
+    assert robust_worst.feasible and robust_worst.objective <= single_worst.objective

@@ -1,6 +1,7 @@
 """Speed of the paper campaign (examples/paper_campaign.toml) on this machine.
 
-Runs the whole campaign (both families, every seed, the full budget) in fresh output folders,
+Runs the whole campaign (both families, every seed, the full budget, its re-checks and its
+Pareto sweep) in fresh output folders,
 once in this process (the compiled simulator spreads each population over every core with
 threads) and once per worker configuration on joblib/loky (and optionally dask), and reports
 for each: total wall time, evaluations per second, simulations per second, and the time until
@@ -32,8 +33,8 @@ def time_to_match(folder: Path, baselines: dict) -> dict[str, float | None]:
     """Seconds of search, from the start of a family's first run, until a feasible evaluation
     first matched the objective of that family's published gains."""
     with Store(folder / Store.FILE, readonly=True) as store:
-        runs = {r["run_id"]: r["family"] for r in store.runs()}
-        evaluations = store.evaluations()
+        runs = {r["run_id"]: r["family"] for r in store.runs()}  # the main runs (no Pareto variants)
+        evaluations = [e for e in store.evaluations() if e.run_id in runs]
         out: dict[str, float | None] = {}
         for family, target in baselines.items():
             mine = [e for e in evaluations if runs[e.run_id] == family]
@@ -49,7 +50,7 @@ def measure(label: str, campaign, workers: int, backend: str) -> dict:
         start = time.perf_counter()
         result = run_campaign(campaign, out=Path(tmp) / "out", workers=workers, backend=backend, progress=False)
         wall = time.perf_counter() - start
-        evaluations = sum(r.evaluations for r in result.runs)
+        evaluations = sum(result.status_counts.values())  # every run, the Pareto sweep included
         simulated = sum(v for k, v in result.status_counts.items() if k in ("ok", "diverged"))
         baselines = {f: b.objective for f, b in result.baselines.items() if b.feasible}
         reach = time_to_match(result.folder, baselines)

@@ -114,6 +114,16 @@ def _link_number(table: Table, name: str, n: int) -> int:
     return value - 1
 
 
+def parse_friction(ft: Table | None, n: int) -> Friction | None:
+    """A friction table (viscous, coulomb, smooth_velocity), of the robot or of a scenario."""
+    if ft is None:
+        return None
+    friction = Friction(viscous=ft.vector("viscous", n, minimum=0.0), coulomb=ft.vector("coulomb", n, minimum=0.0),
+                        smooth_velocity=ft.number("smooth_velocity", 0.0, minimum=0.0))
+    ft.finish()
+    return friction
+
+
 def parse_robot(t: Table) -> RobotSpec:
     """``builtin = "paper_two_link"`` or explicit ``[[robot.links]]`` and friends."""
     if t.has("builtin"):
@@ -138,12 +148,7 @@ def parse_robot(t: Table) -> RobotSpec:
     if pl is not None:
         payload = PayloadMount(link=_link_number(pl, "link", n), position=pl.number("position", minimum=0.0))
         pl.finish()
-    friction = None
-    ft = t.table("friction", None)
-    if ft is not None:
-        friction = Friction(viscous=ft.vector("viscous", n, minimum=0.0), coulomb=ft.vector("coulomb", n, minimum=0.0),
-                            smooth_velocity=ft.number("smooth_velocity", 0.0, minimum=0.0))
-        ft.finish()
+    friction = parse_friction(t.table("friction", None), n)
     spec = RobotSpec(name=t.string("name", "custom"), links=tuple(links), point_masses=tuple(masses),
                      payload=payload, gravity=t.number("gravity", 9.81, minimum=0.0), friction=friction)
     t.finish()
@@ -192,12 +197,7 @@ def parse_scenario(t: Table, n: int) -> Scenario:
                       velocity_std=nt.vector("velocity_std", n, [0.0] * n, minimum=0.0),
                       seed=nt.integer("seed", 0, minimum=0))
         nt.finish()
-    friction = None
-    ft = t.table("friction", None)
-    if ft is not None:
-        friction = Friction(viscous=ft.vector("viscous", n, minimum=0.0), coulomb=ft.vector("coulomb", n, minimum=0.0),
-                            smooth_velocity=ft.number("smooth_velocity", 0.0, minimum=0.0))
-        ft.finish()
+    friction = parse_friction(t.table("friction", None), n)
     scenario = Scenario(
         horizon=t.number("horizon", 10.0, positive=True), dt=t.number("dt", 1e-3, positive=True),
         q0=t.vector("q0", n, None), v0=t.vector("v0", n, None),

@@ -194,8 +194,11 @@ def best_constants(b: ModelBounds, g: GainBounds, potential0: float, e0, ed0) ->
     return at(*x)
 
 
-def hypotheses(b: ModelBounds, g: GainBounds) -> list[Condition]:
+def hypotheses(b: ModelBounds, g: GainBounds, kd_margin: float = 0.0) -> list[Condition]:
     """The hypotheses of Theorem 1, each with its margin (margin > 0: it holds).
+
+    ``kd_margin`` asks for k_d1 > delta_C + kd_margin: the theorem needs only k_d1 > delta_C,
+    but a design on that boundary has a rate mu near 0 and a huge radius r.
 
     The matrix conditions are SDPs (cvxpy); for a diagonal K_p^m the SDP margin is its
     smallest diagonal entry, which is used directly (the optimiser calls this per candidate).
@@ -212,15 +215,16 @@ def hypotheses(b: ModelBounds, g: GainBounds) -> list[Condition]:
                   g.structure_ok, 0.0 if g.structure_ok else -1.0, g.structure_note),
         Condition("(16): k_pii^m > 0", min(g.kp_min) > 0, min(g.kp_min), f"k_pii^m = {list(g.kp_min)}"),
         Condition("K_d positive definite: k_d1 > 0", g.k_d1 > 0, g.k_d1, g.scope_note),
-        Condition("k_d1 > delta_C", g.k_d1 > b.delta_C, g.k_d1 - b.delta_C,
-                  f"k_d1 = {g.k_d1:.6g}, delta_C = {b.delta_C:.6g} ({b.mode})"),
+        Condition("k_d1 > delta_C", g.k_d1 > b.delta_C + kd_margin, g.k_d1 - b.delta_C - kd_margin,
+                  f"k_d1 = {g.k_d1:.6g}, delta_C = {b.delta_C:.6g} ({b.mode})"
+                  + (f", required margin {kd_margin:g}" if kd_margin else "")),
         Condition("K_p^m positive definite (SDP margin)", kp_m_margin > tol, kp_m_margin, how),
         Condition("K_p^M positive definite (SDP margin)", kp_M_margin > tol, kp_M_margin, how),
     ]
 
 
 def certify(robot: RobotSpec, trajectory: Trajectory, scenario: Scenario, family: GainFamily, theta,
-            uncertainty: UncertaintySet, region: Region, mode: str = "paper") -> Certificate:
+            uncertainty: UncertaintySet, region: Region, mode: str = "paper", kd_margin: float = 0.0) -> Certificate:
     """The Theorem 1 certificate of one design."""
     b = model_bounds(robot, trajectory, scenario, uncertainty, mode)
     g = gain_bounds(family, theta, region)
@@ -230,7 +234,7 @@ def certify(robot: RobotSpec, trajectory: Trajectory, scenario: Scenario, family
     v0 = np.zeros(n) if scenario.v0 is None else np.asarray(scenario.v0, float)
     e0, ed0 = qd0[0] - q0, vd0[0] - v0
 
-    conditions = hypotheses(b, g)
+    conditions = hypotheses(b, g, kd_margin)
     notes: list[str] = []
     constants = None
     if all(c.holds for c in conditions):

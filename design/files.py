@@ -30,6 +30,7 @@ class CertificateSpec:
     uncertainty: UncertaintySet
     region: Region
     mode: str = "paper"
+    kd_margin: float = 0.0  # require k_d1 > delta_C + kd_margin (N m s/rad)
 
 
 def parse_certificate(data: Mapping[str, Any] | None, scenario: Scenario, n: int) -> CertificateSpec:
@@ -44,11 +45,12 @@ def parse_certificate(data: Mapping[str, Any] | None, scenario: Scenario, n: int
                                  scenario.payload_nominal)
     region = Region(t.vector("error_bound", n), t.vector("velocity_error_bound", n))
     mode = t.string("bounds", "paper", choices=MODES)
+    kd_margin = t.number("kd_margin", 0.0, minimum=0.0)
     t.finish()
     if not uncertainty.payload_min <= scenario.payload <= uncertainty.payload_max:
         raise ConfigError("certificate.payload_max", f"an interval containing the actual payload {scenario.payload}",
                           [uncertainty.payload_min, uncertainty.payload_max])
-    return CertificateSpec(uncertainty, region, mode)
+    return CertificateSpec(uncertainty, region, mode, kd_margin)
 
 
 @dataclass(frozen=True)

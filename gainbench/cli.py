@@ -56,7 +56,7 @@ def _certify(args: argparse.Namespace) -> int:
         raise exc.in_file(args.file) from None
     mode = args.bounds or spec.mode
     cert = certify(design.robot, design.trajectory, design.scenario, design.family, design.theta,
-                   spec.uncertainty, spec.region, mode)
+                   spec.uncertainty, spec.region, mode, spec.kd_margin)
     if args.json:
         print(json.dumps({"design": design.name, "family": design.family.name, **cert.to_dict()}, indent=2))
     else:

@@ -319,7 +319,8 @@ def _export(store: Store, campaign: Campaign, folder: Path) -> None:
             continue
         theta = np.array(best.record.theta)
         cert = certify(study.robot, study.trajectory, study.scenario, search.family, theta,
-                       study.certificate.uncertainty, study.certificate.region, study.certificate.mode)
+                       study.certificate.uncertainty, study.certificate.region, study.certificate.mode,
+                       study.certificate.kd_margin)
         store.set_certificate(search.name, best.eval_id, cert.to_dict())
         write_design(folder / f"best_{search.name}.toml", campaign, search, theta, best, cert.certified)
 

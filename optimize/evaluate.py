@@ -94,7 +94,7 @@ class Evaluator:
         out = []
         for g in gain_bounds_population(self.search.family, thetas, self.study.certificate.region):
             margins, violation = {}, 0.0
-            for cond in hypotheses(self.bounds, g):
+            for cond in hypotheses(self.bounds, g, self.study.certificate.kd_margin):
                 key = cond.name.split(":")[0]
                 margins[key] = cond.margin
                 if not cond.holds:

@@ -75,3 +75,16 @@ def test_a_diverging_candidate_is_infeasible_not_a_crash(campaign):
     record = ev.evaluate([campaign.family("paper_nonlinear").baseline.theta])[0]
     assert record.status == "diverged" and not record.feasible and record.violation >= 1.0
     assert math.isinf(record.objective)
+
+
+def test_a_damping_margin_keeps_designs_off_the_stability_boundary(campaign):
+    from dataclasses import replace as dc_replace
+
+    base = np.array(campaign.family("linear_pd").baseline.theta)
+    edge = base.copy()
+    edge[3] = 2.25  # kd of joint 2 just above delta_C = 2.22
+    plain = _evaluator(campaign, "linear_pd").evaluate([edge])[0]
+    study = dc_replace(campaign.study, certificate=dc_replace(campaign.study.certificate, kd_margin=1.0))
+    strict = Evaluator(study, campaign.family("linear_pd"), campaign.objective).evaluate([edge])[0]
+    assert plain.status == "ok"
+    assert strict.status == "uncertified" and strict.constraints["k_d1 > delta_C"] == pytest.approx(2.25 - 2.2215 - 1.0, abs=1e-3)

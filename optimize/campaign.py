@@ -345,17 +345,20 @@ def load_results(folder: str | Path) -> CampaignResult:
                 best[family] = BestDesign(family, seed, b.record, folder / f"best_{family}.toml",
                                           certificates.get(family, {}))
         baselines = {k: v[1] for k, v in store.baselines().items()}
-        pareto: dict = {}
-        for row in store.runs(variant=None):
-            if row["variant"].startswith("pareto "):
-                b = store.best(run_id=row["run_id"])
-                pareto.setdefault(row["family"], []).append((pareto_scale(row["variant"]), b.record if b else None))
-        for family, points in pareto.items():
-            main = best.get(family)
-            points.append((1.0, main.record if main else None))
-            pareto[family] = pareto_envelope(points)
+        pareto = pareto_fronts(store, {family: b.record for family, b in best.items()})
         return CampaignResult(store.meta("config_text").split("\n", 1)[0], folder, tuple(runs), best, baselines,
                               store.status_counts(), store.meta("config_hash"), pareto)
+
+
+def pareto_fronts(store: Store, main_best: dict) -> dict:
+    """family -> [(torque-limit factor, best record or None)], the campaign's own best at factor 1,
+    as the non-dominated envelope (see ``pareto_envelope``)."""
+    fronts: dict = {}
+    for row in store.runs(variant=None):
+        if row["variant"].startswith("pareto "):
+            b = store.best(run_id=row["run_id"])
+            fronts.setdefault(row["family"], []).append((pareto_scale(row["variant"]), b.record if b else None))
+    return {family: pareto_envelope(points + [(1.0, main_best.get(family))]) for family, points in fronts.items()}
 
 
 def summary_table(result: CampaignResult, torque_tolerance: float = 0.0) -> str:

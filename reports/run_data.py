@@ -11,7 +11,8 @@ import numpy as np
 
 from design.families import GainFamily
 from optimize.evaluate import Evaluation
-from optimize.spec import Campaign, parse_campaign, pareto_envelope, pareto_scale
+from optimize.campaign import pareto_fronts
+from optimize.spec import Campaign, parse_campaign
 from optimize.store import StoredEvaluation, open_existing
 from sim.errors import ConfigError
 
@@ -103,14 +104,6 @@ def load_run(folder: str | Path) -> RunData:
         if missing:
             notes.insert(0, "INCOMPLETE campaign: " + ", ".join(f"{f} seed {s}" for f, s in missing)
                          + " not finished; this report shows what is stored so far")
-        pareto: dict = {}
-        for row in store.runs(variant=None):
-            if row["variant"].startswith("pareto "):
-                b = store.best(run_id=row["run_id"])
-                pareto.setdefault(row["family"], []).append((pareto_scale(row["variant"]), b.record if b else None))
-        for f in families:
-            if f.name in pareto:
-                pareto[f.name].append((1.0, f.best.record if f.best else None))
-                pareto[f.name] = pareto_envelope(pareto[f.name])
+        pareto = pareto_fronts(store, {f.name: f.best.record for f in families if f.best is not None})
         return RunData(folder, campaign, meta, tuple(families), store.status_counts(), not missing, tuple(notes),
                        tuple(store.checks()), pareto)

@@ -13,15 +13,6 @@ import casadi as ca
 from .robot import RobotSpec
 
 
-def _bodies(robot: RobotSpec, payload_mass):
-    """(mass, link index, distance along link, inertia) of every body, payload included."""
-    bodies = [(link.mass, i, link.com, link.inertia) for i, link in enumerate(robot.links)]
-    bodies += [(pm.mass, pm.link, pm.position, 0.0) for pm in robot.point_masses]
-    if robot.payload is not None:
-        bodies.append((payload_mass, robot.payload.link, robot.payload.position, 0.0))
-    return bodies
-
-
 def _point_position(robot: RobotSpec, q, link: int, distance: float):
     """Planar position of a point ``distance`` along ``link`` (absolute angles are sums of q)."""
     x = 0
@@ -55,7 +46,7 @@ def inertia_matrix(robot: RobotSpec, q, payload_mass):
         return relcos[(lo, hi)]
 
     entries = [[0 for _ in range(n)] for _ in range(n)]
-    for mass, link, dist, inertia in _bodies(robot, payload_mass):
+    for mass, link, dist, inertia in robot.bodies(payload_mass):
         reach = [robot.links[j].length for j in range(link)] + [dist]
         for k in range(link + 1):
             for l in range(k, link + 1):
@@ -69,7 +60,7 @@ def inertia_matrix(robot: RobotSpec, q, payload_mass):
 def potential_energy(robot: RobotSpec, q, payload_mass):
     """Gravitational potential; gravity acts along -y."""
     P = 0
-    for mass, link, dist, _ in _bodies(robot, payload_mass):
+    for mass, link, dist, _ in robot.bodies(payload_mass):
         P = P + mass * robot.gravity * _point_position(robot, q, link, dist)[1]
     return P
 

@@ -16,14 +16,6 @@ from .robot import RobotSpec
 from .scenario import Scenario
 
 
-def _bodies(robot: RobotSpec, payload: float):
-    bodies = [(link.mass, i, link.com, link.inertia) for i, link in enumerate(robot.links)]
-    bodies += [(pm.mass, pm.link, pm.position, 0.0) for pm in robot.point_masses]
-    if robot.payload is not None:
-        bodies.append((payload, robot.payload.link, robot.payload.position, 0.0))
-    return bodies
-
-
 def _jacobians(robot: RobotSpec, q: np.ndarray, link: int, dist: float):
     """Position p, Jacobian J (2 x n) and dJ/dq_m (n x 2 x n) of a point on ``link``."""
     n = robot.n
@@ -49,7 +41,7 @@ def model(robot: RobotSpec, q: np.ndarray, payload: float):
     M = np.zeros((n, n))
     dM = np.zeros((n, n, n))
     g = np.zeros(n)
-    for mass, link, dist, inertia in _bodies(robot, payload):
+    for mass, link, dist, inertia in robot.bodies(payload):
         _, J, H = _jacobians(robot, q, link, dist)
         M += mass * J.T @ J
         for m in range(n):

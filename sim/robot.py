@@ -68,6 +68,15 @@ class RobotSpec:
     def n(self) -> int:
         return len(self.links)
 
+    def bodies(self, payload_mass):
+        """(mass, link index, distance along link, inertia) of every body, the payload included
+        with the given mass (a number or a CasADi symbol)."""
+        out = [(link.mass, i, link.com, link.inertia) for i, link in enumerate(self.links)]
+        out += [(pm.mass, pm.link, pm.position, 0.0) for pm in self.point_masses]
+        if self.payload is not None:
+            out.append((payload_mass, self.payload.link, self.payload.position, 0.0))
+        return out
+
     def __post_init__(self) -> None:
         validate_robot(self)
 

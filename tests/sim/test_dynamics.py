@@ -89,7 +89,7 @@ def test_passive_motion_conserves_energy():
         q, v = y[:n], y[n:]
         M, _, _ = reference.model(robot, q, m)
         height = 0.0
-        for mass, link, dist, _ in reference._bodies(robot, m):
+        for mass, link, dist, _ in robot.bodies(m):
             height += mass * robot.gravity * reference._jacobians(robot, q, link, dist)[0][1]
         return 0.5 * v @ M @ v + height
 

@@ -51,3 +51,11 @@ class ConfigError(GainbenchError, ValueError):
 
 class CompileError(GainbenchError, RuntimeError):
     """The generated C code could not be compiled or loaded."""
+
+
+class EnvironmentFault(GainbenchError, RuntimeError):
+    """The machine, not the input, stopped the work: the compile cache cannot be written or
+    loaded, a worker died twice, a disk or permission error. Never stored as a result: a campaign
+    stops at once (exit 1) and ``--resume`` continues once the cause is fixed."""
+
+    exit_code = 1

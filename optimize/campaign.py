@@ -16,9 +16,10 @@ from typing import Callable
 import numpy as np
 
 from ..design.certificate import Certificate, Requirement, certify, meets
-from ..sim.errors import GainbenchError
+from ..sim.errors import EnvironmentFault, GainbenchError
 
 from .evaluate import Evaluation, Evaluator, evaluate_chunk
+from .lock import FolderLock
 from .optimizers import make_optimizer
 from .parallel import InProcess, make_backend
 from .progress import Lines, Progress, Silent
@@ -53,9 +54,17 @@ def run_seed(seed: int, family_index: int) -> int:
     return int(np.random.SeedSequence([seed, family_index]).generate_state(1)[0] % (2**31 - 1))
 
 
-def _error_records(thetas: np.ndarray, message: str) -> list[Evaluation]:
-    return [Evaluation(tuple(float(v) for v in t), math.inf, 1.0, False, "error", {"error": message}, {}, 0.0)
-            for t in thetas]
+def environment_fault(cause: BaseException) -> EnvironmentFault:
+    """The fault that stops a campaign when a chunk failed twice, naming its cause. The
+    exception a worker raised is the machine's (the simulator could not be built or loaded, the
+    worker died, a disk or permission error): a design that fails is a result, never an exception."""
+    if isinstance(cause, EnvironmentFault):
+        text = str(cause)
+    else:
+        text = f"an evaluation failed twice ({type(cause).__name__}: {cause})"
+    if "--resume" not in text:
+        text += "; fix it and continue with --resume"
+    return EnvironmentFault(text)
 
 
 class _Population:
@@ -71,7 +80,8 @@ class _Population:
         self.requirements = requirements
         self.threads = None if isinstance(backend, InProcess) else 1
 
-    def __call__(self, work: list[tuple[str, np.ndarray, str]]) -> list[list[Evaluation]]:
+    def __call__(self, work: list[tuple[str, np.ndarray, str]]) -> list[list[Evaluation] | BaseException]:
+        """Each work item's evaluations, or the exception that stopped one of its chunks twice."""
         pieces = max(1, self.backend.workers // max(1, len(work)))
         tasks, owners = [], []
         for index, (family, thetas, scale) in enumerate(work):
@@ -86,13 +96,16 @@ class _Population:
                     tasks.append(task)
                     owners.append((index, chunk))
         results = self.backend.map(self.evaluate_fn, tasks)
-        out: list[list[Evaluation]] = [[] for _ in work]
+        out: list = [[] for _ in work]
         for task, (index, chunk), result in zip(tasks, owners, results):
+            if isinstance(out[index], BaseException):
+                continue
             if isinstance(result, Exception):
                 result = self.backend.map(self.evaluate_fn, [task])[0]
             if isinstance(result, Exception):
-                result = _error_records(work[index][1][chunk], f"{type(result).__name__}: {result}")
-            out[index].extend(result)
+                out[index] = result
+            else:
+                out[index].extend(result)
         return out
 
 
@@ -150,7 +163,7 @@ class _Run:
         self.evaluations += len(U)
         self.generation += 1
         bar.advance(len(U))
-        self.certified_seen = self.certified_seen or any(r.status not in ("uncertified", "error") for r in records)
+        self.certified_seen = self.certified_seen or any(r.status != "uncertified" for r in records)
         if not self.certified_seen and self.evaluations >= self.patience:
             best = min(records, key=lambda r: r.violation)
             failed = [k for k, v in best.constraints.items() if isinstance(v, float) and v < 0]
@@ -208,7 +221,11 @@ def _run_all(store: Store, campaign: Campaign, population: _Population, lanes: i
             if asked:
                 results = population([(run.search.name, run.search.decode(U), run.torque_scale) for run, U in asked])
                 for (run, _), records in zip(asked, results):
-                    run.absorb(records, progress)
+                    if not isinstance(records, BaseException):
+                        run.absorb(records, progress)  # the generations that did come back are kept
+                failed = [records for records in results if isinstance(records, BaseException)]
+                if failed:
+                    raise environment_fault(failed[0])
             for run in [r for r in active if r.finished]:
                 active.remove(run)
                 progress.event(run.describe())
@@ -244,12 +261,17 @@ def run_campaign(campaign: Campaign, out: str | Path | None = None, workers: int
     """
     sink: Progress = progress if not isinstance(progress, bool) else (Lines() if progress else Silent())
     folder = Path(out) if out is not None else campaign.output
-    store = Store.open_for(folder, campaign.text, campaign.config_hash, versions(), campaign.seeds, resume)
-    campaign = _with_budget(campaign, budget if budget is not None else _stored_budget(store))
-    pool = None
+    lock = FolderLock(folder).acquire()  # one coordinator per folder, for the whole campaign
+    pool = store = None
     try:
         sink.phase("start-up", None)
-        pool = make_backend(backend, workers, scheduler)
+        try:
+            pool = make_backend(backend, workers, scheduler)  # before the store: an unreachable cluster leaves nothing
+            store = Store.open_for(folder, campaign.text, campaign.config_hash, versions(), campaign.seeds, resume)
+        except BaseException:
+            lock.discard()
+            raise
+        campaign = _with_budget(campaign, budget if budget is not None else _stored_budget(store))
         store.set_meta("backend", f"{pool.name} x{pool.workers}")
         if store.meta("started_at") is None:
             store.set_meta("started_at", repr(time.time()))
@@ -278,7 +300,9 @@ def run_campaign(campaign: Campaign, out: str | Path | None = None, workers: int
         sink.close()
         if pool is not None:
             pool.close()
-        store.close()
+        if store is not None:
+            store.close()
+        lock.release()
     return load_results(folder)
 
 

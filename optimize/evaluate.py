@@ -23,7 +23,8 @@ from ..sim.simulator import SimResult, Simulator
 
 from .spec import Campaign, FamilySearch, Objective, Study
 
-STATUSES = ("ok", "diverged", "uncertified", "over_cap", "error")
+STATUSES = ("ok", "diverged", "uncertified", "over_cap", "error")  # "error": stores written before 0.3 only
+NON_FINITE_VIOLATION = 1e6  # the violation of a candidate whose numbers are not finite: worse than any measured miss
 
 
 @dataclass(frozen=True)
@@ -50,6 +51,40 @@ def _finite(value: float) -> float | None:
     return float(value) if math.isfinite(value) else None
 
 
+def _clean(value):
+    """A margin or metric as stored: finite numbers as they are, non-finite ones as None (JSON
+    null), lists and dicts entry by entry."""
+    if isinstance(value, bool) or value is None or isinstance(value, str):
+        return value
+    if isinstance(value, (int, float, np.floating, np.integer)):
+        return _finite(float(value))
+    if isinstance(value, dict):
+        return {k: _clean(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_clean(v) for v in value]
+    return value
+
+
+def judged(theta, objective: float, violation: float, status: str, margins: dict, metrics: dict,
+           wall_ms: float) -> Evaluation:
+    """The record of one candidate, with every number finite where the store needs it.
+
+    A non-finite violation (a NaN margin, an overflowing gain bound) makes the candidate
+    infeasible with the finite violation NON_FINITE_VIOLATION, so it ranks below every candidate
+    whose miss was measured; a non-finite objective is never feasible. Margins and metrics keep
+    their finite values; the others are stored as null."""
+    violation = float(violation)
+    if not math.isfinite(violation):
+        violation = NON_FINITE_VIOLATION
+    if not math.isfinite(objective) and status == "ok" and violation == 0.0:
+        status, violation = "diverged", 1.0
+    if math.isnan(objective):
+        objective = math.inf
+    feasible = status == "ok" and violation == 0.0 and math.isfinite(objective)
+    return Evaluation(tuple(float(v) for v in theta), float(objective), violation, feasible, status,
+                      _clean(margins), _clean(metrics), float(wall_ms) if math.isfinite(wall_ms) else 0.0)
+
+
 def objective_value(objective: Objective, results: list[SimResult]) -> float:
     """The campaign's objective for one candidate's runs (one per payload)."""
     def single(r: SimResult) -> float:
@@ -66,6 +101,8 @@ def objective_value(objective: Objective, results: list[SimResult]) -> float:
 def _torque_violation(r: SimResult, scenario, tolerance: float) -> float:
     if scenario.torque_limits is None:
         return 0.0
+    if not all(map(math.isfinite, r.peak_torque)):
+        return math.inf  # a NaN peak is no proof the limits held
     slack = 1.0 + tolerance
     return float(sum(max(0.0, peak / (limit * slack) - 1.0) for peak, limit in zip(r.peak_torque, scenario.torque_limits)))
 
@@ -193,14 +230,12 @@ class Evaluator:
                            "noise_seeds": [s for s in self.noise_seeds if s is not None]}
                 torque = max(_torque_violation(r, self.study.scenario, self.torque_tolerance) for r in runs)
                 margins["torque"] = -torque
-                if any(r.diverged for r in runs):
-                    status, violation = "diverged", max(torque, 1.0)
+                if any(r.diverged for r in runs) or not math.isfinite(torque):
+                    status, violation = "diverged", max(torque, 1.0) if math.isfinite(torque) else 1.0
                 else:
                     objective = objective_value(self.objective, runs)
                     violation = torque
-            feasible = status == "ok" and violation == 0.0 and math.isfinite(objective)
-            records.append(Evaluation(tuple(float(v) for v in theta), objective, violation, feasible, status,
-                                      margins, metrics, per))
+            records.append(judged(theta, objective, violation, status, margins, metrics, per))
         return records
 
 

@@ -19,6 +19,7 @@ import numpy as np
 from ..sim.errors import ConfigError, GainbenchError
 
 from .evaluate import Evaluation
+from .lock import LOCK_FILE
 
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
@@ -98,7 +99,7 @@ class Store:
                 store.close()
                 raise StoreError(f"{folder}: already holds this campaign; continue it with --resume or use another --out")
             return store
-        if folder.exists() and any(folder.iterdir()):
+        if folder.exists() and any(p.name != LOCK_FILE for p in folder.iterdir()):
             raise StoreError(f"{folder}: is not empty and holds no campaign store; use another --out")
         folder.mkdir(parents=True, exist_ok=True)
         store = cls(path)

@@ -1,0 +1,223 @@
+"""Faults of the machine are never results: the campaign stops (exit 1, one line naming the
+cause), nothing is stored for the failed generation, and --resume after the fix gives the store
+an undisturbed run gives."""
+from __future__ import annotations
+
+import os
+import shutil
+import sqlite3
+import stat
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import pytest
+
+from gainbench.optimize.campaign import run_campaign
+from gainbench.optimize.evaluate import evaluate_chunk
+from gainbench.optimize.lock import FolderBusy, FolderLock
+from gainbench.optimize.spec import load_campaign
+from gainbench.sim.errors import ConfigError, EnvironmentFault
+
+from support.campaign_files import ROOT, small_campaign_text
+
+NOBODY = 65534
+
+
+def _rows(db: Path) -> list[tuple]:
+    """Every stored evaluation, keyed by its run and position: what two equal stores share."""
+    with sqlite3.connect(f"file:{db}?mode=ro", uri=True) as con:
+        return con.execute(
+            "SELECT r.family, r.seed, r.variant, e.generation, e.member, e.params, e.fitness, e.status "
+            "FROM evaluations e JOIN runs r ON e.run_id = r.run_id "
+            "ORDER BY r.family, r.seed, r.variant, e.generation, e.member").fetchall()
+
+
+def _bests(result) -> dict:
+    return {family: b.record.theta for family, b in result.best.items()}
+
+
+@pytest.fixture(scope="module")
+def undisturbed(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("undisturbed")
+    path = tmp / "small.toml"
+    path.write_text(small_campaign_text(32))
+    campaign = load_campaign(path)
+    return campaign, run_campaign(campaign, out=tmp / "out", workers=1, progress=False)
+
+
+def test_a_fault_stops_the_campaign_and_resume_evaluates_exactly_what_is_missing(undisturbed, tmp_path):
+    campaign, expected = undisturbed
+    out, calls = tmp_path / "out", []
+
+    def disk_full_after_three(*task):
+        calls.append(len(task[3]))
+        if len(calls) > 3:
+            raise OSError(28, "No space left on device")
+        return evaluate_chunk(*task)
+
+    with pytest.raises(EnvironmentFault, match=r"No space left on device.*continue with --resume"):
+        run_campaign(campaign, out=out, workers=1, progress=False, evaluate_fn=disk_full_after_three)
+    stored = _rows(out / "campaign.sqlite")
+    assert len(stored) == 3 * 8  # three whole generations; the failed one (tried twice) is not a result
+    assert {row[-1] for row in stored} <= {"ok", "uncertified", "over_cap", "diverged"}
+    with sqlite3.connect(out / "campaign.sqlite") as con:
+        assert {s for (s,) in con.execute("SELECT status FROM runs")} <= {"pending", "running"}  # no run ended
+        assert con.execute("SELECT value FROM meta WHERE key = 'finished_at'").fetchone() is None
+
+    resumed_calls = []
+
+    def counting(*task):
+        resumed_calls.append(len(task[3]))
+        return evaluate_chunk(*task)
+
+    resumed = run_campaign(campaign, out=out, workers=1, progress=False, resume=True, evaluate_fn=counting)
+    assert _rows(out / "campaign.sqlite") == _rows(expected.folder / "campaign.sqlite")
+    assert _bests(resumed) == _bests(expected)
+    assert sum(resumed_calls) == len(_rows(out / "campaign.sqlite")) - len(stored)
+
+
+def test_the_cli_names_the_fault_in_one_line_and_exits_1(tmp_path, capsys, monkeypatch):
+    from gainbench import cli
+
+    path = tmp_path / "small.toml"
+    path.write_text(small_campaign_text(16))
+
+    def broken(self, thetas):
+        raise PermissionError(13, "Permission denied", "/somewhere/cache")
+
+    monkeypatch.setattr("gainbench.optimize.evaluate.Evaluator.evaluate", broken)
+    code = cli.main(["run", str(path), "--out", str(tmp_path / "out"), "--workers", "1", "--quiet", "--no-report"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 1
+    assert len(err) == 1 and err[0].startswith("gainbench: error: ") and "Permission denied" in err[0]
+    assert "--resume" in err[0] and "Traceback" not in err[0]
+
+
+def test_a_second_coordinator_is_refused_naming_the_holder(tmp_path):
+    folder = tmp_path / "out"
+    with FolderLock(folder):
+        probe = subprocess.run(
+            [sys.executable, "-c", "import sys; from gainbench.optimize.lock import FolderLock\n"
+             f"FolderLock({str(folder)!r}).acquire()"], capture_output=True, text=True)
+        assert probe.returncode != 0 and "FolderBusy" in probe.stderr
+        assert f"process {os.getpid()}" in probe.stderr
+    FolderLock(folder).acquire().release()  # free again once the holder lets go
+
+
+def test_two_resumes_into_one_folder_one_is_refused(undisturbed, tmp_path):
+    campaign, _ = undisturbed
+    out = tmp_path / "out"
+    with FolderLock(out):
+        with pytest.raises(FolderBusy, match="in use by another gainbench campaign"):
+            run_campaign(campaign, out=out, workers=1, progress=False)
+    assert [p.name for p in out.iterdir()] == [".gainbench.lock"]  # nothing else was written
+
+
+@pytest.mark.parametrize("where", ["file", "under_file"])
+def test_an_output_path_that_cannot_be_a_folder_is_bad_input(undisturbed, tmp_path, where):
+    campaign, _ = undisturbed
+    target = tmp_path / "taken"
+    target.write_text("not a folder")
+    out = target if where == "file" else target / "sub"
+    with pytest.raises(ConfigError, match="output folder"):
+        run_campaign(campaign, out=out, workers=1, progress=False)
+    assert target.read_text() == "not a folder"
+
+
+def test_an_unusable_backend_leaves_no_half_made_store(undisturbed, tmp_path, monkeypatch):
+    campaign, _ = undisturbed
+
+    def unreachable(*args):
+        raise EnvironmentFault("cannot reach the dask scheduler tcp://127.0.0.1:1 within 10 s")
+
+    monkeypatch.setattr("gainbench.optimize.campaign.make_backend", unreachable)
+    out = tmp_path / "fresh"
+    with pytest.raises(EnvironmentFault, match="cannot reach"):
+        run_campaign(campaign, out=out, workers=1, progress=False)
+    assert not out.exists()
+
+
+# --- the faults the issue names, through the command line, with two worker processes ---------
+
+
+def _unprivileged() -> tuple[list[str], int | None]:
+    """The command prefix that runs a child a read-only folder really stops, and the uid its
+    folders must belong to: root ignores permissions, so as root the child runs as nobody
+    (through util-linux's setpriv, which also clears the supplementary groups)."""
+    if os.geteuid() != 0:
+        return [], None
+    if shutil.which("setpriv") is None:
+        pytest.skip("running as root without setpriv: a read-only folder cannot stop this user")
+    return ["setpriv", f"--reuid={NOBODY}", f"--regid={NOBODY}", "--clear-groups"], NOBODY
+
+
+def _own(path: Path, uid: int | None) -> None:
+    if uid is not None:
+        for p in [path, *path.rglob("*")]:
+            os.chown(p, uid, uid)
+
+
+def _gainbench(args: list[str], cache: Path, home: Path, drop: list[str]) -> subprocess.CompletedProcess:
+    env = {**os.environ, "GAINBENCH_CACHE_DIR": str(cache), "MPLCONFIGDIR": str(home), "HOME": str(home),
+           "PYTHONPATH": str(ROOT)}
+    return subprocess.run([*drop, sys.executable, "-m", "gainbench", *args], env=env, capture_output=True, text=True,
+                          timeout=600, cwd=home)
+
+
+@pytest.fixture
+def sandbox():
+    """A folder the (possibly unprivileged) child can use: tmp_path lives under root's 0700 folder."""
+    root = Path(tempfile.mkdtemp(prefix="gainbench-faults-"))
+    os.chmod(root, 0o755)
+    yield root
+    for p in [root, *root.rglob("*")]:
+        if p.is_dir():
+            os.chmod(p, 0o755)
+    shutil.rmtree(root, ignore_errors=True)
+
+
+@pytest.mark.slow
+def test_a_read_only_cache_stops_the_campaign_and_resume_after_the_fix_completes_it(undisturbed, sandbox):
+    campaign, expected = undisturbed
+    drop, uid = _unprivileged()
+    cache, home, out = sandbox / "cache", sandbox / "home", sandbox / "out"
+    cache.mkdir(mode=0o700)
+    home.mkdir()
+    (sandbox / "small.toml").write_text(campaign.text)
+    _own(sandbox, uid)
+    os.chmod(cache, stat.S_IRUSR | stat.S_IXUSR)  # read-only, and empty: nothing can be built
+    run = ["run", str(sandbox / "small.toml"), "--out", str(out), "--workers", "2", "--quiet", "--no-report"]
+    first = _gainbench(run, cache, home, drop)
+    lines = first.stderr.strip().splitlines()
+    assert first.returncode == 1, first.stderr
+    assert len(lines) == 1 and lines[0].startswith("gainbench: error: ") and "Traceback" not in first.stderr
+    assert str(cache) in lines[0] and "--resume" in lines[0]
+    assert _rows(out / "campaign.sqlite") == []  # nothing evaluated, nothing stored as a result
+    os.chmod(cache, 0o700)
+    second = _gainbench(run + ["--resume"], cache, home, drop)
+    assert second.returncode == 0, second.stderr
+    assert _rows(out / "campaign.sqlite") == _rows(expected.folder / "campaign.sqlite")
+
+
+@pytest.mark.slow
+def test_a_corrupted_cached_library_is_rebuilt_and_the_campaign_goes_on(undisturbed, sandbox):
+    campaign, expected = undisturbed
+    drop, uid = _unprivileged()
+    cache, home = sandbox / "cache", sandbox / "home"
+    cache.mkdir(mode=0o700)
+    home.mkdir()
+    (sandbox / "small.toml").write_text(campaign.text)
+    _own(sandbox, uid)
+    run = ["--workers", "2", "--quiet", "--no-report"]
+    first = _gainbench(["run", str(sandbox / "small.toml"), "--out", str(sandbox / "a"), *run], cache, home, drop)
+    assert first.returncode == 0, first.stderr
+    libraries = sorted(cache.glob("*.so"))
+    assert libraries
+    for i, library in enumerate(libraries):  # truncated, garbage, empty: each one a crash or a refusal before
+        data = library.read_bytes()
+        library.write_bytes(data[: len(data) // 2] if i % 3 == 0 else b"garbage" * 100 if i % 3 == 1 else b"")
+    second = _gainbench(["run", str(sandbox / "small.toml"), "--out", str(sandbox / "b"), *run], cache, home, drop)
+    assert second.returncode == 0, second.stderr
+    assert _rows(sandbox / "b" / "campaign.sqlite") == _rows(expected.folder / "campaign.sqlite")

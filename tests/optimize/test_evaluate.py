@@ -7,7 +7,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from gainbench.optimize.evaluate import Evaluation, Evaluator
+from gainbench.optimize.evaluate import NON_FINITE_VIOLATION, Evaluation, Evaluator
 from gainbench.optimize.spec import Objective, load_campaign
 
 
@@ -116,3 +116,29 @@ def test_a_certificate_requirement_is_a_screening_constraint(campaign):
     assert weak.status == "uncertified" and weak.constraints["requirement"] < 0 and weak.metrics == {}
     relative = Evaluator(campaign.study, search, campaign.objective, requirement=Requirement(damping_margin=2.0))
     assert relative.evaluate([edge])[0].constraints["damping_margin"] < 0
+
+
+@pytest.mark.parametrize("bad", [-3.0, math.nan, math.inf, 1e308])
+def test_non_finite_numbers_make_a_finite_ordered_infeasible_record(campaign, bad):
+    """A parameter no parser would pass (a negative velocity softening gives NaN margins, an
+    overflowing numerator infinite bounds): the record stays storable and ranks below every
+    candidate whose miss was measured."""
+    ev = _evaluator(campaign, baseline=False)
+    family = campaign.family("paper_nonlinear")
+    theta = np.array(family.baseline.theta, float)
+    theta[-1] = bad  # the last entry: kd_vel of joint 2
+    record = ev.evaluate([theta])[0]
+    assert math.isfinite(record.fitness) and math.isfinite(record.violation)
+    assert not record.feasible and record.status != "ok"
+
+    def finite_or_none(value):
+        if isinstance(value, dict):
+            return all(finite_or_none(v) for v in value.values())
+        if isinstance(value, list):
+            return all(finite_or_none(v) for v in value)
+        return value is None or isinstance(value, str) or math.isfinite(value)
+    assert finite_or_none(record.constraints) and finite_or_none(record.metrics)
+    measured = ev.evaluate([np.array(family.baseline.theta, float) * [1, 1, 1, 1, 0.01, 0.01, 1, 1, 1, 1]])[0]
+    assert measured.status == "uncertified" and measured.violation < NON_FINITE_VIOLATION
+    if record.violation == NON_FINITE_VIOLATION:
+        assert measured.fitness < record.fitness

@@ -49,13 +49,15 @@ class ConfigError(GainbenchError, ValueError):
         return self
 
 
-class CompileError(GainbenchError, RuntimeError):
-    """The generated C code could not be compiled or loaded."""
-
-
 class EnvironmentFault(GainbenchError, RuntimeError):
     """The machine, not the input, stopped the work: the compile cache cannot be written or
     loaded, a worker died twice, a disk or permission error. Never stored as a result: a campaign
     stops at once (exit 1) and ``--resume`` continues once the cause is fixed."""
 
     exit_code = 1
+
+
+class CompileError(EnvironmentFault):
+    """The generated C code could not be compiled or loaded (or no compiler was found where one
+    is required): a fault of the machine's toolchain, not of the input, so exit 1 and never a
+    result."""

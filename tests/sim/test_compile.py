@@ -1,6 +1,8 @@
-"""The compile cache: reuse across processes, concurrent compiles, and the no-compiler fallback."""
+"""The compile cache with the real simulator: reuse across processes, concurrent compiles, and the
+no-compiler fallback. (Hostile caches: test_cache_security.py.)"""
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import subprocess
@@ -8,11 +10,12 @@ import sys
 import textwrap
 from dataclasses import replace
 
+import casadi as ca
 import numpy as np
 import pytest
 
 from gainbench.sim.compile import load_compiled
-from gainbench.sim.errors import CompileError
+from gainbench.sim.errors import CompileError, EnvironmentFault
 from gainbench.sim.simulator import Simulator
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
@@ -42,6 +45,9 @@ def test_a_second_process_reuses_the_library(tmp_path, monkeypatch, paper_linear
     monkeypatch.setenv("GAINBENCH_CACHE_DIR", str(tmp_path))
     first = Simulator(_short(paper_linear))
     assert first.compiled and first.library.parent == tmp_path
+    digest = hashlib.sha256(first.library.read_bytes()).hexdigest()
+    record = first.library.with_name(first.library.name + ".sha256")
+    assert record.read_text() == f"{digest}  {first.library.name}\n"
     again = Simulator(_short(paper_linear))
     assert not again.compiled and again.library == first.library
     out, err = _child(tmp_path).communicate(timeout=120)
@@ -57,13 +63,15 @@ def test_two_processes_compiling_at_once_both_succeed(tmp_path):
     assert all(p.returncode == 0 for p in procs)
     assert results[0]["library"] == results[1]["library"]
     assert results[0]["ise"] == results[1]["ise"]
+    assert sorted(r["compiled"] for r in results) == [False, True]  # the second waited for the first's library
     leftovers = [f for f in os.listdir(tmp_path) if f.startswith(".tmp-")]
     assert leftovers == []
 
 
-def test_the_key_covers_the_flags(tmp_path, monkeypatch, paper_linear):
+def test_the_key_covers_the_flags(tmp_path, monkeypatch):
     monkeypatch.setenv("GAINBENCH_CACHE_DIR", str(tmp_path))
-    fn = _short(paper_linear).metrics_function()
+    x = ca.SX.sym("x", 2)
+    fn = ca.Function("tiny", [x], [3 * ca.sin(x) + x[0]])
     a = load_compiled(fn)
     b = load_compiled(fn, flags=("-O2", "-fPIC", "-shared"))
     assert a.key != b.key and a.library != b.library and b.compiled_now
@@ -85,6 +93,7 @@ def test_without_a_compiler_it_warns_and_still_simulates(tmp_path, monkeypatch, 
 def test_a_broken_compiler_is_a_clear_error(tmp_path, monkeypatch, paper_linear):
     monkeypatch.setenv("GAINBENCH_CACHE_DIR", str(tmp_path))
     monkeypatch.setenv("CC", "false")
-    with pytest.raises(CompileError, match="failed on the generated simulator"):
+    with pytest.raises(CompileError, match="failed on the generated simulator") as info:
         Simulator(_short(paper_linear))
+    assert isinstance(info.value, EnvironmentFault) and info.value.exit_code == 1  # the machine's fault
     assert [f for f in os.listdir(tmp_path) if f.startswith(".tmp-")] == []

@@ -327,7 +327,7 @@ def measure(repeats: int, runs: int, baseline_repeats: int, quiet: bool) -> dict
     with tempfile.TemporaryDirectory(prefix="gainbench-bench-") as tmp:
         tmp_path = Path(tmp)
         cache = tmp_path / "cache"
-        cache.mkdir()
+        cache.mkdir(mode=0o700)
         log("cold start: code generation + gcc on an empty cache ...", quiet)
         starts = cold_and_warm_start(design, cache)
         sim = starts.pop("simulator")

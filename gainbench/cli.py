@@ -236,19 +236,24 @@ def build_parser() -> argparse.ArgumentParser:
 
     parser = argparse.ArgumentParser(prog="gainbench", description="Gain design workbench for PD+ robot controllers.")
     parser.add_argument("--version", action="version", version=f"gainbench {__version__}")
+    cache = argparse.ArgumentParser(add_help=False)
+    cache.add_argument("--cache-dir", metavar="DIR",
+                       help="compile cache folder, yours and not writable by others (default: $GAINBENCH_CACHE_DIR, "
+                            "else the campaign's cache_dir, else ~/.cache/gainbench)")
     sub = parser.add_subparsers(dest="command", required=True)
-    sim = sub.add_parser("simulate", help="simulate one design file")
+    sim = sub.add_parser("simulate", help="simulate one design file", parents=[cache])
     sim.add_argument("file", help="design TOML file (robot, trajectory, scenario, controller)")
     sim.add_argument("--json", action="store_true", help="print one JSON object of metrics")
     sim.add_argument("--payload", type=float, help="actual payload mass in kg (overrides the file)")
     sim.add_argument("--plot", metavar="OUT.png", help="write the Figure 1 panels of this run")
     sim.set_defaults(run=_simulate)
-    cert = sub.add_parser("certify", help="check Theorem 1 for one design file (exit 0 proved, 3 conditional, 1 failed)")
+    cert = sub.add_parser("certify", help="check Theorem 1 for one design file (exit 0 proved, 3 conditional, 1 failed)",
+                          parents=[cache])
     cert.add_argument("file", help="design TOML file with a [certificate] table")
     cert.add_argument("--bounds", choices=("paper", "tight"), help="bounds mode (default: the file's, else paper)")
     cert.add_argument("--json", action="store_true", help="print one JSON object")
     cert.set_defaults(run=_certify)
-    run = sub.add_parser("run", help="run (or resume) an optimisation campaign")
+    run = sub.add_parser("run", help="run (or resume) an optimisation campaign", parents=[cache])
     run.add_argument("file", help="campaign TOML file")
     run.add_argument("--out", help="output folder (overrides the campaign's)")
     run.add_argument("--workers", type=int, help="worker processes (default: all cores; 1 = in this process)")
@@ -260,12 +265,13 @@ def build_parser() -> argparse.ArgumentParser:
                      help="cap every run at N evaluations, for a quick try (default: $GAINBENCH_BUDGET, else the file's)")
     run.add_argument("--no-report", action="store_true", help="do not write report.pdf at the end")
     run.set_defaults(run=_run)
-    rep = sub.add_parser("report", help="write the PDF report of a stored campaign")
+    rep = sub.add_parser("report", help="write the PDF report of a stored campaign", parents=[cache])
     rep.add_argument("run_dir", help="the campaign's output folder")
     rep.add_argument("-o", "--output", help="PDF file (default RUN_DIR/report.pdf)")
     rep.add_argument("--figures", metavar="DIR", help="also write the figures as PNG files into DIR")
     rep.set_defaults(run=_report)
-    cmp_ = sub.add_parser("compare", help="compare design files side by side on the first one's scenario")
+    cmp_ = sub.add_parser("compare", help="compare design files side by side on the first one's scenario",
+                          parents=[cache])
     cmp_.add_argument("files", nargs="+", help="design TOML files (the same robot)")
     cmp_.add_argument("-o", "--output", help="also write a PDF with the Figure 1 panels overlaid")
     cmp_.add_argument("--json", action="store_true", help="print one JSON object")
@@ -280,6 +286,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
+        if getattr(args, "cache_dir", None):
+            from .sim.compile import use_cache_dir
+            use_cache_dir(args.cache_dir)  # checked now; worker processes inherit it
         code = args.run(args)
         sys.stdout.flush()
         return code

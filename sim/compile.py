@@ -88,10 +88,10 @@ def checked_cache_dir(folder: Path) -> Path:
     except OSError as exc:
         raise EnvironmentFault(f"cannot use the compile cache {folder}: {_reason(exc)}; fix it, {_CHOOSE}") from exc
     if not stat.S_ISDIR(st.st_mode):
-        raise EnvironmentFault(f"the compile cache {folder} is not a folder: {_CHOOSE}")
+        raise EnvironmentFault(f"the compile cache {folder} is not a folder: remove it, {_CHOOSE}")
     if st.st_uid != os.geteuid():
         raise EnvironmentFault(f"unsafe compile cache {folder}: owned by uid {st.st_uid}, not by you "
-                               f"(uid {os.geteuid()}), so its libraries cannot be trusted: {_CHOOSE}")
+                               f"(uid {os.geteuid()}), so its libraries cannot be trusted: {_CHOOSE[3:]}")
     if st.st_mode & 0o022:
         raise EnvironmentFault(f"unsafe compile cache {folder}: writable by group or others (mode "
                                f"{stat.S_IMODE(st.st_mode):04o}), so anyone could plant a library in it: "

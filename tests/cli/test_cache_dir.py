@@ -1,0 +1,31 @@
+"""--cache-dir chooses the compile cache of every command that compiles, and is checked first."""
+from __future__ import annotations
+
+import os
+
+from gainbench.cli import main
+
+from support.campaign_files import ROOT
+
+DESIGN = str(ROOT / "examples" / "paper_linear.toml")
+
+
+def test_simulate_builds_into_the_chosen_cache(tmp_path, monkeypatch, capsys):
+    monkeypatch.delenv("GAINBENCH_CACHE_DIR", raising=False)
+    monkeypatch.setenv("HOME", str(tmp_path / "home"))  # the default cache must stay untouched
+    cache = tmp_path / "cache"
+    assert main(["simulate", DESIGN, "--json", "--cache-dir", str(cache)]) == 0
+    assert sorted(p.suffix for p in cache.glob("*.so*")) == [".sha256", ".so"]
+    assert os.environ["GAINBENCH_CACHE_DIR"] == str(cache)  # worker processes started now inherit it
+    assert not (tmp_path / "home").exists()
+
+
+def test_an_unsafe_cache_folder_is_refused_before_any_work(tmp_path, capsys, monkeypatch):
+    monkeypatch.delenv("GAINBENCH_CACHE_DIR", raising=False)
+    cache = tmp_path / "shared"
+    cache.mkdir()
+    cache.chmod(0o777)
+    assert main(["simulate", DESIGN, "--cache-dir", str(cache)]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("gainbench: error: unsafe compile cache") and "chmod go-w" in err[0]
+    assert list(cache.iterdir()) == []

@@ -311,7 +311,7 @@ def _connect(address: str, timeout: float):
                           f"{address} (a dask {identity.get('type', 'server')} answers there)")
     left = max(1.0, timeout - (time.monotonic() - start))
     try:
-        return Client(address, timeout=left, set_as_default=False)
+        return Client(address, timeout=left)
     except Exception as exc:  # noqa: BLE001 - it went away between the two calls
         raise _unreachable(address, timeout, exc) from None
 
@@ -324,10 +324,22 @@ def _identity(address: str, timeout: float) -> dict:
 
     from distributed.comm import connect
 
+    async def connected():
+        # Short attempts until 0.8 of the time is used, keeping the most telling failure: under
+        # load the last attempt may time out where the earlier ones were refused.
+        loop = asyncio.get_running_loop()
+        deadline, telling = loop.time() + 0.8 * timeout, None
+        while True:
+            try:
+                return await connect(address, timeout=max(0.05, min(1.0, deadline - loop.time())))
+            except OSError as exc:
+                telling = exc if telling is None or not isinstance(_root(exc), TimeoutError) else telling
+                if loop.time() >= deadline:
+                    raise telling
+                await asyncio.sleep(0.1)
+
     async def ask() -> dict:
-        # connect() retries a refused connection until its own timeout, then names the cause;
-        # the outer deadline bounds the handshake and the answer, which connect() does not.
-        comm = await connect(address, timeout=0.8 * timeout)
+        comm = await connected()
         try:
             await comm.write({"op": "identity", "reply": True})
             return await comm.read()
@@ -335,6 +347,7 @@ def _identity(address: str, timeout: float) -> dict:
             comm.abort()
 
     async def bounded() -> dict:
+        # connect() bounds the TCP connection only; this bounds its handshake and the answer too.
         return await asyncio.wait_for(ask(), timeout)
 
     with ThreadPoolExecutor(1, thread_name_prefix="gainbench-dask-probe") as pool:
@@ -351,14 +364,20 @@ def _unreachable(address: str, timeout: float, exc: BaseException) -> Environmen
 
 def _reason(exc: BaseException) -> str:
     """The innermost cause of a connection failure, in one short line."""
-    import asyncio
-
-    while exc.__cause__ is not None and not isinstance(exc.__cause__, asyncio.CancelledError):
-        exc = exc.__cause__
+    exc = _root(exc)
     if isinstance(exc, TimeoutError):
         return "no answer (timed out)"
     text = re.sub(r"^in <[^>]*>: ", "", " ".join(str(exc).split()))
     return shorten(f"{type(exc).__name__}: {text}" if text else type(exc).__name__)
+
+
+def _root(exc: BaseException) -> BaseException:
+    """The innermost cause (a timeout's cancellation is not one)."""
+    import asyncio
+
+    while exc.__cause__ is not None and not isinstance(exc.__cause__, asyncio.CancelledError):
+        exc = exc.__cause__
+    return exc
 
 
 def _wait_for_workers(client, address: str, timeout: float) -> None:

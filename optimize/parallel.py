@@ -214,8 +214,17 @@ class Dask:
                                             f"{self.no_workers_timeout:g} s: start some with "
                                             f"`dask worker {self.address}`"))
             else:
-                out.append(_outcome(item))
+                out.append(self._lost(_outcome(item)))
         return out
+
+    def _lost(self, result):
+        """A task cancelled because the client lost its scheduler, said so in one line."""
+        from concurrent.futures import CancelledError
+
+        if isinstance(result, CancelledError) and self.address:
+            return EnvironmentFault(f"lost the dask scheduler {self.address} (its tasks were cancelled): restart "
+                                    "it and the workers, then continue with --resume")
+        return result
 
     def _wait(self, futures: list) -> list:
         """Wait for ``futures``; those still waiting after the cluster had no worker for
@@ -229,6 +238,8 @@ class Dask:
                 return []
             except TimeoutError:
                 pass
+            except Exception:  # noqa: BLE001 - futures cancelled (the scheduler is lost): each says so
+                return []
             if self._cluster is not None:
                 continue
             if _worker_count(self.client):
@@ -323,6 +334,9 @@ def _identity(address: str, timeout: float) -> dict:
     from concurrent.futures import ThreadPoolExecutor
 
     from distributed.comm import connect
+    from distributed.security import Security
+
+    tls = Security().get_connection_args("client")  # tls:// credentials from the dask config, as Client reads them
 
     async def connected():
         # Short attempts until 0.8 of the time is used, keeping the most telling failure: under
@@ -331,7 +345,7 @@ def _identity(address: str, timeout: float) -> dict:
         deadline, telling = loop.time() + 0.8 * timeout, None
         while True:
             try:
-                return await connect(address, timeout=max(0.05, min(1.0, deadline - loop.time())))
+                return await connect(address, timeout=max(0.05, min(1.0, deadline - loop.time())), **tls)
             except OSError as exc:
                 telling = exc if telling is None or not isinstance(_root(exc), TimeoutError) else telling
                 if loop.time() >= deadline:

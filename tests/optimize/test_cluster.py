@@ -87,6 +87,39 @@ def test_a_scheduler_without_workers_is_an_environment_fault(scheduler):
     assert time.monotonic() - start < 10
 
 
+def test_losing_every_worker_then_the_scheduler_fails_the_waiting_tasks_in_one_line_each(scheduler, tmp_path):
+    import threading
+
+    worker = _worker(scheduler, "only", tmp_path)
+    try:
+        backend = Dask(None, scheduler)  # waits for the worker to start
+        assert backend.map(max, [(1, 2)]) == [2] and backend.workers == 1
+        backend.no_workers_timeout = 2.0
+        threading.Timer(0.5, _stop, (worker,)).start()
+        start = time.monotonic()
+        out = backend.map(time.sleep, [(30,), (30,)])
+        assert time.monotonic() - start < 15  # not the 30 s the tasks would take, nor forever
+        assert [str(e) for e in out] == [f"the dask scheduler {scheduler} has had no workers for 2 s: start some "
+                                         f"with `dask worker {scheduler}`"] * 2
+        worker = _worker(scheduler, "again", tmp_path)
+        backend.client.wait_for_workers(1, timeout=60)
+        assert backend.map(max, [(3, 4)]) == [4]  # the cluster is usable again
+        killer = threading.Timer(0.5, lambda: os.killpg(int(_scheduler_pid(backend)), signal.SIGKILL))
+        killer.start()
+        out = backend.map(time.sleep, [(30,)])
+        assert [str(e) for e in out] == [f"lost the dask scheduler {scheduler} (its tasks were cancelled): restart "
+                                         "it and the workers, then continue with --resume"]
+        backend.close()
+    finally:
+        _stop(worker)
+
+
+def _scheduler_pid(backend: Dask) -> int:
+    pid = backend.client.run_on_scheduler(os.getpid)
+    assert os.getpgid(pid) == pid  # the scheduler process this test started (its own group)
+    return pid
+
+
 def _kill_mid_task(client, worker: subprocess.Popen, name: str, campaign: subprocess.Popen, deadline: float) -> str:
     """SIGKILL worker ``name`` (its nanny too) while it holds a task: stop it with SIGSTOP once
     the scheduler shows it busy, let in-flight messages land, and kill it only if it still holds

@@ -82,6 +82,19 @@ def test_a_dying_loky_worker_fails_only_its_unfinished_tasks_and_the_pool_restar
         backend.close()
 
 
+def test_a_loky_worker_killed_between_calls_does_not_fail_the_next_call(tmp_path, by_value):
+    backend = Loky(2)
+    try:
+        pids = {r[1] for r in backend.map(_task, [(str(tmp_path), name) for name in "abcd"])}
+        os.kill(min(pids), signal.SIGKILL)  # e.g. the kernel's OOM killer, while the pool is idle
+        assert _gone({min(pids)}, 5.0)
+        time.sleep(0.5)  # loky notices and marks the pool broken
+        out = backend.map(_task, [(str(tmp_path), name) for name in "efgh"])
+        assert [r[0] for r in out] == list("efgh")  # a fresh pool took them all
+    finally:
+        backend.close()
+
+
 def test_close_ends_the_loky_workers_at_once(tmp_path, by_value):
     backend = Loky(2)
     pids = {r[1] for r in backend.map(_task, [(str(tmp_path), name) for name in "abcd"])}

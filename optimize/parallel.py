@@ -186,7 +186,7 @@ class Dask:
             try:
                 _wait_for_workers(self.client, address, no_workers_timeout)
             except BaseException:
-                self.client.close(timeout=5)
+                self.close()
                 raise
             self.workers = workers or max(1, sum(self.client.nthreads().values()))
             self._expected = _versions()
@@ -229,6 +229,8 @@ class Dask:
     def _wait(self, futures: list) -> list:
         """Wait for ``futures``; those still waiting after the cluster had no worker for
         ``no_workers_timeout`` seconds are returned (a LocalCluster always has its workers)."""
+        from concurrent.futures import CancelledError
+
         from dask.distributed import wait
 
         idle_since = None
@@ -238,7 +240,7 @@ class Dask:
                 return []
             except TimeoutError:
                 pass
-            except Exception:  # noqa: BLE001 - futures cancelled (the scheduler is lost): each says so
+            except CancelledError:  # the scheduler is lost: every future is cancelled and says so
                 return []
             if self._cluster is not None:
                 continue
@@ -418,7 +420,7 @@ def make_backend(kind: str, workers: int | None, scheduler: str | None):
     """The backend ``kind`` ("loky" or "dask") with ``workers`` processes (default: the local
     cores; with a dask ``scheduler``, the cluster's threads). One local worker means in-process."""
     if kind == "dask":
-        return Dask(workers if scheduler else workers or _local_cpus(), scheduler)
+        return Dask(workers, scheduler) if scheduler else Dask(workers or _local_cpus())
     if kind != "loky":
         raise ConfigError("--backend", "loky or dask", kind)
     workers = workers or _local_cpus()

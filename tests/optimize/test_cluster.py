@@ -152,11 +152,11 @@ def test_a_campaign_on_a_cluster_survives_a_dying_worker(scheduler, tmp_path):
 
     path = tmp_path / "small.toml"
     path.write_text(small_campaign_text(budget=240))
-    reference = _run(path, tmp_path / "in-process", "--workers", "1")  # also fills the compile cache
-    assert reference.wait(timeout=120) == 0, reference.stderr.read()
-    workers = {name: _worker(scheduler, name, tmp_path) for name in (KILLED, "w2")}
+    workers = {name: _worker(scheduler, name, tmp_path) for name in (KILLED, "w2")}  # start while ...
     client = Client(scheduler, timeout=30, set_as_default=False)
     try:
+        reference = _run(path, tmp_path / "in-process", "--workers", "1")  # ... this fills the compile cache
+        assert reference.wait(timeout=120) == 0, reference.stderr.read()
         client.wait_for_workers(2, timeout=60)
         a_worker = next(iter(client.scheduler_info()["workers"]))
         with pytest.raises(ConfigError, match="the address of a dask scheduler"):

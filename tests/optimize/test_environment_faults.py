@@ -9,7 +9,6 @@ import sqlite3
 import stat
 import subprocess
 import sys
-import tempfile
 from pathlib import Path
 
 import pytest
@@ -21,9 +20,6 @@ from gainbench.optimize.spec import load_campaign
 from gainbench.sim.errors import ConfigError, EnvironmentFault
 
 from support.campaign_files import ROOT, small_campaign_text
-
-NOBODY = 65534
-
 
 def _rows(db: Path) -> list[tuple]:
     """Every stored evaluation, keyed by its run and position: what two equal stores share."""
@@ -142,82 +138,61 @@ def test_an_unusable_backend_leaves_no_half_made_store(undisturbed, tmp_path, mo
 # --- the faults the issue names, through the command line, with two worker processes ---------
 
 
-def _unprivileged() -> tuple[list[str], int | None]:
-    """The command prefix that runs a child a read-only folder really stops, and the uid its
-    folders must belong to: root ignores permissions, so as root the child runs as nobody
-    (through util-linux's setpriv, which also clears the supplementary groups)."""
+def _read_only(cache: Path) -> list[str]:
+    """The command prefix under which ``cache`` cannot be written. Root ignores file modes, so
+    as root the child runs in its own mount namespace with the folder bind-mounted read-only (a
+    read-only file system); any other user gets a folder without write permission."""
     if os.geteuid() != 0:
-        return [], None
-    if shutil.which("setpriv") is None:
-        pytest.skip("running as root without setpriv: a read-only folder cannot stop this user")
-    return ["setpriv", f"--reuid={NOBODY}", f"--regid={NOBODY}", "--clear-groups"], NOBODY
+        os.chmod(cache, stat.S_IRUSR | stat.S_IXUSR)
+        return []
+    if shutil.which("unshare") is None or shutil.which("mount") is None:
+        pytest.skip("running as root without unshare/mount: a read-only folder cannot stop this user")
+    script = f'mount --bind "{cache}" "{cache}" && mount -o remount,bind,ro "{cache}" "{cache}" && exec "$@"'
+    return ["unshare", "-m", "sh", "-c", script, "sh"]
 
 
-def _own(path: Path, uid: int | None) -> None:
-    if uid is not None:
-        for p in [path, *path.rglob("*")]:
-            os.chown(p, uid, uid)
-
-
-def _gainbench(args: list[str], cache: Path, home: Path, drop: list[str]) -> subprocess.CompletedProcess:
-    env = {**os.environ, "GAINBENCH_CACHE_DIR": str(cache), "MPLCONFIGDIR": str(home), "HOME": str(home),
-           "PYTHONPATH": str(ROOT)}
-    return subprocess.run([*drop, sys.executable, "-m", "gainbench", *args], env=env, capture_output=True, text=True,
-                          timeout=600, cwd=home)
-
-
-@pytest.fixture
-def sandbox():
-    """A folder the (possibly unprivileged) child can use: tmp_path lives under root's 0700 folder."""
-    root = Path(tempfile.mkdtemp(prefix="gainbench-faults-"))
-    os.chmod(root, 0o755)
-    yield root
-    for p in [root, *root.rglob("*")]:
-        if p.is_dir():
-            os.chmod(p, 0o755)
-    shutil.rmtree(root, ignore_errors=True)
+def _gainbench(args: list[str], cache: Path, prefix: tuple[str, ...] = ()) -> subprocess.CompletedProcess:
+    env = {**os.environ, "GAINBENCH_CACHE_DIR": str(cache), "PYTHONPATH": str(ROOT)}
+    return subprocess.run([*prefix, sys.executable, "-m", "gainbench", *args], env=env, capture_output=True,
+                          text=True, timeout=600)
 
 
 @pytest.mark.slow
-def test_a_read_only_cache_stops_the_campaign_and_resume_after_the_fix_completes_it(undisturbed, sandbox):
+def test_a_read_only_cache_stops_the_campaign_and_resume_after_the_fix_completes_it(undisturbed, tmp_path):
     campaign, expected = undisturbed
-    drop, uid = _unprivileged()
-    cache, home, out = sandbox / "cache", sandbox / "home", sandbox / "out"
-    cache.mkdir(mode=0o700)
-    home.mkdir()
-    (sandbox / "small.toml").write_text(campaign.text)
-    _own(sandbox, uid)
-    os.chmod(cache, stat.S_IRUSR | stat.S_IXUSR)  # read-only, and empty: nothing can be built
-    run = ["run", str(sandbox / "small.toml"), "--out", str(out), "--workers", "2", "--quiet", "--no-report"]
-    first = _gainbench(run, cache, home, drop)
+    cache, out = tmp_path / "cache", tmp_path / "out"
+    cache.mkdir(mode=0o700)  # empty: every worker must build, and cannot
+    (tmp_path / "small.toml").write_text(campaign.text)
+    run = ["run", str(tmp_path / "small.toml"), "--out", str(out), "--workers", "2", "--quiet", "--no-report"]
+    first = _gainbench(run, cache, tuple(_read_only(cache)))
     lines = first.stderr.strip().splitlines()
     assert first.returncode == 1, first.stderr
     assert len(lines) == 1 and lines[0].startswith("gainbench: error: ") and "Traceback" not in first.stderr
-    assert str(cache) in lines[0] and "--resume" in lines[0]
-    assert _rows(out / "campaign.sqlite") == []  # nothing evaluated, nothing stored as a result
+    assert f"cannot write the compile cache {cache}" in lines[0] and "--resume" in lines[0]
+    stored = _rows(out / "campaign.sqlite")  # generations that needed no simulation (none certified) are results
+    assert {row[-1] for row in stored} <= {"uncertified", "over_cap"} and len(stored) < len(_rows(expected.folder / "campaign.sqlite"))
     os.chmod(cache, 0o700)
-    second = _gainbench(run + ["--resume"], cache, home, drop)
+    second = _gainbench(run + ["--resume"], cache)
     assert second.returncode == 0, second.stderr
     assert _rows(out / "campaign.sqlite") == _rows(expected.folder / "campaign.sqlite")
 
 
 @pytest.mark.slow
-def test_a_corrupted_cached_library_is_rebuilt_and_the_campaign_goes_on(undisturbed, sandbox):
+def test_a_corrupted_cached_library_is_rebuilt_and_the_campaign_goes_on(undisturbed, tmp_path):
     campaign, expected = undisturbed
-    drop, uid = _unprivileged()
-    cache, home = sandbox / "cache", sandbox / "home"
+    cache = tmp_path / "cache"
     cache.mkdir(mode=0o700)
-    home.mkdir()
-    (sandbox / "small.toml").write_text(campaign.text)
-    _own(sandbox, uid)
+    (tmp_path / "small.toml").write_text(campaign.text)
     run = ["--workers", "2", "--quiet", "--no-report"]
-    first = _gainbench(["run", str(sandbox / "small.toml"), "--out", str(sandbox / "a"), *run], cache, home, drop)
+    first = _gainbench(["run", str(tmp_path / "small.toml"), "--out", str(tmp_path / "a"), *run], cache)
     assert first.returncode == 0, first.stderr
     libraries = sorted(cache.glob("*.so"))
     assert libraries
-    for i, library in enumerate(libraries):  # truncated, garbage, empty: each one a crash or a refusal before
+    for i, library in enumerate(libraries):  # truncated, garbage, empty: a crash or a refusal before
         data = library.read_bytes()
+        library.chmod(0o600)
         library.write_bytes(data[: len(data) // 2] if i % 3 == 0 else b"garbage" * 100 if i % 3 == 1 else b"")
-    second = _gainbench(["run", str(sandbox / "small.toml"), "--out", str(sandbox / "b"), *run], cache, home, drop)
+        library.chmod(0o400)
+    second = _gainbench(["run", str(tmp_path / "small.toml"), "--out", str(tmp_path / "b"), *run], cache)
     assert second.returncode == 0, second.stderr
-    assert _rows(sandbox / "b" / "campaign.sqlite") == _rows(expected.folder / "campaign.sqlite")
+    assert _rows(tmp_path / "b" / "campaign.sqlite") == _rows(expected.folder / "campaign.sqlite")

@@ -3,11 +3,17 @@
 u = u_ff + u_fb with u_ff = M_n(q) q_d'' + C_n(q, q') q_d' + g_n(q) from the nominal payload and
 u_fb = law(q~, q~', theta). One fixed RK4 step advances an augmented state that also carries
 the cost integrals the caller asked for (ISE, IAE, ITAE, integrated by the same RK4), the step
-counter (time is k * dt), running peaks and the run-time parameters. ``fold`` over the horizon
-gives one function from the initial state to the final one: a tight loop in C. The reference
-q_d, q_d', q_d'' depends on time only, so it is tabulated once (``reference_table``) and read
-by the loop rather than evaluated at every stage of every run. The sampled-data loop
-(sampled.py) shares the RK4 step, the layouts and the metrics bookkeeping defined here.
+counter (time is k * dt), running peaks and the run-time parameters. Folding the step gives a
+function from one state to a later one: a tight loop in C. The reference q_d, q_d', q_d''
+depends on time only, so it is tabulated (``table``) and read by the loop rather than
+evaluated at every stage of every run.
+
+Memory must not grow with the horizon, so a run is cut into chunks of about ``chunk_steps``
+steps: ``chunk_function`` advances z over one chunk (the step counter in z keeps time, so one
+compiled chunk serves every chunk of every horizon), ``tail_function`` takes the steps left
+after the full chunks and returns the metrics; Simulator calls them in a loop. A horizon of
+one chunk or less is one compiled call, ``metrics_function``. The sampled-data loop
+(sampled.py) shares the RK4 step, the layouts, the chunking and the metrics bookkeeping.
 """
 from __future__ import annotations
 
@@ -24,6 +30,13 @@ from .linalg import spd_solve
 from .robot import RobotSpec
 from .scenario import Scenario, plant_friction
 from .trajectory import Trajectory
+
+CHUNK_STEPS = 10_000
+"""Plant steps per compiled chunk (about: whole blocks, whole control periods). CasADi needs
+about 10 kB per fold iteration and the reference table 0.5 kB per step to build a loop, so the
+chunk, not the horizon, bounds the memory; at 10^4 steps a chunk runs in about a millisecond,
+which makes the Python loop over chunks free, and the paper's 10 s horizon one compiled call."""
+FOLD_BASE = 10  # calls unrolled per level of ``repeat``
 
 METRICS = ("ise", "iae", "itae", "peak", "tail")  # what a caller may ask for; "all" is all of them
 INTEGRALS = ("ise", "iae", "itae")  # the metrics RK4 integrates along with the motion
@@ -183,6 +196,35 @@ def rk4_step(f: Callable, y, t, h: float, *args, live=None, times: tuple | None 
     return y + sixth * (k1 + 2 * k2 + 2 * k3 + k4), first
 
 
+def repeat(f: ca.Function, count: int, name: str | None = None) -> ca.Function:
+    """``f`` applied ``count`` times, as ``f.fold(count)``: f maps (z, *u) to (z, *y), the
+    result (z, U) to (z, Y) with U and Y the per-iteration columns side by side.
+
+    It is built as a tower of folds of at most FOLD_BASE calls (count in base FOLD_BASE, the
+    highest digit first): CasADi's own fold needs memory in proportion to ``count`` to build
+    (about 1 GB for 10^5 iterations), the tower only what one level holds. The calls, and so
+    the results, are the same.
+    """
+    levels = [f]
+    while FOLD_BASE ** len(levels) <= count:
+        levels.append(levels[-1].fold(FOLD_BASE))
+    pieces = []  # (function, iterations), in order
+    for level in reversed(range(len(levels))):
+        digit = count // FOLD_BASE ** level % FOLD_BASE
+        if digit:
+            pieces.append((levels[level] if digit == 1 else levels[level].fold(digit), digit * FOLD_BASE ** level))
+    inputs = [ca.MX.sym(f.name_in(i), f.size1_in(i), f.size2_in(i) * (count if i else 1)) for i in range(f.n_in())]
+    ends = np.cumsum([0] + [iterations for _, iterations in pieces]).tolist()
+    columns = [ca.horzsplit(u, [e * f.size2_in(i + 1) for e in ends]) for i, u in enumerate(inputs[1:])]
+    z, stacked = inputs[0], []
+    for j, (g, _) in enumerate(pieces):
+        out = g.call([z, *[c[j] for c in columns]])
+        z = out[0]
+        stacked.append(out[1:])
+    outputs = [z] + [ca.horzcat(*[ys[i] for ys in stacked]) for i in range(f.n_out() - 1)]
+    return ca.Function(name or f"repeat{count}_{f.name()}", inputs, outputs)
+
+
 def running_max(peak, value):
     """max(peak, value) for a running maximum ``peak`` (never NaN): ``value`` when it is larger,
     else ``peak``, so a NaN value is ignored, as by fmax. A select, not a libm call: it keeps
@@ -269,6 +311,7 @@ class ClosedLoop:
     scenario: Scenario
     block: int = 5  # RK4 steps inlined per iteration of the compiled loop (5 to 16 measure alike; 5 compiles fastest)
     metrics: str | tuple[str, ...] = "all"
+    chunk_steps: int = CHUNK_STEPS  # steps per compiled chunk (see the module's docstring)
 
     def __post_init__(self) -> None:
         n = self.robot.n
@@ -278,6 +321,10 @@ class ClosedLoop:
         if self.robot.payload is None and (self.scenario.payload or self.scenario.payload_nominal):
             raise ConfigError("robot.payload", "a payload mount when the scenario has a payload mass", None)
         object.__setattr__(self, "metrics", metric_names(self.metrics))
+        for key in ("block", "chunk_steps"):
+            value = getattr(self, key)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ConfigError(key, "a whole number of steps >= 1", value)
 
     @property
     def n(self) -> int:
@@ -411,8 +458,8 @@ class ClosedLoop:
     def block_function(self, steps: int) -> ca.Function:
         """(z, R) -> z: ``steps`` RK4 steps inlined into one function.
 
-        The reference is an input: column i of R is r at block_times(t0)[i] (``reference_table``).
-        It depends on time only, the same for every run, so it is computed once per Simulator
+        The reference is an input: column i of R is r at block_times(t0)[i] (``table``). It
+        depends on time only, the same for every run, so it is computed once per Simulator
         rather than at every stage of every run (for the paper's trajectory that was a third of
         the trigonometry of a step). Inside a block the per-call cost of the outer loop is paid
         once per block rather than once per step.
@@ -427,22 +474,58 @@ class ClosedLoop:
             state = self._advance(state, tuple(stages[2 * j:2 * j + 3]))[0]
         return ca.Function(f"block{steps}", [z, R], [ca.cse(state)])
 
-    def _blocks(self) -> list[tuple[int, int]]:
-        """(steps per block, number of blocks) of the compiled loop: ``block`` then single steps."""
-        blocks, rest = divmod(self.scenario.steps, self.block)
+    def _plan(self, steps: int) -> list[tuple[int, int]]:
+        """(steps per block, number of blocks) for ``steps`` steps: ``block`` then single steps."""
+        blocks, rest = divmod(steps, self.block)
         return [(size, count) for size, count in ((self.block, blocks), (1, rest)) if count]
 
-    @cached_property
-    def reference_table(self) -> np.ndarray:
-        """The R input of metrics_function: the reference at every block's times, in order."""
-        h, k, times = self.scenario.dt, 0, []
-        for size, count in self._blocks():
+    def _blocks(self) -> list[tuple[int, int]]:
+        """The plan of the whole horizon (``metrics_function``)."""
+        return self._plan(self.scenario.steps)
+
+    @property
+    def chunk_blocks(self) -> int:
+        """Blocks of ``block`` steps in one chunk."""
+        return max(1, self.chunk_steps // self.block)
+
+    @property
+    def chunks(self) -> int:
+        """Full chunks a run takes before its tail; 0 when the horizon fits in one chunk, which
+        is then one call of ``metrics_function``."""
+        steps, size = self.scenario.steps, self.chunk_blocks * self.block
+        return 0 if steps <= size else steps // size
+
+    def _tail_start(self) -> int:
+        """The step at which the tail starts."""
+        return self.chunks * self.chunk_blocks * self.block
+
+    def _tail_blocks(self) -> list[tuple[int, int]]:
+        return self._plan(self.scenario.steps - self._tail_start())
+
+    def table(self, k: int, blocks: list[tuple[int, int]]) -> np.ndarray:
+        """R of ``blocks`` (a plan) that start at step k: the reference at every block's times,
+        in order, in CasADi's column-major order (passed without a copy)."""
+        h, times = self.scenario.dt, []
+        for size, count in blocks:
             t0 = (k + size * np.arange(count, dtype=float)) * h
             times.append(np.column_stack(self.block_times(t0, size)).ravel())
             k += size * count
-        t = np.concatenate(times)
-        table = np.vstack([np.array(out) for out in self.trajectory.function.map(t.size)(t[None, :])])
-        return np.asfortranarray(table)  # CasADi's column-major order: passed without a copy
+        t = np.concatenate(times) if times else np.zeros(0)
+        if not t.size:
+            return np.zeros((3 * self.n, 0), order="F")
+        return np.asfortranarray(np.vstack([np.array(out) for out in self.trajectory.function.map(t.size)(t[None, :])]))
+
+    @cached_property
+    def reference_table(self) -> np.ndarray:
+        """The R input of metrics_function: the whole horizon's table (one chunk at most when a
+        Simulator uses it)."""
+        return self.table(0, self._blocks())
+
+    def chunk_inputs(self, c: int) -> list[np.ndarray]:
+        """The inputs after z of chunk c (c = ``chunks``: the tail), the same for every run."""
+        if c == self.chunks:
+            return [self.table(self._tail_start(), self._tail_blocks())]
+        return [self.table(c * self.chunk_blocks * self.block, [(self.block, self.chunk_blocks)])]
 
     def constant_inputs(self) -> list[np.ndarray]:
         """Inputs of metrics_function after (x0, p) that are the same for every run."""
@@ -460,29 +543,70 @@ class ClosedLoop:
     def _inputs(self) -> tuple[ca.MX, ca.MX]:
         return ca.MX.sym("x0", 2 * self.n), ca.MX.sym("p", self.layout.p_size)
 
-    def metrics_function(self) -> ca.Function:
-        """(x0, p, R) -> metrics vector (see ``metrics_layout``), one loop over all steps;
-        R is ``reference_table``."""
+    def _run_blocks(self, z, R, blocks: list[tuple[int, int]]):
+        """z after the steps of ``blocks`` (a plan), R their table."""
+        widths = [(2 * size + 1) * count for size, count in blocks]
+        pieces = ca.horzsplit(R, np.cumsum([0] + widths).tolist())
+        for (size, count), piece in zip(blocks, pieces):
+            z = repeat(self.block_function(size), count)(z, piece)
+        return z
+
+    def _metrics(self, x0, p, z):
+        """The metrics vector of a run from x0 (parameters p) that ended in z."""
         lay, n = self.layout, self.n
-        x0, p = self._inputs()
-        R = ca.MX.sym("R", *self.reference_table.shape)
-        z, column = initial_state(lay, x0, p), 0
-        for size, count in self._blocks():
-            width = (2 * size + 1) * count
-            z = self.block_function(size).fold(count)(z, R[:, column:column + width])
-            column += width
         _, u0, _, e0 = self.rhs(ca.vertcat(x0, ca.MX.zeros(lay.y_size - 2 * n)), 0.0, self.reference(0.0), p)
         k_final = z[lay.state["k"]]
         e_final = self.trajectory.function(k_final * self.scenario.dt)[0] - z[0:n]
-        metrics = metrics_vector(lay, z, u0, e0, e_final, k_final)
-        return ca.Function("gainbench_metrics", [x0, p, R], [metrics], ["x0", "p", "R"], ["metrics"])
+        return metrics_vector(lay, z, u0, e0, e_final, k_final)
 
-    def series_function(self) -> ca.Function:
-        """(x0, p) -> (X, Y): the state after each step and what each step saw."""
-        n = self.n
+    def _table_symbol(self, blocks: list[tuple[int, int]]) -> ca.MX:
+        return ca.MX.sym("R", 3 * self.n, sum((2 * size + 1) * count for size, count in blocks))
+
+    def metrics_function(self) -> ca.Function:
+        """(x0, p, R) -> metrics vector (see ``metrics_layout``), one loop over the whole
+        horizon; R is ``reference_table``. Simulator uses it when ``chunks`` is 0."""
         x0, p = self._inputs()
-        Z, Y = self._series_step().mapaccum(self.scenario.steps)(initial_state(self.layout, x0, p))
-        return ca.Function("gainbench_series", [x0, p], [Z[0:2 * n, :], Y], ["x0", "p"], ["X", "Y"])
+        R = self._table_symbol(self._blocks())
+        z = self._run_blocks(initial_state(self.layout, x0, p), R, self._blocks())
+        return ca.Function("gainbench_metrics", [x0, p, R], [self._metrics(x0, p, z)], ["x0", "p", "R"], ["metrics"])
+
+    def init_function(self) -> ca.Function:
+        """(x0, p) -> z at t = 0."""
+        x0, p = self._inputs()
+        return ca.Function("gainbench_init", [x0, p], [initial_state(self.layout, x0, p)], ["x0", "p"], ["z"])
+
+    def chunk_function(self) -> ca.Function:
+        """(z, R) -> z after one chunk (``chunk_blocks`` blocks); R is ``chunk_inputs(c)``. It
+        does not depend on the horizon: the step counter in z says where the chunk starts."""
+        z = ca.MX.sym("z", self.layout.z_size)
+        plan = [(self.block, self.chunk_blocks)]
+        R = self._table_symbol(plan)
+        return ca.Function("gainbench_chunk", [z, R], [self._run_blocks(z, R, plan)], ["z", "R"], ["z_next"])
+
+    def tail_function(self) -> ca.Function:
+        """(x0, z, R) -> metrics vector: the steps after the full chunks from z, then the
+        metrics (as metrics_function's); R is ``chunk_inputs(chunks)``."""
+        lay = self.layout
+        x0, z = ca.MX.sym("x0", 2 * self.n), ca.MX.sym("z", lay.z_size)
+        plan = self._tail_blocks()
+        R = self._table_symbol(plan)
+        z_end = self._run_blocks(z, R, plan)
+        return ca.Function("gainbench_tail", [x0, z, R], [self._metrics(x0, z[lay.p()], z_end)], ["x0", "z", "R"],
+                           ["metrics"])
+
+    @property
+    def series_steps(self) -> int:
+        """Iterations of the series loop (plant steps), and how many one compiled chunk takes."""
+        return self.scenario.steps
+
+    @property
+    def series_chunk(self) -> int:
+        return min(self.series_steps, self.chunk_steps)
+
+    def series_function(self, count: int) -> ca.Function:
+        """z -> (z, Y): ``count`` steps from z, and what each step saw (columns of
+        SERIES_FIELDS at its start)."""
+        return repeat(self._series_step(), count, "gainbench_series")
 
     def parameters(self, theta, payload: float, payload_nominal: float) -> np.ndarray:
         """The run-time parameter vector p for one run."""

@@ -1,9 +1,12 @@
-"""The compiled closed-loop simulator: one run, a batch of runs, or a full time series."""
+"""The compiled closed-loop simulator: one run, a batch of runs, or a time series."""
 from __future__ import annotations
 
 import math
 import os
+import threading
 import time
+from concurrent.futures import ThreadPoolExecutor
+from contextlib import nullcontext
 from dataclasses import dataclass, field, replace
 from functools import cached_property
 from typing import Callable
@@ -12,8 +15,9 @@ import casadi as ca
 import numpy as np
 
 from .closed_loop import METRICS, SERIES_FIELDS, ClosedLoop, metric_names
-from .sampled import SampledLoop
 from .compile import DEFAULT_FLAGS, CompiledFunction, load_compiled
+from .errors import ConfigError
+from .sampled import NoiseStream, SampledLoop
 
 
 @dataclass(frozen=True)
@@ -66,7 +70,8 @@ class SimResult:
 
 @dataclass(frozen=True)
 class TimeSeries:
-    """Sampled signals at the start of every step, plus the final sample (t = horizon)."""
+    """Sampled signals at the start of every step (or every ``every``-th, see
+    ``Simulator.series``), plus the final sample (t = horizon)."""
 
     t: np.ndarray
     q: np.ndarray
@@ -121,6 +126,41 @@ def _threads() -> int:
     return max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1)
 
 
+TABLE_BUDGET = 64 * 2**20
+"""Bytes of chunk inputs (reference tables) a Simulator keeps; beyond, a chunk's table is
+computed each time it is needed (about 20 ms for 10^4 steps of the paper's trajectory)."""
+
+
+class ChunkInputs:
+    """The shared inputs of each chunk of a long run: the tail's and the earliest chunks' kept
+    while they fit in ``budget`` bytes, the others computed on demand. Safe across threads
+    (two threads may compute the same table once each; one copy is kept)."""
+
+    def __init__(self, builder, budget: int):
+        self._builder = builder
+        self._budget = budget
+        self._kept: dict[int, list[np.ndarray]] = {}
+        self._used = 0
+        self._lock = threading.Lock()
+
+    def get(self, c: int) -> list[np.ndarray]:
+        with self._lock:
+            if c in self._kept:
+                return self._kept[c]
+        inputs = self._builder.chunk_inputs(c)
+        size = sum(a.nbytes for a in inputs)
+        with self._lock:
+            tail = c == self._builder.chunks  # one chunk at most, and every run needs it
+            if c not in self._kept and (tail or self._used + size <= self._budget):
+                self._kept[c] = inputs
+                self._used += size
+        return inputs
+
+    @property
+    def kept_bytes(self) -> int:
+        return self._used
+
+
 class Simulator:
     """Compiles a ClosedLoop once (or loads it from the cache) and runs it.
 
@@ -128,10 +168,17 @@ class Simulator:
     recompiles. ``compiled`` says whether this instance ran the compiler. ``metrics`` (None:
     the loop's own, by default all) selects what is compiled, e.g. ``("ise", "peak")`` for an
     ISE objective under torque limits; see ``SimResult`` for what the others then read.
+
+    A horizon of one chunk (``ClosedLoop.chunk_steps``) is one compiled call; a longer one is
+    a loop over chunks (see closed_loop.py), in memory that does not grow with the horizon:
+    the compiled chunk, the tail, and the chunk tables kept up to ``table_budget`` bytes. A
+    run that diverged stops at the next chunk boundary (its metrics no longer change, only its
+    frozen peak torque and final error would).
     """
 
     def __init__(self, loop: ClosedLoop, flags: tuple[str, ...] = DEFAULT_FLAGS, require_compiler: bool = False,
-                 threads: int | None = None, metrics: str | tuple[str, ...] | None = None):
+                 threads: int | None = None, metrics: str | tuple[str, ...] | None = None,
+                 table_budget: int = TABLE_BUDGET):
         if metrics is not None and metric_names(metrics) != loop.metrics:
             loop = replace(loop, metrics=metric_names(metrics))
         self.loop = loop
@@ -142,23 +189,40 @@ class Simulator:
         self._noisy = self._sampled is not None and self._sampled.noisy
         self._builder = self._sampled or loop
         self._out = self._builder.metrics_layout
+        self.chunks = self._builder.chunks
         start = time.perf_counter()
-        self._metrics: CompiledFunction = load_compiled(self._builder.metrics_function(), flags, require_compiler)
+        self._chunk: CompiledFunction | None = None
+        if self.chunks:
+            self._chunk = load_compiled(self._builder.chunk_function(), flags, require_compiler)
+            self._advance = direct_call(self._chunk.function)
+            self._init = self._builder.init_function()
+            self._metrics: CompiledFunction = load_compiled(self._builder.tail_function(), flags, require_compiler)
+            self._constants: list[np.ndarray] = []
+        else:
+            self._metrics = load_compiled(self._builder.metrics_function(), flags, require_compiler)
+            self._constants = self._builder.constant_inputs()  # the same for every run (the reference table)
         self._call = direct_call(self._metrics.function)
-        self._constants = self._builder.constant_inputs()  # the same for every run (the reference table)
         self.start_seconds = time.perf_counter() - start
+        self._inputs = ChunkInputs(self._builder, table_budget)
         self._maps: dict[int, ca.Function] = {}
+        state = self._builder.layout.state
+        self._y, self._max_error = self._builder.layout.y(), state.index("max_error")
+
+    @property
+    def _libraries(self) -> list[CompiledFunction]:
+        return [c for c in (self._chunk, self._metrics) if c is not None]
 
     @property
     def compiled(self) -> bool:
-        return self._metrics.compiled_now
+        return any(c.compiled_now for c in self._libraries)
 
     @property
     def compile_seconds(self) -> float:
-        return self._metrics.compile_seconds
+        return sum(c.compile_seconds for c in self._libraries)
 
     @property
     def library(self):
+        """The library that returns the metrics (the tail's for a chunked loop)."""
         return self._metrics.library
 
     def _p(self, theta, payload, payload_nominal) -> np.ndarray:
@@ -169,11 +233,17 @@ class Simulator:
     def _noise(self, seed: int | None) -> list:
         return [self.loop.scenario.noise_matrix(self.loop.n, seed)] if self._noisy else []
 
+    def _raw(self, p: np.ndarray, noise_seed: int | None) -> np.ndarray:
+        """The metrics vector of one run."""
+        if self.chunks:
+            return self._run_chunks([p], [noise_seed])[0]
+        return self._call(self.loop.initial_state(), p, *self._constants, *self._noise(noise_seed))
+
     def run(self, theta, payload: float | None = None, payload_nominal: float | None = None,
             noise_seed: int | None = None) -> SimResult:
         """One simulation; payloads default to the scenario's, the noise seed to its noise table's."""
         p = self._p(theta, payload, payload_nominal)
-        return self._result(self._call(self.loop.initial_state(), p, *self._constants, *self._noise(noise_seed)), p)
+        return self._result(self._raw(p, noise_seed), p)
 
     def run_batch(self, thetas, payloads=None, payload_nominals=None, noise_seeds=None) -> list[SimResult]:
         """Many (theta, payload[, noise seed]) runs in one call, spread over ``threads`` threads."""
@@ -183,15 +253,50 @@ class Simulator:
         payloads = np.broadcast_to(sc.payload if payloads is None else np.asarray(payloads, float), (count,))
         nominals = np.broadcast_to(sc.payload_nominal if payload_nominals is None else np.asarray(payload_nominals, float), (count,))
         P = np.column_stack([self.loop.parameters(thetas[i], payloads[i], nominals[i]) for i in range(count)])
+        seeds = [None] * count
+        if self._noisy:
+            seeds = [int(s) for s in np.broadcast_to(np.asarray(sc.noise.seed if noise_seeds is None else noise_seeds), (count,))]
+        if self.chunks:
+            raws = self._run_chunks([P[:, i] for i in range(count)], seeds)
+            return [self._result(raw, P[:, i]) for i, raw in enumerate(raws)]
         if count not in self._maps:
             self._maps[count] = self._per_run.map(count, "thread", min(self.threads, count))
         X0 = np.repeat(self.loop.initial_state()[:, None], count, axis=1)
-        extra = []
-        if self._noisy:
-            seeds = np.broadcast_to(np.asarray(self.loop.scenario.noise.seed if noise_seeds is None else noise_seeds), (count,))
-            extra = [np.hstack([self.loop.scenario.noise_matrix(self.loop.n, int(s)) for s in seeds])]
+        extra = [np.hstack([sc.noise_matrix(self.loop.n, s) for s in seeds])] if self._noisy else []
         raw = np.array(self._maps[count](X0, P, *extra))
         return [self._result(raw[:, i], P[:, i]) for i in range(count)]
+
+    def _running(self, z: np.ndarray) -> bool:
+        """Whether a run still moves: within the divergence limit, motion and integrals finite."""
+        return bool(z[self._max_error] <= self.loop.scenario.divergence_limit and np.isfinite(z[self._y]).all())
+
+    def _run_chunks(self, ps: list[np.ndarray], seeds: list[int | None]) -> list[np.ndarray]:
+        """The metrics vectors of runs with parameters ``ps``, chunk after chunk: every run
+        takes chunk c (on ``threads`` threads; the compiled calls release the GIL) before any
+        takes chunk c + 1, so one table serves them all. Diverged runs stop taking chunks; the
+        tail (its noise zero) still gives their metrics."""
+        x0 = self.loop.initial_state()
+        states = [np.array(self._init(x0, p), dtype=float).ravel() for p in ps]
+        streams = [NoiseStream(self.loop.scenario, self.loop.n, s) for s in seeds] if self._noisy else []
+        live = list(range(len(ps)))
+        workers = min(self.threads, len(ps))
+        with ThreadPoolExecutor(workers) if workers > 1 else nullcontext() as pool:
+            apply = pool.map if pool is not None else map
+            for c in range(self.chunks):
+                live = [i for i in live if self._running(states[i])]
+                if not live:
+                    break
+                shared = self._inputs.get(c)
+                noise = {i: [streams[i].take(self._sampled.chunk_periods)] for i in live} if streams else {}
+
+                def advance(i: int, shared=shared, noise=noise) -> None:
+                    states[i] = self._advance(states[i], *shared, *noise.get(i, []))
+                list(apply(advance, live))
+            shared = self._inputs.get(self.chunks)
+            tail = self._sampled.tail_periods if streams else 0
+            noise = [[streams[i].take(tail) if i in live else np.zeros((2 * self.loop.n, tail))] if streams else []
+                     for i in range(len(ps))]
+            return list(apply(lambda i: self._call(x0, states[i], *shared, *noise[i]), range(len(ps))))
 
     @cached_property
     def _per_run(self) -> ca.Function:
@@ -208,33 +313,59 @@ class Simulator:
 
     @cached_property
     def _series(self) -> CompiledFunction:
-        return load_compiled(self._builder.series_function(), self.flags, self.require_compiler)
+        return load_compiled(self._builder.series_function(self._builder.series_chunk), self.flags, self.require_compiler)
 
     def series(self, theta, payload: float | None = None, payload_nominal: float | None = None,
-               noise_seed: int | None = None) -> TimeSeries:
-        """The full time series of one run (for plots), with its metrics."""
+               noise_seed: int | None = None, every: int = 1) -> TimeSeries:
+        """The time series of one run (for plots), with its metrics: every ``every``-th step
+        (control period, for a sampled loop) from t = 0, and the final sample at the horizon.
+        Only this grows with the horizon (1 + 6n doubles a kept sample): a long run's plot can
+        keep every 10th or 100th."""
+        if isinstance(every, bool) or not isinstance(every, (int, np.integer)) or every < 1:
+            raise ConfigError("series.every", "a whole number of steps >= 1", every)
         p = self._p(theta, payload, payload_nominal)
         x0 = self.loop.initial_state()
-        noise = self._noise(noise_seed)
-        X, Y = (np.array(a) for a in self._series.function(x0, p, *noise))
-        n, steps = self.loop.n, self.loop.scenario.steps
+        columns, last, x_end = self._series_columns(x0, p, noise_seed, int(every))
+        n, sc = self.loop.n, self.loop.scenario
+        Y = np.hstack(columns)
         sizes = {"t": 1, "q": n, "v": n, "q_d": n, "v_d": n, "u": n, "u_applied": n}
         fields, row = {}, 0
         for name in SERIES_FIELDS:
             fields[name] = Y[row:row + sizes[name], :].T
             row += sizes[name]
         # append the final sample so the series covers [0, horizon]
-        t_end = np.array([steps * self.loop.scenario.plant_dt])
-        q_end, v_end = X[0:n, -1], X[n:2 * n, -1]
+        t_end = np.array([sc.steps * sc.plant_dt])
         qd_end, vd_end, _ = self.loop.trajectory.evaluate(t_end)
+        u_last = last[1 + 4 * n:1 + 5 * n]
         fields["t"] = np.append(fields["t"].ravel(), t_end)
-        fields["q"] = np.vstack([fields["q"], q_end])
-        fields["v"] = np.vstack([fields["v"], v_end])
+        fields["q"] = np.vstack([fields["q"], x_end[0:n]])
+        fields["v"] = np.vstack([fields["v"], x_end[n:2 * n]])
         fields["q_d"] = np.vstack([fields["q_d"], qd_end])
         fields["v_d"] = np.vstack([fields["v_d"], vd_end])
-        fields["u"] = np.vstack([fields["u"], fields["u"][-1]])
-        fields["u_applied"] = np.vstack([fields["u_applied"], fields["u_applied"][-1]])
-        return TimeSeries(**fields, result=self._result(self._call(x0, p, *self._constants, *noise), p))
+        fields["u"] = np.vstack([fields["u"], u_last])
+        fields["u_applied"] = np.vstack([fields["u_applied"], last[1 + 5 * n:1 + 6 * n]])
+        return TimeSeries(**fields, result=self._result(self._raw(p, noise_seed), p))
+
+    def _series_columns(self, x0: np.ndarray, p: np.ndarray, noise_seed: int | None,
+                        every: int) -> tuple[list[np.ndarray], np.ndarray, np.ndarray]:
+        """(kept columns of what each step saw, the last step's column, the final state),
+        chunk after chunk; the last chunk runs whole and what lies past the horizon is dropped."""
+        b, fn = self._builder, self._series.function
+        total, size, n = b.series_steps, b.series_chunk, self.loop.n
+        z = np.array(b.init_function()(x0, p), dtype=float).ravel()
+        stream = NoiseStream(self.loop.scenario, n, noise_seed) if self._noisy else None
+        columns, done = [], 0
+        while done < total:
+            width = min(size, total - done)
+            noise = []
+            if stream is not None:
+                noise = [np.hstack([stream.take(width), np.zeros((2 * n, size - width))])]
+            z_next, Y = (np.array(a, dtype=float) for a in fn(z, *noise))
+            columns.append(Y[:, (-done) % every:width:every])
+            last = Y[:, width - 1]
+            x_end = z_next[0:2 * n, 0] if width == size else Y[1:1 + 2 * n, width]
+            z, done = z_next.ravel(), done + width
+        return columns, last, x_end
 
     def _result(self, raw: np.ndarray, p: np.ndarray) -> SimResult:
         out, sc, params = self._out, self.loop.scenario, self._builder.layout.params

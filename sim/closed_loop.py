@@ -510,10 +510,27 @@ class ClosedLoop:
             t0 = (k + size * np.arange(count, dtype=float)) * h
             times.append(np.column_stack(self.block_times(t0, size)).ravel())
             k += size * count
-        t = np.concatenate(times) if times else np.zeros(0)
+        return self._reference_at(np.concatenate(times) if times else np.zeros(0))
+
+    @cached_property
+    def _trajectory_maps(self) -> dict[int, ca.Function]:
+        return {}
+
+    def _reference_at(self, t: np.ndarray) -> np.ndarray:
+        """[q_d; q_d'; q_d''] at the times t (3n x len(t), column-major), through CasADi's
+        buffers: building the map and converting its outputs took 4 of every 5 ms."""
         if not t.size:
             return np.zeros((3 * self.n, 0), order="F")
-        return np.asfortranarray(np.vstack([np.array(out) for out in self.trajectory.function.map(t.size)(t[None, :])]))
+        maps = self._trajectory_maps
+        if t.size not in maps:
+            maps[t.size] = self.trajectory.function.map(t.size)
+        buffer, evaluate = maps[t.size].buffer()
+        outs = [np.empty((self.n, t.size), order="F") for _ in range(3)]
+        buffer.set_arg(0, memoryview(np.ascontiguousarray(t, dtype=float)))
+        for i, out in enumerate(outs):
+            buffer.set_res(i, memoryview(out.reshape(-1, order="F")))
+        evaluate()
+        return np.asfortranarray(np.vstack(outs))
 
     @cached_property
     def reference_table(self) -> np.ndarray:

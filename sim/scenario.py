@@ -10,6 +10,10 @@ from .errors import ConfigError
 from .robot import Friction
 from .schema import Fraction, NonNegative, NonNegativeInt, Positive, check_length, require
 
+MAX_STEPS = 10**8  # plant steps of one run: 10^8 take about 15 s, and a chunked run needs no more memory
+MAX_SUBSTEPS = 10**5  # plant steps per control period
+MAX_PERIODS = 10**8  # control periods of one run
+
 SampledVelocity = Literal["measured", "finite_difference"]
 """What the sampled controller uses as velocity: the measured signal or a finite difference."""
 
@@ -111,11 +115,40 @@ class Scenario:
         if self.noise is not None and self.noise.active and self.sampling is None:
             raise ConfigError("scenario.noise", "a [scenario.sampling] table: noise enters at the controller's samples")
         if self.sampling is not None:
-            period = 1.0 / self.sampling.rate
-            ratio = period / self.dt
-            if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-6 * ratio:
-                raise ConfigError("scenario.dt", f"a whole fraction of the control period {period:g} s "
-                                  "(the plant integrates in whole steps between samples)", self.dt)
+            self._check_sampling()
+        self._check_steps()
+
+    def _check_sampling(self) -> None:
+        """A control period of whole plant steps, at least one and at most MAX_SUBSTEPS."""
+        period = 1.0 / self.sampling.rate  # inf for a subnormal rate
+        ratio = period / self.dt
+        if not ratio >= 1 - 1e-9:
+            raise ConfigError("scenario.sampling.rate", f"a control period no shorter than scenario.dt = {self.dt:g} s, "
+                              f"i.e. at most {1 / self.dt:g} Hz", self.sampling.rate)
+        if not ratio <= MAX_SUBSTEPS + 0.5:
+            raise ConfigError("scenario.sampling.rate", f"at most {MAX_SUBSTEPS:g} plant steps of scenario.dt = "
+                              f"{self.dt:g} s per control period, i.e. at least {1 / (MAX_SUBSTEPS * self.dt):g} Hz",
+                              self.sampling.rate)
+        if abs(ratio - round(ratio)) > 1e-6 * ratio:
+            raise ConfigError("scenario.dt", f"a whole fraction of the control period {period:g} s "
+                              "(the plant integrates in whole steps between samples)", self.dt)
+
+    def _check_steps(self) -> None:
+        """At most MAX_STEPS plant steps (and MAX_PERIODS control periods): the arithmetic of
+        ``steps`` stays exact, and a run ends in reasonable time."""
+        steps = self.horizon / self.dt  # inf (or an overflow) for absurd values
+        if not steps <= MAX_STEPS:
+            raise ConfigError("scenario.horizon", f"at most {MAX_STEPS:g} plant steps of scenario.dt = {self.dt:g} s, "
+                              f"i.e. a horizon of at most {MAX_STEPS * self.dt:g} s", self.horizon)
+        if self.sampling is None:
+            return
+        if not self.horizon * self.sampling.rate <= MAX_PERIODS:
+            raise ConfigError("scenario.horizon", f"at most {MAX_PERIODS:g} control periods of "
+                              f"{1 / self.sampling.rate:g} s, i.e. a horizon of at most "
+                              f"{MAX_PERIODS / self.sampling.rate:g} s", self.horizon)
+        if self.periods * self.substeps > MAX_STEPS:  # a horizon shorter than one long period is one period
+            raise ConfigError("scenario.horizon", f"at most {MAX_STEPS:g} plant steps: {self.periods} control "
+                              f"period(s) of {self.substeps} steps of scenario.dt = {self.dt:g} s", self.horizon)
 
     @property
     def steps(self) -> int:

@@ -91,8 +91,9 @@ class TimeSeries:
         return self.v_d - self.v
 
 
-def direct_call(fn: ca.Function) -> Callable[..., np.ndarray]:
-    """``fn``'s first output for dense inputs, through CasADi's zero-copy buffer interface.
+def direct_call(fn: ca.Function) -> Callable[..., np.ndarray | tuple[np.ndarray, ...]]:
+    """``fn`` for dense inputs, through CasADi's zero-copy buffer interface: its output (1-D)
+    when it has one, else all of them (column-major arrays of their shapes).
 
     CasADi's ordinary Python call converts every numpy input to a DM first: about 40 us a run
     for the parameters alone and several milliseconds for the reference table, more than the
@@ -100,10 +101,10 @@ def direct_call(fn: ca.Function) -> Callable[..., np.ndarray]:
     atomic), so concurrent calls from several threads never share one.
     """
     sizes = [fn.numel_in(i) for i in range(fn.n_in())]
-    n_out = fn.numel_out(0)
+    shapes = [(fn.numel_out(0),)] if fn.n_out() == 1 else [fn.sparsity_out(i).shape for i in range(fn.n_out())]
     pool: list = []
 
-    def call(*inputs: np.ndarray) -> np.ndarray:
+    def call(*inputs: np.ndarray) -> np.ndarray | tuple[np.ndarray, ...]:
         arrays = [np.asfortranarray(a, dtype=float) for a in inputs]  # CasADi is column-major
         if [a.size for a in arrays] != sizes:
             raise ValueError(f"inputs of sizes {[a.size for a in arrays]}, expected {sizes}")
@@ -111,13 +112,14 @@ def direct_call(fn: ca.Function) -> Callable[..., np.ndarray]:
             buffer, evaluate = pool.pop()
         except IndexError:
             buffer, evaluate = fn.buffer()
-        out = np.empty(n_out)
+        outs = [np.empty(shape, order="F") for shape in shapes]
         for i, a in enumerate(arrays):
             buffer.set_arg(i, memoryview(a.reshape(-1, order="F")))
-        buffer.set_res(0, memoryview(out))
+        for i, out in enumerate(outs):
+            buffer.set_res(i, memoryview(out.reshape(-1, order="F")))
         evaluate()
         pool.append((buffer, evaluate))
-        return out
+        return outs[0] if len(outs) == 1 else tuple(outs)
 
     return call
 
@@ -312,8 +314,9 @@ class Simulator:
         return ca.Function("per_run", inputs, fn.call(args))
 
     @cached_property
-    def _series(self) -> CompiledFunction:
-        return load_compiled(self._builder.series_function(self._builder.series_chunk), self.flags, self.require_compiler)
+    def _series(self) -> Callable[..., tuple[np.ndarray, np.ndarray]]:
+        fn = self._builder.series_function(self._builder.series_chunk)
+        return direct_call(load_compiled(fn, self.flags, self.require_compiler).function)
 
     def series(self, theta, payload: float | None = None, payload_nominal: float | None = None,
                noise_seed: int | None = None, every: int = 1) -> TimeSeries:
@@ -350,7 +353,7 @@ class Simulator:
                         every: int) -> tuple[list[np.ndarray], np.ndarray, np.ndarray]:
         """(kept columns of what each step saw, the last step's column, the final state),
         chunk after chunk; the last chunk runs whole and what lies past the horizon is dropped."""
-        b, fn = self._builder, self._series.function
+        b, fn = self._builder, self._series
         total, size, n = b.series_steps, b.series_chunk, self.loop.n
         z = np.array(b.init_function()(x0, p), dtype=float).ravel()
         stream = NoiseStream(self.loop.scenario, n, noise_seed) if self._noisy else None
@@ -360,11 +363,11 @@ class Simulator:
             noise = []
             if stream is not None:
                 noise = [np.hstack([stream.take(width), np.zeros((2 * n, size - width))])]
-            z_next, Y = (np.array(a, dtype=float) for a in fn(z, *noise))
-            columns.append(Y[:, (-done) % every:width:every])
+            z_next, Y = fn(z, *noise)
+            columns.append(Y[:, (-done) % every:width:every].copy())  # not a view that keeps the chunk alive
             last = Y[:, width - 1]
             x_end = z_next[0:2 * n, 0] if width == size else Y[1:1 + 2 * n, width]
-            z, done = z_next.ravel(), done + width
+            z, done = z_next, done + width
         return columns, last, x_end
 
     def _result(self, raw: np.ndarray, p: np.ndarray) -> SimResult:

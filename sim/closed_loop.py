@@ -32,10 +32,15 @@ from .scenario import Scenario, plant_friction
 from .trajectory import Trajectory
 
 CHUNK_STEPS = 10_000
-"""Plant steps per compiled chunk (about: whole blocks, whole control periods). CasADi needs
-about 10 kB per fold iteration and the reference table 0.5 kB per step to build a loop, so the
-chunk, not the horizon, bounds the memory; at 10^4 steps a chunk runs in about a millisecond,
-which makes the Python loop over chunks free, and the paper's 10 s horizon one compiled call."""
+"""Plant steps per compiled chunk (about: whole blocks, whole control periods). To build a
+loop CasADi needs memory in proportion to its iterations (about 10 kB an iteration of a plain
+fold, 0.4 kB a number of a per-iteration input such as the reference table, which itself holds
+0.1 kB a step), so the chunk, not the horizon, bounds the memory: about 30 MB to build a chunk
+of 10^4 steps. A chunk runs in 1 to 2 ms, so the Python loop over chunks costs nothing, and
+the paper's 10 s horizon is one compiled call."""
+SERIES_CHUNK = 2_000
+"""Iterations per compiled chunk of a time series: its outputs (1 + 6n numbers an iteration)
+cost CasADi 0.4 kB a number to build, 10 MB for two joints."""
 FOLD_BASE = 10  # calls unrolled per level of ``repeat``
 
 METRICS = ("ise", "iae", "itae", "peak", "tail")  # what a caller may ask for; "all" is all of them
@@ -202,8 +207,9 @@ def repeat(f: ca.Function, count: int, name: str | None = None) -> ca.Function:
 
     It is built as a tower of folds of at most FOLD_BASE calls (count in base FOLD_BASE, the
     highest digit first): CasADi's own fold needs memory in proportion to ``count`` to build
-    (about 1 GB for 10^5 iterations), the tower only what one level holds. The calls, and so
-    the results, are the same.
+    (1 GB for 10^5 iterations of a step without per-iteration inputs), the tower what one level
+    holds (1 MB), plus what the per-iteration inputs take. The calls, and so the results, are
+    the same.
     """
     levels = [f]
     while FOLD_BASE ** len(levels) <= count:
@@ -502,15 +508,16 @@ class ClosedLoop:
     def _tail_blocks(self) -> list[tuple[int, int]]:
         return self._plan(self.scenario.steps - self._tail_start())
 
-    def table(self, k: int, blocks: list[tuple[int, int]]) -> np.ndarray:
+    def table(self, k: int, blocks: list[tuple[int, int]], reference_at: Callable | None = None) -> np.ndarray:
         """R of ``blocks`` (a plan) that start at step k: the reference at every block's times,
-        in order, in CasADi's column-major order (passed without a copy)."""
+        in order, in CasADi's column-major order (passed without a copy). ``reference_at``
+        evaluates the trajectory at an array of times (default: CasADi's virtual machine)."""
         h, times = self.scenario.dt, []
         for size, count in blocks:
             t0 = (k + size * np.arange(count, dtype=float)) * h
             times.append(np.column_stack(self.block_times(t0, size)).ravel())
             k += size * count
-        return self._reference_at(np.concatenate(times) if times else np.zeros(0))
+        return (reference_at or self._reference_at)(np.concatenate(times) if times else np.zeros(0))
 
     @cached_property
     def _trajectory_maps(self) -> dict[int, ca.Function]:
@@ -538,11 +545,23 @@ class ClosedLoop:
         Simulator uses it)."""
         return self.table(0, self._blocks())
 
-    def chunk_inputs(self, c: int) -> list[np.ndarray]:
-        """The inputs after z of chunk c (c = ``chunks``: the tail), the same for every run."""
+    @property
+    def chunk_columns(self) -> int:
+        """Columns of a full chunk's table."""
+        return (2 * self.block + 1) * self.chunk_blocks
+
+    def reference_function(self) -> ca.Function:
+        """t (1 x chunk_columns) -> (q_d, q_d', q_d''), the trajectory at a full chunk's table
+        times, to compile: 0.7 ms for 10^4 steps of the paper's trajectory, against 5 ms on
+        CasADi's virtual machine (2 to 3 times the simulation of the chunk)."""
+        return self.trajectory.function.map(self.chunk_columns)
+
+    def chunk_inputs(self, c: int, reference_at: Callable | None = None) -> list[np.ndarray]:
+        """The inputs after z of chunk c (c = ``chunks``: the tail, whose times
+        ``reference_at``, made for a full chunk's, does not fit), the same for every run."""
         if c == self.chunks:
             return [self.table(self._tail_start(), self._tail_blocks())]
-        return [self.table(c * self.chunk_blocks * self.block, [(self.block, self.chunk_blocks)])]
+        return [self.table(c * self.chunk_blocks * self.block, [(self.block, self.chunk_blocks)], reference_at)]
 
     def constant_inputs(self) -> list[np.ndarray]:
         """Inputs of metrics_function after (x0, p) that are the same for every run."""
@@ -618,7 +637,7 @@ class ClosedLoop:
 
     @property
     def series_chunk(self) -> int:
-        return min(self.series_steps, self.chunk_steps)
+        return min(self.series_steps, self.chunk_steps, SERIES_CHUNK)
 
     def series_function(self, count: int) -> ca.Function:
         """z -> (z, Y): ``count`` steps from z, and what each step saw (columns of

@@ -19,8 +19,8 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
-from .closed_loop import (SERIES_FIELDS, Blocks, ClosedLoop, Layout, advance_state, initial_state, is_running,
-                          metrics_vector, repeat, rk4_step)
+from .closed_loop import (SERIES_CHUNK, SERIES_FIELDS, Blocks, ClosedLoop, Layout, advance_state, initial_state,
+                          is_running, metrics_vector, repeat, rk4_step)
 from .scenario import Scenario
 
 INLINE_SUBSTEPS = 16  # plant steps per control period written out in the code; more are a fold
@@ -90,7 +90,7 @@ class SampledLoop:
     def tail_periods(self) -> int:
         return self.loop.scenario.periods - self.chunks * self.chunk_periods
 
-    def chunk_inputs(self, c: int) -> list[np.ndarray]:
+    def chunk_inputs(self, c: int, reference_at=None) -> list[np.ndarray]:
         """None: the sampled loop computes its reference in the loop (the noise is per run)."""
         return []
 
@@ -257,7 +257,7 @@ class SampledLoop:
 
     @property
     def series_chunk(self) -> int:
-        return min(self.series_steps, self.chunk_periods)
+        return min(self.series_steps, self.chunk_periods, SERIES_CHUNK)
 
     def series_function(self, count: int) -> ca.Function:
         """(z[, W]) -> (z, Y): ``count`` periods from z, and what each saw (SERIES_FIELDS)."""

@@ -129,8 +129,10 @@ def _threads() -> int:
 
 
 TABLE_BUDGET = 64 * 2**20
-"""Bytes of chunk inputs (reference tables) a Simulator keeps; beyond, a chunk's table is
-computed each time it is needed (about 20 ms for 10^4 steps of the paper's trajectory)."""
+"""Bytes of chunk inputs (reference tables) a Simulator keeps: 600 s of the paper's two-link
+loop at 1 ms. Beyond, a chunk's table is computed each time it is needed, by compiled code
+(0.7 ms for 10^4 steps of the paper's trajectory, half the chunk's simulation; a batch shares
+it)."""
 
 
 class ChunkInputs:
@@ -138,9 +140,10 @@ class ChunkInputs:
     while they fit in ``budget`` bytes, the others computed on demand. Safe across threads
     (two threads may compute the same table once each; one copy is kept)."""
 
-    def __init__(self, builder, budget: int):
+    def __init__(self, builder, budget: int, reference_at: Callable | None = None):
         self._builder = builder
         self._budget = budget
+        self._reference_at = reference_at
         self._kept: dict[int, list[np.ndarray]] = {}
         self._used = 0
         self._lock = threading.Lock()
@@ -149,7 +152,7 @@ class ChunkInputs:
         with self._lock:
             if c in self._kept:
                 return self._kept[c]
-        inputs = self._builder.chunk_inputs(c)
+        inputs = self._builder.chunk_inputs(c, self._reference_at)
         size = sum(a.nbytes for a in inputs)
         with self._lock:
             tail = c == self._builder.chunks  # one chunk at most, and every run needs it
@@ -174,8 +177,8 @@ class Simulator:
     A horizon of one chunk (``ClosedLoop.chunk_steps``) is one compiled call; a longer one is
     a loop over chunks (see closed_loop.py), in memory that does not grow with the horizon:
     the compiled chunk, the tail, and the chunk tables kept up to ``table_budget`` bytes. A
-    run that diverged stops at the next chunk boundary (its metrics no longer change, only its
-    frozen peak torque and final error would).
+    run that diverged stops at the next chunk boundary: its state is frozen and its error
+    metrics are +inf anyway; its peak torque is then the one up to that boundary.
     """
 
     def __init__(self, loop: ClosedLoop, flags: tuple[str, ...] = DEFAULT_FLAGS, require_compiler: bool = False,
@@ -194,6 +197,12 @@ class Simulator:
         self.chunks = self._builder.chunks
         start = time.perf_counter()
         self._chunk: CompiledFunction | None = None
+        self._reference: CompiledFunction | None = None
+        reference_at = None
+        if self.chunks and self._sampled is None:
+            self._reference = load_compiled(loop.reference_function(), flags, require_compiler)
+            table = direct_call(self._reference.function)
+            reference_at = lambda t: np.asfortranarray(np.vstack(table(t)))  # noqa: E731
         if self.chunks:
             self._chunk = load_compiled(self._builder.chunk_function(), flags, require_compiler)
             self._advance = direct_call(self._chunk.function)
@@ -205,14 +214,14 @@ class Simulator:
             self._constants = self._builder.constant_inputs()  # the same for every run (the reference table)
         self._call = direct_call(self._metrics.function)
         self.start_seconds = time.perf_counter() - start
-        self._inputs = ChunkInputs(self._builder, table_budget)
+        self._inputs = ChunkInputs(self._builder, table_budget, reference_at)
         self._maps: dict[int, ca.Function] = {}
         state = self._builder.layout.state
         self._y, self._max_error = self._builder.layout.y(), state.index("max_error")
 
     @property
     def _libraries(self) -> list[CompiledFunction]:
-        return [c for c in (self._chunk, self._metrics) if c is not None]
+        return [c for c in (self._chunk, self._metrics, self._reference) if c is not None]
 
     @property
     def compiled(self) -> bool:

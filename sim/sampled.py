@@ -120,7 +120,8 @@ class SampledLoop:
         """y after substep j (a constant, or a number in the fold) of the period that starts at t."""
         sc = self.loop.scenario
         h = 1.0 / sc.sampling.rate / sc.substeps
-        return rk4_step(self._plant, y, t + j * h, h, u_applied, p, live=live, times=(t + (j * h + h / 2), t + (j + 1) * h))[0]
+        times = (t + (j * h + h / 2), t + (j + 1) * h)
+        return rk4_step(self._plant, y, t + j * h, h, u_applied, p, live=live, times=times)[0]
 
     def _sample(self, z, w):
         """At the period's sample: (t, u_k, u_cmd, u_applied, q_meas, live)."""
@@ -184,7 +185,8 @@ class SampledLoop:
         v, u_k, u_cmd, q_meas, u_applied, t = self._without_noise([v, u_k, u_cmd, q_meas, u_applied, t], w)
         sampled = [v, u_k, u_cmd, q_meas, self._series_out(z, t, u_cmd, u_applied)]
         start = ca.Function("period_start", [z, w] if self.noisy else [z], [ca.cse(e) for e in sampled])
-        zy, uk, uc, qm = (ca.SX.sym(name, size) for name, size in (("y", lay.y_size), ("u_k", n), ("u_cmd", n), ("q_meas", n)))
+        zy, uk, uc, qm = (ca.SX.sym(name, size)
+                          for name, size in (("y", lay.y_size), ("u_k", n), ("u_cmd", n), ("q_meas", n)))
         end = ca.Function("period_end", [z, zy, uk, uc, qm], [ca.cse(self._end(z, zy, uk, uc, qm))])
         Z, W = ca.MX.sym("z", lay.z_size), ca.MX.sym("w", 2 * n)
         v1, uk1, uc1, qm1, out = start.call([Z, W] if self.noisy else [Z])

@@ -123,8 +123,8 @@ class Scenario:
         period = 1.0 / self.sampling.rate  # inf for a subnormal rate
         ratio = period / self.dt
         if not ratio >= 1 - 1e-9:
-            raise ConfigError("scenario.sampling.rate", f"a control period no shorter than scenario.dt = {self.dt:g} s, "
-                              f"i.e. at most {1 / self.dt:g} Hz", self.sampling.rate)
+            raise ConfigError("scenario.sampling.rate", f"a control period no shorter than scenario.dt = "
+                              f"{self.dt:g} s, i.e. at most {1 / self.dt:g} Hz", self.sampling.rate)
         if not ratio <= MAX_SUBSTEPS + 0.5:
             raise ConfigError("scenario.sampling.rate", f"at most {MAX_SUBSTEPS:g} plant steps of scenario.dt = "
                               f"{self.dt:g} s per control period, i.e. at least {1 / (MAX_SUBSTEPS * self.dt):g} Hz",

@@ -198,26 +198,36 @@ class Simulator:
         start = time.perf_counter()
         self._chunk: CompiledFunction | None = None
         self._reference: CompiledFunction | None = None
-        reference_at = None
-        if self.chunks and self._sampled is None:
-            self._reference = load_compiled(loop.reference_function(), flags, require_compiler)
-            table = direct_call(self._reference.function)
-            reference_at = lambda t: np.asfortranarray(np.vstack(table(t)))  # noqa: E731
+        self._constants: list[np.ndarray] = []
         if self.chunks:
-            self._chunk = load_compiled(self._builder.chunk_function(), flags, require_compiler)
-            self._advance = direct_call(self._chunk.function)
-            self._init = self._builder.init_function()
-            self._metrics: CompiledFunction = load_compiled(self._builder.tail_function(), flags, require_compiler)
-            self._constants: list[np.ndarray] = []
+            reference_at = self._load_chunks()
         else:
-            self._metrics = load_compiled(self._builder.metrics_function(), flags, require_compiler)
+            self._metrics = self._load(self._builder.metrics_function())
             self._constants = self._builder.constant_inputs()  # the same for every run (the reference table)
+            reference_at = None
         self._call = direct_call(self._metrics.function)
         self.start_seconds = time.perf_counter() - start
         self._inputs = ChunkInputs(self._builder, table_budget, reference_at)
         self._maps: dict[int, ca.Function] = {}
         state = self._builder.layout.state
         self._y, self._max_error = self._builder.layout.y(), state.index("max_error")
+
+    def _load(self, fn: ca.Function) -> CompiledFunction:
+        return load_compiled(fn, self.flags, self.require_compiler)
+
+    def _load_chunks(self) -> Callable[[np.ndarray], np.ndarray] | None:
+        """Compile a chunked loop: the chunk, the tail and, for the continuous loop, the
+        reference at a chunk's times; return the latter's evaluator."""
+        b = self._builder
+        self._chunk = self._load(b.chunk_function())
+        self._advance = direct_call(self._chunk.function)
+        self._init = b.init_function()
+        self._metrics = self._load(b.tail_function())
+        if self._sampled is not None:
+            return None
+        self._reference = self._load(self.loop.reference_function())
+        table = direct_call(self._reference.function)
+        return lambda t: np.asfortranarray(np.vstack(table(t)))
 
     @property
     def _libraries(self) -> list[CompiledFunction]:
@@ -266,7 +276,8 @@ class Simulator:
         P = np.column_stack([self.loop.parameters(thetas[i], payloads[i], nominals[i]) for i in range(count)])
         seeds = [None] * count
         if self._noisy:
-            seeds = [int(s) for s in np.broadcast_to(np.asarray(sc.noise.seed if noise_seeds is None else noise_seeds), (count,))]
+            given = np.asarray(sc.noise.seed if noise_seeds is None else noise_seeds)
+            seeds = [int(s) for s in np.broadcast_to(given, (count,))]
         if self.chunks:
             raws = self._run_chunks([P[:, i] for i in range(count)], seeds)
             return [self._result(raw, P[:, i]) for i, raw in enumerate(raws)]

@@ -126,7 +126,8 @@ def test_the_series_in_chunks_and_decimated(paper_nonlinear, continuous):
 def test_diverged_runs_stop_at_the_next_chunk(paper_linear):
     """The linear design with positive feedback passes the divergence limit at 0.248 s: its run
     stops at the chunk boundary of 0.25 s, next to a healthy run that goes on."""
-    loop = replace(paper_linear.closed_loop(replace(paper_linear.scenario, horizon=0.5, tail_start=None)), chunk_steps=50)
+    scenario = replace(paper_linear.scenario, horizon=0.5, tail_start=None)
+    loop = replace(paper_linear.closed_loop(scenario), chunk_steps=50)
     sim = Simulator(loop)
     bad = [-400.0, -400.0, 5.0, 5.0]
     diverged, healthy = sim.run_batch([bad, paper_linear.theta])

@@ -16,10 +16,11 @@ from pathlib import Path
 import numpy as np
 
 from ..design.families import GainFamily
-from ..sim.errors import ConfigError
+from ..sim.errors import ConfigError, shorten
 from .evaluate import Evaluation
 from .spec import Campaign, parse_campaign, pareto_envelope
-from .store import StoredEvaluation, open_existing
+from .store import (NO_RESUME, READS_NOTHING, Contents, Damage, Store, StoreDamaged, StoredEvaluation, damaged,
+                    open_existing)
 
 FINISHED = ("done", "no_certified_design", "converged")
 
@@ -90,6 +91,7 @@ class CampaignResult:
     notes: tuple[str, ...] = ()
     checks: tuple = ()  # (family, design, check name, Evaluation), in the file's order
     pareto: dict = field(default_factory=dict)  # family -> [(torque-limit factor, best Evaluation or None)]
+    damage: tuple[Damage, ...] = ()  # what a damaged store's reading left out (load_results(partial=True))
 
     @property
     def config_hash(self) -> str:
@@ -124,54 +126,84 @@ def _history(generations: dict) -> tuple[np.ndarray, np.ndarray]:
     return np.array(counts, dtype=int), np.array(best, dtype=float)
 
 
-def load_results(folder: str | Path) -> CampaignResult:
-    """Read a campaign's output folder; a folder that holds no campaign is a ConfigError naming it."""
-    folder = Path(folder)
-    if not folder.is_dir():
-        raise ConfigError("RUN_DIR", "a campaign output folder", str(folder))
+def load_results(folder: str | Path, partial: bool = False) -> CampaignResult:
+    """Read a campaign's output folder; a folder that holds no campaign is a ConfigError naming it.
+
+    A damaged store is a ``StoreDamaged`` error naming the table, field and rows; with
+    ``partial`` (reports), its intact parts are read instead, the damage listed in ``damage``
+    and first among the notes. Nothing in the store is changed either way.
+    """
+    folder = _run_folder(folder)
     with open_existing(folder) as store:
-        text = store.meta("config_text")
-        if text is None:
-            raise ConfigError("RUN_DIR", "a campaign store with its config (this one was never initialised)", str(folder))
-        file = Path(store.meta("campaign_file") or folder / "campaign.toml")
+        path = store.path
+        campaign = _stored_campaign(store, folder)
+        contents = store.contents({f.name: f.family.n_params for f in campaign.families})
+    if contents.damage and not partial:
+        raise damaged(path, contents.damage, NO_RESUME.format(folder=folder))
+    return _result(folder, campaign, contents)
+
+
+def _run_folder(folder: str | Path) -> Path:
+    folder = Path(folder)
+    if folder.is_file() and folder.name == Store.FILE:
+        raise ConfigError("RUN_DIR", f"the campaign output folder that holds {Store.FILE}, not the file itself",
+                          str(folder))
+    if not folder.is_dir():
+        raise ConfigError("RUN_DIR", f"a campaign output folder (one holding {Store.FILE})", str(folder))
+    return folder
+
+
+def _stored_campaign(store: Store, folder: Path) -> Campaign:
+    """The campaign as the store holds it (its config text, checked by ``open_existing``),
+    capped as it was run (a damaged cap is left to ``contents`` to name)."""
+    text, file, cap = store.meta("config_text"), store.meta("campaign_file"), store.meta("budget_cap")
+    file = Path(file) if isinstance(file, str) and file else folder / "campaign.toml"
+    try:
         campaign = parse_campaign(tomllib.loads(text), text, file, load_baselines=False)
-        meta = {key: store.meta(key) for key in ("config_hash", "created", "backend", "seeds", "campaign_file",
-                                                 "budget_cap", "finished_at")}
-        if meta["budget_cap"]:
-            campaign = capped(campaign, int(meta["budget_cap"]))
-        meta["versions"] = json.loads(store.meta("versions") or "{}")
-        runs = []
-        for row in store.runs(variant=None):
-            counts, best_so_far = _history(store.generations(row["run_id"]))
-            runs.append(RunSummary(row["family"], row["seed"], row["variant"], float(row["torque_scale"]), row["status"],
-                                   row["evaluations"], row["generations"], store.best(run_id=row["run_id"]),
-                                   row["message"] or "", row["wall_s"] or 0.0, counts, best_so_far))
-        certificates = store.certificates()
-        baselines = store.baselines()
-        main = {(r.family, r.seed): r for r in runs if r.variant == ""}
-        families, notes = [], []
-        for search in campaign.families:
-            stored = store.best(family=search.name)
-            best = None
-            if stored is not None:
-                seed = next(r.seed for r in main.values() if r.family == search.name and r.best is not None
-                            and r.best.run_id == stored.run_id)
-                best = BestDesign(search.name, seed, stored, folder / f"best_{search.name}.toml",
-                                  certificates.get(search.name, {}))
-            else:
-                notes.append(f"{search.name}: no feasible design was found")
-            base = baselines.get(search.name)
-            family_runs = tuple(main[(search.name, s)] for s in campaign.seeds if (search.name, s) in main)
-            families.append(FamilyOutcome(search.name, search.family, best, base[1] if base else None,
-                                          base[0] if base else None, family_runs))
-        expected = [(f.name, s) for f in campaign.families for s in campaign.seeds]
-        missing = [pair for pair in expected if pair not in main or not main[pair].finished]
-        if missing:
-            notes.insert(0, "INCOMPLETE campaign: " + ", ".join(f"{f} seed {s}" for f, s in missing)
-                         + " not finished; what is shown is what is stored so far")
-        pareto = pareto_fronts(runs, {f.name: f.best.record for f in families if f.best is not None})
-        return CampaignResult(campaign.name, folder, campaign, meta, tuple(runs), tuple(families),
-                              store.status_counts(), not missing, tuple(notes), tuple(store.checks()), pareto)
+    except (tomllib.TOMLDecodeError, ConfigError) as exc:
+        raise StoreDamaged(store.path, "meta.config_text", "the text of a valid campaign file", shorten(str(exc), 160),
+                           READS_NOTHING + " without the campaign it belongs to") from None
+    return capped(campaign, int(cap)) if isinstance(cap, str) and cap.isdigit() and int(cap) > 0 else campaign
+
+
+def _result(folder: Path, campaign: Campaign, contents: Contents) -> CampaignResult:
+    meta = {key: contents.meta.get(key) for key in ("config_hash", "created", "backend", "seeds", "campaign_file",
+                                                     "budget_cap", "finished_at")}
+    meta["versions"] = json.loads(contents.meta.get("versions") or "{}")
+    runs = []
+    for row in contents.runs:
+        counts, best_so_far = _history(contents.generations(row.run_id))
+        runs.append(RunSummary(row.family, row.seed, row.variant, row.torque_scale, row.status, row.evaluations,
+                               row.generations, contents.best(run_id=row.run_id), row.message, row.wall_s or 0.0,
+                               counts, best_so_far))
+    main = {(r.family, r.seed): r for r in runs if r.variant == ""}
+    families, notes = [], [f"DAMAGED store, left out: {d.describe()}" for d in contents.damage]
+    lost = any(d.table in ("evaluations", "runs") for d in contents.damage)
+    if lost:
+        notes.append("the best designs shown are the best of the intact evaluations (a damaged one may have been better)")
+    for search in campaign.families:
+        stored = contents.best(family=search.name)
+        best = None
+        if stored is not None:
+            seed = next(r.seed for r in main.values() if r.family == search.name and r.best is not None
+                        and r.best.run_id == stored.run_id)
+            best = BestDesign(search.name, seed, stored, folder / f"best_{search.name}.toml",
+                              contents.certificates.get(search.name, {}))
+        else:
+            notes.append(f"{search.name}: no feasible design was found" + (" among the intact evaluations" if lost else ""))
+        base = contents.baselines.get(search.name)
+        family_runs = tuple(main[(search.name, s)] for s in campaign.seeds if (search.name, s) in main)
+        families.append(FamilyOutcome(search.name, search.family, best, base[1] if base else None,
+                                      base[0] if base else None, family_runs))
+    expected = [(f.name, s) for f in campaign.families for s in campaign.seeds]
+    missing = [pair for pair in expected if pair not in main or not main[pair].finished]
+    if missing:
+        notes.insert(len(contents.damage) + lost, "INCOMPLETE campaign: " + ", ".join(f"{f} seed {s}" for f, s in missing)
+                     + " not finished; what is shown is what is stored so far")
+    pareto = pareto_fronts(runs, {f.name: f.best.record for f in families if f.best is not None})
+    return CampaignResult(campaign.name, folder, campaign, meta, tuple(runs), tuple(families),
+                          contents.status_counts(), not missing, tuple(notes), contents.checks, pareto,
+                          contents.damage)
 
 
 def pareto_fronts(runs: list[RunSummary], main_best: dict[str, Evaluation]) -> dict:

@@ -182,10 +182,15 @@ def _budget(value: int | None) -> int | None:
 
 
 def _report(args: argparse.Namespace) -> int:
-    from .reports.campaign_report import write_campaign_report
+    """Write the report; a damaged store's report (of its intact parts) is written, then the
+    damage is an error (exit 2), so neither a reader nor a script takes it for a whole one."""
+    from .optimize.store import PARTIAL_REPORT, damaged
+    from .reports.campaign_report import write_report
 
-    path = write_campaign_report(args.run_dir, args.output, args.figures)
-    _say(f"report written to {path}")
+    written = write_report(args.run_dir, args.output, args.figures)
+    if written.damage:
+        raise damaged(written.store, written.damage, PARTIAL_REPORT.format(pdf=written.pdf))
+    _say(f"report written to {written.pdf}")
     return 0
 
 

@@ -811,5 +811,5 @@ def open_existing(folder: Path) -> Store:
     without one is a clear error."""
     path = Path(folder) / Store.FILE
     if not path.exists() and not path.is_symlink():
-        raise ConfigError("RUN_DIR", f"a campaign output folder holding {Store.FILE}", str(folder))
+        raise ConfigError("RUN_DIR", f"a campaign output folder (one holding {Store.FILE})", str(folder))
     return open_checked(path)

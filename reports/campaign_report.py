@@ -1,14 +1,18 @@
 """The PDF report of a campaign, one function per page: set-up, best gains, certificates,
 Figure 1, convergence, robustness, comparison, realism, Pareto front and provenance. Reads the
-stored campaign; changes nothing in it.
+stored campaign (the intact parts of a damaged one, with a note); changes nothing in it.
 
 Every page function returns a list of ``Page``s: empty when the campaign has nothing for it,
 more than one when a long table or text continues on further pages.
 """
 from __future__ import annotations
 
+import contextlib
+import errno
 import os
+import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Mapping, Sequence
 
@@ -19,6 +23,8 @@ from .figures import (convergence_figure, design_colours, figure1, pareto_figure
                       robustness_figure)
 from .layout import Flow, Page, plot_page, table_pages, text_pages
 from ..optimize.results import CampaignResult, RunSummary, certificate_summary, load_results
+from ..optimize.store import Damage, Store
+from ..sim.errors import ConfigError, EnvironmentFault
 
 FIGURES = ("figure1", "convergence", "robustness")  # the pages --figures writes as PNG files
 
@@ -399,37 +405,130 @@ def report_pages(data: CampaignResult) -> list[Page]:
     ]
 
 
-def write_campaign_report(folder: str | Path, output: str | Path | None = None, figures: str | Path | None = None) -> Path:
-    """Build the report of the campaign stored in ``folder``; returns the PDF's path. With
-    ``figures``, also write the pages named in FIGURES there as PNG files."""
-    data = load_results(folder)
-    output = Path(output) if output else data.folder / "report.pdf"
+@dataclass(frozen=True)
+class Written:
+    """What ``write_report`` wrote, and what it left out of a damaged store (``damage``)."""
+
+    pdf: Path
+    figures: Path | None
+    store: Path
+    damage: tuple[Damage, ...] = ()
+
+
+def write_report(folder: str | Path, output: str | Path | None = None, figures: str | Path | None = None) -> Written:
+    """Build the report of the campaign stored in ``folder``. With ``figures``, also write the
+    pages named in FIGURES there as PNG files. A damaged store's intact parts are reported, the
+    damage listed first among the title page's notes. The output paths are checked before any
+    page is drawn (ConfigError); a failure while writing is the machine's (EnvironmentFault)."""
+    data = load_results(folder, partial=True)
+    pdf = pdf_path(output, data.folder)
+    png_folder = figures_folder(figures) if figures else None
     pages = report_pages(data)
-    write_pdf(pages, output, {"Title": f"gainbench report: {data.campaign.name}", "Author": "gainbench",
-                              "Subject": f"campaign {data.meta['config_hash']}"})
-    if figures:
-        write_pngs(pages, Path(figures), FIGURES)
-    return output
+    write_pdf(pages, pdf, {"Title": f"gainbench report: {data.campaign.name}", "Author": "gainbench",
+                           "Subject": f"campaign {data.meta['config_hash']}"})
+    if png_folder is not None:
+        write_pngs(pages, png_folder, FIGURES)
+    return Written(pdf, png_folder, data.folder / Store.FILE, data.damage)
+
+
+def write_campaign_report(folder: str | Path, output: str | Path | None = None, figures: str | Path | None = None) -> Path:
+    """``write_report``, returning the PDF's path."""
+    return write_report(folder, output, figures).pdf
+
+
+def pdf_path(output: str | Path | None, folder: Path) -> Path:
+    """The PDF to write (default FOLDER/report.pdf): a file, not a folder, never the campaign
+    store, in a folder that exists or can be made and that this user can write to."""
+    if output is None or str(output) == "":
+        return _writable_file(folder / "report.pdf", "--output", folder)
+    text, path = str(output), Path(output)
+    if text.endswith(("/", os.sep)) or path.is_dir():
+        raise ConfigError("--output", "a PDF file path, not a folder", text)
+    store = folder / Store.FILE
+    if any(_same_file(path, Path(f"{store}{tail}")) for tail in ("", "-wal", "-shm", "-journal")):
+        raise ConfigError("--output", f"a PDF file path other than the campaign store {store}", text)
+    return _writable_file(path, "--output", folder)
+
+
+def figures_folder(figures: str | Path) -> Path:
+    """The folder the PNG files go to: a folder (made when missing) this user can write to,
+    where no page's PNG name is taken by a folder."""
+    path = Path(figures)
+    if path.exists() and not path.is_dir():
+        raise ConfigError("--figures", "a folder for the PNG files, not a file", str(figures))
+    _writable_folder(path, "--figures", str(figures))
+    for name in FIGURES:
+        if (path / f"{name}.png").is_dir():
+            raise ConfigError("--figures", f"a folder where {name}.png can be written ({name}.png is a folder there)",
+                              str(figures))
+    return path
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    if a.resolve() == b.resolve():
+        return True
+    try:
+        return a.exists() and b.exists() and os.path.samefile(a, b)
+    except OSError:
+        return False
+
+
+def _writable_file(path: Path, option: str, folder: Path) -> Path:
+    _writable_folder(path.parent, option, str(path))
+    return path
+
+
+def _writable_folder(folder: Path, option: str, shown: str) -> None:
+    """Make ``folder`` if missing and see that a file can be created in it: a file in the way,
+    or a folder this user cannot write to, is the argument's fault (ConfigError)."""
+    existing = folder
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    if not existing.is_dir():
+        raise ConfigError(option, f"a path whose folders can be made ({existing} is a file)", shown)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(dir=folder, prefix=".gainbench-probe-")
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        if exc.errno in (errno.EACCES, errno.EPERM, errno.EROFS):
+            raise ConfigError(option, "a folder this user can write to", f"{folder} ({exc.strerror})") from None
+        raise EnvironmentFault(f"{folder}: cannot be written ({exc.strerror or exc})") from None
+
+
+@contextlib.contextmanager
+def _writing(path: Path):
+    """An I/O failure while writing checked paths (disk full, device error) is the machine's."""
+    try:
+        yield
+    except OSError as exc:
+        raise EnvironmentFault(f"{path}: the report could not be written ({exc.strerror or exc})") from None
 
 
 def write_pdf(pages: Sequence[Page], output: Path, metadata: dict) -> Path:
     """All pages into one PDF, written to a temporary file first so a reader never sees half of it."""
     from matplotlib.backends.backend_pdf import PdfPages
 
-    output.parent.mkdir(parents=True, exist_ok=True)
-    tmp = output.with_suffix(".pdf.tmp")
-    with PdfPages(tmp, metadata=metadata) as pdf:
-        for page in pages:
-            pdf.savefig(page.figure)
-    tmp.replace(output)
+    tmp = output.with_name(output.name + ".tmp")
+    with _writing(output):
+        try:
+            output.parent.mkdir(parents=True, exist_ok=True)
+            with PdfPages(tmp, metadata=metadata) as pdf:
+                for page in pages:
+                    pdf.savefig(page.figure)
+            tmp.replace(output)
+        finally:
+            tmp.unlink(missing_ok=True)
     return output
 
 
 def write_pngs(pages: Sequence[Page], folder: Path, names: Sequence[str]) -> None:
     """The pages with the given names as <name>.png (the first page of each name)."""
-    folder.mkdir(parents=True, exist_ok=True)
     written = set()
-    for page in pages:
-        if page.name in names and page.name not in written:
-            page.figure.savefig(folder / f"{page.name}.png", dpi=110)
-            written.add(page.name)
+    with _writing(folder):
+        folder.mkdir(parents=True, exist_ok=True)
+        for page in pages:
+            if page.name in names and page.name not in written:
+                page.figure.savefig(folder / f"{page.name}.png", dpi=110)
+                written.add(page.name)

@@ -103,7 +103,10 @@ def test_a_folder_that_is_not_a_campaign_is_a_clear_error(tmp_path, capsys):
     (tmp_path / Store.FILE).write_text("not a database")
     assert main(["report", str(tmp_path)]) == 2
     err = capsys.readouterr().err
-    assert "readable campaign store" in err and "Traceback" not in err
+    assert f"{tmp_path / Store.FILE}: (file): expected a SQLite campaign store, got a file SQLite cannot read" in err
+    assert "Traceback" not in err and len(err.splitlines()) == 1
+    assert main(["report", str(tmp_path / Store.FILE)]) == 2
+    assert "not the file itself" in capsys.readouterr().err
 
 
 def test_compare_the_paper_designs(tmp_path, capsys):

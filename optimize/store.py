@@ -18,7 +18,8 @@ import math
 import os
 import sqlite3
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 from typing import Any, Callable, Iterable, Mapping
 from urllib.request import pathname2url
@@ -156,6 +157,21 @@ def _optional_number(value: Any) -> float | None:
     return None if value is None else _number(value)
 
 
+def _objective_column(value: Any) -> float | None:
+    """NULL for an infinite objective (as ``write_generation`` stores it), else a finite number."""
+    if value is None:
+        return None
+    if not _is_number(value) or not math.isfinite(value):
+        raise _Bad("a finite number, or NULL for an infinite one")
+    return float(value)
+
+
+def _scale(value: Any) -> float:
+    if not _is_number(value) or not math.isfinite(value) or value <= 0:
+        raise _Bad("a positive factor")
+    return float(value)
+
+
 def _text(value: Any) -> str:
     if not isinstance(value, str):
         raise _Bad("text")
@@ -242,11 +258,11 @@ _record_json = _json("an evaluation record (theta, objective, violation, feasibl
                      "wall_ms)", _evaluation_record)
 _certificate_json = _json("a certificate table (verdict, scope, mu, r, ...)", _certificate)
 
-RUN_FIELDS = {"run_id": _integer, "family": _text, "seed": _integer, "variant": _text, "torque_scale": _number,
+RUN_FIELDS = {"run_id": _integer, "family": _text, "seed": _integer, "variant": _text, "torque_scale": _scale,
               "status": _text, "evaluations": _integer, "generations": _integer, "message": _optional_text,
               "wall_s": _optional_number}
 EVALUATION_FIELDS = {"eval_id": _integer, "run_id": _integer, "generation": _integer, "member": _integer,
-                     "unit": _params, "params": _params, "objective": _optional_number, "violation": _number,
+                     "unit": _params, "params": _params, "objective": _objective_column, "violation": _number,
                      "feasible": _flag, "status": _text, "constraints": _constraints, "metrics": _metrics,
                      "wall_ms": _number, "written_at": _optional_number}
 BASELINE_FIELDS = {"family": _text, "source": _text, "record": _record_json}
@@ -357,7 +373,13 @@ class Contents:
     certificates: Mapping[str, dict]
     checks: tuple[tuple[str, str, str, Evaluation], ...]  # in (family, design, position) order
     damage: tuple[Damage, ...] = ()
-    _by_run: Mapping[int, tuple["StoredEvaluation", ...]] = field(default_factory=dict, repr=False)
+
+    @cached_property
+    def _by_run(self) -> dict[int, tuple["StoredEvaluation", ...]]:
+        out: dict[int, list[StoredEvaluation]] = {}
+        for e in self.evaluations:
+            out.setdefault(e.run_id, []).append(e)
+        return {k: tuple(v) for k, v in out.items()}
 
     def of_run(self, run_id: int) -> tuple["StoredEvaluation", ...]:
         return self._by_run.get(run_id, ())
@@ -592,34 +614,22 @@ class Store:
         with another parameter count are damage too."""
         problems = _Problems()
         meta = self._checked_meta(problems)
-        runs = [RunRow(**v) for v in _checked_rows(self._rows("runs", "run_id"), RUN_FIELDS, "runs",
-                                                   _label("run_id"), problems)]
-        if sizes is not None:
-            for r in runs:
-                if r.family not in sizes:
-                    problems.add("runs", "family", f"run_id {r.run_id}", f"a family of the campaign "
-                                 f"({', '.join(sizes)})", r.family)
-            runs = [r for r in runs if r.family in sizes]
+        runs = tuple(r for r in map(lambda v: RunRow(**v), self._read("runs", problems))
+                     if _known_family(r, sizes, problems))
         family_of = {r.run_id: r.family for r in runs}
-        evaluations = [e for e in map(_evaluation, _checked_rows(self._rows("evaluations", "eval_id"), EVALUATION_FIELDS,
-                                                                 "evaluations", _label("eval_id"), problems))
-                       if _fits(e, family_of, sizes, problems)]
-        by_run: dict[int, list[StoredEvaluation]] = {}
-        for e in evaluations:
-            by_run.setdefault(e.run_id, []).append(e)
-        baselines = {v["family"]: (v["source"], _record(v["record"]))
-                     for v in _checked_rows(self._rows("baselines", "family"), BASELINE_FIELDS, "baselines",
-                                            _label("family"), problems)
+        evaluations = tuple(e for e in map(_evaluation, self._read("evaluations", problems))
+                            if _fits(e, family_of, sizes, problems))
+        baselines = {v["family"]: (v["source"], _record(v["record"])) for v in self._read("baselines", problems)
                      if _baseline_fits(v, sizes, problems)}
-        certificates = {v["family"]: v["certificate"]
-                        for v in _checked_rows(self._rows("certificates", "family"), CERTIFICATE_FIELDS, "certificates",
-                                               _label("family"), problems)}
-        checks = [(v["family"], v["design"], v["check_name"], _record(v["record"]))
-                  for v in _checked_rows(self._rows("checks", "family, design, position"), CHECK_FIELDS, "checks",
-                                         lambda r: f"{_shown(r['family'])}/{_shown(r['design'])}/"
-                                                   f"{_shown(r['check_name'])}", problems)]
-        return Contents(meta, tuple(runs), tuple(evaluations), baselines, certificates, tuple(checks),
-                        problems.damage(), {k: tuple(v) for k, v in by_run.items()})
+        certificates = {v["family"]: v["certificate"] for v in self._read("certificates", problems)}
+        checks = tuple((v["family"], v["design"], v["check_name"], _record(v["record"]))
+                       for v in self._read("checks", problems))
+        return Contents(meta, runs, evaluations, baselines, certificates, checks, problems.damage())
+
+    def _read(self, table: str, problems: _Problems) -> list[dict]:
+        """The intact rows of ``table`` as {field: value read} (see ``READ``)."""
+        order, fields, label = READ[table]
+        return _checked_rows(self._rows(table, order), fields, table, label, problems)
 
     def _rows(self, table: str, order: str) -> list[sqlite3.Row]:
         try:
@@ -678,6 +688,24 @@ class _Transaction:
     def __exit__(self, exc_type, exc, tb):
         self.db.execute("ROLLBACK" if exc_type else "COMMIT")
         return False
+
+
+READ = {  # table -> (row order, field checks, how a row is named in a message)
+    "runs": ("run_id", RUN_FIELDS, _label("run_id")),
+    "evaluations": ("eval_id", EVALUATION_FIELDS, _label("eval_id")),
+    "baselines": ("family", BASELINE_FIELDS, _label("family")),
+    "certificates": ("family", CERTIFICATE_FIELDS, _label("family")),
+    "checks": ("family, design, position", CHECK_FIELDS,
+               lambda r: f"{_shown(r['family'])}/{_shown(r['design'])}/{_shown(r['check_name'])}"),
+}
+
+
+def _known_family(run: RunRow, sizes: Mapping[str, int] | None, problems: _Problems) -> bool:
+    if sizes is None or run.family in sizes:
+        return True
+    problems.add("runs", "family", f"run_id {run.run_id}", f"a family of the campaign ({', '.join(sizes)})",
+                 run.family)
+    return False
 
 
 def _sizes(config_text: str) -> dict[str, int]:

@@ -440,14 +440,14 @@ def pdf_path(output: str | Path | None, folder: Path) -> Path:
     """The PDF to write (default FOLDER/report.pdf): a file, not a folder, never the campaign
     store, in a folder that exists or can be made and that this user can write to."""
     if output is None or str(output) == "":
-        return _writable_file(folder / "report.pdf", "--output", folder)
+        return _writable_file(folder / "report.pdf", "--output (default RUN_DIR/report.pdf; -o writes elsewhere)")
     text, path = str(output), Path(output)
     if text.endswith(("/", os.sep)) or path.is_dir():
         raise ConfigError("--output", "a PDF file path, not a folder", text)
     store = folder / Store.FILE
     if any(_same_file(path, Path(f"{store}{tail}")) for tail in ("", "-wal", "-shm", "-journal")):
         raise ConfigError("--output", f"a PDF file path other than the campaign store {store}", text)
-    return _writable_file(path, "--output", folder)
+    return _writable_file(path, "--output")
 
 
 def figures_folder(figures: str | Path) -> Path:
@@ -473,7 +473,7 @@ def _same_file(a: Path, b: Path) -> bool:
         return False
 
 
-def _writable_file(path: Path, option: str, folder: Path) -> Path:
+def _writable_file(path: Path, option: str) -> Path:
     _writable_folder(path.parent, option, str(path))
     return path
 

@@ -137,8 +137,11 @@ def _shown(value: Any) -> str:
 
 # -- the checks of stored fields: each returns the value read, or raises _Bad ----------------
 
+_NUMBER = (int, float)  # exact types: JSON and SQLite give no subclasses, and a bool is not a number here
+
+
 def _is_number(value: Any) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool)
+    return type(value) in _NUMBER
 
 
 def _integer(value: Any) -> int:
@@ -206,11 +209,11 @@ def _json(kind: str, check: Callable[[Any], bool]) -> Callable[[Any], Any]:
 
 
 def _finite_numbers(value: Any) -> bool:
-    return isinstance(value, list) and all(_is_number(v) and math.isfinite(v) for v in value)
+    return type(value) is list and all(type(v) in _NUMBER and v - v == 0 for v in value)  # inf - inf, nan - nan: nan
 
 
 def _number_or_none(value: Any) -> bool:
-    return value is None or isinstance(value, bool) or _is_number(value)
+    return value is None or type(value) in (int, float, bool)
 
 
 def _metrics_table(value: Any) -> bool:

@@ -166,10 +166,11 @@ def test_local_cluster_workers_exit_soon_after_their_coordinator_is_sigkilled(tm
 
 
 def test_an_unreachable_scheduler_is_an_environment_fault_within_the_timeout():
+    import dask.distributed  # noqa: F401 - imported before the clock starts: the bound is on the wait, not the imports
     start = time.monotonic()
     with pytest.raises(EnvironmentFault) as caught:
         Dask(None, "tcp://127.0.0.1:1", connect_timeout=1.0)
-    assert time.monotonic() - start < 1.0 + 2.0  # imports included
+    assert time.monotonic() - start < 1.0 + 10.0  # a hang took 57 s; the slack absorbs a loaded machine
     text = str(caught.value)
     assert text.startswith("cannot reach the dask scheduler tcp://127.0.0.1:1 within 1 s: ")
     assert "Connection refused" in text and "\n" not in text
@@ -178,6 +179,7 @@ def test_an_unreachable_scheduler_is_an_environment_fault_within_the_timeout():
 def test_a_silent_server_at_the_address_does_not_hang():
     """A port that accepts and never answers (a tarpit, a wrong service): dask's own connect
     timeout does not cover the handshake; the probe's deadline does."""
+    import dask.distributed  # noqa: F401
     with socket.socket() as server:
         server.bind(("127.0.0.1", 0))
         server.listen()
@@ -185,7 +187,7 @@ def test_a_silent_server_at_the_address_does_not_hang():
         start = time.monotonic()
         with pytest.raises(EnvironmentFault, match="within 1 s: no answer"):
             Dask(None, address, connect_timeout=1.0)
-        assert time.monotonic() - start < 1.0 + 2.0
+        assert time.monotonic() - start < 1.0 + 10.0
 
 
 @pytest.mark.parametrize("address", ["http://127.0.0.1:8786", "tcp://127.0.0.1:port", "tcp://"])

@@ -12,13 +12,14 @@ from typing import Annotated, Literal, Union
 
 from pydantic import Discriminator, Field, Tag
 
-from .robot import BUILTIN_ROBOTS, Friction, Link, PayloadMount, PointMass, RobotSpec, builtin_robot
+from .robot import (BUILTIN_ROBOTS, Distance, Friction, Gravity, Inertia, Length, Link, Mass, PayloadMount, PointMass,
+                    RobotSpec, builtin_robot)
 from .scenario import Disturbance, Noise, SampledVelocity, Sampling, Scenario
-from .schema import Finite, Fraction, NonNegative, NonNegativeInt, Positive, Strict
+from .schema import INT_MAX, Finite, Fraction, NonNegative, Positive, Seed, Strict
 from .trajectory import Expression, Quintic, Sinusoids, Trajectory, paper_trajectory
 
 PerJoint = list[Finite]
-LinkNumber = Annotated[int, Field(ge=1, description="link number, counted from 1 at the base")]
+LinkNumber = Annotated[int, Field(ge=1, le=INT_MAX, description="link number, counted from 1 at the base")]
 
 
 # ----- robot -----------------------------------------------------------------------------------
@@ -26,10 +27,10 @@ LinkNumber = Annotated[int, Field(ge=1, description="link number, counted from 1
 class LinkTable(Strict):
     """One [[robot.links]] table: a rigid link."""
 
-    length: Positive = Field(description="joint to joint, m")
-    mass: NonNegative = Field(description="kg")
-    com: NonNegative = Field(description="distance of the centre of mass from the link's joint, m")
-    inertia: NonNegative = Field(description="about the centre of mass, kg m^2")
+    length: Length = Field(description="joint to joint, m (at most 100)")
+    mass: Mass = Field(description="kg (at most 1e5)")
+    com: Distance = Field(description="distance of the centre of mass from the link's joint, m")
+    inertia: Inertia = Field(description="about the centre of mass, kg m^2 (at most 1e8)")
 
     def build(self) -> Link:
         return Link(self.length, self.mass, self.com, self.inertia)
@@ -39,8 +40,8 @@ class PointMassTable(Strict):
     """One [[robot.point_masses]] table: a lumped mass (motor, tool) fixed on a link."""
 
     link: LinkNumber
-    position: NonNegative = Field(description="distance along the link from its joint, m")
-    mass: NonNegative = Field(description="kg")
+    position: Distance = Field(description="distance along the link from its joint, m")
+    mass: Mass = Field(description="kg (at most 1e5)")
     name: str = ""
 
     def build(self) -> PointMass:
@@ -51,7 +52,7 @@ class PayloadTable(Strict):
     """[robot.payload]: where the payload sits (its mass is the scenario's)."""
 
     link: LinkNumber
-    position: NonNegative = Field(description="distance along the link from its joint, m")
+    position: Distance = Field(description="distance along the link from its joint, m")
 
     def build(self) -> PayloadMount:
         return PayloadMount(link=self.link - 1, position=self.position)
@@ -81,7 +82,7 @@ class RobotDataTable(Strict):
     """A planar arm as data: links, point masses, payload mount, gravity, friction."""
 
     name: str = "custom"
-    gravity: NonNegative = Field(9.81, description="m/s^2, acting along -y")
+    gravity: Gravity = Field(9.81, description="m/s^2, acting along -y (at most 1e3)")
     links: list[LinkTable] = Field(description="from the base out", json_schema_extra={"minItems": 1})
     point_masses: list[PointMassTable] = []
     payload: PayloadTable | None = None
@@ -95,7 +96,9 @@ class RobotDataTable(Strict):
 
 
 def _robot_kind(value: object) -> str:
-    return "builtin" if isinstance(value, dict) and "builtin" in value else "data"
+    """The member of RobotTable a table (when read) or a model (when written out) belongs to."""
+    return "builtin" if isinstance(value, BuiltinRobotTable) or (isinstance(value, dict) and "builtin" in value) \
+        else "data"
 
 
 RobotTable = Annotated[Union[Annotated[BuiltinRobotTable, Tag("builtin")], Annotated[RobotDataTable, Tag("data")]],
@@ -142,11 +145,13 @@ class QuinticTrajectory(Strict):
 
 
 class ExpressionTrajectory(Strict):
-    """Formulas of t, one per joint: arithmetic, t, pi, sin, cos, tan, exp, log, sqrt, tanh, atan,
-    abs, min, max."""
+    """Formulas of t, one per joint: arithmetic (+ - * / **), t, pi, e, sin, cos, tan, exp, log,
+    sqrt, tanh, atan, abs (one argument), min, max (two or more). Each formula has at most 2000
+    characters and 50 levels of nesting, and q, q', q'' must be finite (magnitude at most 1e12) at
+    every time simulated in [0, horizon]."""
 
     kind: Literal["expression"]
-    q: list[str]
+    q: list[Annotated[str, Field(description="a formula of t, at most 2000 characters, nested at most 50 levels")]]
 
     def build(self) -> Trajectory:
         return Expression(tuple(self.q))
@@ -188,7 +193,7 @@ class NoiseTable(Strict):
 
     position_std: list[NonNegative] | None = Field(None, description="rad, per joint")
     velocity_std: list[NonNegative] | None = Field(None, description="rad/s, per joint")
-    seed: NonNegativeInt = 0
+    seed: Seed = 0
 
     def build(self, n: int) -> Noise:
         vec = lambda v: tuple(v) if v is not None else (0.0,) * n  # noqa: E731
@@ -202,8 +207,8 @@ class ScenarioTable(Strict):
     dt: Positive = Field(1e-3, description="s, fixed-step RK4")
     q0: PerJoint | None = Field(None, description="initial positions, rad (default 0)")
     v0: PerJoint | None = Field(None, description="initial velocities, rad/s (default 0)")
-    payload: NonNegative = Field(1.0, description="actual payload, kg")
-    payload_nominal: NonNegative = Field(0.5, description="payload the feedforward assumes, kg")
+    payload: Mass = Field(1.0, description="actual payload, kg (at most 1e5)")
+    payload_nominal: Mass = Field(0.5, description="payload the feedforward assumes, kg (at most 1e5)")
     torque_limits: list[Positive] | None = Field(None, description="N m, per joint")
     torque_tolerance: Fraction = Field(0.0, description="relative slack on the torque limits")
     saturate: bool = Field(False, description="clip the applied torque at the limits")

@@ -9,7 +9,23 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from .errors import ConfigError
-from .schema import NonNegative, Positive, check_length, require
+from .schema import NonNegative, Positive, at_most, check_length, require
+
+# Physical plausibility: generous limits no planar arm comes near, which keep every product of
+# the model (M(q), g(q), their bounds) many orders of magnitude from overflowing.
+LENGTH_MAX = 100.0
+"""m: the longest link, and the farthest a body sits along one."""
+MASS_MAX = 1e5
+"""kg: the heaviest body (link, point mass, payload): 100 t."""
+INERTIA_MAX = 1e8
+"""kg m^2: the largest link inertia about its centre of mass (a 100 m, 100 t rod has 8.3e7)."""
+GRAVITY_MAX = 1e3
+"""m/s^2: about 100 g."""
+Length = at_most(Positive, LENGTH_MAX)
+Distance = at_most(NonNegative, LENGTH_MAX)
+Mass = at_most(NonNegative, MASS_MAX)
+Inertia = at_most(NonNegative, INERTIA_MAX)
+Gravity = at_most(NonNegative, GRAVITY_MAX)
 
 
 @dataclass(frozen=True)
@@ -82,24 +98,25 @@ class RobotSpec:
 
 
 def validate_robot(robot: RobotSpec) -> None:
-    """Check physical sense: finite non-negative data, positive lengths, every mass on an
-    existing link and within its length, one friction value per joint. Link numbers in
-    messages count from 1, as in the files."""
+    """Check physical sense: finite non-negative data within the plausibility limits (LENGTH_MAX,
+    MASS_MAX, INERTIA_MAX, GRAVITY_MAX), positive lengths, every mass on an existing link and
+    within its length, one friction value per joint. Link numbers in messages count from 1, as in
+    the files."""
     if len(robot.links) == 0:
         raise ConfigError("robot.links", "at least one link", 0)
     for i, link in enumerate(robot.links, start=1):
-        require(f"robot.links[{i}].length", Positive, link.length)
-        require(f"robot.links[{i}].mass", NonNegative, link.mass)
-        require(f"robot.links[{i}].inertia", NonNegative, link.inertia)
-        require(f"robot.links[{i}].com", NonNegative, link.com)
+        require(f"robot.links[{i}].length", Length, link.length)
+        require(f"robot.links[{i}].mass", Mass, link.mass)
+        require(f"robot.links[{i}].inertia", Inertia, link.inertia)
+        require(f"robot.links[{i}].com", Distance, link.com)
         if not link.com <= link.length:
             raise ConfigError(f"robot.links[{i}].com", f"a distance in [0, {link.length}]", link.com)
     for j, pm in enumerate(robot.point_masses, start=1):
         _on_a_link(robot, f"robot.point_masses[{j}]", pm.link, pm.position)
-        require(f"robot.point_masses[{j}].mass", NonNegative, pm.mass)
+        require(f"robot.point_masses[{j}].mass", Mass, pm.mass)
     if robot.payload is not None:
         _on_a_link(robot, "robot.payload", robot.payload.link, robot.payload.position)
-    require("robot.gravity", NonNegative, robot.gravity)
+    require("robot.gravity", Gravity, robot.gravity)
     if robot.friction is not None:
         f = robot.friction
         for key, vec in (("viscous", f.viscous), ("coulomb", f.coulomb)):
@@ -112,7 +129,7 @@ def _on_a_link(robot: RobotSpec, key: str, link: int, position: float) -> None:
     """A body on link ``link`` (0-based) at ``position``: the link exists and is long enough."""
     if not (isinstance(link, int) and 0 <= link < robot.n):
         raise ConfigError(f"{key}.link", f"a link number 1..{robot.n}", link + 1 if isinstance(link, int) else link)
-    require(f"{key}.position", NonNegative, position)
+    require(f"{key}.position", Distance, position)
     if not position <= robot.links[link].length:
         raise ConfigError(f"{key}.position", f"a distance along its link, in [0, {robot.links[link].length}]", position)
 

@@ -25,14 +25,32 @@ class Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, strict=True, allow_inf_nan=False)
 
 
+MAGNITUDE = 1e12
+"""The largest magnitude of any number in a file (gains, times, masses, limits, ...). No quantity of
+a robot arm comes near it, and products of a few such numbers stay far from overflowing a 64-bit
+float, so no arithmetic on file values turns into inf or NaN unnoticed."""
+INT_MAX = 2**63 - 1
+"""The largest whole number a file may hold (an SQLite INTEGER, a numpy int64)."""
+SEED_MAX = 2**32 - 1
+"""Seeds are whole numbers in 0 .. 2**32 - 1 (what every random generator of the workbench takes)."""
+COUNT_MAX = 10**9
+"""The largest count (evaluations of a budget): a billion evaluations is years of computing."""
+
 # Physical quantities. The bounds are floats on purpose: messages read "a number >= 0.0".
-Finite = Annotated[float, Field(allow_inf_nan=False)]
-Positive = Annotated[float, Field(gt=0.0, allow_inf_nan=False)]
-NonNegative = Annotated[float, Field(ge=0.0, allow_inf_nan=False)]
+Finite = Annotated[float, Field(ge=-MAGNITUDE, le=MAGNITUDE, allow_inf_nan=False)]
+Positive = Annotated[float, Field(gt=0.0, le=MAGNITUDE, allow_inf_nan=False)]
+NonNegative = Annotated[float, Field(ge=0.0, le=MAGNITUDE, allow_inf_nan=False)]
 Fraction = Annotated[float, Field(ge=0.0, lt=1.0, allow_inf_nan=False)]
-Count = Annotated[int, Field(ge=1)]
-NonNegativeInt = Annotated[int, Field(ge=0)]
+Count = Annotated[int, Field(ge=1, le=COUNT_MAX)]
+NonNegativeInt = Annotated[int, Field(ge=0, le=INT_MAX)]
+Seed = Annotated[int, Field(ge=0, le=SEED_MAX, description="a seed, 0 .. 2**32 - 1")]
 Pair = Annotated[list[Finite], Field(min_length=2, max_length=2)]
+
+
+def at_most(kind: Any, limit: float) -> Any:
+    """A number type ``kind`` (Positive, NonNegative, ...) with the smaller upper limit ``limit``
+    (a physical plausibility limit: the JSON Schema and the messages say it)."""
+    return Annotated[kind, Field(le=limit)]
 
 
 def _distinct(values: list) -> list:
@@ -51,6 +69,8 @@ def tagged(key: str, tags: tuple[str, ...], default: str | None = None) -> Discr
     union whose members are ``Annotated[Model, Tag(tag)]``; an unknown tag names ``key``."""
 
     def tag(value: Any) -> str | None:
+        if isinstance(value, BaseModel):  # a validated model written out (model_dump)
+            return getattr(value, key, default)
         if not isinstance(value, dict):
             return default or tags[0]  # the member then says "expected a table"
         found = value.get(key, default)
@@ -140,7 +160,7 @@ def config_error(exc: ValidationError, root: Any, prefix: str = "") -> ConfigErr
         return unknown_key(key, _keys(owner), str(loc[-1]))
     if kind in ("missing", "union_tag_not_found"):
         return ConfigError(key, "a value (the key is missing)")
-    return ConfigError(key, _expected(kind, ctx, error["msg"]), got)
+    return ConfigError(key, _unrepresentable(kind, got) or _expected(kind, ctx, error["msg"]), got)
 
 
 _PHRASES = {
@@ -151,8 +171,20 @@ _PHRASES = {
 
 
 def _bound(op: str, value: Any) -> str:
-    """The words for a bound: a number >= 0.0 (a float bound), a whole number >= 1 (an integer one)."""
-    return f"a {'whole ' if isinstance(value, int) else ''}number {op} {value}"
+    """The words for a bound: a number >= 0.0 (a float bound), a whole number >= 1 (an integer one);
+    a large float bound reads 1e+12, not 1000000000000.0."""
+    text = f"{value:g}" if isinstance(value, float) and abs(value) >= 1e6 else str(value)
+    return f"a {'whole ' if isinstance(value, int) else ''}number {op} {text}"
+
+
+def _unrepresentable(kind: str, got: Any) -> str | None:
+    """The words for a whole number too large for its field: one that no 64-bit float holds (in a
+    number field) or that does not fit a 64-bit integer (in a whole-number field)."""
+    if isinstance(got, bool) or not isinstance(got, int):
+        return None
+    if kind == "float_type":
+        return f"a number of magnitude at most {MAGNITUDE:g} (this one does not even fit a 64-bit float)"
+    return None
 
 
 def _expected(kind: str, ctx: dict, message: str) -> str:

@@ -16,7 +16,7 @@ import casadi as ca
 import numpy as np
 
 from .errors import ConfigError
-from .schema import Positive, require
+from .schema import MAGNITUDE, Positive, require
 
 
 class Trajectory(ABC):
@@ -118,35 +118,133 @@ _FUNCTIONS = {
     "sqrt": ca.sqrt, "tanh": ca.tanh, "atan": ca.atan, "abs": ca.fabs,
     "min": ca.fmin, "max": ca.fmax,
 }
+_VARIADIC = ("min", "max")  # two or more arguments; every other function takes one
 _CONSTANTS = {"pi": math.pi, "e": math.e}
 _BINARY = {ast.Add: lambda a, b: a + b, ast.Sub: lambda a, b: a - b, ast.Mult: lambda a, b: a * b,
            ast.Div: lambda a, b: a / b, ast.Pow: lambda a, b: a**b}
+_CHAINS = ((ast.Add, ast.Sub), (ast.Mult, ast.Div))  # a + b - c + ... is one level, not one per term
+
+MAX_FORMULA_LENGTH = 2000
+"""Characters of one formula, at most."""
+MAX_FORMULA_DEPTH = 50
+"""Levels of nesting of one formula, at most: each function call, power, sign or parenthesised
+operand is a level; a sum or a product of many terms is one level whatever its length."""
+_NAMES = f"only t, {', '.join(_CONSTANTS)} and functions {', '.join(_FUNCTIONS)}"
+
+
+def _chain(node) -> tuple[ast.AST, list[tuple[type, ast.AST]]]:
+    """A left-nested run of + and - (or of * and /) as its first operand and the (operator,
+    operand) pairs that follow, found without recursion (a long sum is one flat chain)."""
+    group = next((g for g in _CHAINS if isinstance(node.op, g)), None)
+    rest = []
+    while group and isinstance(node, ast.BinOp) and isinstance(node.op, group):
+        rest.append((type(node.op), node.right))
+        node = node.left
+    return node, rest[::-1]
+
+
+def _depth(tree: ast.AST) -> int:
+    """The nesting depth of a parsed formula (see MAX_FORMULA_DEPTH), without recursion."""
+    deepest, stack = 0, [(tree, 0)]
+    while stack:
+        node, level = stack.pop()
+        deepest = max(deepest, level)
+        if isinstance(node, ast.BinOp) and any(isinstance(node.op, g) for g in _CHAINS):
+            first, rest = _chain(node)
+            stack += [(first, level + 1)] + [(operand, level + 1) for _, operand in rest]
+        else:
+            stack += [(child, level + 1) for child in ast.iter_child_nodes(node)]
+    return deepest
+
+
+def _number(node: ast.Constant, key: str) -> ca.SX:
+    """A constant of a formula as a CasADi number, so arithmetic on constants never raises
+    (1/0 is inf, refused where the reference is checked for finite values)."""
+    value = node.value
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ConfigError(key, "an arithmetic expression of t", ast.unparse(node))
+    try:
+        return ca.SX(float(value))
+    except OverflowError:
+        raise ConfigError(key, "numbers that fit a 64-bit float", ast.unparse(node)) from None
+
+
+def _call(node: ast.Call, t, key: str):
+    name = node.func.id
+    args = [_evaluate(a, t, key) for a in node.args]
+    if name in _VARIADIC and len(args) >= 2:
+        result = args[0]
+        for arg in args[1:]:
+            result = _FUNCTIONS[name](result, arg)
+        return result
+    if name not in _VARIADIC and len(args) == 1:
+        return _FUNCTIONS[name](args[0])
+    wanted = "two or more arguments" if name in _VARIADIC else "one argument"
+    raise ConfigError(key, f"{name}(...) with {wanted}", ast.unparse(node))
 
 
 def _evaluate(node, t, key: str):
     if isinstance(node, ast.Expression):
         return _evaluate(node.body, t, key)
-    if isinstance(node, ast.Constant) and isinstance(node.value, (int, float)):
-        return float(node.value)
+    if isinstance(node, ast.Constant):
+        return _number(node, key)
     if isinstance(node, ast.Name):
         if node.id == "t":
             return t
         if node.id in _CONSTANTS:
-            return _CONSTANTS[node.id]
-        raise ConfigError(key, f"only t, {', '.join(_CONSTANTS)} and functions {', '.join(_FUNCTIONS)}", node.id)
+            return ca.SX(_CONSTANTS[node.id])
+        raise ConfigError(key, _NAMES, node.id)
     if isinstance(node, ast.BinOp) and type(node.op) in _BINARY:
-        return _BINARY[type(node.op)](_evaluate(node.left, t, key), _evaluate(node.right, t, key))
+        first, rest = _chain(node)
+        if not rest:  # a power: its own level
+            return _BINARY[type(node.op)](_evaluate(node.left, t, key), _evaluate(node.right, t, key))
+        value = _evaluate(first, t, key)
+        for op, operand in rest:
+            value = _BINARY[op](value, _evaluate(operand, t, key))
+        return value
     if isinstance(node, ast.UnaryOp) and isinstance(node.op, (ast.USub, ast.UAdd)):
         value = _evaluate(node.operand, t, key)
         return -value if isinstance(node.op, ast.USub) else value
     if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id in _FUNCTIONS and not node.keywords:
-        return _FUNCTIONS[node.func.id](*[_evaluate(a, t, key) for a in node.args])
+        return _call(node, t, key)
     raise ConfigError(key, "an arithmetic expression of t", ast.unparse(node))
+
+
+def parse_formula(text: str, key: str) -> ast.Expression:
+    """A formula of t parsed and checked for length and depth (MAX_FORMULA_LENGTH characters,
+    MAX_FORMULA_DEPTH levels), before anything recurses into it."""
+    if len(text) > MAX_FORMULA_LENGTH:
+        raise ConfigError(key, f"a formula of at most {MAX_FORMULA_LENGTH} characters", text)
+    deep = f"a formula nested at most {MAX_FORMULA_DEPTH} levels deep (calls, powers, signs, parenthesised operands)"
+    if _parentheses(text) > MAX_FORMULA_DEPTH:
+        raise ConfigError(key, deep, text)
+    try:
+        tree = ast.parse(text, mode="eval")
+    except SyntaxError:
+        raise ConfigError(key, "a formula in t", text) from None
+    except (RecursionError, MemoryError):
+        raise ConfigError(key, deep, text) from None
+    if _depth(tree) > MAX_FORMULA_DEPTH:
+        raise ConfigError(key, deep, text)
+    return tree
+
+
+def _parentheses(text: str) -> int:
+    """The deepest nesting of parentheses in ``text`` (redundant ones count: they are levels too)."""
+    level = deepest = 0
+    for char in text:
+        level += (char == "(") - (char == ")")
+        deepest = max(deepest, level)
+    return deepest
 
 
 @dataclass(frozen=True, eq=False)
 class Expression(Trajectory):
-    """User-written formulas of t, one per joint, e.g. ``"0.25*pi + 0.5*(1 - cos(0.5*pi*t))"``."""
+    """User-written formulas of t, one per joint, e.g. ``"0.25*pi + 0.5*(1 - cos(0.5*pi*t))"``:
+    arithmetic (+ - * / **), t, pi, e and the functions sin, cos, tan, exp, log, sqrt, tanh,
+    atan, abs (one argument) and min, max (two or more). A formula has at most
+    MAX_FORMULA_LENGTH (2000) characters and MAX_FORMULA_DEPTH (50) levels of nesting; files
+    also require q, q' and q'' finite on the simulated grid (``check_finite``)."""
 
     formulas: tuple[str, ...]
 
@@ -154,19 +252,49 @@ class Expression(Trajectory):
         t = ca.SX.sym("t")
         for i, text in enumerate(self.formulas, start=1):
             key = f"trajectory.q[{i}]"
-            try:
-                tree = ast.parse(text, mode="eval")
-            except SyntaxError as exc:
-                raise ConfigError(key, "a formula in t", text) from exc
-            _evaluate(tree, t, key)
+            _evaluate(parse_formula(text, key), t, key)
 
     @property
     def n(self) -> int:
         return len(self.formulas)
 
     def position(self, t):
-        return ca.vertcat(*[_evaluate(ast.parse(f, mode="eval"), t, f"trajectory.q[{i}]") + 0 * t
-                            for i, f in enumerate(self.formulas, start=1)])
+        return ca.vertcat(*[_evaluate(parse_formula(f, key), t, key) + 0 * t
+                            for key, f in ((f"trajectory.q[{i}]", f) for i, f in enumerate(self.formulas, start=1))])
+
+
+CHECK_POINTS = 1_000_000
+"""The most reference samples ``check_finite`` evaluates: the simulated grid up to this size,
+else this many evenly spaced times."""
+_CHUNK = 100_000
+
+
+def check_finite(trajectory: Trajectory, horizon: float, step: float, key: str = "trajectory") -> None:
+    """Refuse a reference whose q, q' or q'' is not finite, or exceeds MAGNITUDE, at any time the
+    simulator evaluates it on [0, horizon] with steps ``step`` (the RK4 stage times t, t + step/2;
+    a dense sample of CHECK_POINTS times for very long runs): a pole, a logarithm of a negative
+    number, an overflow. The error names the formula (``key.q[i]``) of an Expression."""
+    stages = 2 * max(1, round(horizon / step)) + 1
+    times = np.arange(stages) * (step / 2) if stages <= CHECK_POINTS else np.linspace(0.0, horizon, CHECK_POINTS)
+    for start in range(0, times.size, _CHUNK):
+        chunk = times[start:start + _CHUNK]
+        with np.errstate(invalid="ignore"):
+            values = np.stack(trajectory.evaluate(chunk))  # (3, len(chunk), n)
+            bad = ~(np.abs(values) <= MAGNITUDE)
+        if bad.any():
+            sample = int(np.nonzero(bad.any(axis=(0, 2)))[0][0])  # the earliest time
+            which, joint = (int(i[0]) for i in np.nonzero(bad[:, sample, :]))
+            _refuse(trajectory, key, which, joint, float(chunk[sample]), float(values[which, sample, joint]), horizon)
+
+
+def _refuse(trajectory: Trajectory, key: str, which: int, joint: int, t: float, value: float, horizon: float):
+    name = ("q", "q'", "q''")[which]
+    expected = (f"a reference whose q, q' and q'' are finite (magnitude at most {MAGNITUDE:g}) at every time "
+                f"simulated in [0, {horizon:g}] s")
+    found = f"{name} = {value:.4g} at t = {t:.6g} s"
+    if isinstance(trajectory, Expression):
+        raise ConfigError(f"{key}.q[{joint + 1}]", expected, f"{trajectory.formulas[joint]}: {found}")
+    raise ConfigError(key, expected, f"joint {joint + 1}: {found}")
 
 
 @dataclass(frozen=True, eq=False)

@@ -26,9 +26,26 @@ NUMPY_OPS = SimpleNamespace(abs=np.abs, tanh=np.tanh, exp=np.exp, sqrt=np.sqrt, 
                             min=np.minimum, max=np.maximum)
 
 
+Domain = Literal["any", "non-negative", "positive"]
+"""Where a parameter's values make sense: a gain is non-negative (zero is a weak but valid
+controller), an offset or a width that divides is positive, a coupling may take either sign."""
+_DOMAIN_WORDS = {"any": "of any sign", "non-negative": ">= 0", "positive": "> 0"}
+
+
+def in_domain(domain: str, value: float) -> bool:
+    """Whether ``value`` lies in a parameter's ``domain``."""
+    return domain == "any" or (value > 0 if domain == "positive" else value >= 0)
+
+
+def domain_schema(domain: str) -> dict:
+    """The JSON Schema keywords of a parameter's domain (for one number)."""
+    return {"positive": {"exclusiveMinimum": 0}, "non-negative": {"minimum": 0}}.get(domain, {})
+
+
 @dataclass(frozen=True)
 class Parameter:
-    """A parameter vector of a family: search bounds, scale, unit.
+    """A parameter vector of a family: search bounds, scale, unit, and the domain where its values
+    make sense (checked for search bounds and for the gains of a design file alike).
 
     Its length is the number of joints, or n(n-1)/2 for ``per="pair"`` (a coupling for every
     pair i < j, in the order (1,2), (1,3), ..., (2,3), ...).
@@ -41,15 +58,26 @@ class Parameter:
     unit: str = ""
     doc: str = ""
     per: str = "joint"  # "joint" or "pair"
+    domain: Domain = "any"
 
     def __post_init__(self) -> None:
         require(f"bounds.{self.key}", Pair, [self.lower, self.upper])
+        require(f"bounds.{self.key}.domain", Domain, self.domain)
         if self.lower > self.upper:
             raise ConfigError(f"bounds.{self.key}", "[lower, upper] with lower <= upper", [self.lower, self.upper])
+        if not in_domain(self.domain, self.lower):
+            raise ConfigError(f"bounds.{self.key}", f"[lower, upper] with lower {self.domain_words}",
+                              [self.lower, self.upper])
         if self.log_scale and self.lower <= 0:
             raise ConfigError(f"bounds.{self.key}", "a positive lower bound (the parameter is searched on a log scale)",
                               [self.lower, self.upper])
         require(f"bounds.{self.key}.per", Literal["joint", "pair"], self.per)
+
+    @property
+    def domain_words(self) -> str:
+        """The domain in words, naming the parameter: '>= 0 (kd_vel, velocity softening of k_dii, ...)'."""
+        what = f" ({self.key}, {self.doc}, makes no sense otherwise)" if self.doc else ""
+        return _DOMAIN_WORDS[self.domain] + what
 
     def length(self, n: int) -> int:
         return n if self.per == "joint" else n * (n - 1) // 2
@@ -113,6 +141,8 @@ class GainFamily:
             if not isinstance(vec, (list, tuple, np.ndarray)) or len(vec) != size:
                 raise ConfigError(f"controller.gains.{p.key}", f"a list of {size} numbers ({what})", vec)
             require(f"controller.gains.{p.key}", GainVector, [*vec])
+            if not all(in_domain(p.domain, v) for v in vec):
+                raise ConfigError(f"controller.gains.{p.key}", f"numbers {p.domain_words}", [*vec])
             parts.append(np.asarray(vec, dtype=float))
         return np.concatenate(parts)
 
@@ -182,19 +212,19 @@ def _floored_global(p):
 
 
 _PAPER_PARAMETERS = (
-    Parameter("kp_num", 1.0, 2000.0, True, "N m", "numerator of k_pii"),
-    Parameter("kp_off", 0.01, 5.0, True, "rad", "offset of k_pii"),
-    Parameter("kd_num", 0.1, 500.0, True, "N m s", "numerator of k_dii"),
-    Parameter("kd_off", 0.01, 5.0, True, "rad", "offset of k_dii"),
-    Parameter("kd_vel", 0.0, 2.0, False, "s/rad", "velocity softening of k_dii"),
+    Parameter("kp_num", 1.0, 2000.0, True, "N m", "numerator of k_pii", domain="non-negative"),
+    Parameter("kp_off", 0.01, 5.0, True, "rad", "offset of k_pii", domain="positive"),
+    Parameter("kd_num", 0.1, 500.0, True, "N m s", "numerator of k_dii", domain="non-negative"),
+    Parameter("kd_off", 0.01, 5.0, True, "rad", "offset of k_dii", domain="positive"),
+    Parameter("kd_vel", 0.0, 2.0, False, "s/rad", "velocity softening of k_dii", domain="non-negative"),
 )
 
 
 def linear_pd(n: int) -> GainFamily:
     """Constant diagonal K_p, K_d: the paper's linear PD+."""
     return GainFamily("linear_pd", n, (
-        Parameter("kp", 1.0, 2000.0, True, "N m/rad", "proportional gain k_pii"),
-        Parameter("kd", 0.1, 500.0, True, "N m s/rad", "derivative gain k_dii"),
+        Parameter("kp", 1.0, 2000.0, True, "N m/rad", "proportional gain k_pii", domain="non-negative"),
+        Parameter("kd", 0.1, 500.0, True, "N m s/rad", "derivative gain k_dii", domain="non-negative"),
     ), _linear_pd, "K_p = diag(kp), K_d = diag(kd)", _linear_global)
 
 
@@ -225,13 +255,14 @@ def floored_nonlinear(n: int) -> GainFamily:
     so its certificate can be global.
     """
     return GainFamily("floored_nonlinear", n, (
-        Parameter("kp_lo", 1.0, 1000.0, True, "N m/rad", "floor of k_pii (large errors)"),
-        Parameter("kp_hi", 0.0, 2000.0, False, "N m/rad", "extra k_pii at zero error"),
-        Parameter("kp_w", 0.01, 5.0, True, "rad", "error at which the extra gain halves"),
-        Parameter("kd_lo", 0.1, 500.0, True, "N m s/rad", "floor of k_dii"),
-        Parameter("kd_hi", 0.0, 500.0, False, "N m s/rad", "extra k_dii at zero error"),
-        Parameter("kd_w", 0.01, 5.0, True, "rad", "error at which the extra damping halves"),
-        Parameter("kd_vel", 0.0, 2.0, False, "s/rad", "velocity softening of the extra damping"),
+        Parameter("kp_lo", 1.0, 1000.0, True, "N m/rad", "floor of k_pii (large errors)", domain="non-negative"),
+        Parameter("kp_hi", 0.0, 2000.0, False, "N m/rad", "extra k_pii at zero error", domain="non-negative"),
+        Parameter("kp_w", 0.01, 5.0, True, "rad", "error at which the extra gain halves", domain="positive"),
+        Parameter("kd_lo", 0.1, 500.0, True, "N m s/rad", "floor of k_dii", domain="non-negative"),
+        Parameter("kd_hi", 0.0, 500.0, False, "N m s/rad", "extra k_dii at zero error", domain="non-negative"),
+        Parameter("kd_w", 0.01, 5.0, True, "rad", "error at which the extra damping halves", domain="positive"),
+        Parameter("kd_vel", 0.0, 2.0, False, "s/rad", "velocity softening of the extra damping",
+                  domain="non-negative"),
     ), _floored, "k_pii = kp_lo + kp_hi/(1+|e_i|/kp_w), k_dii = kd_lo + kd_hi/((1+|e_i|/kd_w)(1+kd_vel|ed_i|))",
         _floored_global)
 

@@ -20,10 +20,10 @@ from ..sim.errors import ConfigError
 from ..sim.robot import RobotSpec
 from ..sim.scenario import Scenario
 from ..sim.schema import NonNegative, Positive, Strict, check_length, json_schema, validate
-from ..sim.trajectory import Trajectory
+from ..sim.trajectory import Trajectory, check_finite
 
 from .bounds import BoundsMode, HalfWidths, Region, UncertaintySet
-from .families import FAMILIES, GainFamily, GainVector, Parameter, get_family
+from .families import FAMILIES, GainFamily, GainVector, Parameter, domain_schema, get_family
 
 
 @dataclass(frozen=True)
@@ -87,13 +87,22 @@ def family_parameters() -> dict[str, tuple[Parameter, ...]]:
     return out
 
 
+def _parameter_schema(p: Parameter, value: dict) -> dict:
+    """The ``value`` schema (an array of numbers) of one parameter, its items limited to the
+    parameter's domain (a positive offset, a non-negative gain) and the domain in its words."""
+    words = {"positive": "positive", "non-negative": "non-negative"}.get(p.domain)
+    description = ", ".join(part for part in (p.doc, p.unit, words) if part)
+    return {**value, "items": {**value["items"], **domain_schema(p.domain)}, "description": description}
+
+
 def family_rules(name_key: str, table_key: str, value: Any, required: bool) -> list[dict]:
     """JSON Schema ``if``/``then`` rules: when ``name_key`` names a registered family, the table
-    ``table_key`` takes exactly that family's parameter keys, each a ``value`` schema."""
+    ``table_key`` takes exactly that family's parameter keys, each a ``value`` schema whose
+    numbers lie in the parameter's domain."""
     rules = []
     for name, parameters in family_parameters().items():
         table = {"type": "object", "additionalProperties": False,
-                 "properties": {p.key: {**value, "description": f"{p.doc}, {p.unit}".strip(", ")} for p in parameters}}
+                 "properties": {p.key: _parameter_schema(p, value) for p in parameters}}
         if required:
             table["required"] = [p.key for p in parameters]
         rules.append({"if": {"properties": {name_key: {"const": name}}, "required": [name_key]},
@@ -154,22 +163,53 @@ class Design:
         return parse_certificate((self.extra or {}).get("certificate"), self.scenario, self.robot.n)
 
 
-def read_toml(path: str | Path) -> dict:
-    """Parse a TOML file; a missing or malformed file is a ConfigError naming it."""
+MAX_FILE_BYTES = 16 * 2**20
+"""The largest design or campaign file read (16 MiB): a TOML file of a workbench is a few KB, and a
+device or a wrong file named by mistake must not be read without end."""
+
+
+def read_text(path: str | Path) -> str:
+    """The text of a TOML file: readable, at most MAX_FILE_BYTES, UTF-8 (a byte-order mark is
+    allowed); anything else is a ConfigError naming the file."""
     path = Path(path)
     try:
-        text = path.read_text()
+        with path.open("rb") as stream:
+            raw = stream.read(MAX_FILE_BYTES + 1)
     except OSError as exc:
-        raise ConfigError("(file)", "a readable TOML file", exc.strerror, file=str(path)) from None
+        raise ConfigError("(file)", "a readable TOML file", exc.strerror or str(exc), file=str(path)) from None
+    if len(raw) > MAX_FILE_BYTES:
+        raise ConfigError("(file)", f"a TOML file of at most {MAX_FILE_BYTES // 2**20} MiB", "a larger file",
+                          file=str(path))
+    try:
+        return raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        line = raw.count(b"\n", 0, exc.start) + 1
+        raise ConfigError("(encoding)", "UTF-8 text (TOML files are UTF-8)",
+                          f"byte 0x{raw[exc.start]:02x} on line {line}, not UTF-8", file=str(path)) from None
+
+
+def parse_toml(text: str, path: str | Path) -> dict:
+    """Parse TOML text read from ``path``; malformed (or absurdly nested) TOML is a ConfigError."""
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError("(syntax)", "valid TOML", str(exc), file=str(path)) from None
+    except RecursionError:
+        raise ConfigError("(syntax)", "valid TOML with arrays and tables nested a few levels deep",
+                          "nesting too deep to read", file=str(path)) from None
+
+
+def read_toml(path: str | Path) -> dict:
+    """Parse a TOML file; a missing, unreadable, non-UTF-8 or malformed file is a ConfigError naming it."""
+    return parse_toml(read_text(path), path)
 
 
 def parse_design(data: Mapping[str, Any]) -> Design:
     """Build a Design from parsed TOML; errors name the key path."""
-    spec = validate(DesignFile, data)
+    return _build_design(validate(DesignFile, data), data)
+
+
+def _build_design(spec: DesignFile, data: Mapping[str, Any]) -> Design:
     robot = spec.robot.build()
     trajectory = spec.trajectory.build()
     scenario = spec.scenario.build(robot.n)
@@ -178,15 +218,35 @@ def parse_design(data: Mapping[str, Any]) -> Design:
     extra = {"certificate": data["certificate"]} if spec.certificate is not None else {}
     design = Design(spec.name, robot, trajectory, scenario, family, theta, spec.description, extra)
     design.closed_loop()  # cross-checks joint counts and the payload mount
+    check_reference(trajectory, scenario)
     if spec.certificate is not None:
         design.certificate_spec()  # validate it now, with everything else
     return design
 
 
-def load_design(path: str | Path) -> Design:
-    """Read and validate a design file."""
+def check_reference(trajectory: Trajectory, scenario: Scenario, where: str = "trajectory") -> None:
+    """Refuse a reference that is not finite (or beyond MAGNITUDE) on the grid the scenario
+    simulates: a pole, a log of a negative number, an overflow anywhere in [0, horizon]."""
+    check_finite(trajectory, scenario.steps * scenario.plant_dt, scenario.plant_dt, where)
+
+
+def content(model: Strict) -> dict[str, Any]:
+    """A validated file as plain data, every default filled in and the editor-only ``$schema``
+    left out: what the file means, not how it is written (comments, order, spelling of numbers)."""
+    return model.model_dump(mode="json", by_alias=True, exclude={"schema_"})
+
+
+def read_design(path: str | Path) -> tuple[Design, dict[str, Any]]:
+    """Read and validate a design file: the Design and its ``content`` (for hashing a campaign
+    by what its baseline files mean)."""
     data = read_toml(path)
     try:
-        return parse_design(data)
+        spec = validate(DesignFile, data)
+        return _build_design(spec, data), content(spec)
     except ConfigError as exc:
         raise exc.in_file(str(path)) from None
+
+
+def load_design(path: str | Path) -> Design:
+    """Read and validate a design file."""
+    return read_design(path)[0]

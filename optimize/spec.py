@@ -7,6 +7,7 @@ The file is declared once, as the pydantic model ``CampaignFile`` (its JSON Sche
 from __future__ import annotations
 
 import hashlib
+import json
 import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -15,16 +16,17 @@ from typing import Annotated, Any, Literal, Mapping, Optional, Union, get_args
 import numpy as np
 from pydantic import ConfigDict, Field, Tag, create_model
 
-from ..design.files import CertificateSpec, CertificateTable, Design, family_rules, load_design, read_toml
+from ..design.files import (CertificateSpec, CertificateTable, Design, check_reference, content, family_rules,
+                            parse_toml, read_design, read_text)
 from ..design.certificate import Requirement
 from ..design.families import FAMILIES, GainFamily, Parameter, get_family
 from ..sim.closed_loop import ClosedLoop
 from ..sim.config import RobotTable, ScenarioTable, TrajectoryTable
 from ..sim.errors import ConfigError
-from ..sim.robot import RobotSpec
+from ..sim.robot import Mass, RobotSpec
 from ..sim.scenario import Scenario
-from ..sim.schema import (Count, NonNegative, NonNegativeInt, Pair, Positive, Strict, check_length, distinct,
-                          json_schema, removable, tagged, unknown_key, validate)
+from ..sim.schema import (Count, NonNegative, Pair, Positive, Seed, Strict, check_length, distinct, json_schema,
+                          removable, tagged, unknown_key, validate)
 from ..sim.trajectory import Trajectory
 
 ObjectiveKind = Literal["ise", "iae", "itae", "tail", "weighted"]
@@ -116,6 +118,7 @@ class FamilySearch:
     baseline: Design | None = None
     requirement: Requirement = Requirement()  # the explicit part of [family.require]
     at_least_baseline: bool = False  # and at least the baseline's own certificate (resolved by the campaign)
+    baseline_content: Mapping[str, Any] | None = None  # the baseline file as validated data (for the hash)
 
     @property
     def name(self) -> str:
@@ -168,6 +171,7 @@ class Campaign:
     file: Path
     checks: tuple[Check, ...] = ()
     pareto: Pareto | None = None
+    canonical: str = ""  # the validated file as canonical JSON, baselines by content (``canonical_json``)
 
     def study_for(self, torque_scale: float = 1.0) -> Study:
         """The study of a run: a Pareto point scales the torque limits by ``torque_scale``."""
@@ -180,7 +184,11 @@ class Campaign:
 
     @property
     def config_hash(self) -> str:
-        return hashlib.sha256(self.text.encode()).hexdigest()
+        """What the campaign means, hashed: the validated file with every default filled in and each
+        baseline design by its content, so editing a comment, reordering keys or writing 1.0 as
+        1 keeps the hash (and ``--resume`` works), while any change of a value or of a baseline
+        file's content changes it. The store compares it on resume."""
+        return hashlib.sha256((self.canonical or self.text).encode()).hexdigest()
 
     def family(self, name: str) -> FamilySearch:
         return next(f for f in self.families if f.name == name)
@@ -203,8 +211,8 @@ class ObjectiveTable(Strict):
     kind: ObjectiveKind = Field("ise", description="tail = the largest tail error; weighted = [objective.weights]")
     weights: WeightsTable = WeightsTable()
     robust: RobustKind = Field("none", description="worst case or mean over payloads and noise_seeds")
-    payloads: list[NonNegative] = Field([], description="kg")
-    noise_seeds: list[NonNegativeInt] = []
+    payloads: list[Mass] = Field([], description="kg (at most 1e5)")
+    noise_seeds: list[Seed] = Field([], description="seeds of the measurement noise, 0 .. 2**32 - 1")
 
     def build(self, scenario: Scenario) -> Objective:
         """The Objective; a robust one needs payloads or noise seeds, noise seeds need noise."""
@@ -220,7 +228,9 @@ class ObjectiveTable(Strict):
         return Objective(self.kind, weights, robust, tuple(self.payloads), tuple(self.noise_seeds))
 
 
-PopSize = Annotated[int, Field(ge=4, description="candidates per generation")]
+PopSize = Annotated[int, Field(ge=4, le=10_000, description="candidates per generation")]
+Restarts = Annotated[int, Field(ge=0, le=10, description="IPOP restarts (the population doubles each time)")]
+DeConstant = Annotated[float, Field(ge=0.0, lt=2.0, allow_inf_nan=False)]
 
 
 class CmaesTable(Strict):
@@ -228,8 +238,9 @@ class CmaesTable(Strict):
 
     name: Literal["cmaes"] = "cmaes"
     popsize: PopSize = 16
-    sigma0: Positive = Field(0.25, description="initial step in the unit cube of the parameters")
-    restarts: NonNegativeInt = Field(3, description="IPOP restarts (the population doubles each time)")
+    sigma0: Annotated[float, Field(gt=0.0, le=1.0, allow_inf_nan=False)] = Field(
+        0.25, description="initial step in the unit cube of the parameters")
+    restarts: Restarts = 3
 
     def build(self) -> OptimizerSpec:
         return OptimizerSpec(name=self.name, popsize=self.popsize, sigma0=self.sigma0, restarts=self.restarts)
@@ -240,8 +251,10 @@ class DeTable(Strict):
 
     name: Literal["de"]
     popsize: PopSize = 16
-    mutation: Annotated[list[NonNegative], Field(min_length=2, max_length=2)] = Field([0.5, 1.0], description="dithering")
-    recombination: NonNegative = 0.7
+    mutation: Annotated[list[DeConstant], Field(min_length=2, max_length=2)] = Field(
+        [0.5, 1.0], description="dithering: the mutation constant is drawn from [min, max], each in [0, 2)")
+    recombination: Annotated[float, Field(ge=0.0, le=1.0, allow_inf_nan=False)] = Field(
+        0.7, description="crossover probability, in [0, 1]")
 
     def build(self) -> OptimizerSpec:
         return OptimizerSpec(name=self.name, popsize=self.popsize, mutation=tuple(self.mutation),
@@ -255,8 +268,8 @@ OptimizerTable = Annotated[Union[Annotated[CmaesTable, Tag("cmaes")], Annotated[
 class CapsTable(Strict):
     """[family.caps]: what the hardware tolerates."""
 
-    kp_max: list[NonNegative] | None = Field(None, description="the k_pii^M of (16) per joint, N m/rad")
-    kd_max: list[NonNegative] | None = Field(None, description="the largest k_dii per joint, N m s/rad")
+    kp_max: list[Positive] | None = Field(None, description="the k_pii^M of (16) per joint, N m/rad (positive)")
+    kd_max: list[Positive] | None = Field(None, description="the largest k_dii per joint, N m s/rad (positive)")
 
 
 class RequireTable(Strict):
@@ -319,7 +332,7 @@ class ParetoTable(Strict):
 
     torque_scales: Annotated[list[Annotated[float, Field(gt=0.0, lt=1.0, allow_inf_nan=False)]], Field(min_length=1)]
     budget: Count | None = Field(None, description="evaluations per point (default: the campaign's budget)")
-    seed: NonNegativeInt | None = Field(None, description="default: the first of the campaign's seeds")
+    seed: Seed | None = Field(None, description="0 .. 2**32 - 1; default: the first of the campaign's seeds")
 
 
 class CampaignFile(Strict):
@@ -330,7 +343,8 @@ class CampaignFile(Strict):
     description: str = ""
     output: str | None = Field(None, description="output folder, relative to where the campaign runs (default runs/NAME)")
     budget: Count = Field(description="evaluations per (family, seed) run, in whole generations")
-    seeds: distinct(Annotated[list[NonNegativeInt], Field(min_length=1)]) = Field(description="one run per seed and family")
+    seeds: distinct(Annotated[list[Seed], Field(min_length=1)]) = Field(
+        description="one run per seed and family, each 0 .. 2**32 - 1")
     robot: RobotTable
     trajectory: TrajectoryTable
     scenario: ScenarioTable
@@ -391,15 +405,16 @@ def _bounded(family: GainFamily, table: FamilyTable, key: str) -> tuple[Paramete
     return tuple(out)
 
 
-def _baseline(table: FamilyTable, key: str, family: GainFamily, study: Study, base: Path) -> Design:
-    """The [[family]]'s baseline design file (relative to the campaign file)."""
+def _baseline(table: FamilyTable, key: str, family: GainFamily, study: Study, base: Path
+              ) -> tuple[Design, dict[str, Any]]:
+    """The [[family]]'s baseline design file (relative to the campaign file) and its content."""
     try:
-        baseline = load_design((base / table.baseline).resolve())
+        baseline, content = read_design((base / table.baseline).resolve())
     except ConfigError as exc:
         raise ConfigError(f"{key}.baseline", f"a valid design file ({exc})", table.baseline) from None
     if baseline.family.name != family.name or baseline.robot != study.robot:
         raise ConfigError(f"{key}.baseline", f"a {family.name} design for the study's robot", table.baseline)
-    return baseline
+    return baseline, content
 
 
 def _per_entry(parameters: tuple[Parameter, ...], n: int, attr: str, dtype: type) -> np.ndarray:
@@ -418,12 +433,23 @@ def _search(table: FamilyTable, key: str, study: Study, base: Path, load_baselin
         if getattr(table.caps, cap) is not None:
             check_length(f"{key}.caps.{cap}", getattr(table.caps, cap), n)
     kp_cap, kd_cap = (tuple(c) if c is not None else None for c in (table.caps.kp_max, table.caps.kd_max))
-    baseline = _baseline(table, key, family, study, base) if table.baseline and load_baselines else None
+    baseline, content = _baseline(table, key, family, study, base) if table.baseline and load_baselines else (None, None)
     requirement, at_least = table.require.build()
     if at_least and not table.baseline:
         raise ConfigError(f"{key}.require.at_least", "a baseline design file in this [[family]] to be as strong as",
                           "baseline")
-    return FamilySearch(family, lower, upper, log_scale, kp_cap, kd_cap, baseline, requirement, at_least)
+    return FamilySearch(family, lower, upper, log_scale, kp_cap, kd_cap, baseline, requirement, at_least, content)
+
+
+def canonical_json(spec: CampaignFile, families: tuple[FamilySearch, ...]) -> str:
+    """The campaign as canonical JSON: the validated file (defaults filled in, ``$schema`` left
+    out, keys sorted, numbers as floats or integers as declared) with each loaded baseline path
+    replaced by that design file's own validated content."""
+    data = content(spec)
+    for table, search in zip(data["family"], families):
+        if search.baseline_content is not None:
+            table["baseline"] = search.baseline_content
+    return json.dumps(data, sort_keys=True, separators=(",", ":"), allow_nan=False)
 
 
 def _consistent(study: Study, law: GainFamily, scenario: Scenario, where: str) -> None:
@@ -432,6 +458,13 @@ def _consistent(study: Study, law: GainFamily, scenario: Scenario, where: str) -
         ClosedLoop(study.robot, study.trajectory, law, scenario)
     except ConfigError as exc:
         raise exc.moved("scenario", where) from None
+
+
+def _finite_reference(trajectory: Trajectory, scenarios: list[Scenario]) -> None:
+    """The reference is finite on the grid of every scenario it is simulated on (each distinct
+    grid checked once: the checks of a campaign mostly share the study's)."""
+    for scenario in {(sc.steps, sc.plant_dt): sc for sc in scenarios}.values():
+        check_reference(trajectory, scenario)
 
 
 def parse_campaign(data: Mapping[str, Any], text: str, file: Path, load_baselines: bool = True) -> Campaign:
@@ -452,6 +485,7 @@ def parse_campaign(data: Mapping[str, Any], text: str, file: Path, load_baseline
     _consistent(study, families[0].family, scenario, "scenario")
     for i, check in enumerate(checks, start=1):
         _consistent(study, families[0].family, check.scenario, "sweep" if check.swept_rate else f"check[{i}]")
+    _finite_reference(study.trajectory, [scenario, *(c.scenario for c in checks)])
     pareto = None
     if spec.pareto is not None:
         if scenario.torque_limits is None:
@@ -460,14 +494,16 @@ def parse_campaign(data: Mapping[str, Any], text: str, file: Path, load_baseline
         pareto = Pareto(tuple(sorted(p.torque_scales)), p.budget or spec.budget, spec.seeds[0] if p.seed is None else p.seed)
     # the output folder is relative to where the campaign is run from, like any command's output
     return Campaign(spec.name, spec.description, study, objective, spec.optimizer.build(), families, spec.budget,
-                    tuple(spec.seeds), Path(spec.output or f"runs/{spec.name}"), text, file, checks, pareto)
+                    tuple(spec.seeds), Path(spec.output or f"runs/{spec.name}"), text, file, checks, pareto,
+                    canonical_json(spec, families))
 
 
 def load_campaign(path: str | Path) -> Campaign:
     """Read and validate a campaign file; every error names the file and the key."""
     path = Path(path)
-    data = read_toml(path)
+    text = read_text(path)
+    data = parse_toml(text, path)
     try:
-        return parse_campaign(data, path.read_text(), path.resolve())
+        return parse_campaign(data, text, path.resolve())
     except ConfigError as exc:
         raise exc.in_file(str(path)) from None

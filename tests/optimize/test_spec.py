@@ -121,7 +121,7 @@ BAD_KEYS = {
     "wrong type (seeds)": (_swap("seeds = [1, 2]", 'seeds = ["1"]'), "seeds[1]", "a whole number"),
     "non-finite number": (_swap("popsize = 8", "popsize = 8\nsigma0 = inf"), "optimizer.sigma0", "a finite number"),
     "negative cap": (_swap("kp_max = [1000.0, 400.0]", "kp_max = [1000.0, -400.0]"), "family[1].caps.kp_max[2]",
-                     "a number >= 0.0"),
+                     "a positive number"),
     "bounds pair": (_swap(CAPS, "[family.bounds]\nkp = [1.0, 2.0, 3.0]\n" + CAPS), "family[1].bounds.kp",
                     "at most 2 entries"),
     "log-scale bound at zero": (_swap(CAPS, "[family.bounds]\nkp = [0.0, 2.0]\n" + CAPS), "family[1].bounds.kp",

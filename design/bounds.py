@@ -349,6 +349,14 @@ def gain_bounds(family: GainFamily, theta, region: Region, budget: int = 120_000
     return gain_bounds_population(family, [theta], region, budget)[0]
 
 
+def _eigenvalue(K: np.ndarray, which: int) -> float:
+    """The smallest (``which`` = 0) or largest (-1) eigenvalue of a symmetric K; NaN when K has a
+    non-finite entry (numpy returns garbage, even 0, for a matrix holding NaN)."""
+    if not np.all(np.isfinite(K)):
+        return math.nan
+    return float(np.linalg.eigvalsh(K)[which]) if K.shape[0] > 1 else float(K[0, 0])
+
+
 def _reduce(family: GainFamily, thetas: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> list[GainBounds]:
     """Reduce per-cell enclosures (candidates x cells x outputs) to each candidate's GainBounds."""
     n = family.n_joints
@@ -358,15 +366,16 @@ def _reduce(family: GainFamily, thetas: np.ndarray, lo: np.ndarray, hi: np.ndarr
     asym = _upper_abs(lo[:, :, 2 * nn:], hi[:, :, 2 * nn:]).reshape(P, -1).max(axis=1, initial=0.0)
     off = ~np.eye(n, dtype=bool)
     kp_top, kp_bottom = kp_hi.max(axis=1), kp_lo.min(axis=1)  # P x n x n
-    couplings = 0.5 * (kp_top + kp_bottom) * off
-    spread = (kp_top - kp_bottom) * off
+    with np.errstate(invalid="ignore", over="ignore"):  # infinite gains stay non-finite, checked later
+        couplings = np.where(off, 0.5 * (kp_top + kp_bottom), 0.0)
+        spread = np.where(off, kp_top - kp_bottom, 0.0)
     kp_constant = np.all(spread <= 1e-9 * (1 + np.abs(couplings)), axis=(1, 2))
     kp_symmetric = np.all(np.abs(couplings - np.swapaxes(couplings, 1, 2)) <= 1e-12, axis=(1, 2))
     diag = np.arange(n)
     kp_min = kp_lo[:, :, diag, diag].min(axis=1)  # P x n
     kp_max = kp_hi[:, :, diag, diag].max(axis=1)
     kd_max = kd_hi[:, :, diag, diag].max(axis=1)
-    kd_absmax = np.maximum(np.abs(kd_lo), np.abs(kd_hi)) * off
+    kd_absmax = np.where(off, np.maximum(np.abs(kd_lo), np.abs(kd_hi)), 0.0)
     kd_offdiag = kd_absmax.sum(axis=3)  # P x cells x n
     k_d1 = (kd_lo[:, :, diag, diag] - kd_offdiag).min(axis=(1, 2))
     k_d2 = (kd_hi[:, :, diag, diag] + kd_offdiag).max(axis=(1, 2))
@@ -396,8 +405,7 @@ def _reduce(family: GainFamily, thetas: np.ndarray, lo: np.ndarray, hi: np.ndarr
         out.append(GainBounds(
             scope=scope, kp_min=tuple(p_min.tolist()), kp_max=tuple(p_max.tolist()), kd_max=tuple(d_max.tolist()),
             Kp_m=Kp_m, Kp_M=Kp_M, couplings=couplings[i],
-            k_p1=float(np.linalg.eigvalsh(Kp_m)[0]) if n > 1 else float(Kp_m[0, 0]),
-            k_p2=float(np.linalg.eigvalsh(Kp_M)[-1]) if n > 1 else float(Kp_M[0, 0]),
+            k_p1=_eigenvalue(Kp_m, 0), k_p2=_eigenvalue(Kp_M, -1),
             k_d1=d1, k_d2=d2, structure_ok=bool(kp_constant[i] and kp_symmetric[i] and asym[i] <= 1e-9),
             structure_note="; ".join(notes) or "structure (15) holds", scope_note=scope_note,
         ))

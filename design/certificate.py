@@ -386,11 +386,46 @@ def best_constants(b: ModelBounds, g: GainBounds, potential0: float, e0, ed0, ha
     return theorem_constants(b, g, potential0, e0, ed0, float(alpha), float(rho))
 
 
-LOOSE_HINTS = ("m1_positive", "bounds_finite")
+LOOSE_HINTS = ("m1_positive", "bounds_finite", "gains_finite", "finite", "admissible_alpha_rho")  # notes that give their detail
+_CONSTANT_KEYS = ("alpha", "rho", "beta2", "mu", "epsilon", "r", "V0")
 
 
-def _finite_constants(c: TheoremConstants) -> bool:
-    return all(math.isfinite(getattr(c, key)) for key in ("alpha", "rho", "beta2", "mu", "epsilon", "r", "V0"))
+def _non_finite_constants(c: TheoremConstants) -> list[str]:
+    """The constants of (27)-(57) that are not finite numbers (empty: all are)."""
+    return [key for key in _CONSTANT_KEYS if not math.isfinite(getattr(c, key))]
+
+
+def _non_finite_gains(g: GainBounds) -> list[str]:
+    """The gain bounds of (16)-(18) that are not finite numbers (empty: all are)."""
+    values = {"k_p1": g.k_p1, "k_p2": g.k_p2, "k_d1": g.k_d1, "k_d2": g.k_d2, "k_pii^m": g.kp_min,
+              "k_pii^M": g.kp_max, "K_p^m": g.Kp_m, "K_p^M": g.Kp_M}
+    return [name for name, value in values.items() if not np.all(np.isfinite(np.asarray(value, float)))]
+
+
+def _overflowing_constants(b: ModelBounds, g: GainBounds, potential0: float, e0, ed0) -> list[str]:
+    """The constants of (27)-(57) that are not finite at a middle choice of alpha and rho (gains or
+    model bounds so large that the theorem's arithmetic overflows), for a failure's detail."""
+    if not (math.isfinite(potential0) and g.k_p1 > 0 and b.m2 > 0):
+        return ["V0"] if not math.isfinite(potential0) else []
+    k_star = g.k_d2 + b.k_C * b.k_qd1 + b.k_fd2 + b.delta_C
+    with np.errstate(all="ignore"):
+        alpha = np.float64(min(g.k_p1 / b.m2, b.m1 / b.m2)) * 1e-5
+        rho = np.float64(k_star) / g.k_p1  # numpy numbers: an overflow is inf, not an exception
+        c = _constants(b, g.k_p1, g.k_p2, g.k_d1, g.k_d2, potential0, float(np.linalg.norm(e0)),
+                       float(np.linalg.norm(ed0)), alpha, rho)
+    raw = ("c1", "c2", "c3", "c4", "eta1", "eta2", "nu1", "nu2", "gamma1", "gamma2", "gamma21", "V0")
+    return [key for key in raw if not np.all(np.isfinite(c[key]))]  # beta2, mu, r: NaN whenever infeasible
+
+
+def _sdp_margin(K: np.ndarray) -> tuple[float, str]:
+    """The SDP margin of K, or -inf with the reason when no trustworthy margin exists (a
+    non-finite entry, a solver that does not converge): never a pass by default."""
+    if not np.all(np.isfinite(K)):
+        return -math.inf, "a non-finite entry: no margin"
+    try:
+        return psd_margin(K), ""
+    except Exception as exc:  # noqa: BLE001 - any solver failure proves nothing
+        return -math.inf, f"the SDP solver failed ({type(exc).__name__}: {exc}): no margin"
 
 
 def model_conditions(b: ModelBounds) -> list[Condition]:
@@ -401,6 +436,7 @@ def model_conditions(b: ModelBounds) -> list[Condition]:
     out = [Condition("bounds_finite", "every model bound is a finite number", finite, 0.0 if finite else -1.0,
                      "non-finite: " + ", ".join(k for k in CONSTANTS if not math.isfinite(getattr(b, k)))
                      if not finite else "")]
+    m1_ok = math.isfinite(b.m1) and b.m1 > 0
     refined = b.refinement.get("m1")
     detail = f"m1 = {b.m1:.4g} (guaranteed)"
     if refined is not None:
@@ -409,7 +445,7 @@ def model_conditions(b: ModelBounds) -> list[Condition]:
             detail += (": the guaranteed bound is too loose to certify; refine it with a smaller "
                        "[certificate] tolerance or a larger time_budget")
     out.append(Condition("m1_positive", "Property 3: m1 > 0 (M(q) positive definite, guaranteed)",
-                         finite and b.m1 > 0, b.m1 if math.isfinite(b.m1) else -1.0, detail))
+                         m1_ok, b.m1 if math.isfinite(b.m1) else -1.0, detail))
     return out
 
 
@@ -444,14 +480,18 @@ def hypotheses(b: ModelBounds, g: GainBounds, kd_margin: float = 0.0) -> list[Co
     The matrix conditions are SDPs (cvxpy); for a diagonal K_p^m the SDP margin is its
     smallest diagonal entry, which is used directly (the optimiser calls this per candidate).
     """
+    non_finite = _non_finite_gains(g)
     if g.has_couplings:
-        kp_m_margin, kp_M_margin = psd_margin(g.Kp_m), psd_margin(g.Kp_M)
+        (kp_m_margin, why_m), (kp_M_margin, why_M) = _sdp_margin(g.Kp_m), _sdp_margin(g.Kp_M)
         how = "SDP margin: largest t with K - t I >= 0"
     else:
         kp_m_margin, kp_M_margin = min(g.kp_min), min(g.kp_max)
+        why_m = why_M = ""
         how = "diagonal: the SDP margin is the smallest diagonal entry"
     tol = 1e-7 * max(1.0, float(np.abs(g.Kp_M).max()))
     return [
+        Condition("gains_finite", "every gain bound is a finite number", not non_finite, -1.0 if non_finite else 0.0,
+                  "non-finite: " + ", ".join(non_finite) if non_finite else ""),
         Condition("structure", "structure (15): K_p symmetric with constant off-diagonal entries, K_d symmetric",
                   g.structure_ok, 0.0 if g.structure_ok else -1.0, g.structure_note),
         Condition("kp_min", "(16): k_pii^m > 0", min(g.kp_min) > 0, min(g.kp_min), f"k_pii^m = {list(g.kp_min)}"),
@@ -459,8 +499,8 @@ def hypotheses(b: ModelBounds, g: GainBounds, kd_margin: float = 0.0) -> list[Co
         Condition("kd_over_delta_C", "k_d1 > delta_C", g.k_d1 > b.delta_C + kd_margin, g.k_d1 - b.delta_C - kd_margin,
                   f"k_d1 = {g.k_d1:.6g}, delta_C = {b.delta_C:.6g} ({b.mode})"
                   + (f", required margin {kd_margin:g}" if kd_margin else ""), scale=1.0 + abs(b.delta_C)),
-        Condition("kp_m_pd", "K_p^m positive definite (SDP margin)", kp_m_margin > tol, kp_m_margin, how),
-        Condition("kp_M_pd", "K_p^M positive definite (SDP margin)", kp_M_margin > tol, kp_M_margin, how),
+        Condition("kp_m_pd", "K_p^m positive definite (SDP margin)", kp_m_margin > tol, kp_m_margin, why_m or how),
+        Condition("kp_M_pd", "K_p^M positive definite (SDP margin)", kp_M_margin > tol, kp_M_margin, why_M or how),
     ]
 
 
@@ -488,11 +528,17 @@ def certify(design: Design, spec: CertificateSpec | None = None, requirement: Re
         half = region.smallest_half_width if g.scope != "global" else None
         constants = best_constants(b, g, potential0, e0, ed0, half, requirement.min_mu if requirement else 0.0)
         gap = (constants.gamma2 - constants.gamma21 * constants.omega) if constants else -math.inf
+        detail = "gamma2 - gamma21 * omega at the chosen alpha"
+        if constants is None:
+            overflow = _overflowing_constants(b, g, potential0, e0, ed0)
+            detail = "no alpha, rho in the search meets them" + (
+                f"; the arithmetic of (27)-(57) overflows: non-finite {', '.join(overflow)}" if overflow else "")
         conditions.append(Condition("admissible_alpha_rho", "admissible alpha, rho: (27), (28) and (56)", constants is not None,
-                                    gap if constants else -1.0, "gamma2 - gamma21 * omega at the chosen alpha"))
-    if constants is not None and not _finite_constants(constants):
+                                    gap if constants else -1.0, detail))
+    missing = _non_finite_constants(constants) if constants is not None else []
+    if missing:
         conditions.append(Condition("finite", "every constant of (27)-(57) is a finite number", False, -1.0,
-                                    "a non-finite constant proves nothing"))
+                                    "non-finite: " + ", ".join(missing) + " (a non-finite constant proves nothing)"))
     certified = all(c.holds for c in conditions)
     for c in conditions:
         if not c.holds:

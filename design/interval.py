@@ -95,9 +95,21 @@ def evaluate(fn: ca.Function, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarra
 
     ``fn`` must be an SX function with a single dense vector input. Returns (lo, hi) arrays of
     shape (boxes, n_out) with the outputs stacked (each output densified, column-major).
+    Overflow is not an error: an operation that overflows gives an infinite end, and one whose
+    result is undefined (inf - inf) the whole line [-inf, inf], so an enclosure stays an
+    enclosure and a bound built on it is not finite (which no certificate accepts).
     """
     if not fn.is_a("SXFunction"):
         raise TypeError("interval evaluation needs an SX function")
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        out_lo, out_hi = _walk(fn, lo, hi)
+        out_lo, out_hi = widen(out_lo, out_hi)
+    return np.where(np.isnan(out_lo), -np.inf, out_lo), np.where(np.isnan(out_hi), np.inf, out_hi)
+
+
+def _walk(fn: ca.Function, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The instruction list of ``fn`` evaluated in interval arithmetic (``evaluate`` without the
+    rounding margin)."""
     lo = np.atleast_2d(np.asarray(lo, float))
     hi = np.atleast_2d(np.asarray(hi, float))
     boxes = lo.shape[0]
@@ -176,7 +188,7 @@ def evaluate(fn: ca.Function, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarra
         else:
             raise ValueError(f"interval arithmetic has no rule for CasADi operation {op}")
         w_lo[o[0]], w_hi[o[0]] = r
-    return widen(out_lo, out_hi)
+    return out_lo, out_hi
 
 
 def widen(lo: np.ndarray, hi: np.ndarray, rel: float = 1e-12, absolute: float = 1e-14):

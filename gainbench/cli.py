@@ -22,11 +22,14 @@ def _say(text: str) -> None:
 
 
 def _simulate(args: argparse.Namespace) -> int:
+    import math
     from dataclasses import replace
 
     from .design.files import load_design
     from .sim.errors import ConfigError
     from .sim.simulator import Simulator
+
+    TAIL_TOLERANCE = 0.25  # rad: "converged" means not diverged and a tail error at most this
 
     design = load_design(args.file)
     scenario = design.scenario
@@ -45,11 +48,15 @@ def _simulate(args: argparse.Namespace) -> int:
         fig = figure1([(design.name, series)], scenario.torque_limits)
         fig.savefig(args.plot)
     if args.json:
-        out = {"design": design.name, "family": design.family.name, **result.to_dict(),
+        # a peak after a non-finite torque is unknown (null), and JSON never holds NaN or Infinity
+        tail = max(result.tail_max_error)
+        peaks = [p if math.isfinite(u0) else None for p, u0 in zip(result.peak_torque, result.initial_torque)]
+        out = {"design": design.name, "family": design.family.name, **result.to_dict(), "peak_torque": peaks,
+               "converged": bool(not result.diverged and tail <= TAIL_TOLERANCE), "tail_tolerance": TAIL_TOLERANCE,
                "wall_ms": wall * 1e3, "compiled": simulator.compiled}
-        _say(json.dumps(out, indent=2))
+        _say(json.dumps(out, indent=2, allow_nan=False))
     else:
-        _say(_summary(design.name, design.family.name, result, wall))
+        _say(_summary(design.name, design.family.name, result, wall, TAIL_TOLERANCE))
         if args.plot:
             _say(f"plot written to {args.plot}")
     return 0
@@ -71,7 +78,8 @@ def _certify(args: argparse.Namespace) -> int:
         spec = replace(spec, mode=args.bounds)
     cert = certify(design, spec)
     if args.json:
-        _say(json.dumps({"design": design.name, "family": design.family.name, **cert.to_dict()}, indent=2))
+        _say(json.dumps({"design": design.name, "family": design.family.name, **cert.to_dict()}, indent=2,
+                        allow_nan=False))
     else:
         _say(_certificate_text(design.name, design.family.name, cert))
     return CERTIFY_EXIT[cert.verdict]
@@ -190,12 +198,12 @@ def _report(args: argparse.Namespace) -> int:
 
 
 def _compare(args: argparse.Namespace) -> int:
-    from .reports.analysis import format_table
+    from .reports.analysis import format_table, json_ready
     from .reports.compare import compare_designs
 
     rows, pdf = compare_designs(args.files, args.output)
-    if args.json:
-        _say(json.dumps({"designs": rows, "pdf": str(pdf) if pdf else None}, indent=2))
+    if args.json:  # non-finite numbers (a diverged design's ISE) are null: JSON has no Infinity
+        _say(json.dumps({"designs": json_ready(rows), "pdf": str(pdf) if pdf else None}, indent=2, allow_nan=False))
     else:
         _say(format_table(rows))
         if pdf:
@@ -217,16 +225,29 @@ def _fmt(values) -> str:
     return "[" + ", ".join(f"{v:.4g}" for v in values) + "]"
 
 
-def _summary(name: str, family: str, r, wall: float) -> str:
+def _summary(name: str, family: str, r, wall: float, tail_tolerance: float = 0.25) -> str:
+    """The run in words that follow from its numbers: "converged" only when the run did not
+    diverge and its tail error is at most ``tail_tolerance`` rad; a peak torque after a
+    non-finite one is unknown (nan), never the 0 a NaN-blind maximum gives."""
+    import math
+
+    tail = max(r.tail_max_error)
+    peaks = [p if math.isfinite(u0) else math.nan for p, u0 in zip(r.peak_torque, r.initial_torque)]
+    if r.diverged:
+        state = "DIVERGED (the error passed the scenario's divergence_limit or became non-finite)"
+    elif tail <= tail_tolerance:
+        state = f"converged (tail error {tail:.4g} rad <= {tail_tolerance:g} rad)"
+    else:
+        state = f"did not converge (tail error {tail:.4g} rad > {tail_tolerance:g} rad)"
     lines = [
         f"design {name} ({family}), payload {r.payload} kg (nominal {r.payload_nominal} kg), "
         f"horizon {r.horizon} s, dt {r.dt} s",
         f"  ISE {r.ise:.6g}   IAE {r.iae:.6g}   ITAE {r.itae:.6g}",
-        f"  initial torque {_fmt(r.initial_torque)} N m   peak torque {_fmt(r.peak_torque)} N m",
+        f"  initial torque {_fmt(r.initial_torque)} N m   peak torque {_fmt(peaks)} N m",
         f"  torque limits {_fmt(r.torque_limits) if r.torque_limits else 'none'}: "
         f"{'held' if r.torque_limits_ok else 'EXCEEDED'}",
         f"  tail max |error| (t >= {r.tail_start} s) {_fmt(r.tail_max_error)} rad   final |error| {_fmt(r.final_error)} rad",
-        f"  {'DIVERGED' if r.diverged else 'converged'}; simulated in {wall * 1e3:.2f} ms",
+        f"  {state}; simulated in {wall * 1e3:.2f} ms",
     ]
     return "\n".join(lines)
 

@@ -41,10 +41,11 @@ class DesignView:
 
 
 def settle_time(ts: TimeSeries, band: float = BAND) -> tuple:
-    """Per joint, the time after which |q~_i| stays within the band (None if it never does)."""
+    """Per joint, the time after which |q~_i| stays within the band (None if it never does; a
+    non-finite error, as after a divergence, is outside every band)."""
     times = []
     for joint in range(ts.error.shape[1]):
-        outside = np.abs(ts.error[:, joint]) > band
+        outside = ~(np.abs(ts.error[:, joint]) <= band)
         if outside[-1]:
             times.append(None)
         elif not outside.any():
@@ -110,6 +111,22 @@ def comparison_rows(views: list[DesignView]) -> list[dict]:
             "mu": v.certificate.mu if v.certificate else None, "r": v.certificate.r if v.certificate else None,
         })
     return rows
+
+
+def json_ready(value):
+    """``value`` (comparison rows, nested lists and dicts) with every non-finite number replaced
+    by None: JSON has no NaN or Infinity, and a diverged design's ISE is not a number to print."""
+    if isinstance(value, dict):
+        return {key: json_ready(item) for key, item in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [json_ready(item) for item in value]
+    if isinstance(value, (float, np.floating)):
+        return float(value) if math.isfinite(value) else None
+    if isinstance(value, np.integer):
+        return int(value)
+    if isinstance(value, np.bool_):
+        return bool(value)
+    return value
 
 
 def format_table(rows: list[dict]) -> str:

@@ -5,7 +5,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Sequence
 
 from ..design.files import Design, load_design
-from ..sim.errors import ConfigError
+from ..sim.errors import ConfigError, EnvironmentFault
 
 from .analysis import DesignView, Views, comparison_cells, comparison_rows
 
@@ -15,13 +15,24 @@ if TYPE_CHECKING:  # the PDF's modules (matplotlib) load only when a PDF is aske
 
 def compare_designs(paths: Sequence[str | Path], output: str | Path | None = None) -> tuple[list[dict], Path | None]:
     """Simulate (and certify, where the first file has a [certificate] table) every design on the
-    scenario of the first; returns the comparison rows and the PDF written (if asked for)."""
+    scenario of the first; returns the comparison rows and the PDF written (if asked for). A PDF
+    path that cannot be a file is refused before any work."""
+    if output is not None:
+        check_pdf_path(Path(output))
     views, first = compare_views(paths)
     rows = comparison_rows(views)
     pdf = None
     if output is not None:
         pdf = _write_pdf(views, rows, first, Path(output), [str(p) for p in paths])
     return rows, pdf
+
+
+def check_pdf_path(output: Path, option: str = "-o") -> None:
+    """Refuse a PDF path that names a directory or lies in a folder that does not exist."""
+    if output.is_dir():
+        raise ConfigError(option, "a PDF file to write, not a directory", str(output))
+    if not output.parent.is_dir():
+        raise ConfigError(option, f"a PDF file in an existing folder ({output.parent} is not one)", str(output))
 
 
 def compare_views(paths: Sequence[str | Path]) -> tuple[list[DesignView], Design]:
@@ -52,8 +63,11 @@ def _labels(designs, paths) -> list[str]:
 def _write_pdf(views: list[DesignView], rows: list[dict], first: Design, output: Path, paths: list[str]) -> Path:
     from .campaign_report import write_pdf
 
-    return write_pdf(comparison_pages(views, rows, first, paths), output,
-                     {"Title": "gainbench comparison", "Author": "gainbench"})
+    try:
+        return write_pdf(comparison_pages(views, rows, first, paths), output,
+                         {"Title": "gainbench comparison", "Author": "gainbench"})
+    except OSError as exc:  # the machine (a full disk, a read-only folder), not the input
+        raise EnvironmentFault(f"cannot write {output}: {exc.strerror or exc}") from None
 
 
 def comparison_pages(views: list[DesignView], rows: list[dict], first: Design, paths: Sequence[str]) -> list[Page]:

@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Annotated, Any, Literal, Mapping, Optional, Union, get_args
 
 import numpy as np
-from pydantic import ConfigDict, Field, Tag, create_model
+from pydantic import AfterValidator, ConfigDict, Field, Tag, create_model
 
 from ..design.files import (CertificateSpec, CertificateTable, Design, check_reference, content, family_rules,
                             parse_toml, read_design, read_text)
@@ -196,6 +196,26 @@ class Campaign:
 
 # ----- the campaign file -----------------------------------------------------------------------
 
+def _folder_name(value: str) -> str:
+    if not 1 <= len(value) <= 100 or value in (".", "..") or "/" in value or "\\" in value or not value.isprintable():
+        raise ValueError("a name of 1 to 100 printable characters without / or \\ (it names the default output folder)")
+    return value
+
+
+def _path_text(value: str) -> str:
+    if not 1 <= len(value) <= 4096 or not value.isprintable():
+        raise ValueError("a path of 1 to 4096 printable characters")
+    return value
+
+
+def _no_path_or_path(value: str) -> str:
+    return value and _path_text(value)
+
+
+FolderName = Annotated[str, AfterValidator(_folder_name)]
+PathText = Annotated[str, AfterValidator(_path_text)]
+
+
 class WeightsTable(Strict):
     """[objective.weights]: the weighted objective's weights (absent = 0)."""
 
@@ -300,7 +320,8 @@ class FamilyTable(Strict):
     model_config = ConfigDict(json_schema_extra=_bounds_by_family)
 
     name: str = Field(description="a registered gain family")
-    baseline: str = Field("", description="a design file to compare with, relative to this campaign file")
+    baseline: Annotated[str, AfterValidator(_no_path_or_path)] = Field(
+        "", description="a design file to compare with, relative to this campaign file")
     bounds: dict[str, Pair] = Field({}, description="[lower, upper] for any parameter of the family")
     caps: CapsTable = CapsTable()
     require: RequireTable = RequireTable()
@@ -339,9 +360,10 @@ class CampaignFile(Strict):
     """A campaign file: the study, the families to search, objective, optimiser, budget, seeds."""
 
     schema_: str | None = Field(None, alias="$schema", title="$schema", description="a JSON Schema for editors; ignored")
-    name: str
+    name: FolderName = Field(description="1 to 100 printable characters without / or \\ (the default output folder)")
     description: str = ""
-    output: str | None = Field(None, description="output folder, relative to where the campaign runs (default runs/NAME)")
+    output: PathText | None = Field(None, description="output folder, relative to where the campaign runs "
+                                                      "(default runs/NAME)")
     budget: Count = Field(description="evaluations per (family, seed) run, in whole generations")
     seeds: distinct(Annotated[list[Seed], Field(min_length=1)]) = Field(
         description="one run per seed and family, each 0 .. 2**32 - 1")

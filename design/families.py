@@ -29,17 +29,20 @@ NUMPY_OPS = SimpleNamespace(abs=np.abs, tanh=np.tanh, exp=np.exp, sqrt=np.sqrt, 
 Domain = Literal["any", "non-negative", "positive"]
 """Where a parameter's values make sense: a gain is non-negative (zero is a weak but valid
 controller), an offset or a width that divides is positive, a coupling may take either sign."""
-_DOMAIN_WORDS = {"any": "of any sign", "non-negative": ">= 0", "positive": "> 0"}
+POSITIVE_FLOOR = 1e-9
+"""The smallest value of a positive parameter: an offset or width below a nanoradian is zero to
+any sensor, and dividing a gain of up to 1e12 by it must not overflow."""
+_DOMAIN_WORDS = {"any": "of any sign", "non-negative": ">= 0", "positive": f">= {POSITIVE_FLOOR:g}"}
 
 
 def in_domain(domain: str, value: float) -> bool:
     """Whether ``value`` lies in a parameter's ``domain``."""
-    return domain == "any" or (value > 0 if domain == "positive" else value >= 0)
+    return domain == "any" or (value >= POSITIVE_FLOOR if domain == "positive" else value >= 0)
 
 
 def domain_schema(domain: str) -> dict:
     """The JSON Schema keywords of a parameter's domain (for one number)."""
-    return {"positive": {"exclusiveMinimum": 0}, "non-negative": {"minimum": 0}}.get(domain, {})
+    return {"positive": {"minimum": POSITIVE_FLOOR}, "non-negative": {"minimum": 0}}.get(domain, {})
 
 
 @dataclass(frozen=True)

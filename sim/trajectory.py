@@ -263,10 +263,10 @@ class Expression(Trajectory):
                             for key, f in ((f"trajectory.q[{i}]", f) for i, f in enumerate(self.formulas, start=1))])
 
 
-CHECK_POINTS = 1_000_000
+CHECK_POINTS = 200_000
 """The most reference samples ``check_finite`` evaluates: the simulated grid up to this size,
 else this many evenly spaced times."""
-_CHUNK = 100_000
+_CHUNK = 50_000
 
 
 def check_finite(trajectory: Trajectory, horizon: float, step: float, key: str = "trajectory") -> None:

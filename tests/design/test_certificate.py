@@ -12,6 +12,7 @@ from gainbench.design.files import CertificateSpec, Design
 from gainbench.design.families import get_family, linear_pd
 from gainbench.design.sdp import psd_margin
 from gainbench.sim.closed_loop import ClosedLoop
+from gainbench.sim.errors import ConfigError
 from gainbench.sim.dynamics import build_dynamics
 from gainbench.sim.robot import Link, PayloadMount, RobotSpec
 from gainbench.sim.scenario import Disturbance, Scenario
@@ -168,11 +169,72 @@ def test_a_failing_condition_is_failed_and_named(paper_linear):
 
 
 def test_non_finite_bounds_never_certify(paper_linear):
-    """gravity = 1e308 overflows delta_g: no certificate may be positive on a non-finite constant."""
-    robot = replace(paper_linear.robot, gravity=1e308)
-    cert = certify(replace(paper_linear, robot=robot))
-    assert cert.verdict == "failed"
-    assert any(c.key in ("bounds_finite", "finite") and not c.holds for c in cert.conditions)
+    """A reference with a pole makes k_qd1, k_qd2 and delta_C infinite: the verdict is failed, the
+    condition names those bounds, and m1 (finite and positive) is not reported as failing."""
+    from gainbench.sim.trajectory import Expression
+
+    pole = Expression(("0.25*pi + 0.5*(1 - cos(0.5*pi*t))", "1/(t - 1)"))
+    cert = certify(replace(paper_linear, trajectory=pole))
+    assert cert.verdict == "failed" and cert.constants is None
+    finite = next(c for c in cert.conditions if c.key == "bounds_finite")
+    assert not finite.holds and "k_qd1" in finite.detail and "delta_C" in finite.detail
+    assert next(c for c in cert.conditions if c.key == "m1_positive").holds
+    assert any("non-finite: " in note for note in cert.notes)
+
+
+def test_gravity_1e308_is_refused_before_any_arithmetic(paper_linear):
+    with pytest.raises(ConfigError) as info:
+        replace(paper_linear.robot, gravity=1e308)
+    assert info.value.key == "robot.gravity" and "<= 1000.0" in str(info.value)
+
+
+@pytest.mark.parametrize("kp, kp_cpl, quantity", [
+    ([np.inf, 40.0], None, "k_pii^m"),
+    ([-np.inf, 40.0], None, "K_p^M"),
+    ([np.nan, 40.0], None, "k_p1"),  # numpy's eigvalsh says 0 for a matrix holding NaN
+    (None, [np.inf], "K_p^m"),
+])
+def test_non_finite_gains_fail_with_the_quantity_named_and_no_solver_call(paper_linear, paper_nonlinear, kp, kp_cpl,
+                                                                        quantity, monkeypatch):
+    """Gains built in Python past the file checks (a file refuses them): never a cvxpy error, never
+    a pass on NaN."""
+    import gainbench.design.certificate as module
+
+    monkeypatch.setattr(module, "psd_margin", lambda K: pytest.fail("the SDP solver was called"))
+    if kp_cpl is None:
+        design = replace(paper_linear, theta=np.array([*kp, 70.11, 14.6]))
+    else:
+        family = get_family("paper_coupled", 2)
+        design = replace(paper_nonlinear, family=family, theta=np.concatenate([paper_nonlinear.theta, kp_cpl]))
+    cert = certify(design)
+    assert cert.verdict == "failed" and not cert.region_invariant
+    gains = next(c for c in cert.conditions if c.key == "gains_finite")
+    assert not gains.holds and quantity in gains.detail
+    assert cert.to_dict()["verdict"] == "failed"
+
+
+@pytest.mark.parametrize("theta, detail", [
+    ([1e308, 1e308, 70.11, 14.6], "no alpha, rho in the search meets them"),
+    ([1e200, 1e200, 1e308, 1e308], "overflows: non-finite nu1, gamma2"),
+])
+def test_gains_that_overflow_the_theorem_fail_and_say_so(paper_linear, theta, detail):
+    cert = certify(replace(paper_linear, theta=np.array(theta)))
+    assert cert.verdict == "failed" and cert.constants is None
+    assert [c.key for c in cert.failures] == ["admissible_alpha_rho"] and detail in cert.failures[0].detail
+    assert all(value is None or np.isfinite(value) for value in (cert.to_dict()["mu"], cert.to_dict()["r"]))
+
+
+def test_a_solver_failure_is_no_margin(paper_nonlinear, monkeypatch):
+    import gainbench.design.certificate as module
+
+    def broken(K):
+        raise RuntimeError("SDP solver status: infeasible_inaccurate")
+
+    monkeypatch.setattr(module, "psd_margin", broken)
+    family = get_family("paper_coupled", 2)
+    cert = certify(replace(paper_nonlinear, family=family, theta=np.concatenate([paper_nonlinear.theta, [1.0]])))
+    condition = next(c for c in cert.conditions if c.key == "kp_m_pd")
+    assert cert.verdict == "failed" and not condition.holds and "solver failed" in condition.detail
 
 
 def test_population_quality_matches_the_single_certificate(paper_linear):

@@ -97,3 +97,48 @@ def test_inconsistent_parameter_bounds_are_refused():
         Parameter("kp", 10.0, 1.0)
     with pytest.raises(ConfigError, match="bounds.kp.*positive lower bound"):
         Parameter("kp", 0.0, 1.0, log_scale=True)
+
+
+DOMAINS = {"kp": "non-negative", "kd": "non-negative", "kp_num": "non-negative", "kp_off": "positive",
+           "kd_num": "non-negative", "kd_off": "positive", "kd_vel": "non-negative", "kp_cpl": "any",
+           "kp_lo": "non-negative", "kp_hi": "non-negative", "kp_w": "positive", "kd_lo": "non-negative",
+           "kd_hi": "non-negative", "kd_w": "positive"}
+
+
+@pytest.mark.parametrize("name", sorted(FAMILIES))
+def test_every_parameter_has_the_domain_its_meaning_needs(name):
+    """Gains are non-negative, offsets and widths that divide are positive, couplings take any sign:
+    the registry says so, and the default search bounds lie inside."""
+    for p in get_family(name, 3).parameters:
+        assert p.domain == DOMAINS[p.key], p.key
+
+
+@pytest.mark.parametrize("name", sorted(FAMILIES))
+def test_bounds_and_gains_outside_a_domain_are_refused_for_every_parameter(name):
+    from gainbench.design.families import POSITIVE_FLOOR
+
+    family = get_family(name, 2)
+    for p in family.parameters:
+        if p.domain == "any":
+            continue
+        with pytest.raises(ConfigError) as info:
+            replace(p, lower=-5.0, upper=-1.0, log_scale=False)
+        assert info.value.key == f"bounds.{p.key}" and p.key in str(info.value) and "lower >=" in str(info.value)
+        bad = 0.0 if p.domain == "positive" else -1.0
+        values = {q.key: [q.lower] * q.length(2) for q in family.parameters}
+        values[p.key] = [bad] * p.length(2)
+        with pytest.raises(ConfigError) as info:
+            family.theta(values)
+        assert info.value.key == f"controller.gains.{p.key}" and "makes no sense otherwise" in str(info.value)
+        if p.domain == "positive":
+            values[p.key] = [POSITIVE_FLOOR] * p.length(2)
+            family.theta(values)  # the floor itself is allowed
+
+
+def test_zero_gains_are_a_valid_if_useless_controller():
+    assert get_family("linear_pd", 2).theta({"kp": [0.0, 0.0], "kd": [0.0, 0.0]}).tolist() == [0.0] * 4
+
+
+def test_a_parameter_with_an_unknown_domain_is_refused():
+    with pytest.raises(ConfigError, match="bounds.kp.domain"):
+        Parameter("kp", 1.0, 2.0, domain="sometimes")

@@ -129,3 +129,67 @@ def test_the_printed_schema_validates_the_examples(capsys):
 def test_the_schema_refuses_what_the_loader_refuses(old, new):
     schema = design_schema()
     assert schema_errors(schema, tomllib.loads(_edit(old, new)))
+
+
+@pytest.mark.parametrize("old, new", [
+    ("kd = [70.11, 14.6]", "kd = [70.11, -14.6]"),  # a negative gain: outside the parameter's domain
+    ("horizon = 10.0", "horizon = 1e308"),  # beyond the magnitude of any file number
+    ('builtin = "paper_two_link"', DATA_ROBOT.replace("length = 1.0\nmass = 1.0", "length = 1.0\nmass = 1e6", 1)),
+])
+def test_the_schema_states_the_limits_the_loader_checks(old, new, tmp_path):
+    assert schema_errors(design_schema(), tomllib.loads(_edit(old, new)))
+    path = tmp_path / "bad.toml"
+    path.write_text(_edit(old, new))
+    with pytest.raises(ConfigError):
+        load_design(path)
+
+
+@pytest.mark.parametrize("content, key, needle", [
+    (b"\x89PNG\r\n\x1a\n\x00\x00\xff binary", "(encoding)", "byte 0x89 on line 1, not UTF-8"),
+    (LINEAR.replace("paper_linear", "caf\xe9", 1).encode("latin-1"), "(encoding)", "byte 0xe9 on line 3"),
+    (b"a = " + b"[" * 5000 + b"]" * 5000, "(syntax)", "nesting too deep"),
+    (b"a = " + b"{b = " * 3000 + b"1" + b"}" * 3000, "(syntax)", "nesting too deep"),
+])
+def test_unreadable_bytes_are_one_error_naming_the_file(tmp_path, content, key, needle):
+    path = tmp_path / "bad.toml"
+    path.write_bytes(content)
+    with pytest.raises(ConfigError) as info:
+        load_design(path)
+    assert info.value.key == key and info.value.file == str(path) and needle in str(info.value), str(info.value)
+
+
+def test_a_byte_order_mark_is_accepted(tmp_path):
+    path = tmp_path / "bom.toml"
+    path.write_bytes(b"\xef\xbb\xbf" + LINEAR.encode())
+    assert load_design(path).name == "paper_linear"
+
+
+def test_a_file_larger_than_the_limit_or_a_directory_is_refused(tmp_path):
+    from gainbench.design.files import MAX_FILE_BYTES
+
+    big = tmp_path / "big.toml"
+    with big.open("wb") as stream:  # sparse: no 16 MiB written
+        stream.truncate(MAX_FILE_BYTES + 1)
+    with pytest.raises(ConfigError, match=r"\(file\): expected a TOML file of at most 16 MiB"):
+        load_design(big)
+    with pytest.raises(ConfigError, match=r"\(file\): expected a readable TOML file, got 'Is a directory'"):
+        load_design(tmp_path)
+
+
+def test_a_reference_with_a_pole_on_the_grid_is_refused_at_load(tmp_path):
+    path = tmp_path / "pole.toml"
+    path.write_text(_edit('kind = "paper"            # eq. (58)', 'kind = "expression"\nq = ["0.1*t", "1/(t - 2)"]'))
+    with pytest.raises(ConfigError) as info:
+        load_design(path)
+    assert info.value.key == "trajectory.q[2]" and "q = inf at t = 2 s" in str(info.value)
+
+
+def test_the_content_of_a_design_ignores_comments_and_spelling(tmp_path):
+    from gainbench.design.files import read_design
+
+    a, b = tmp_path / "a.toml", tmp_path / "b.toml"
+    a.write_text(LINEAR)
+    b.write_text("# a comment\n" + LINEAR.replace("horizon = 10.0", "horizon = 10").replace("# s, fixed-step RK4", ""))
+    assert read_design(a)[1] == read_design(b)[1]
+    b.write_text(LINEAR.replace("horizon = 10.0", "horizon = 9.0"))
+    assert read_design(a)[1] != read_design(b)[1]

@@ -185,3 +185,115 @@ def test_the_printed_schema_validates_the_examples(capsys):
     for change in ({"budgett": 3}, {"seeds": [1, 1]}, {"optimizer": {"name": "pso"}},
                    {"family": [{"name": "linear_pd", "bounds": {"kp_num": [1.0, 2.0]}}]}):
         assert schema_errors(schema, {**data, **change}), change
+
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _swap_last(old: str, new: str) -> str:
+    """The small campaign with the last ``old`` (the second family's) replaced."""
+    head, tail = small_campaign_text().rsplit(old, 1)
+    return head + new + tail
+
+
+LIMITS = {
+    "zero caps": (_swap("kp_max = [1000.0, 400.0]", "kp_max = [0.0, 0.0]"), "family[1].caps.kp_max[1]",
+                  "a positive number"),
+    "infinite cap": (_swap("kd_max = [150.0, 80.0]", "kd_max = [inf, 80.0]"), "family[1].caps.kd_max[1]",
+                     "a finite number"),
+    "a negative velocity softening": (_swap_last("[family.caps]", "[family.bounds]\nkd_vel = [-5.0, -1.0]\n"
+                                                                   "[family.caps]"),
+                                      "family[2].bounds.kd_vel", "lower >= 0 (kd_vel, velocity softening of k_dii"),
+    "a zero offset": (_swap_last("[family.caps]", "[family.bounds]\nkd_off = [0.0, 1.0]\n[family.caps]"),
+                      "family[2].bounds.kd_off", "lower >= 1e-09 (kd_off, offset of k_dii"),
+    "a negative gain bound": (_swap(CAPS, "[family.bounds]\nkd = [-1.0, 1.0]\n" + CAPS), "family[1].bounds.kd",
+                              "lower >= 0 (kd, derivative gain k_dii"),
+    "huge bounds": (_swap(CAPS, "[family.bounds]\nkp = [1.0, 1e308]\n" + CAPS), "family[1].bounds.kp[2]",
+                    "a number <= 1e+12"),
+    "seed 2**63": (_swap("seeds = [1, 2]", "seeds = [9223372036854775808]"), "seeds[1]", "a whole number <= 4294967295"),
+    "seed 2**32": (_swap("seeds = [1, 2]", "seeds = [4294967296]"), "seeds[1]", "a whole number <= 4294967295"),
+    "a 400-digit budget": (_swap("budget = 48", "budget = " + "9" * 400), "budget", "a whole number <= 1000000000"),
+    "a huge population": (_swap("popsize = 8", "popsize = 100000000"), "optimizer.popsize", "a whole number <= 10000"),
+    "too many restarts": (_swap("popsize = 8", "popsize = 8\nrestarts = 64"), "optimizer.restarts",
+                          "a whole number <= 10"),
+    "a step beyond the unit cube": (_swap("popsize = 8", "popsize = 8\nsigma0 = 5.0"), "optimizer.sigma0",
+                                    "a number <= 1.0"),
+    "DE mutation beyond scipy's": (_swap('name = "cmaes"', 'name = "de"\nmutation = [0.5, 2.5]'), "optimizer.mutation[2]",
+                                   "a number < 2.0"),
+    "DE recombination": (_swap('name = "cmaes"', 'name = "de"\nrecombination = 1.5'), "optimizer.recombination",
+                         "a number <= 1.0"),
+    "noise seed 2**40": (_swap('kind = "ise"', 'kind = "ise"\nrobust = "worst"\nnoise_seeds = [1099511627776]'),
+                         "objective.noise_seeds[1]", "a whole number <= 4294967295"),
+    "pareto seed": (small_campaign_text() + "\n[pareto]\ntorque_scales = [0.5]\nseed = -1\n", "pareto.seed",
+                    "a whole number >= 0"),
+    "a name with a slash": (_swap('name = "small"', 'name = "../elsewhere"'), "name", "without / or \\"),
+    "a name with a NUL": (_swap('name = "small"', 'name = "a\\u0000b"'), "name", "printable characters"),
+    "an output with a NUL": (_swap('output = "unused"', 'output = "a\\u0000b"'), "output", "printable characters"),
+    "a pole in the reference": (_swap('kind = "paper"', 'kind = "expression"\nq = ["1/(t - 1)", "t"]'),
+                                "trajectory.q[1]", "q = inf at t = 1 s"),
+    "a 1e6 kg payload": (_swap("payload = 1.0", "payload = 1e6"), "scenario.payload", "a number <= 100000.0"),
+}
+
+
+@pytest.mark.parametrize("case", LIMITS)
+def test_values_beyond_their_limits_are_refused_at_parse_time(case, tmp_path):
+    text, key, needle = LIMITS[case]
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    with pytest.raises(ConfigError) as info:
+        load_campaign(path)
+    message = str(info.value)
+    assert info.value.key == key and message.startswith(f"{path}: {key}: expected ") and needle in message, message
+
+
+def test_a_baseline_that_is_not_utf8_names_the_baseline_key(tmp_path):
+    baseline = tmp_path / "latin1.toml"
+    baseline.write_bytes((ROOT / "examples" / "paper_linear.toml").read_text().replace("paper_linear", "caf\xe9", 1)
+                         .encode("latin-1"))
+    text = small_campaign_text().replace(str(ROOT / "examples" / "paper_linear.toml"), str(baseline))
+    with pytest.raises(ConfigError) as info:
+        _load(tmp_path, text)
+    assert info.value.key == "family[1].baseline" and "(encoding)" in str(info.value) and "0xe9" in str(info.value)
+
+
+def _hash(tmp_path, text: str) -> str:
+    return _load(tmp_path, text)[1].config_hash
+
+
+def test_the_config_hash_is_of_what_the_file_means(tmp_path):
+    """Comments, key order, 1 written as 1.0 and defaults written out keep the hash; any value changes it."""
+    text = small_campaign_text()
+    same = ["# a comment added\n" + text.replace("horizon = 2.0", "horizon = 2  # s"),
+            text.replace('[objective]\nkind = "ise"', '[objective]\nkind = "ise"\nrobust = "none"'),
+            text.replace("payload = 1.0\npayload_nominal = 0.5", "payload_nominal = 0.5\npayload = 1.0")]
+    different = [text.replace("horizon = 2.0", "horizon = 2.5"), text.replace("seeds = [1, 2]", "seeds = [2, 1]"),
+                 text.replace("budget = 48", "budget = 49")]
+    base = _hash(tmp_path, text)
+    assert all(_hash(tmp_path, t) == base for t in same)
+    assert len({base, *(_hash(tmp_path, t) for t in different)}) == 1 + len(different)
+
+
+def test_the_config_hash_holds_baselines_by_content(tmp_path):
+    linear = (ROOT / "examples" / "paper_linear.toml").read_text()
+    baseline = tmp_path / "baseline.toml"
+    text = small_campaign_text().replace(str(ROOT / "examples" / "paper_linear.toml"), str(baseline))
+    baseline.write_text(linear)
+    base = _hash(tmp_path, text)
+    baseline.write_text("# only a comment more\n" + linear)
+    assert _hash(tmp_path, text) == base
+    moved = tmp_path / "moved.toml"
+    moved.write_text(linear)
+    assert _hash(tmp_path, text.replace(str(baseline), str(moved))) == base  # the content, not the path
+    baseline.write_text(linear.replace("kp = [197.06, 41.94]", "kp = [197.06, 41.95]"))
+    assert _hash(tmp_path, text) != base
+
+
+def test_a_comment_edit_does_not_block_resume(tmp_path, capsys):
+    path = tmp_path / "c.toml"
+    path.write_text(small_campaign_text(budget=8))
+    out = str(tmp_path / "out")
+    assert main(["run", str(path), "--out", out, "--workers", "1", "--quiet", "--no-report"]) == 0
+    path.write_text("# tuned later, comment only\n" + small_campaign_text(budget=8))
+    capsys.readouterr()
+    assert main(["run", str(path), "--out", out, "--workers", "1", "--quiet", "--no-report", "--resume"]) == 0
+    assert "already finished" in capsys.readouterr().out

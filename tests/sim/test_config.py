@@ -184,3 +184,66 @@ def test_python_objects_are_checked_like_files():
     with pytest.raises(ConfigError) as from_file:
         validate(RobotTable, {"links": [LINK, {**LINK, "mass": -1.0}]}, "robot")
     assert str(from_python.value) == str(from_file.value) == "robot.links[2].mass: expected a number >= 0.0, got -1.0"
+
+
+NUMBERS_BEYOND_LIMITS = {
+    "horizon 1e308": ({"horizon": 1e308}, "scenario.horizon", "a number <= 1e+12"),
+    "horizon 2**63 (an integer literal)": ({"horizon": 2**63}, "scenario.horizon", "a number <= 1e+12"),
+    "a 400-digit horizon": ({"horizon": 10**400}, "scenario.horizon", "does not even fit a 64-bit float"),
+    "a 400-digit negative start": ({"q0": [-(10**400), 0.0]}, "scenario.q0[1]", "does not even fit a 64-bit float"),
+    "q0 beyond 1e12": ({"q0": [0.0, -1e13]}, "scenario.q0[2]", "a number >= -1e+12"),
+    "payload of 1e6 kg": ({"payload": 1e6}, "scenario.payload", "a number <= 100000.0"),
+    "noise seed 2**32": ({"sampling": {"rate": 250.0}, "noise": {"seed": 2**32}}, "scenario.noise.seed",
+                         "a whole number <= 4294967295"),
+    "noise seed 2**64": ({"sampling": {"rate": 250.0}, "noise": {"seed": 2**64}}, "scenario.noise.seed",
+                         "a whole number <= 4294967295"),
+}
+
+
+@pytest.mark.parametrize("case", NUMBERS_BEYOND_LIMITS)
+def test_numbers_beyond_the_limits_are_refused_with_their_key(case):
+    data, key, needle = NUMBERS_BEYOND_LIMITS[case]
+    with pytest.raises(ConfigError) as info:
+        validate(ScenarioTable, data, "scenario")
+    assert info.value.key == key and needle in str(info.value), str(info.value)
+
+
+IMPLAUSIBLE_ROBOTS = {
+    "gravity 1e308": (_robot(gravity=1e308), "robot.gravity", "a number <= 1000.0"),
+    "a 1 km link": (_robot(links=[LINK, {**LINK, "length": 1e3}]), "robot.links[2].length", "a number <= 100.0"),
+    "a 1e6 kg link": (_robot(links=[{**LINK, "mass": 1e6}, LINK]), "robot.links[1].mass", "a number <= 100000.0"),
+    "an inertia of 1e9": (_robot(links=[{**LINK, "inertia": 1e9}, LINK]), "robot.links[1].inertia",
+                          "a number <= 1e+08"),
+    "a 1e6 kg motor": (_robot(point_masses=[{"link": 1, "position": 1.0, "mass": 1e6}]),
+                       "robot.point_masses[1].mass", "a number <= 100000.0"),
+    "a link number 2**63": (_robot(payload={"link": 2**63, "position": 1.0}), "robot.payload.link",
+                            "a whole number <= 9223372036854775807"),
+}
+
+
+@pytest.mark.parametrize("case", IMPLAUSIBLE_ROBOTS)
+def test_robots_beyond_physical_plausibility_are_refused(case):
+    data, key, needle = IMPLAUSIBLE_ROBOTS[case]
+    with pytest.raises(ConfigError) as info:
+        validate(RobotTable, data, "robot").build()
+    assert info.value.key == key and needle in str(info.value), str(info.value)
+
+
+def test_the_plausibility_limits_hold_for_robots_built_in_python_and_the_largest_arm_is_accepted():
+    from gainbench.sim.robot import GRAVITY_MAX, INERTIA_MAX, LENGTH_MAX, MASS_MAX
+
+    big = Link(LENGTH_MAX, MASS_MAX, LENGTH_MAX / 2, INERTIA_MAX)
+    assert RobotSpec("largest", (big, big), gravity=GRAVITY_MAX).n == 2
+    with pytest.raises(ConfigError) as info:
+        RobotSpec("too heavy", (Link(1.0, 2 * MASS_MAX, 0.5, 0.1),))
+    assert info.value.key == "robot.links[1].mass"
+
+
+def test_the_schema_states_the_limits():
+    from gainbench.design.files import design_schema
+
+    defs = design_schema()["$defs"]
+    assert defs["RobotDataTable"]["properties"]["gravity"]["maximum"] == 1e3
+    assert defs["LinkTable"]["properties"]["length"]["maximum"] == 100.0
+    assert defs["ScenarioTable"]["properties"]["horizon"]["maximum"] == 1e12
+    assert defs["NoiseTable"]["properties"]["seed"]["maximum"] == 2**32 - 1

@@ -67,3 +67,82 @@ def test_expression_refuses_what_is_not_a_formula(formula, bad):
     with pytest.raises(ConfigError) as info:
         Expression(("t", formula))
     assert info.value.key == "trajectory.q[2]"
+
+
+@pytest.mark.parametrize("formula, needle", [
+    ("sin(t, t)", "sin(...) with one argument"),
+    ("min(t)", "min(...) with two or more arguments"),
+    ("exp()", "exp(...) with one argument"),
+    ("9" * 400 + " * t", "numbers that fit a 64-bit float"),
+    ("True * t", "an arithmetic expression of t"),
+    ("t" + "+t" * 1000, "at most 2000 characters"),
+    ("(" * 51 + "t" + ")" * 51, "nested at most 50 levels deep"),
+    ("(" * 300 + "t" + ")" * 300, "nested at most 50 levels deep"),  # beyond what Python's own parser takes
+    ("sin(" * 51 + "t" + ")" * 51, "nested at most 50 levels deep"),
+    ("-" * 60 + "t", "nested at most 50 levels deep"),
+    ("t" + "**t" * 60, "nested at most 50 levels deep"),
+])
+def test_expression_limits_and_arity(formula, needle):
+    with pytest.raises(ConfigError) as info:
+        Expression((formula, "t"))
+    assert info.value.key == "trajectory.q[1]" and needle in str(info.value), str(info.value)
+
+
+def test_a_long_flat_sum_is_one_level_and_evaluates_without_recursion():
+    flat = "+".join(["t"] * 999)  # 1997 characters: as a tree, 999 levels of left-nested additions
+    traj = Expression((flat, "min(t, 1, 2*t)"))
+    q, _, _ = traj.evaluate([2.0])
+    np.testing.assert_allclose(q, [[999 * 2.0, 1.0]])
+
+
+def test_constant_arithmetic_never_raises():
+    """1/0 and 10.0**400 are inf, as CasADi computes them; the finiteness check refuses them."""
+    q, _, _ = Expression(("1/0", "10.0**400")).evaluate([0.0])
+    assert np.isinf(q).all()
+
+
+@pytest.mark.parametrize("formula, found", [
+    ("1/0", "q = inf at t = 0 s"),
+    ("1/(t-t)", "at t = 0 s"),
+    ("1/(t - 1)", "q = inf at t = 1 s"),  # a pole on the simulated grid
+    ("log(t - 2)", "q = nan at t = 0 s"),
+    ("sqrt(t)", "q' = inf at t = 0 s"),  # finite position, infinite velocity
+    ("exp(40*t)", "q'' = 1.007e+12 at t = 0.5065 s"),  # beyond 1e12 before the horizon, q'' first
+    ("t**3 / (t - 0.5)**2", "q'' = 1.199e+13 at t = 0.4995 s"),  # near a pole off the grid
+])
+def test_check_finite_refuses_a_reference_that_is_not_finite_on_the_grid(formula, found):
+    from gainbench.sim.trajectory import check_finite
+
+    with pytest.raises(ConfigError) as info:
+        check_finite(Expression(("0.1*sin(t)", formula)), horizon=2.0, step=1e-3)
+    message = str(info.value)
+    assert info.value.key == "trajectory.q[2]" and found in message and "[0, 2] s" in message, message
+
+
+def test_check_finite_accepts_the_paper_reference_and_names_the_joint_of_other_kinds():
+    from gainbench.sim.trajectory import check_finite
+
+    check_finite(paper_trajectory(), horizon=10.0, step=1e-3)
+    fast = Sinusoids((0.0, 0.0), ((1.0,), (1.0,)), ((1.0,), (1e7,)), ((0.0,), (0.0,)))  # q'' = 1e14 rad/s^2
+    with pytest.raises(ConfigError) as info:
+        check_finite(fast, horizon=1.0, step=1e-3)
+    assert info.value.key == "trajectory" and "joint 2: q'' = -1e+14 at t = 0 s" in str(info.value)
+
+
+def test_check_finite_samples_a_very_long_run_densely():
+    from gainbench.sim import trajectory as module
+
+    calls = []
+    original = Expression.evaluate
+
+    def counting(self, times):
+        calls.append(len(times))
+        return original(self, times)
+
+    traj = Expression(("0.1*sin(t)", "0.2*cos(t)"))
+    try:
+        Expression.evaluate = counting
+        module.check_finite(traj, horizon=1e6, step=1e-3)  # 2e9 stage times: sampled, not all evaluated
+    finally:
+        Expression.evaluate = original
+    assert sum(calls) == module.CHECK_POINTS and max(calls) <= 50_000

@@ -19,7 +19,7 @@ from ..sim.config import RobotTable, ScenarioTable, TrajectoryTable
 from ..sim.errors import ConfigError
 from ..sim.robot import RobotSpec
 from ..sim.scenario import Scenario
-from ..sim.schema import NonNegative, Positive, Strict, check_length, json_schema, validate
+from ..sim.schema import Label, NonNegative, Positive, Strict, check_length, json_schema, validate
 from ..sim.trajectory import Trajectory, check_finite
 
 from .bounds import BoundsMode, HalfWidths, Region, UncertaintySet
@@ -129,7 +129,7 @@ class DesignFile(Strict):
     """A design file: one controller on one robot, trajectory and scenario."""
 
     schema_: str | None = Field(None, alias="$schema", title="$schema", description="a JSON Schema for editors; ignored")
-    name: str = "design"
+    name: Label = Field("design", description="shown in tables and reports (1 to 100 printable characters)")
     description: str = ""
     robot: RobotTable
     trajectory: TrajectoryTable

@@ -25,7 +25,7 @@ from ..sim.config import RobotTable, ScenarioTable, TrajectoryTable
 from ..sim.errors import ConfigError
 from ..sim.robot import Mass, RobotSpec
 from ..sim.scenario import Scenario
-from ..sim.schema import (Count, NonNegative, Pair, Positive, Seed, Strict, check_length, distinct, json_schema,
+from ..sim.schema import (Count, Label, NonNegative, Pair, Positive, Seed, Strict, check_length, distinct, json_schema,
                           removable, tagged, unknown_key, validate)
 from ..sim.trajectory import Trajectory
 
@@ -336,7 +336,7 @@ def _removable_scenario_field(name: str) -> tuple[Any, Any]:
 CheckTable = create_model(
     "CheckTable", __base__=Strict,
     __doc__='One [[check]] table: a name and [scenario] keys that replace the study\'s ("none" removes one).',
-    name=(str, Field(description="shown in the summary and the report")),
+    name=(Label, Field(description="shown in the summary and the report (1 to 100 printable characters)")),
     **{name: _removable_scenario_field(name) for name in ScenarioTable.model_fields},
 )
 

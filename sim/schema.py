@@ -47,6 +47,16 @@ Seed = Annotated[int, Field(ge=0, le=SEED_MAX, description="a seed, 0 .. 2**32 -
 Pair = Annotated[list[Finite], Field(min_length=2, max_length=2)]
 
 
+def _label(value: str) -> str:
+    if not 1 <= len(value) <= 100 or not value.isprintable():
+        raise ValueError("a label of 1 to 100 printable characters")
+    return value
+
+
+Label = Annotated[str, AfterValidator(_label)]
+"""A name shown in tables and reports (a design's, a check's): 1 to 100 printable characters."""
+
+
 def at_most(kind: Any, limit: float) -> Any:
     """A number type ``kind`` (Positive, NonNegative, ...) with the smaller upper limit ``limit``
     (a physical plausibility limit: the JSON Schema and the messages say it)."""

@@ -158,6 +158,14 @@ def test_unreadable_bytes_are_one_error_naming_the_file(tmp_path, content, key, 
     assert info.value.key == key and info.value.file == str(path) and needle in str(info.value), str(info.value)
 
 
+@pytest.mark.parametrize("name", ["", "x" * 101, "two\\nlines"])
+def test_a_design_name_is_a_short_printable_label(tmp_path, name):
+    path = tmp_path / "named.toml"
+    path.write_text(_edit('name = "paper_linear"', f'name = "{name}"'))
+    with pytest.raises(ConfigError, match="name: expected a label of 1 to 100 printable characters"):
+        load_design(path)
+
+
 def test_a_byte_order_mark_is_accepted(tmp_path):
     path = tmp_path / "bom.toml"
     path.write_bytes(b"\xef\xbb\xbf" + LINEAR.encode())

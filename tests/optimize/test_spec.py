@@ -232,6 +232,8 @@ LIMITS = {
     "a pole in the reference": (_swap('kind = "paper"', 'kind = "expression"\nq = ["1/(t - 1)", "t"]'),
                                 "trajectory.q[1]", "q = inf at t = 1 s"),
     "a 1e6 kg payload": (_swap("payload = 1.0", "payload = 1e6"), "scenario.payload", "a number <= 100000.0"),
+    "a check name of 100 000 characters": (small_campaign_text() + f'\n[[check]]\nname = "{"x" * 100_000}"\n',
+                                           "check[1].name", "a label of 1 to 100 printable characters"),
 }
 
 

@@ -188,6 +188,17 @@ def read_text(path: str | Path) -> str:
                           f"byte 0x{raw[exc.start]:02x} on line {line}, not UTF-8", file=str(path)) from None
 
 
+def check_output_file(path: str | Path, option: str, kind: str) -> Path:
+    """Refuse an output file path (``option`` names where it came from, ``kind`` what is written:
+    PDF, PNG) that names a directory or lies in a folder that does not exist, before any work."""
+    path = Path(path)
+    if path.is_dir():
+        raise ConfigError(option, f"a {kind} file to write, not a directory", str(path))
+    if not path.parent.is_dir():
+        raise ConfigError(option, f"a {kind} file in an existing folder ({path.parent} is not one)", str(path))
+    return path
+
+
 def parse_toml(text: str, path: str | Path) -> dict:
     """Parse TOML text read from ``path``; malformed (or absurdly nested) TOML is a ConfigError."""
     try:

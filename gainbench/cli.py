@@ -25,17 +25,20 @@ def _simulate(args: argparse.Namespace) -> int:
     import math
     from dataclasses import replace
 
-    from .design.files import load_design
-    from .sim.errors import ConfigError
+    from .design.files import check_output_file, load_design
+    from .sim.errors import ConfigError, EnvironmentFault
+    from .sim.robot import Mass
+    from .sim.schema import require
     from .sim.simulator import Simulator
 
     TAIL_TOLERANCE = 0.25  # rad: "converged" means not diverged and a tail error at most this
 
+    if args.plot:
+        check_output_file(args.plot, "--plot", "PNG")
     design = load_design(args.file)
     scenario = design.scenario
     if args.payload is not None:
-        if not args.payload >= 0:
-            raise ConfigError("--payload", "a non-negative mass in kg", args.payload)
+        require("--payload", Mass, args.payload, "a mass in kg, 0 to 1e5")
         scenario = replace(scenario, payload=args.payload)
     simulator = Simulator(design.closed_loop(scenario))
     start = time.perf_counter()
@@ -46,7 +49,13 @@ def _simulate(args: argparse.Namespace) -> int:
 
         series = simulator.series(design.theta)
         fig = figure1([(design.name, series)], scenario.torque_limits)
-        fig.savefig(args.plot)
+        try:
+            fig.savefig(args.plot)
+        except ValueError:  # matplotlib writes no such format
+            formats = sorted(fig.canvas.get_supported_filetypes())
+            raise ConfigError("--plot", f"an image file name ending in one of {formats}", args.plot) from None
+        except OSError as exc:  # the machine (a full disk, a read-only folder), not the input
+            raise EnvironmentFault(f"cannot write {args.plot}: {exc.strerror or exc}") from None
     if args.json:
         # a peak after a non-finite torque is unknown (null), and JSON never holds NaN or Infinity
         tail = max(result.tail_max_error)

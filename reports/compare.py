@@ -4,7 +4,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import TYPE_CHECKING, Sequence
 
-from ..design.files import Design, load_design
+from ..design.files import Design, check_output_file, load_design
 from ..sim.errors import ConfigError, EnvironmentFault
 
 from .analysis import DesignView, Views, comparison_cells, comparison_rows
@@ -18,21 +18,13 @@ def compare_designs(paths: Sequence[str | Path], output: str | Path | None = Non
     scenario of the first; returns the comparison rows and the PDF written (if asked for). A PDF
     path that cannot be a file is refused before any work."""
     if output is not None:
-        check_pdf_path(Path(output))
+        check_output_file(output, "-o", "PDF")
     views, first = compare_views(paths)
     rows = comparison_rows(views)
     pdf = None
     if output is not None:
         pdf = _write_pdf(views, rows, first, Path(output), [str(p) for p in paths])
     return rows, pdf
-
-
-def check_pdf_path(output: Path, option: str = "-o") -> None:
-    """Refuse a PDF path that names a directory or lies in a folder that does not exist."""
-    if output.is_dir():
-        raise ConfigError(option, "a PDF file to write, not a directory", str(output))
-    if not output.parent.is_dir():
-        raise ConfigError(option, f"a PDF file in an existing folder ({output.parent} is not one)", str(output))
 
 
 def compare_views(paths: Sequence[str | Path]) -> tuple[list[DesignView], Design]:

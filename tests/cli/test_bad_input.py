@@ -222,3 +222,17 @@ def test_a_nan_torque_prints_as_nan_not_as_a_zero_peak(paper_linear, linear_sim)
                      diverged=True)
     text = _summary("d", "linear_pd", broken, 1e-3)
     assert "initial torque [nan, 80.01] N m   peak torque [nan, 80] N m" in text and "DIVERGED" in text
+
+
+@pytest.mark.parametrize("option, value, words", [
+    ("--plot", "{tmp}", "--plot: expected a PNG file to write, not a directory"),
+    ("--plot", "{tmp}/no/such/folder/plot.png", "--plot: expected a PNG file in an existing folder"),
+    ("--plot", "{tmp}/plot.txt", "--plot: expected an image file name ending in one of ["),
+    ("--payload", "nan", "--payload: expected a mass in kg, 0 to 1e5, got nan"),
+    ("--payload", "1e308", "--payload: expected a mass in kg, 0 to 1e5, got 1e+308"),
+])
+def test_bad_simulate_options_are_one_line(tmp_path, capsys, option, value, words):
+    path = tmp_path / "short.toml"
+    path.write_text(_short(LINEAR))
+    line = _one_error_line(capsys, main(["simulate", str(path), option, value.format(tmp=tmp_path)]))
+    assert line.startswith(f"gainbench: error: {words}"), line

@@ -15,7 +15,7 @@ import casadi as ca
 import numpy as np
 
 from ..sim.errors import ConfigError
-from ..sim.schema import Finite, Pair, require
+from ..sim.schema import Finite, Pair, require, short_key
 
 GainVector = list[Finite]
 """One parameter of a family in a file: a list of finite numbers (one per joint or pair)."""
@@ -133,7 +133,8 @@ class GainFamily:
         """{key: per-joint list} -> parameter vector, checking names and lengths."""
         unknown = sorted(set(values) - set(self.keys))
         if unknown:
-            raise ConfigError(f"controller.gains.{unknown[0]}", f"a parameter of {self.name}: one of {list(self.keys)}", unknown[0])
+            raise ConfigError(short_key(f"controller.gains.{unknown[0]}"), f"a parameter of {self.name}: one of "
+                              f"{list(self.keys)}", unknown[0])
         parts = []
         for p in self.parameters:
             if p.key not in values:

@@ -19,7 +19,7 @@ from ..sim.config import RobotTable, ScenarioTable, TrajectoryTable
 from ..sim.errors import ConfigError
 from ..sim.robot import RobotSpec
 from ..sim.scenario import Scenario
-from ..sim.schema import Label, NonNegative, Positive, Strict, check_length, json_schema, validate
+from ..sim.schema import Label, NonNegative, Positive, Strict, at_most, check_length, json_schema, validate
 from ..sim.trajectory import Trajectory, check_finite
 
 from .bounds import BoundsMode, HalfWidths, Region, UncertaintySet
@@ -49,8 +49,9 @@ class CertificateTable(Strict):
     kd_margin: NonNegative = Field(0.0, description="require k_d1 > delta_C + kd_margin, N m s/rad")
     tolerance: Positive = Field(0.01, description="refine every model bound (m1, m2, k_C, delta_M, delta_g) until it "
                                                   "is within this fraction of its sampled value")
-    time_budget: NonNegative = Field(3.0, description="seconds of refinement per bound at most (the bound stays "
-                                                      "guaranteed when time runs out, only looser)")
+    time_budget: at_most(NonNegative, 600.0) = Field(3.0, description="seconds of refinement per bound at most, up to "
+                                                                   "600 (the bound stays guaranteed when time runs out, "
+                                                                   "only looser)")
 
     def build(self, scenario: Scenario, n: int) -> CertificateSpec:
         """The spec for an n-joint robot; the payload interval defaults to actual..nominal."""

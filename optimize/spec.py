@@ -22,7 +22,7 @@ from ..design.certificate import Requirement
 from ..design.families import FAMILIES, GainFamily, Parameter, get_family
 from ..sim.closed_loop import ClosedLoop
 from ..sim.config import RobotTable, ScenarioTable, TrajectoryTable
-from ..sim.errors import ConfigError
+from ..sim.errors import ConfigError, shorten
 from ..sim.robot import Mass, RobotSpec
 from ..sim.scenario import Scenario
 from ..sim.schema import (Count, Label, NonNegative, Pair, Positive, Seed, Strict, check_length, distinct, json_schema,
@@ -433,7 +433,8 @@ def _baseline(table: FamilyTable, key: str, family: GainFamily, study: Study, ba
     try:
         baseline, content = read_design((base / table.baseline).resolve())
     except ConfigError as exc:
-        raise ConfigError(f"{key}.baseline", f"a valid design file ({exc})", table.baseline) from None
+        inner = ConfigError(exc.key, exc.expected, exc.got, shorten(exc.file, 120) if exc.file else None)
+        raise ConfigError(f"{key}.baseline", f"a valid design file ({shorten(str(inner), 400)})", table.baseline) from None
     if baseline.family.name != family.name or baseline.robot != study.robot:
         raise ConfigError(f"{key}.baseline", f"a {family.name} design for the study's robot", table.baseline)
     return baseline, content

@@ -12,7 +12,9 @@ from typing import Annotated, Any, Literal, TypeVar, Union, get_args, get_origin
 from pydantic import AfterValidator, BaseModel, ConfigDict, Discriminator, Field, Tag, TypeAdapter, ValidationError
 from pydantic.json_schema import GenerateJsonSchema
 
-from .errors import ConfigError
+from .errors import ConfigError, shorten
+
+KEY_SHOWN = 120  # characters of a key path quoted in a message
 
 JSON_SCHEMA_DIALECT = "https://json-schema.org/draft/2020-12/schema"
 UnionType = type(int | str)  # what ``X | Y`` makes (types.UnionType)
@@ -138,8 +140,14 @@ def check_length(key: str, values: Any, n: int, what: str = "numbers (one per jo
 
 
 def unknown_key(key: str, known: list[str], name: str) -> ConfigError:
-    """The error for a key nobody reads (typos must not pass silently)."""
-    return ConfigError(key, f"no such key here; known keys are {sorted(known)}", name)
+    """The error for a key nobody reads (typos must not pass silently); a pasted 10 000-character
+    key is shortened like any value, so the message stays one readable line."""
+    return ConfigError(short_key(key), f"no such key here; known keys are {sorted(known)}", name)
+
+
+def short_key(key: str) -> str:
+    """A key path for a message: at most KEY_SHOWN characters (a key can be as long as a value)."""
+    return shorten(key, KEY_SHOWN)
 
 
 def join(prefix: str, path: str) -> str:
@@ -165,7 +173,7 @@ def config_error(exc: ValidationError, root: Any, prefix: str = "") -> ConfigErr
         path, got = join(path, str(ctx["discriminator"]).strip("'")), ctx.get("tag")
     elif kind == "unknown_tag":
         path, got = join(path, ctx["key"]), got.get(ctx["key"]) if isinstance(got, dict) else got
-    key = join(prefix, path)
+    key = short_key(join(prefix, path))
     if kind == "extra_forbidden":
         return unknown_key(key, _keys(owner), str(loc[-1]))
     if kind in ("missing", "union_tag_not_found"):

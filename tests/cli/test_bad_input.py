@@ -236,3 +236,16 @@ def test_bad_simulate_options_are_one_line(tmp_path, capsys, option, value, word
     path.write_text(_short(LINEAR))
     line = _one_error_line(capsys, main(["simulate", str(path), option, value.format(tmp=tmp_path)]))
     assert line.startswith(f"gainbench: error: {words}"), line
+
+
+@pytest.mark.parametrize("command, content", [
+    ("simulate", _design("horizon = 10.0", "horizon = 10.0\n" + "h" * 10_000 + " = 1.0")),
+    ("certify", _design("kd = [70.11, 14.6]", "kd = [70.11, 14.6]\n" + "k" * 10_000 + " = [1.0, 1.0]")),
+    ("run", _campaign("payload_nominal = 0.5", "payload_nominal = 0.5\npayload_nom" + "a" * 10_000 + " = 0.5")),
+    ("run", _campaign(str(ROOT / "examples" / "paper_linear.toml"), "/" + "d" * 4000 + "/linear.toml")),
+], ids=["scenario key", "gain key", "campaign key", "baseline path"])
+def test_a_very_long_key_or_path_gives_a_short_line(tmp_path, capsys, command, content):
+    path = tmp_path / "long.toml"
+    path.write_text(content)
+    line = _one_error_line(capsys, main(_run(command, path, tmp_path)))
+    assert len(line) < 1000 + len(str(path)) and "..." in line, line

@@ -4,8 +4,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import TYPE_CHECKING, Sequence
 
-from ..design.files import Design, load_design
-from ..sim.errors import ConfigError
+from ..design.files import Design, check_output_file, load_design
+from ..sim.errors import ConfigError, EnvironmentFault
 
 from .analysis import DesignView, Views, comparison_cells, comparison_rows
 
@@ -15,7 +15,10 @@ if TYPE_CHECKING:  # the PDF's modules (matplotlib) load only when a PDF is aske
 
 def compare_designs(paths: Sequence[str | Path], output: str | Path | None = None) -> tuple[list[dict], Path | None]:
     """Simulate (and certify, where the first file has a [certificate] table) every design on the
-    scenario of the first; returns the comparison rows and the PDF written (if asked for)."""
+    scenario of the first; returns the comparison rows and the PDF written (if asked for). A PDF
+    path that cannot be a file is refused before any work."""
+    if output is not None:
+        check_output_file(output, "-o", "PDF")
     views, first = compare_views(paths)
     rows = comparison_rows(views)
     pdf = None
@@ -52,8 +55,11 @@ def _labels(designs, paths) -> list[str]:
 def _write_pdf(views: list[DesignView], rows: list[dict], first: Design, output: Path, paths: list[str]) -> Path:
     from .campaign_report import write_pdf
 
-    return write_pdf(comparison_pages(views, rows, first, paths), output,
-                     {"Title": "gainbench comparison", "Author": "gainbench"})
+    try:
+        return write_pdf(comparison_pages(views, rows, first, paths), output,
+                         {"Title": "gainbench comparison", "Author": "gainbench"})
+    except OSError as exc:  # the machine (a full disk, a read-only folder), not the input
+        raise EnvironmentFault(f"cannot write {output}: {exc.strerror or exc}") from None
 
 
 def comparison_pages(views: list[DesignView], rows: list[dict], first: Design, paths: Sequence[str]) -> list[Page]:

@@ -493,6 +493,7 @@ class Store:
         with store.transaction():
             store._set_meta("config_text", config_text)
             store._set_meta("config_hash", config_hash)
+            store._set_meta("config_text_sha256", hashlib.sha256(config_text.encode()).hexdigest())
             store._set_meta("versions", json.dumps(versions))
             store._set_meta("seeds", json.dumps(list(seeds)))
             store._set_meta("created", time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()))
@@ -833,9 +834,13 @@ def _check_config(store: Store) -> None:
                            "none (the store was never initialised)", then)
     if not isinstance(text, str) or not isinstance(stored, str):
         raise StoreDamaged(store.path, "meta.config_text", "the campaign's config text", _shown(text), then)
-    if hashlib.sha256(text.encode()).hexdigest() != stored:
-        raise StoreDamaged(store.path, "meta.config_text", f"the text whose SHA-256 is meta.config_hash "
-                           f"({shorten(stored, 12)})", "a text with another hash (the config was changed)", then)
+    # config_hash is that of the parsed configuration (a comment edit keeps it); the text has its
+    # own SHA-256 (stores written before 0.3 have only config_hash, then the text's)
+    key = "config_text_sha256" if store.meta("config_text_sha256") is not None else "config_hash"
+    expected = store.meta(key)
+    if hashlib.sha256(text.encode()).hexdigest() != expected:
+        raise StoreDamaged(store.path, "meta.config_text", f"the text whose SHA-256 is meta.{key} "
+                           f"({shorten(str(expected), 12)})", "a text with another hash (the config was changed)", then)
 
 
 def open_existing(folder: Path) -> Store:

@@ -185,7 +185,8 @@ def _other_config(path: Path) -> None:
 def _broken_config(path: Path) -> None:
     text = "name = [broken"
     sql(path, "UPDATE meta SET value = ? WHERE key = 'config_text'", text)
-    sql(path, "UPDATE meta SET value = ? WHERE key = 'config_hash'", hashlib.sha256(text.encode()).hexdigest())
+    digest = hashlib.sha256(text.encode()).hexdigest()
+    sql(path, "UPDATE meta SET value = ? WHERE key IN ('config_hash', 'config_text_sha256')", digest)
 
 
 FILE_DAMAGE = {  # how the file is damaged -> (what does it, the key the error names)

@@ -73,13 +73,19 @@ def _fails_for_nonlinear(*task):
     return evaluate_chunk(*task)
 
 
-def test_a_campaign_with_failed_evaluations_still_reports_them(tmp_path):
-    result = run_campaign(_campaign(tmp_path), out=tmp_path / "failing", workers=1, progress=False,
-                          evaluate_fn=_fails_for_nonlinear)
-    assert result.status_counts.get("error", 0) > 0
+def test_a_campaign_stopped_by_the_machine_reports_what_is_there(tmp_path):
+    """Failed evaluations are not results: the campaign stops, and its report shows the whole
+    generations stored before, marked incomplete, with no evaluation counted as failed."""
+    from gainbench.optimize.results import load_results
+    from gainbench.sim.errors import EnvironmentFault
+
+    with pytest.raises(EnvironmentFault, match="injected failure"):
+        run_campaign(_campaign(tmp_path), out=tmp_path / "failing", workers=1, progress=False,
+                     evaluate_fn=_fails_for_nonlinear)
+    result = load_results(tmp_path / "failing")
+    assert "error" not in result.status_counts and sum(result.status_counts.values()) > 0
     _, text = _text(write_campaign_report(result.folder, tmp_path / "r.pdf"))
-    assert f"failed (error) {result.status_counts['error']}" in text
-    assert "paper_nonlinear: no feasible design was found" in text
+    assert "INCOMPLETE" in text and "failed (error)" not in text
 
 
 def test_an_empty_or_half_written_campaign_reports_what_is_there(tmp_path, finished):

@@ -189,13 +189,14 @@ def test_repeat_is_fold():
 # ----- absurd step counts ------------------------------------------------------------------
 
 ABSURD = {
-    "horizon 1e308": ({"horizon": 1e308}, "scenario.horizon", "at most 1e+08 plant steps"),
+    "horizon 1e308": ({"horizon": 1e308}, "scenario.horizon", "a number <= 1e+12"),
     "dt 1e-300": ({"dt": 1e-300}, "scenario.horizon", "at most 1e+08 plant steps"),
-    "horizon 2**63": ({"horizon": 2**63}, "scenario.horizon", "a horizon of at most 100000 s"),
+    "horizon 2**63": ({"horizon": 2**63}, "scenario.horizon", "a number <= 1e+12"),
+    "horizon 1e9": ({"horizon": 1e9}, "scenario.horizon", "a horizon of at most 100000 s"),
     "horizon just past the limit": ({"horizon": 100000.001}, "scenario.horizon", "at most 1e+08 plant steps"),
     "rate 1e-6": ({"sampling": Sampling(1e-6)}, "scenario.sampling.rate", "at most 100000 plant steps"),
     "subnormal rate": ({"sampling": Sampling(5e-324)}, "scenario.sampling.rate", "at least 0.01 Hz"),
-    "period shorter than dt": ({"sampling": Sampling(1e308)}, "scenario.sampling.rate", "at most 1000 Hz"),
+    "period shorter than dt": ({"sampling": Sampling(1e6)}, "scenario.sampling.rate", "at most 1000 Hz"),
     "too many steps of fast sampling": ({"horizon": 2.0, "dt": 1e-8, "sampling": Sampling(1000.0)},
                                         "scenario.horizon", "at most 1e+08 plant steps"),
 }
@@ -215,7 +216,7 @@ def test_the_limits_themselves_are_accepted():
 
 
 def test_an_absurd_horizon_in_a_file_names_the_file_and_key(tmp_path):
-    text = (ROOT / "examples" / "paper_linear.toml").read_text().replace("horizon = 10.0", "horizon = 1e308")
+    text = (ROOT / "examples" / "paper_linear.toml").read_text().replace("horizon = 10.0", "horizon = 1e9")
     path = tmp_path / "absurd.toml"
     path.write_text(text)
     with pytest.raises(ConfigError) as info:

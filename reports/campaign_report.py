@@ -346,7 +346,9 @@ def provenance_page(data: CampaignResult) -> list[Page]:
         ("Store", [f"config hash {data.meta['config_hash']}", f"backend {data.meta['backend']}",
                    f"campaign file {data.meta['campaign_file']}"]),
         ("Evaluations by status", [", ".join(f"{k} {v}" for k, v in sorted(counts.items())) or "none",
-                                   f"failed (error) {counts.get('error', 0)}, diverged {counts.get('diverged', 0)}"]),
+                                   f"diverged {counts.get('diverged', 0)}"
+                                   + (f", failed (error, a store written before 0.3) {counts['error']}"
+                                      if counts.get("error") else "")]),
     ):
         flow.heading(heading)
         for line in lines:

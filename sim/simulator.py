@@ -100,6 +100,11 @@ def direct_call(fn: ca.Function) -> Callable[..., np.ndarray | tuple[np.ndarray,
     gap to a hand-written C loop. Buffers are reused from a pool (list.pop and append are
     atomic), so concurrent calls from several threads never share one.
     """
+    if not all(fn.sparsity_out(i).is_dense() for i in range(fn.n_out())):
+        # a buffer holds an output's nonzeros only: a structural zero (a joint whose reference is
+        # the constant 0, say) would shift every later entry, so such outputs are densified
+        inputs = [ca.MX.sym(f"i{i}", fn.sparsity_in(i)) for i in range(fn.n_in())]
+        fn = ca.Function(f"{fn.name()}_dense", inputs, [ca.densify(out) for out in fn.call(inputs)])
     sizes = [fn.numel_in(i) for i in range(fn.n_in())]
     shapes = [(fn.numel_out(0),)] if fn.n_out() == 1 else [fn.sparsity_out(i).shape for i in range(fn.n_out())]
     pool: list = []

@@ -6,6 +6,7 @@ the sub-package they name.
 from __future__ import annotations
 
 import ast
+import sys
 from pathlib import Path
 
 import pytest
@@ -72,10 +73,8 @@ def test_no_bare_top_level_imports_of_our_folders(package):
 
 
 def test_sim_needs_only_numpy_casadi_and_scipy():
-    stdlib = {"__future__", "abc", "ast", "dataclasses", "functools", "hashlib", "math", "os", "shutil", "subprocess",
-              "tempfile", "time", "typing", "warnings", "pathlib", "json", "stat", "fcntl", "re", "enum", "collections",
-              "itertools", "contextlib", "sys", "pydantic"}
+    allowed = set(sys.stdlib_module_names) | {"__future__", "pydantic"}  # pydantic declares the files
     for path in (ROOT / "sim").glob("*.py"):
         _, third_party = _imports(path, "sim")
-        third_party -= stdlib
+        third_party -= allowed
         assert third_party <= {"numpy", "casadi", "scipy"}, f"{path.name}: {third_party}"

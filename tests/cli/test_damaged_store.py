@@ -11,6 +11,7 @@ from pathlib import Path
 import pypdfium2 as pdfium
 import pytest
 
+from gainbench.optimize.lock import LOCK_FILE
 from gainbench.cli import main
 from gainbench.optimize.store import Store
 
@@ -40,7 +41,9 @@ def _sql(path: Path, statement: str, *args) -> None:
 
 
 def _files(folder: Path) -> dict[str, str]:
-    return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(folder.iterdir()) if p.is_file()}
+    """Every stored file's digest; the coordinator lock records who last held it, and is no data."""
+    return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(folder.iterdir())
+            if p.is_file() and p.name != LOCK_FILE}
 
 
 def _store_directory(path: Path) -> None:

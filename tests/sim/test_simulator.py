@@ -138,3 +138,27 @@ def test_three_link_with_friction_and_disturbance_matches_reference():
                                   scenario, 0.8, 0.3, rtol=1e-10, atol=1e-12)
     assert np.max(np.abs(np.array(r.final_state) - y_ref[:6])) < 1e-6
     assert math.isclose(r.ise, y_ref[6:9].sum(), rel_tol=1e-3)
+
+
+def test_a_structurally_zero_reference_keeps_the_series_aligned():
+    """A joint whose reference is the constant 0 makes q_d a structural zero of the compiled
+    output; the series must still hold the run itself (it once read shifted garbage)."""
+    from gainbench.design.families import linear_pd
+    from gainbench.sim.closed_loop import ClosedLoop
+    from gainbench.sim.robot import Link, PayloadMount, RobotSpec
+    from gainbench.sim.scenario import Disturbance, Scenario
+    from gainbench.sim.simulator import Simulator
+    from gainbench.sim.trajectory import Sinusoids
+
+    robot = RobotSpec("pendulum", (Link(1.0, 1.0, 0.5, 1.0),), payload=PayloadMount(0, 1.0), gravity=0.0)
+    traj = Sinusoids((0.0,), ((0.0,),), ((1.0,),), ((0.0,),))
+    scenario = Scenario(horizon=3.0, payload=0.5, payload_nominal=0.5,
+                        disturbance=Disturbance((2.0,), (0.0,), (0.0,), (0.0,)))
+    family = linear_pd(1)
+    theta = family.theta({"kp": [5.0], "kd": [20.0]})
+    simulator = Simulator(ClosedLoop(robot, traj, family, scenario))
+    series, result = simulator.series(theta), simulator.run(theta)
+    assert np.allclose(series.t, np.arange(3001) * 1e-3)
+    assert np.all(series.q_d == 0.0)
+    assert abs(series.error[-1, 0]) == pytest.approx(result.final_error[0], rel=1e-12)
+    assert np.all(np.diff(series.error[:, 0]) >= -1e-12)  # overdamped, pushed from rest: the error only grows

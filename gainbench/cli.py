@@ -143,6 +143,9 @@ def _run(args: argparse.Namespace) -> int:
     from .sim.errors import ConfigError
 
     campaign = load_campaign(args.file)
+    if campaign.cache_dir is not None and not args.cache_dir and not os.environ.get("GAINBENCH_CACHE_DIR"):
+        from .sim.compile import use_cache_dir
+        use_cache_dir(campaign.cache_dir)  # the campaign's cache_dir, below --cache-dir and $GAINBENCH_CACHE_DIR
     if args.workers is not None and args.workers < 1:
         raise ConfigError("--workers", "a positive number of worker processes", args.workers)
     if args.scheduler and args.backend != "dask":

@@ -9,6 +9,7 @@ miss, and no arbitrary penalty constant is involved.
 from __future__ import annotations
 
 import math
+import os
 import time
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -257,6 +258,9 @@ def evaluate_chunk(campaign_text: str, campaign_file: str, family: str, thetas, 
         from .spec import parse_campaign
         campaign: Campaign = parse_campaign(tomllib.loads(campaign_text), campaign_text, Path(campaign_file),
                                             load_baselines=False)
+        if campaign.cache_dir is not None and not os.environ.get("GAINBENCH_CACHE_DIR"):
+            from ..sim.compile import use_cache_dir
+            use_cache_dir(campaign.cache_dir)  # a remote worker: the coordinator's environment is not here
         study_key = (hash(campaign_text), campaign_file)
         evaluator = Evaluator(campaign.study_for(torque_scale), campaign.family(family), campaign.objective, threads=threads,
                               bounds=_BOUNDS.get(study_key), requirement=requirement)  # limits do not enter the bounds

@@ -172,6 +172,7 @@ class Campaign:
     checks: tuple[Check, ...] = ()
     pareto: Pareto | None = None
     canonical: str = ""  # the validated file as canonical JSON, baselines by content (``canonical_json``)
+    cache_dir: Path | None = None  # where this machine keeps compiled simulators: not what the campaign means
 
     def study_for(self, torque_scale: float = 1.0) -> Study:
         """The study of a run: a Pareto point scales the torque limits by ``torque_scale``."""
@@ -364,6 +365,9 @@ class CampaignFile(Strict):
     description: str = ""
     output: PathText | None = Field(None, description="output folder, relative to where the campaign runs "
                                                       "(default runs/NAME)")
+    cache_dir: PathText | None = Field(None, description="compile cache folder, relative to this file (used when "
+                                                         "neither --cache-dir nor $GAINBENCH_CACHE_DIR is given; "
+                                                         "not part of the configuration hash)")
     budget: Count = Field(description="evaluations per (family, seed) run, in whole generations")
     seeds: distinct(Annotated[list[Seed], Field(min_length=1)]) = Field(
         description="one run per seed and family, each 0 .. 2**32 - 1")
@@ -469,6 +473,7 @@ def canonical_json(spec: CampaignFile, families: tuple[FamilySearch, ...]) -> st
     out, keys sorted, numbers as floats or integers as declared) with each loaded baseline path
     replaced by that design file's own validated content."""
     data = content(spec)
+    data.pop("cache_dir", None)  # a machine's setting, not the campaign's meaning
     for table, search in zip(data["family"], families):
         if search.baseline_content is not None:
             table["baseline"] = search.baseline_content
@@ -518,7 +523,8 @@ def parse_campaign(data: Mapping[str, Any], text: str, file: Path, load_baseline
     # the output folder is relative to where the campaign is run from, like any command's output
     return Campaign(spec.name, spec.description, study, objective, spec.optimizer.build(), families, spec.budget,
                     tuple(spec.seeds), Path(spec.output or f"runs/{spec.name}"), text, file, checks, pareto,
-                    canonical_json(spec, families))
+                    canonical_json(spec, families),
+                    None if spec.cache_dir is None else (Path(file).parent / Path(spec.cache_dir).expanduser()))
 
 
 def load_campaign(path: str | Path) -> Campaign:

@@ -29,3 +29,19 @@ def test_an_unsafe_cache_folder_is_refused_before_any_work(tmp_path, capsys, mon
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("gainbench: error: unsafe compile cache") and "chmod go-w" in err[0]
     assert list(cache.iterdir()) == []
+
+
+def test_a_campaign_may_name_its_cache_and_the_hash_ignores_it(tmp_path, monkeypatch, capsys):
+    from gainbench.optimize.spec import load_campaign
+
+    from support.campaign_files import small_campaign_text
+
+    monkeypatch.delenv("GAINBENCH_CACHE_DIR", raising=False)
+    plain, keyed = tmp_path / "plain.toml", tmp_path / "keyed.toml"
+    plain.write_text(small_campaign_text(8))
+    keyed.write_text('cache_dir = "my-cache"\n' + small_campaign_text(8))
+    assert load_campaign(keyed).config_hash == load_campaign(plain).config_hash  # a machine setting
+    assert load_campaign(keyed).cache_dir == tmp_path / "my-cache"
+    code = main(["run", str(keyed), "--out", str(tmp_path / "out"), "--workers", "1", "--quiet", "--no-report"])
+    assert code == 0, capsys.readouterr().err
+    assert list((tmp_path / "my-cache").glob("*.so"))

@@ -101,7 +101,7 @@ CASES = {
     "negative gain in a design": ("certify", _design("kd_vel = [0.07, 0.07]", "kd_vel = [0.07, -0.07]", NONLINEAR),
                                   "controller.gains.kd_vel", "numbers >= 0 (kd_vel"),
     # 5. trajectory formulas
-    "1/0": ("simulate", _expression("1/0"), "trajectory.q[2]", "q = inf at t = 0 s"),
+    "1/0": ("simulate", _expression("1/0"), "trajectory.q[2]", "at t = 0 s"),  # inf, or nan before CasADi 3.7
     "10.0**400": ("simulate", _expression("10.0**400"), "trajectory.q[2]", "q = inf at t = 0 s"),
     "sin(t, t)": ("simulate", _expression("sin(t, t)"), "trajectory.q[2]", "sin(...) with one argument"),
     "min(t)": ("simulate", _expression("min(t)"), "trajectory.q[2]", "min(...) with two or more arguments"),
@@ -109,7 +109,7 @@ CASES = {
     "long formula": ("simulate", _expression("+".join(["t"] * 1500)), "trajectory.q[2]", "at most 2000 characters"),
     "deep formula": ("simulate", _expression("cos(" * 60 + "t" + ")" * 60), "trajectory.q[2]",
                      "nested at most 50 levels deep"),
-    "a pole everywhere": ("certify", _expression("1/(t-t)"), "trajectory.q[2]", "q = inf at t = 0 s"),
+    "a pole everywhere": ("certify", _expression("1/(t-t)"), "trajectory.q[2]", "at t = 0 s"),
     "a pole at t = 3": ("compare", _expression("1/(t-3)"), "trajectory.q[2]", "q = inf at t = 3 s"),
     "a pole in a campaign": ("run", _campaign('kind = "paper"', 'kind = "expression"\nq = ["t", "log(t - 1)"]'),
                              "trajectory.q[2]", "q = nan at t = 0 s"),

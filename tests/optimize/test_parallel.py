@@ -173,7 +173,8 @@ def test_an_unreachable_scheduler_is_an_environment_fault_within_the_timeout():
     assert time.monotonic() - start < 1.0 + 10.0  # a hang took 57 s; the slack absorbs a loaded machine
     text = str(caught.value)
     assert text.startswith("cannot reach the dask scheduler tcp://127.0.0.1:1 within 1 s: ")
-    assert "Connection refused" in text and "\n" not in text
+    # older dask (the lowest supported) reports a refused port as a timeout of its probe
+    assert ("Connection refused" in text or "no answer" in text) and "\n" not in text
 
 
 def test_a_silent_server_at_the_address_does_not_hang():

@@ -96,13 +96,14 @@ def test_a_long_flat_sum_is_one_level_and_evaluates_without_recursion():
 
 
 def test_constant_arithmetic_never_raises():
-    """1/0 and 10.0**400 are inf, as CasADi computes them; the finiteness check refuses them."""
+    """1/0 and 10.0**400 are not finite, as CasADi computes them (inf, or nan for 1/0 before
+    CasADi 3.7); the finiteness check refuses them."""
     q, _, _ = Expression(("1/0", "10.0**400")).evaluate([0.0])
-    assert np.isinf(q).all()
+    assert not np.isfinite(q).any()
 
 
 @pytest.mark.parametrize("formula, found", [
-    ("1/0", "q = inf at t = 0 s"),
+    ("1/0", "at t = 0 s"),  # inf, or nan before CasADi 3.7
     ("1/(t-t)", "at t = 0 s"),
     ("1/(t - 1)", "q = inf at t = 1 s"),  # a pole on the simulated grid
     ("log(t - 2)", "q = nan at t = 0 s"),

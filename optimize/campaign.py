@@ -19,6 +19,7 @@ from ..design.certificate import Certificate, Requirement, certify, meets
 from ..sim.errors import EnvironmentFault, GainbenchError
 
 from .evaluate import Evaluation, Evaluator, evaluate_chunk
+from .interrupt import Interrupts, deferred_interrupts
 from .lock import FolderLock
 from .optimizers import make_optimizer
 from .parallel import InProcess, make_backend
@@ -205,11 +206,13 @@ def _pareto_pairs(store: Store, campaign: Campaign) -> list:
 
 
 def _run_all(store: Store, campaign: Campaign, population: _Population, lanes: int, progress: Progress,
-             pairs: list) -> None:
-    """Advance up to ``lanes`` runs together until every run is finished."""
+             pairs: list, interrupts: Interrupts) -> None:
+    """Advance up to ``lanes`` runs together until every run is finished (or Ctrl-C, between
+    two generations)."""
     waiting, active = list(pairs), []
     try:
         while waiting or active:
+            interrupts.check()
             while waiting and len(active) < lanes:
                 index, search, seed, variant, budget, x0, scale = waiting.pop(0)
                 active.append(_Run(store, campaign, search, index, seed, variant, budget, x0, scale))
@@ -261,6 +264,15 @@ def run_campaign(campaign: Campaign, out: str | Path | None = None, workers: int
     """
     sink: Progress = progress if not isinstance(progress, bool) else (Lines() if progress else Silent())
     folder = Path(out) if out is not None else campaign.output
+    with deferred_interrupts() as interrupts:
+        return _run_locked(campaign, folder, workers, backend, scheduler, resume, sink, evaluate_fn, budget,
+                           interrupts)
+
+
+def _run_locked(campaign: Campaign, folder: Path, workers: int | None, backend: str, scheduler: str | None,
+                resume: bool, sink: Progress, evaluate_fn: Callable, budget: int | None,
+                interrupts: Interrupts) -> CampaignResult:
+    """``run_campaign`` holding the output folder's lock, with Ctrl-C held until a safe point."""
     lock = FolderLock(folder).acquire()  # one coordinator per folder, for the whole campaign
     pool = store = None
     try:
@@ -283,16 +295,19 @@ def run_campaign(campaign: Campaign, out: str | Path | None = None, workers: int
         main = [(i, search, seed, "", campaign.budget, _start(search), 1.0)
                 for i, search in enumerate(campaign.families) for seed in campaign.seeds]
         sink.phase("search", sum(p[4] for p in main))
-        _run_all(store, campaign, population, pool.workers, sink, main)
+        _run_all(store, campaign, population, pool.workers, sink, main, interrupts)
         if campaign.pareto is not None:
             pairs = _pareto_pairs(store, campaign)
             sink.phase("Pareto sweep", sum(p[4] for p in pairs))
-            _run_all(store, campaign, population, pool.workers, sink, pairs)
+            _run_all(store, campaign, population, pool.workers, sink, pairs, interrupts)
+        interrupts.check()
         sink.phase("baselines", sum(f.baseline is not None for f in campaign.families), unit="designs")
         _baselines(store, campaign, sink)
+        interrupts.check()
         sink.phase("final certificates", len(campaign.families), unit="designs")
         _export(store, campaign, folder, sink, requirements)
         if campaign.checks:
+            interrupts.check()
             sink.phase("re-checks", len(campaign.checks) * len(campaign.families), unit="checks")
             _run_checks(store, campaign, sink)
         store.set_meta("finished_at", repr(time.time()))

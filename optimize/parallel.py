@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import os
 import re
+import signal
 import threading
 import time
 from typing import Callable, Sequence
@@ -49,6 +50,13 @@ def _attempt(fn: Callable, task: tuple):
         return fn(*task)
     except Exception as exc:  # noqa: BLE001 - reported per chunk
         return exc
+
+
+def _init_worker(coordinator: int) -> None:
+    """Each loky worker: leave Ctrl-C to the coordinator (it stops between generations; a
+    KeyboardInterrupt inside a simulation would fail the chunk), and watch the coordinator."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _watch_coordinator(coordinator)
 
 
 def _watch_coordinator(coordinator: int, period: float = WATCH_PERIOD) -> None:
@@ -128,7 +136,7 @@ class Loky:
 
         if self._executor is None:
             self._executor = ProcessPoolExecutor(max_workers=self.workers, timeout=self.idle_timeout,
-                                                 initializer=_watch_coordinator, initargs=(os.getpid(),),
+                                                 initializer=_init_worker, initargs=(os.getpid(),),
                                                  env=_worker_env(self.workers))
         return self._executor
 

@@ -74,6 +74,32 @@ def test_a_fault_stops_the_campaign_and_resume_evaluates_exactly_what_is_missing
     assert sum(resumed_calls) == len(_rows(out / "campaign.sqlite")) - len(stored)
 
 
+def test_ctrl_c_inside_compiled_code_stops_after_the_generation_and_resumes(undisturbed, tmp_path):
+    """CasADi turns a KeyboardInterrupt raised inside its call into a SystemError (seen in the
+    wild: the campaign retried it as a fault, ran on and exited 0). Ctrl-C is held until the
+    generation in flight is stored, then stops the campaign."""
+    import signal
+
+    campaign, expected = undisturbed
+    out, calls = tmp_path / "out", []
+
+    def interrupted_inside_casadi(*task):
+        calls.append(1)
+        try:
+            if len(calls) == 3:
+                os.kill(os.getpid(), signal.SIGINT)  # Ctrl-C lands in the middle of the simulation
+            return evaluate_chunk(*task)
+        except KeyboardInterrupt as exc:
+            raise SystemError("<function DM.__array__> returned a result with an exception set") from exc
+
+    with pytest.raises(KeyboardInterrupt):
+        run_campaign(campaign, out=out, workers=1, progress=False, evaluate_fn=interrupted_inside_casadi)
+    assert len(calls) == 3 and len(_rows(out / "campaign.sqlite")) == 3 * 8  # its generation is kept
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # and the handler restored
+    run_campaign(campaign, out=out, workers=1, progress=False, resume=True)
+    assert _rows(out / "campaign.sqlite") == _rows(expected.folder / "campaign.sqlite")
+
+
 def test_the_cli_names_the_fault_in_one_line_and_exits_1(tmp_path, capsys, monkeypatch):
     from gainbench import cli
 

@@ -95,6 +95,18 @@ def test_a_loky_worker_killed_between_calls_does_not_fail_the_next_call(tmp_path
         backend.close()
 
 
+def _sigint_disposition() -> bool:
+    return signal.getsignal(signal.SIGINT) == signal.SIG_IGN
+
+
+def test_loky_workers_leave_ctrl_c_to_the_coordinator(by_value):
+    backend = Loky(2)
+    try:
+        assert backend.map(_sigint_disposition, [(), (), ()]) == [True, True, True]
+    finally:
+        backend.close()
+
+
 def test_close_ends_the_loky_workers_at_once(tmp_path, by_value):
     backend = Loky(2)
     pids = {r[1] for r in backend.map(_task, [(str(tmp_path), name) for name in "abcd"])}

@@ -336,6 +336,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("gainbench: interrupted", file=sys.stderr)
         return 130
+    except SystemError as exc:  # Ctrl-C inside a CasADi call comes back wrapped
+        if not isinstance(exc.__cause__, KeyboardInterrupt):
+            raise
+        print("gainbench: interrupted", file=sys.stderr)
+        return 130
     except BrokenPipeError:
         # the reader went away (`gainbench ... | head`): stop quietly, and keep Python from
         # complaining again when it flushes stdout at exit

@@ -27,8 +27,8 @@ import numpy as np
 from .dynamics import Dynamics, build_dynamics
 from .errors import ConfigError
 from .linalg import spd_solve
-from .robot import RobotSpec
-from .scenario import Scenario, plant_friction
+from .robot import Robot
+from .scenario import Scenario, plant_friction, with_robot_defaults
 from .trajectory import Trajectory
 
 CHUNK_STEPS = 10_000
@@ -299,6 +299,15 @@ class FeedbackLaw(Protocol):
 
 
 SERIES_FIELDS = ("t", "q", "v", "q_d", "v_d", "u", "u_applied")
+INLINED_JOINTS = 3
+"""Arms of up to this many joints inline 5 RK4 steps per loop iteration, larger ones 1."""
+
+
+def default_block(n: int) -> int:
+    """RK4 steps inlined per iteration for an n-joint arm: for 2 or 3 joints 5 to 16 run alike
+    and 5 compiles fastest; gcc's time grows faster than the code, so a 6-joint arm's step is
+    not inlined (UR5: 25 s to compile 5 steps, 3.5 s for 1, which runs as fast)."""
+    return 5 if n <= INLINED_JOINTS else 1
 
 
 @dataclass(frozen=True)
@@ -311,16 +320,19 @@ class ClosedLoop:
     computed.
     """
 
-    robot: RobotSpec
+    robot: Robot
     trajectory: Trajectory
     law: FeedbackLaw
     scenario: Scenario
-    block: int = 5  # RK4 steps inlined per iteration of the compiled loop (5 to 16 measure alike; 5 compiles fastest)
+    block: int | None = None  # RK4 steps inlined per iteration of the compiled loop; None: ``default_block``
     metrics: str | tuple[str, ...] = "all"
     chunk_steps: int = CHUNK_STEPS  # steps per compiled chunk (see the module's docstring)
 
     def __post_init__(self) -> None:
         n = self.robot.n
+        object.__setattr__(self, "scenario", with_robot_defaults(self.scenario, self.robot))
+        if self.block is None:
+            object.__setattr__(self, "block", default_block(n))
         if self.trajectory.n != n:
             raise ConfigError("trajectory", f"{n} joint trajectories for a {n}-link robot", self.trajectory.n)
         self.scenario.check_joints(n)
@@ -377,7 +389,7 @@ class ClosedLoop:
         qd, vd, ad = r[0:n], r[n:2 * n], r[2 * n:3 * n]
         e, ed = qd - q, vd - v
         dyn = self.dynamics
-        u_ff = dyn.M(q, mn) @ ad + dyn.C(q, v, mn) @ vd + dyn.g(q, mn)
+        u_ff = dyn.M(q, mn) @ ad + dyn.Cw(q, v, vd, mn) + dyn.g(q, mn)
         u_fb = ca.vertcat(self.law.feedback(e, ed, p[params["theta"]]))
         if u_fb.shape != (n, 1):
             raise ConfigError("controller", f"a feedback law with {n} outputs", u_fb.shape)
@@ -414,7 +426,7 @@ class ClosedLoop:
         q, v = y[0:n], y[n:2 * n]
         m = p[lay.params["payload"]]
         dyn = self.dynamics
-        rest = u - dyn.C(q, v, m) @ v - dyn.g(q, m) - self._friction(v) - self._disturbance(t)
+        rest = u - dyn.h(q, v, m) - dyn.g(q, m) - self._friction(v) - self._disturbance(t)
         accel = spd_solve(dyn.M(q, m), rest)
         e = qd - q
         return ca.Function("plant", [y, t, qd, u, p], [ca.vertcat(v, accel, *self.integrands(t, e)), e])

@@ -8,14 +8,16 @@ on an existing link, one value per joint, ...) live once, with those objects: ``
 """
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Annotated, Literal, Union
 
-from pydantic import Discriminator, Field, Tag
+from pydantic import AfterValidator, Discriminator, Field, Tag, model_validator
 
 from .robot import (BUILTIN_ROBOTS, Distance, Friction, Gravity, Inertia, Length, Link, Mass, PayloadMount, PointMass,
-                    RobotSpec, builtin_robot)
+                    Robot, RobotSpec, builtin_robot)
 from .scenario import Disturbance, Noise, SampledVelocity, Sampling, Scenario
 from .schema import INT_MAX, Finite, Fraction, NonNegative, Positive, Seed, Strict
+from .urdf import URDF_BUILTINS, UrdfArm, builtin_arm, load_urdf_arm
 from .trajectory import Expression, Quintic, Sinusoids, Trajectory, paper_trajectory
 
 PerJoint = list[Finite]
@@ -69,12 +71,19 @@ class FrictionTable(Strict):
         return Friction(tuple(self.viscous), tuple(self.coulomb), self.smooth_velocity)
 
 
+def _planar_builtin(name: str) -> str:
+    if name not in BUILTIN_ROBOTS:
+        raise ValueError(f"one of {sorted(BUILTIN_ROBOTS)} (planar arms) or {sorted(URDF_BUILTINS)} (URDF arms of "
+                         "example-robot-data)")  # its text is what was expected
+    return name
+
+
 class BuiltinRobotTable(Strict):
-    """A robot by name: ``builtin = "paper_two_link"`` and no other key."""
+    """A planar robot by name: ``builtin = "paper_two_link"`` and no other key."""
 
-    builtin: Literal[tuple(BUILTIN_ROBOTS)]  # type: ignore[valid-type]
+    builtin: Annotated[str, AfterValidator(_planar_builtin), Field(json_schema_extra={"enum": sorted(BUILTIN_ROBOTS)})]
 
-    def build(self) -> RobotSpec:
+    def build(self, folder: Path | None = None) -> RobotSpec:
         return builtin_robot(self.builtin)
 
 
@@ -88,22 +97,78 @@ class RobotDataTable(Strict):
     payload: PayloadTable | None = None
     friction: FrictionTable | None = None
 
-    def build(self) -> RobotSpec:
+    def build(self, folder: Path | None = None) -> RobotSpec:
         return RobotSpec(name=self.name, links=tuple(link.build() for link in self.links),
                          point_masses=tuple(pm.build() for pm in self.point_masses),
                          payload=self.payload.build() if self.payload else None, gravity=self.gravity,
                          friction=self.friction.build() if self.friction else None)
 
 
+Vector3 = Annotated[list[Finite], Field(min_length=3, max_length=3)]
+
+
+class UrdfPayloadTable(Strict):
+    """[robot.payload] of a URDF arm: a point mass on a link (its mass is the scenario's)."""
+
+    link: str = Field(description="a link of the URDF that the arm's joints move, e.g. tool0")
+    offset: Vector3 = Field([0.0, 0.0, 0.0], description="m, in that link's frame")
+
+
+def _one_source(table: "UrdfRobotTable") -> "UrdfRobotTable":
+    if (table.builtin is None) == (table.urdf is None):
+        raise ValueError("exactly one of builtin (a URDF arm of example-robot-data) and urdf (a URDF file)")
+    return table
+
+
+def _exactly_one_source(schema: dict) -> None:
+    schema["oneOf"] = [{"required": ["builtin"]}, {"required": ["urdf"]}]
+
+
+class UrdfRobotTable(Strict):
+    """A serial arm from URDF: revolute and continuous joints from base_link to tip_link, fixed
+    joints merged; ``builtin`` names an arm of the example-robot-data package (extra
+    ``gainbench[robots]``), ``urdf`` a file (relative to this file)."""
+
+    model_config = {**Strict.model_config, "json_schema_extra": _exactly_one_source}
+
+    builtin: Literal[tuple(URDF_BUILTINS)] | None = None  # type: ignore[valid-type]
+    urdf: str | None = Field(None, description="a URDF file, relative to the TOML file that names it")
+    name: str | None = Field(None, description="default: the URDF's robot name (the built-in arm's name)")
+    base_link: str | None = Field(None, description="the fixed link the chain starts at (default: the root link)")
+    tip_link: str | None = Field(None, description="the link the chain ends at (default: the end of the only chain)")
+    locked_joints: list[str] = Field([], description="movable joints held at 0 and merged (a gripper's fingers)")
+    payload: UrdfPayloadTable | None = None
+    gravity: Vector3 = Field([0.0, 0.0, -9.81], description="m/s^2, a vector in the base link's frame")
+    friction: FrictionTable | None = Field(None, description="replaces the URDF's joint damping and friction")
+
+    _source = model_validator(mode="after")(_one_source)
+
+    def build(self, folder: Path | None = None) -> UrdfArm:
+        """The arm; a relative ``urdf`` path is taken from ``folder`` (the TOML file's; default:
+        the working directory)."""
+        options = dict(name=self.name, base_link=self.base_link, tip_link=self.tip_link,
+                       locked=tuple(self.locked_joints), gravity=tuple(self.gravity),
+                       payload=None if self.payload is None else (self.payload.link, tuple(self.payload.offset)),
+                       friction=self.friction.build() if self.friction else None)
+        if self.builtin is not None:
+            return builtin_arm(self.builtin, **options)
+        path = Path(self.urdf)
+        return load_urdf_arm(path if path.is_absolute() or folder is None else Path(folder) / path, **options)
+
+
 def _robot_kind(value: object) -> str:
     """The member of RobotTable a table (when read) or a model (when written out) belongs to."""
-    return "builtin" if isinstance(value, BuiltinRobotTable) or (isinstance(value, dict) and "builtin" in value) \
-        else "data"
+    tables = {BuiltinRobotTable: "builtin", UrdfRobotTable: "urdf", RobotDataTable: "data"}
+    if type(value) in tables:
+        return tables[type(value)]
+    if isinstance(value, dict) and ("urdf" in value or value.get("builtin") in URDF_BUILTINS):
+        return "urdf"
+    return "builtin" if isinstance(value, dict) and "builtin" in value else "data"
 
 
-RobotTable = Annotated[Union[Annotated[BuiltinRobotTable, Tag("builtin")], Annotated[RobotDataTable, Tag("data")]],
-                       Discriminator(_robot_kind)]
-"""[robot]: a built-in robot by name, or one described as data."""
+RobotTable = Annotated[Union[Annotated[BuiltinRobotTable, Tag("builtin")], Annotated[UrdfRobotTable, Tag("urdf")],
+                             Annotated[RobotDataTable, Tag("data")]], Discriminator(_robot_kind)]
+"""[robot]: a built-in planar robot by name, a URDF arm (built in or a file), or a planar one as data."""
 
 
 # ----- trajectory ------------------------------------------------------------------------------
@@ -209,7 +274,8 @@ class ScenarioTable(Strict):
     v0: PerJoint | None = Field(None, description="initial velocities, rad/s (default 0)")
     payload: Mass = Field(1.0, description="actual payload, kg (at most 1e5)")
     payload_nominal: Mass = Field(0.5, description="payload the feedforward assumes, kg (at most 1e5)")
-    torque_limits: list[Positive] | None = Field(None, description="N m, per joint")
+    torque_limits: list[Positive] | None = Field(None, description="N m, per joint (default: a URDF arm's "
+                                                                                  "effort limits)")
     torque_tolerance: Fraction = Field(0.0, description="relative slack on the torque limits")
     saturate: bool = Field(False, description="clip the applied torque at the limits")
     tail_start: NonNegative | None = Field(None, description="s, start of the ultimate-bound window (default horizon/2)")
@@ -219,12 +285,14 @@ class ScenarioTable(Strict):
     noise: NoiseTable | None = None
     friction: FrictionTable | None = Field(None, description="the plant's friction, replacing the robot's")
 
-    def build(self, n: int) -> Scenario:
-        """The Scenario for an n-joint robot (absent per-joint vectors of sub-tables are zero)."""
+    def build(self, n: int, robot: Robot | None = None) -> Scenario:
+        """The Scenario for an n-joint robot (absent per-joint vectors of sub-tables are zero);
+        absent torque limits are the robot's effort limits when it has them (a URDF arm)."""
         vec = lambda v: tuple(v) if v is not None else None  # noqa: E731
+        limits = vec(self.torque_limits) if self.torque_limits is not None or robot is None else robot.effort_limits
         return Scenario(
             horizon=self.horizon, dt=self.dt, q0=vec(self.q0), v0=vec(self.v0), payload=self.payload,
-            payload_nominal=self.payload_nominal, torque_limits=vec(self.torque_limits),
+            payload_nominal=self.payload_nominal, torque_limits=limits,
             torque_tolerance=self.torque_tolerance, saturate=self.saturate, tail_start=self.tail_start,
             disturbance=self.disturbance.build(n) if self.disturbance else None,
             divergence_limit=self.divergence_limit, sampling=self.sampling.build() if self.sampling else None,

@@ -1,6 +1,14 @@
-"""Symbolic rigid-body dynamics of a planar arm in CasADi: M(q), Christoffel symbols, C(q, v), g(q).
+"""Symbolic rigid-body dynamics in CasADi: M(q), Christoffel symbols, C(q, v), g(q).
 
-M comes from the body Jacobians and g from the potential, both in closed form with their
+Each robot type provides M(q, m) and g(q, m) (``model_terms``, dispatched on the type: planar
+arms below, URDF arms in ``sim.chain``); C is formed here, the same way for every type. The
+simulator needs C only in products, C(q, q') q' (the plant) and C(q, q') q_d' (the
+feedforward (9)): a type may give C(q, v) v by a cheaper recursion (``velocity_terms``), and
+then C(q, v) w = (h(v + w) - h(v - w)) / 4 with h(v) = C(q, v) v, exactly, because the
+Christoffel symbols are symmetric in their first two indices (C(q, v) w = C(q, w) v, so the
+bilinear form is the polarization of h). For a 6-joint URDF arm that is a third of the
+expression of C's n^3 symbols, and the closed loop compiles 2 to 3 times faster. For a
+planar arm M comes from the body Jacobians and g from the potential, both in closed form with their
 numbers folded in Python (fixed + per-kg-of-payload coefficient times a cosine), so the
 generated code is as lean as a hand-derived model; C comes from the Christoffel symbols of M,
 so Property 1 (dM/dt = C + C^T) holds by construction. Every quantity takes the payload mass as
@@ -11,10 +19,13 @@ block of the compiled loop).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import singledispatch
 
 import casadi as ca
 
-from .robot import RobotSpec
+from . import chain
+from .robot import Robot, RobotSpec
+from .urdf import UrdfArm
 
 
 _PAYLOAD = object()  # stands for the payload's mass in robot.bodies, to tell its terms apart
@@ -120,30 +131,74 @@ class Dynamics:
     """CasADi functions of a robot's dynamics; the payload mass is always the last argument.
 
     - ``M(q, m) -> n x n``; ``g(q, m) -> n``; ``C(q, v, m) -> n x n``;
-    - ``christoffel(q, m) -> n*n*n`` vector, entry ``(i*n + j)*n + k`` is c_ijk (eq. 3).
+    - ``christoffel(q, m) -> n*n*n`` vector, entry ``(i*n + j)*n + k`` is c_ijk (eq. 3);
+    - ``h(q, v, m) -> n`` is C(q, v) v and ``Cw(q, v, w, m) -> n`` is C(q, v) w, the same C,
+      by the cheapest expressions the robot type has (see the module's docstring).
     """
 
-    robot: RobotSpec
+    robot: Robot
     M: ca.Function
     C: ca.Function
     g: ca.Function
     christoffel: ca.Function
+    h: ca.Function
+    Cw: ca.Function
 
     @property
     def n(self) -> int:
         return self.robot.n
 
 
-def build_dynamics(robot: RobotSpec) -> Dynamics:
+@singledispatch
+def model_terms(robot, q, payload_mass) -> tuple:
+    """(M(q), g(q)) of a robot as CasADi expressions of q and the payload mass. A new robot
+    type registers its own (``@model_terms.register``)."""
+    raise TypeError(f"no dynamics for a robot of type {type(robot).__name__}")
+
+
+@model_terms.register
+def _planar_terms(robot: RobotSpec, q, payload_mass) -> tuple:
+    return inertia_matrix(robot, q, payload_mass), gravity_vector(robot, q, payload_mass)
+
+
+@model_terms.register
+def _urdf_terms(robot: UrdfArm, q, payload_mass) -> tuple:
+    load = None if robot.payload is None else robot.payload.load
+    return (chain.mass_matrix(robot.chain, q, load, payload_mass),
+            chain.gravity_torques(robot.chain, q, robot.gravity, load, payload_mass))
+
+
+@singledispatch
+def velocity_terms(robot, q, v, payload_mass):
+    """C(q, v) v by a recursion of the robot type, or None (then it is formed from C)."""
+    return None
+
+
+@velocity_terms.register
+def _urdf_velocity_terms(robot: UrdfArm, q, v, payload_mass):
+    load = None if robot.payload is None else robot.payload.load
+    return chain.velocity_torques(robot.chain, q, v, load, payload_mass)
+
+
+def _products(robot: Robot, q, v, w, m, C) -> tuple:
+    """(C(q, v) v, C(q, v) w): by polarization of the robot type's h when it has one."""
+    h = velocity_terms(robot, q, v, m)
+    if h is None:
+        return C @ v, C @ w
+    return h, (velocity_terms(robot, q, v + w, m) - velocity_terms(robot, q, v - w, m)) / 4
+
+
+def build_dynamics(robot: Robot) -> Dynamics:
     """Derive M, C, g and the Christoffel symbols symbolically from the robot data."""
     n = robot.n
     q = ca.SX.sym("q", n)
     v = ca.SX.sym("v", n)
     m = ca.SX.sym("payload")
-    M = inertia_matrix(robot, q, m)
+    M, g = model_terms(robot, q, m)
     c = christoffel(M, q)
     C = coriolis_matrix(c, v)
-    g = gravity_vector(robot, q, m)
+    w = ca.SX.sym("w", n)
+    h, Cw = _products(robot, q, v, w, m, C)
     flat = ca.vertcat(*[c[i][j][k] for i in range(n) for j in range(n) for k in range(n)])
     return Dynamics(
         robot=robot,
@@ -151,4 +206,6 @@ def build_dynamics(robot: RobotSpec) -> Dynamics:
         C=ca.Function("C", [q, v, m], [C], ["q", "v", "payload"], ["C"]),
         g=ca.Function("g", [q, m], [g], ["q", "payload"], ["g"]),
         christoffel=ca.Function("christoffel", [q, m], [flat], ["q", "payload"], ["c"]),
+        h=ca.Function("h", [q, v, m], [h], ["q", "v", "payload"], ["h"]),
+        Cw=ca.Function("Cw", [q, v, w, m], [Cw], ["q", "v", "w", "payload"], ["Cw"]),
     )

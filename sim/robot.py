@@ -7,6 +7,7 @@ q = 0 lies stretched out horizontally.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
 
 from .errors import ConfigError
 from .schema import NonNegative, Positive, at_most, check_length, require
@@ -84,6 +85,11 @@ class RobotSpec:
     def n(self) -> int:
         return len(self.links)
 
+    @property
+    def effort_limits(self) -> None:
+        """A planar arm's data has no actuator limits: the scenario states them."""
+        return None
+
     def bodies(self, payload_mass):
         """(mass, link index, distance along link, inertia) of every body, the payload included
         with the given mass (a number or a CasADi symbol)."""
@@ -95,6 +101,31 @@ class RobotSpec:
 
     def __post_init__(self) -> None:
         validate_robot(self)
+
+
+@runtime_checkable
+class Robot(Protocol):
+    """What every robot type offers the simulator and the certificate: a planar RobotSpec and a
+    URDF arm (sim.urdf.UrdfArm) alike. Its dynamics come from ``sim.dynamics.build_dynamics``,
+    which dispatches on the type (``sim.dynamics.model_terms``)."""
+
+    name: str
+
+    @property
+    def n(self) -> int:
+        """Number of joints."""
+
+    @property
+    def payload(self) -> object | None:
+        """Where the payload sits (None: no payload mount); its mass is a run-time input."""
+
+    @property
+    def friction(self) -> Friction | None:
+        """The plant's joint friction, unless the scenario states its own."""
+
+    @property
+    def effort_limits(self) -> tuple[float, ...] | None:
+        """Torque limits per joint (N m) when the robot's data states them."""
 
 
 def validate_robot(robot: RobotSpec) -> None:
@@ -118,11 +149,15 @@ def validate_robot(robot: RobotSpec) -> None:
         _on_a_link(robot, "robot.payload", robot.payload.link, robot.payload.position)
     require("robot.gravity", Gravity, robot.gravity)
     if robot.friction is not None:
-        f = robot.friction
-        for key, vec in (("viscous", f.viscous), ("coulomb", f.coulomb)):
-            check_length(f"robot.friction.{key}", vec, robot.n)
-            require(f"robot.friction.{key}", list[NonNegative], list(vec))
-        require("robot.friction.smooth_velocity", NonNegative, f.smooth_velocity)
+        check_friction(robot.friction, robot.n)
+
+
+def check_friction(friction: Friction, n: int) -> None:
+    """One non-negative viscous and Coulomb value per joint, a non-negative smoothing velocity."""
+    for key, vec in (("viscous", friction.viscous), ("coulomb", friction.coulomb)):
+        check_length(f"robot.friction.{key}", vec, n)
+        require(f"robot.friction.{key}", list[NonNegative], list(vec))
+    require("robot.friction.smooth_velocity", NonNegative, friction.smooth_velocity)
 
 
 def _on_a_link(robot: RobotSpec, key: str, link: int, position: float) -> None:

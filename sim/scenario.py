@@ -1,7 +1,7 @@
 """What a simulation run looks like: horizon, step, initial state, payloads, limits, disturbance."""
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Literal
 
 import numpy as np
@@ -204,3 +204,12 @@ class Scenario:
 def plant_friction(robot, scenario: Scenario) -> Friction | None:
     """The friction the plant has: the scenario's when it states one, else the robot's."""
     return scenario.friction if scenario.friction is not None else robot.friction
+
+
+def with_robot_defaults(scenario: Scenario, robot) -> Scenario:
+    """The scenario with the torque limits it leaves out taken from the robot (a URDF arm's
+    effort limits); the friction is the robot's unless the scenario states one (plant_friction)."""
+    limits = getattr(robot, "effort_limits", None)
+    if scenario.torque_limits is None and limits is not None:
+        return replace(scenario, torque_limits=tuple(limits))
+    return scenario

@@ -1,0 +1,416 @@
+"""Serial arms described by URDF: the chain from a base link to a tip, its numbers, its limits.
+
+A URDF arm is a fixed-base chain of revolute or continuous joints. Every fixed joint is merged
+into the body it hangs from (its link's mass, centre of mass and inertia, exactly as Pinocchio
+merges them), and so is every link beyond the tip or off the chain that hangs by fixed joints
+(a flange, a hand). A joint listed in ``locked`` (a gripper's fingers) is held at 0 and merged
+the same way. Other movable joints are refused, naming the joint: prismatic, planar and
+floating ones (unsupported), a second movable branch, a link that is the child of two joints
+(a closed chain), a mimic joint on the chain.
+
+The built-in arms are the URDF files of the example-robot-data package (an optional extra,
+``pip install 'gainbench[robots]'``): UR5, Panda (its two prismatic finger joints are locked at
+0, fingers closed, their 2 x 0.015 kg merged into the hand) and Kinova Gen2 j2s6s200 (joints 1,
+4 and 6 are continuous).
+"""
+from __future__ import annotations
+
+import importlib.metadata as metadata
+from dataclasses import dataclass
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from . import chain
+from .chain import Body, PointLoad
+from .errors import ConfigError
+from .robot import GRAVITY_MAX, LENGTH_MAX, Friction, check_friction
+from .urdf_parse import UrdfJoint, UrdfModel, read_urdf
+
+ARM_TYPES = ("revolute", "continuous")
+MAX_JOINTS = 12
+"""The most arm joints a chain may have: C's Christoffel symbols grow as n^3 and the compiled
+loop with them (7 joints compile in seconds, 12 in minutes)."""
+SNAP = 1e-14
+"""Placement entries this close to 0 or +-1 are made exactly that: the round-off of cos(pi/2) in
+an rpy, which the expressions could not fold away otherwise (Panda's M: 1169 -> 745 nodes)."""
+
+
+@dataclass(frozen=True)
+class UrdfPayload:
+    """The payload's mount: a point at ``offset`` (m) in link ``link``'s frame; its mass is the
+    scenario's. ``load`` is the same point on the body that carries it."""
+
+    link: str
+    offset: tuple[float, float, float]
+    load: PointLoad
+
+
+@dataclass(frozen=True)
+class UrdfArm:
+    """A fixed-base serial arm read from URDF (see the module's docstring).
+
+    ``chain``: one Body per joint, base to tip; ``gravity``: a vector in the base link's frame
+    (m/s^2); ``effort_limits`` (N m) and ``velocity_limits`` (rad/s) are the URDF's when every
+    joint states one, else None; ``position_limits``: (lower, upper) per joint, rad (infinite
+    for continuous joints); ``friction``: the URDF's damping and friction as viscous and
+    Coulomb friction (None when all are zero).
+    """
+
+    name: str
+    source: str
+    base_link: str
+    tip_link: str
+    joints: tuple[str, ...]
+    chain: tuple[Body, ...]
+    payload: UrdfPayload | None = None
+    gravity: tuple[float, float, float] = (0.0, 0.0, -9.81)
+    effort_limits: tuple[float, ...] | None = None
+    velocity_limits: tuple[float, ...] | None = None
+    position_limits: tuple[tuple[float, float], ...] = ()
+    friction: Friction | None = None
+    locked: tuple[str, ...] = ()
+
+    @property
+    def n(self) -> int:
+        return len(self.chain)
+
+    def __post_init__(self) -> None:
+        if not 1 <= len(self.chain) <= MAX_JOINTS:
+            raise ConfigError("robot", f"1 to {MAX_JOINTS} revolute or continuous joints between base_link "
+                              f"'{self.base_link}' and tip_link '{self.tip_link}'", len(self.chain))
+        g = np.asarray(self.gravity, dtype=float)
+        if g.shape != (3,) or not np.linalg.norm(g) <= GRAVITY_MAX:
+            raise ConfigError("robot.gravity", f"a vector [x, y, z] of at most {GRAVITY_MAX:g} m/s^2", list(self.gravity))
+        if self.friction is not None:
+            check_friction(self.friction, self.n)
+
+
+# ----- the tree --------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class _Tree:
+    """A URDF model as a tree: the joint above each link and the joints below it."""
+
+    model: UrdfModel
+    key: str
+    above: dict
+    below: dict
+
+    def fail(self, what: str, expected: str, got: object = None) -> ConfigError:
+        return ConfigError(self.key, f"{what} of {self.model.source}: {expected}", got)
+
+    def subtree(self, link: str) -> list[str]:
+        """Links at and below ``link``, depth first in file order."""
+        out, todo = [], [link]
+        while todo:
+            current = todo.pop()
+            out.append(current)
+            todo.extend(j.child for j in reversed(self.below.get(current, [])))
+        return out
+
+    def path(self, base: str, tip: str) -> list[UrdfJoint]:
+        """The joints from base down to tip (tip below base)."""
+        joints, link = [], tip
+        while link != base:
+            joints.append(self.above[link])
+            link = self.above[link].parent
+        return joints[::-1]
+
+
+def _tree(model: UrdfModel, key: str) -> _Tree:
+    """Check the model is one tree (every joint's links exist, no link has two parents, one
+    root reaching every link) and index it."""
+    names = {link.name for link in model.links}
+    above, below = {}, {}
+    for j in model.joints:
+        for end in (j.parent, j.child):
+            if end not in names:
+                raise ConfigError(key, f"joint '{j.name}' of {model.source}: links that the file defines", end)
+        if j.child in above:
+            raise ConfigError(key, f"joint '{j.name}' of {model.source}: a tree of links (its child '{j.child}' is "
+                              f"already the child of joint '{above[j.child].name}': a closed chain is not supported)",
+                              j.name)
+        above[j.child] = j
+        below.setdefault(j.parent, []).append(j)
+    roots = [link.name for link in model.links if link.name not in above]
+    if len(roots) != 1:
+        raise ConfigError(key, f"{model.source}: one root link (a link that is no joint's child)", roots)
+    tree = _Tree(model, key, above, below)
+    reached = set(tree.subtree(roots[0]))
+    if reached != names:
+        cut = sorted(names - reached)
+        raise ConfigError(key, f"{model.source}: every link connected to the root '{roots[0]}' (a loop of joints is a "
+                          "closed chain, not supported)", cut[0])
+    return tree
+
+
+def _root(tree: _Tree) -> str:
+    return next(link.name for link in tree.model.links if link.name not in tree.above)
+
+
+def _check_link(tree: _Tree, key: str, link: str, within: str | None = None) -> None:
+    if link not in {item.name for item in tree.model.links}:
+        raise ConfigError(key, f"a link of {tree.model.source}", link)
+    if within is not None and link not in tree.subtree(within):
+        raise ConfigError(key, f"a link of {tree.model.source} below the base link '{within}'", link)
+
+
+def _movable(tree: _Tree, link: str, locked: frozenset[str]) -> list[UrdfJoint]:
+    """The movable joints at and below ``link``, refusing unsupported ones that are not locked."""
+    out = []
+    for name in tree.subtree(link):
+        for j in tree.below.get(name, []):
+            if j.type == "fixed" or j.name in locked:
+                continue
+            if j.type not in ARM_TYPES:
+                raise tree.fail(f"joint '{j.name}'", "a revolute, continuous or fixed joint (prismatic, planar and "
+                                "floating joints are not supported; list it in robot.locked_joints to hold it at 0)",
+                                j.type)
+            out.append(j)
+    return out
+
+
+def _default_chain(tree: _Tree, base: str, locked: frozenset[str]) -> list[UrdfJoint]:
+    """The movable joints below base when they form one path (no movable branch)."""
+    joints, link = [], base
+    while True:
+        branches = [j for j in tree.below.get(link, []) if _movable_at_or_below(tree, j, locked)]
+        if not branches:
+            return joints
+        if len(branches) > 1:
+            first, second = (_first_movable(tree, j, locked) for j in branches[:2])
+            raise tree.fail(f"joint '{second.name}'", f"one serial chain (it branches off at link '{link}', beside "
+                            f"joint '{first.name}'): choose robot.tip_link or lock the branch's joints in "
+                            "robot.locked_joints", second.name)
+        j = branches[0]
+        if j.type != "fixed" and j.name not in locked:
+            joints.append(j)
+        link = j.child
+
+
+def _movable_at_or_below(tree: _Tree, joint: UrdfJoint, locked: frozenset[str]) -> bool:
+    return _first_movable(tree, joint, locked) is not None
+
+
+def _first_movable(tree: _Tree, joint: UrdfJoint, locked: frozenset[str]) -> UrdfJoint | None:
+    if joint.type != "fixed" and joint.name not in locked:
+        return joint
+    below = _movable(tree, joint.child, locked)
+    return below[0] if below else None
+
+
+def _arm_joints(tree: _Tree, base: str, tip: str | None, locked: frozenset[str]) -> list[UrdfJoint]:
+    """The arm's joints from base to tip (all movable joints below base when tip is None); every
+    other movable joint below base must be locked."""
+    movable = _movable(tree, base, locked)
+    if tip is None:
+        arm = _default_chain(tree, base, locked)
+    else:
+        arm = [j for j in tree.path(base, tip) if j.type != "fixed" and j.name not in locked]
+        off = [j for j in movable if j not in arm]
+        if off:
+            raise tree.fail(f"joint '{off[0].name}'", f"a joint on the chain from '{base}' to tip_link '{tip}' (a "
+                            "movable joint off the chain or beyond the tip): lock it in robot.locked_joints or "
+                            "choose another tip_link", off[0].name)
+    for j in arm:
+        if j.mimic is not None:
+            raise tree.fail(f"joint '{j.name}'", f"an independent joint (it mimics '{j.mimic}'): lock it in "
+                            "robot.locked_joints", j.name)
+    return arm
+
+
+# ----- the bodies ------------------------------------------------------------------------------
+
+def _link_inertia(tree: _Tree, link: str) -> tuple[float, np.ndarray, np.ndarray]:
+    """(m, h = m c, I about the link frame's origin) of a link, in its frame."""
+    inertial = tree.model.link(link).inertial
+    if inertial is None:
+        return 0.0, np.zeros(3), np.zeros((3, 3))
+    T = inertial.origin.matrix()
+    R, c, m = T[:3, :3], T[:3, 3], inertial.mass
+    return m, m * c, R @ inertial.matrix() @ R.T + m * (c @ c * np.eye(3) - np.outer(c, c))
+
+
+def _moved(m: float, h: np.ndarray, I: np.ndarray, T: np.ndarray):
+    """(m, h, I) given about frame B's origin, expressed about frame A's (T = A <- B)."""
+    R, r = T[:3, :3], T[:3, 3]
+    hR = R @ h
+    I_A = R @ I @ R.T + m * (r @ r * np.eye(3) - np.outer(r, r)) + 2 * (hR @ r) * np.eye(3) \
+        - np.outer(hR, r) - np.outer(r, hR)
+    return m, hR + m * r, I_A
+
+
+def _snapped(values: np.ndarray) -> np.ndarray:
+    out = values.copy()
+    for target in (0.0, 1.0, -1.0):
+        out[np.abs(out - target) < SNAP] = target
+    return out
+
+
+def _tuple(values: np.ndarray):
+    values = np.asarray(values, dtype=float)
+    return tuple(_tuple(row) for row in values) if values.ndim > 1 else tuple(float(v) for v in values)
+
+
+def _bodies(tree: _Tree, base: str, arm: list[UrdfJoint]) -> tuple[list[Body], dict[str, tuple[int, np.ndarray]]]:
+    """One Body per arm joint with every link it carries merged in, and where each link below
+    base sits: (body index, -1 for the base, and the 4x4 transform body <- link)."""
+    index = {j.name: i for i, j in enumerate(arm)}
+    parts = [[0.0, np.zeros(3), np.zeros((3, 3))] for _ in arm]
+    placements: list[np.ndarray] = [np.eye(4)] * len(arm)
+    where: dict[str, tuple[int, np.ndarray]] = {base: (-1, np.eye(4))}
+    for link in tree.subtree(base):  # depth first: a link's parent is placed before it
+        body, T = where[link]
+        if body >= 0:
+            m, h, I = _moved(*_link_inertia(tree, link), T)
+            parts[body][0] += m
+            parts[body][1] = parts[body][1] + h
+            parts[body][2] = parts[body][2] + I
+        for j in tree.below.get(link, []):
+            T_joint = T @ j.origin.matrix()
+            if j.name in index:
+                placements[index[j.name]] = _snapped(T_joint)
+                where[j.child] = (index[j.name], np.eye(4))
+            else:  # fixed, or locked at 0
+                where[j.child] = (body, T_joint)
+    bodies = [Body(j.name, _tuple(P[:3, :3]), _tuple(P[:3, 3]), _tuple(np.asarray(j.axis)), float(m), _tuple(h),
+                   _tuple(0.5 * (I + I.T)))
+              for j, P, (m, h, I) in zip(arm, placements, parts)]
+    return bodies, where
+
+
+def _check_masses(tree: _Tree, bodies: list[Body]) -> None:
+    """M(q) must be positive definite: at q = 0 it is checked numerically (a massless last body,
+    or one whose mass lies on its own axis, makes M singular at every q)."""
+    M = np.array(ca.evalf(chain.mass_matrix(tuple(bodies), np.zeros(len(bodies)))), dtype=float)
+    eig = np.linalg.eigvalsh(M)
+    if not eig.min() > 1e-12 * max(1.0, eig.max()):
+        weakest = int(np.argmin(np.abs(np.diag(M))))
+        raise tree.fail(f"joint '{bodies[weakest].joint}'", "an arm whose every joint moves some inertia (the mass "
+                        "matrix at q = 0 is singular: a massless body?)", f"eigenvalues {eig.tolist()}")
+
+
+# ----- the arm ---------------------------------------------------------------------------------
+
+def _limits(arm: list[UrdfJoint], field: str) -> tuple[float, ...] | None:
+    values = [getattr(j.limits, field) if j.limits is not None else None for j in arm]
+    return tuple(values) if all(v is not None and v > 0 for v in values) else None
+
+
+def _position_limits(arm: list[UrdfJoint]) -> tuple[tuple[float, float], ...]:
+    out = []
+    for j in arm:
+        lim = j.limits
+        if j.type == "continuous" or lim is None or lim.lower is None or lim.upper is None or lim.lower >= lim.upper:
+            out.append((-np.inf, np.inf))
+        else:
+            out.append((lim.lower, lim.upper))
+    return tuple(out)
+
+
+def _friction(arm: list[UrdfJoint]) -> Friction | None:
+    viscous, coulomb = tuple(j.damping for j in arm), tuple(j.friction for j in arm)
+    return Friction(viscous, coulomb) if any(viscous) or any(coulomb) else None
+
+
+def _payload(tree: _Tree, where: dict, link: str, offset) -> UrdfPayload:
+    _check_link(tree, "robot.payload.link", link)
+    offset = tuple(float(x) for x in offset)
+    if len(offset) != 3 or not all(abs(x) <= LENGTH_MAX for x in offset):
+        raise ConfigError("robot.payload.offset", f"[x, y, z] in m, each at most {LENGTH_MAX:g}", list(offset))
+    if link not in where or where[link][0] < 0:
+        raise ConfigError("robot.payload.link", f"a link of {tree.model.source} that the arm's joints move (not the "
+                          "base, nor a link outside the chain's tree)", link)
+    body, T = where[link]
+    point = (T @ np.array([*offset, 1.0]))[:3]
+    return UrdfPayload(link, offset, PointLoad(body, _tuple(point)))
+
+
+def arm_from_model(model: UrdfModel, key: str, name: str | None = None, base_link: str | None = None,
+                   tip_link: str | None = None, locked: tuple[str, ...] = (), payload: tuple | None = None,
+                   gravity=(0.0, 0.0, -9.81), friction: Friction | None = None) -> UrdfArm:
+    """The UrdfArm of a parsed URDF: the chain from ``base_link`` (default: the root) to
+    ``tip_link`` (default: the end of the only chain of movable joints), ``locked`` joints held
+    at 0, the payload mount ``(link, offset)``, gravity in the base frame, and ``friction``
+    replacing the URDF's damping and friction when given."""
+    tree = _tree(model, key)
+    for j in locked:
+        if j not in {item.name for item in model.joints}:
+            raise ConfigError("robot.locked_joints", f"joints of {model.source}", j)
+    base = _root(tree) if base_link is None else base_link
+    _check_link(tree, "robot.base_link", base)
+    if tip_link is not None:
+        _check_link(tree, "robot.tip_link", tip_link, within=base)
+    arm = _arm_joints(tree, base, tip_link, frozenset(locked))
+    if not 1 <= len(arm) <= MAX_JOINTS:
+        raise ConfigError("robot.tip_link" if tip_link else key, f"1 to {MAX_JOINTS} revolute or continuous joints "
+                          f"in the chain below '{base}' of {model.source}", len(arm))
+    bodies, where = _bodies(tree, base, arm)
+    _check_masses(tree, bodies)
+    tip = tip_link or arm[-1].child
+    return UrdfArm(
+        name=name or model.name or Path(model.source).stem, source=model.source, base_link=base, tip_link=tip,
+        joints=tuple(j.name for j in arm), chain=tuple(bodies),
+        payload=None if payload is None else _payload(tree, where, *payload), gravity=tuple(float(x) for x in gravity),
+        effort_limits=_limits(arm, "effort"), velocity_limits=_limits(arm, "velocity"),
+        position_limits=_position_limits(arm), friction=friction if friction is not None else _friction(arm),
+        locked=tuple(locked))
+
+
+def load_urdf_arm(path: str | Path, **options) -> UrdfArm:
+    """The arm of a URDF file (``options`` as for ``arm_from_model``); errors name ``robot.urdf``."""
+    return arm_from_model(read_urdf(Path(path), "robot.urdf"), "robot.urdf", **options)
+
+
+# ----- built-in arms ---------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class BuiltinArm:
+    """A URDF of example-robot-data: its path in the package's robots folder, the joints held at 0."""
+
+    path: str
+    locked: tuple[str, ...] = ()
+    description: str = ""
+
+
+URDF_BUILTINS = {
+    "ur5": BuiltinArm("ur_description/urdf/ur5_robot.urdf", description="Universal Robots UR5, 6 joints, tool0 flange"),
+    "panda": BuiltinArm("panda_description/urdf/panda.urdf", ("panda_finger_joint1", "panda_finger_joint2"),
+                        "Franka Emika Panda, 7 joints; fingers locked closed (held at 0)"),
+    "kinova": BuiltinArm("kinova_description/robots/kinova.urdf",
+                         description="Kinova Gen2 j2s6s200, 6 joints (1, 4, 6 continuous)"),
+}
+ROBOTS_EXTRA = "robots"
+ROBOTS_FOLDER = "cmeel.prefix/share/example-robot-data/robots"
+
+
+def robots_folder() -> Path:
+    """The robots folder of the installed example-robot-data package (it ships plain files; no
+    loader module and no download are needed)."""
+    try:
+        dist = metadata.distribution("example-robot-data")
+    except metadata.PackageNotFoundError:
+        raise ConfigError("robot.builtin", f"the example-robot-data package for the built-in URDF arms: "
+                          f"pip install 'gainbench[{ROBOTS_EXTRA}]'", "not installed") from None
+    return Path(str(dist.locate_file(ROBOTS_FOLDER)))
+
+
+def builtin_arm_path(name: str) -> Path:
+    """The URDF file of a built-in arm."""
+    if name not in URDF_BUILTINS:
+        raise ConfigError("robot.builtin", f"one of {sorted(URDF_BUILTINS)}", name)
+    path = robots_folder() / URDF_BUILTINS[name].path
+    if not path.is_file():
+        raise ConfigError("robot.builtin", f"example-robot-data with {URDF_BUILTINS[name].path} (reinstall "
+                          f"'gainbench[{ROBOTS_EXTRA}]')", str(path))
+    return path
+
+
+def builtin_arm(builtin: str, **options) -> UrdfArm:
+    """A built-in URDF arm; ``options`` as for ``arm_from_model`` (its locked joints are added)."""
+    path = builtin_arm_path(builtin)
+    locked = tuple(dict.fromkeys(URDF_BUILTINS[builtin].locked + tuple(options.pop("locked", ()))))
+    model = read_urdf(path, "robot.builtin")
+    return arm_from_model(model, "robot.builtin", name=options.pop("name", None) or builtin, locked=locked, **options)

@@ -1,4 +1,5 @@
-"""The CasADi model against the independent numpy reference, and Property 1 (M' = C + C^T)."""
+"""The CasADi model against the independent numpy reference, and Property 1 (M' = C + C^T).
+URDF arms are checked against Pinocchio in test_urdf.py."""
 from __future__ import annotations
 
 import numpy as np
@@ -66,6 +67,9 @@ def test_casadi_model_matches_numpy_reference(name, data):
     np.testing.assert_allclose(M, Mr, atol=1e-12)
     np.testing.assert_allclose(g, gr, atol=1e-12)
     np.testing.assert_allclose(C, reference.coriolis(dMr, v), atol=1e-11)
+    w = v[::-1] - 1.0
+    np.testing.assert_allclose(np.array(dyn.h(q, v, m)).ravel(), reference.coriolis(dMr, v) @ v, atol=1e-10)
+    np.testing.assert_allclose(np.array(dyn.Cw(q, v, w, m)).ravel(), reference.coriolis(dMr, v) @ w, atol=1e-10)
     np.testing.assert_allclose(c, reference.christoffel(dMr), atol=1e-12)
     assert np.all(np.linalg.eigvalsh(M) > 0)
     np.testing.assert_allclose(c, np.swapaxes(c, 0, 1), atol=1e-12)  # c_ijk = c_jik

@@ -26,7 +26,7 @@ from . import chain
 from .chain import Body, PointLoad
 from .errors import ConfigError
 from .robot import GRAVITY_MAX, LENGTH_MAX, Friction, check_friction
-from .urdf_parse import UrdfJoint, UrdfModel, read_urdf
+from .urdf_parse import UrdfJoint, UrdfLink, UrdfModel, quoted, read_urdf
 
 ARM_TYPES = ("revolute", "continuous")
 MAX_JOINTS = 12
@@ -76,10 +76,25 @@ class UrdfArm:
     def n(self) -> int:
         return len(self.chain)
 
+    def describe(self) -> list[str]:
+        """Lines that describe the arm in a report: its source, chain, bodies, limits, payload."""
+        lines = [f"{self.name}: {self.n} joints from {self.source} ({self.base_link} -> {self.tip_link}), gravity "
+                 f"{list(self.gravity)} m/s^2 in the base frame"]
+        for i, body in enumerate(self.chain):
+            limits = f", effort {self.effort_limits[i]:g} N m" if self.effort_limits else ""
+            lines.append(f"  joint {i + 1} {body.joint}: moves {body.mass:.4g} kg{limits}")
+        if self.locked:
+            lines.append(f"  held at 0: {', '.join(self.locked)}")
+        if self.payload is not None:
+            lines.append(f"  payload on {self.payload.link} at {list(self.payload.offset)} m")
+        if self.friction is not None:
+            lines.append(f"  friction: viscous {list(self.friction.viscous)}, Coulomb {list(self.friction.coulomb)}")
+        return lines
+
     def __post_init__(self) -> None:
         if not 1 <= len(self.chain) <= MAX_JOINTS:
             raise ConfigError("robot", f"1 to {MAX_JOINTS} revolute or continuous joints between base_link "
-                              f"'{self.base_link}' and tip_link '{self.tip_link}'", len(self.chain))
+                              f"{quoted(self.base_link)} and tip_link {quoted(self.tip_link)}", len(self.chain))
         g = np.asarray(self.gravity, dtype=float)
         if g.shape != (3,) or not np.linalg.norm(g) <= GRAVITY_MAX:
             raise ConfigError("robot.gravity", f"a vector [x, y, z] of at most {GRAVITY_MAX:g} m/s^2", list(self.gravity))
@@ -95,8 +110,9 @@ class _Tree:
 
     model: UrdfModel
     key: str
-    above: dict
-    below: dict
+    links: dict[str, UrdfLink]
+    above: dict[str, UrdfJoint]
+    below: dict[str, list[UrdfJoint]]
 
     def fail(self, what: str, expected: str, got: object = None) -> ConfigError:
         return ConfigError(self.key, f"{what} of {self.model.source}: {expected}", got)
@@ -122,27 +138,28 @@ class _Tree:
 def _tree(model: UrdfModel, key: str) -> _Tree:
     """Check the model is one tree (every joint's links exist, no link has two parents, one
     root reaching every link) and index it."""
-    names = {link.name for link in model.links}
+    links = {link.name: link for link in model.links}
+    names = set(links)
     above, below = {}, {}
     for j in model.joints:
         for end in (j.parent, j.child):
             if end not in names:
-                raise ConfigError(key, f"joint '{j.name}' of {model.source}: links that the file defines", end)
+                raise ConfigError(key, f"joint {quoted(j.name)} of {model.source}: links that the file defines", end)
         if j.child in above:
-            raise ConfigError(key, f"joint '{j.name}' of {model.source}: a tree of links (its child '{j.child}' is "
-                              f"already the child of joint '{above[j.child].name}': a closed chain is not supported)",
-                              j.name)
+            raise ConfigError(key, f"joint {quoted(j.name)} of {model.source}: a tree of links (its child "
+                              f"{quoted(j.child)} is already the child of joint {quoted(above[j.child].name)}: a "
+                              "closed chain is not supported)", j.name)
         above[j.child] = j
         below.setdefault(j.parent, []).append(j)
     roots = [link.name for link in model.links if link.name not in above]
     if len(roots) != 1:
         raise ConfigError(key, f"{model.source}: one root link (a link that is no joint's child)", roots)
-    tree = _Tree(model, key, above, below)
+    tree = _Tree(model, key, links, above, below)
     reached = set(tree.subtree(roots[0]))
     if reached != names:
         cut = sorted(names - reached)
-        raise ConfigError(key, f"{model.source}: every link connected to the root '{roots[0]}' (a loop of joints is a "
-                          "closed chain, not supported)", cut[0])
+        raise ConfigError(key, f"{model.source}: every link connected to the root {quoted(roots[0])} (a loop of joints "
+                          "is a closed chain, not supported)", cut[0])
     return tree
 
 
@@ -151,10 +168,10 @@ def _root(tree: _Tree) -> str:
 
 
 def _check_link(tree: _Tree, key: str, link: str, within: str | None = None) -> None:
-    if link not in {item.name for item in tree.model.links}:
+    if link not in tree.links:
         raise ConfigError(key, f"a link of {tree.model.source}", link)
     if within is not None and link not in tree.subtree(within):
-        raise ConfigError(key, f"a link of {tree.model.source} below the base link '{within}'", link)
+        raise ConfigError(key, f"a link of {tree.model.source} below the base link {quoted(within)}", link)
 
 
 def _movable(tree: _Tree, link: str, locked: frozenset[str]) -> list[UrdfJoint]:
@@ -165,40 +182,39 @@ def _movable(tree: _Tree, link: str, locked: frozenset[str]) -> list[UrdfJoint]:
             if j.type == "fixed" or j.name in locked:
                 continue
             if j.type not in ARM_TYPES:
-                raise tree.fail(f"joint '{j.name}'", "a revolute, continuous or fixed joint (prismatic, planar and "
-                                "floating joints are not supported; list it in robot.locked_joints to hold it at 0)",
+                raise tree.fail(f"joint {quoted(j.name)}", "a revolute, continuous or fixed joint (prismatic, planar "
+                                "and floating joints are not supported; list it in robot.locked_joints to hold it at 0)",
                                 j.type)
             out.append(j)
     return out
 
 
-def _default_chain(tree: _Tree, base: str, locked: frozenset[str]) -> list[UrdfJoint]:
-    """The movable joints below base when they form one path (no movable branch)."""
-    joints, link = [], base
-    while True:
-        branches = [j for j in tree.below.get(link, []) if _movable_at_or_below(tree, j, locked)]
-        if not branches:
-            return joints
-        if len(branches) > 1:
-            first, second = (_first_movable(tree, j, locked) for j in branches[:2])
-            raise tree.fail(f"joint '{second.name}'", f"one serial chain (it branches off at link '{link}', beside "
-                            f"joint '{first.name}'): choose robot.tip_link or lock the branch's joints in "
-                            "robot.locked_joints", second.name)
-        j = branches[0]
-        if j.type != "fixed" and j.name not in locked:
-            joints.append(j)
-        link = j.child
-
-
-def _movable_at_or_below(tree: _Tree, joint: UrdfJoint, locked: frozenset[str]) -> bool:
-    return _first_movable(tree, joint, locked) is not None
-
-
-def _first_movable(tree: _Tree, joint: UrdfJoint, locked: frozenset[str]) -> UrdfJoint | None:
-    if joint.type != "fixed" and joint.name not in locked:
+def _first_movable(tree: _Tree, joint: UrdfJoint, moving: set[str]) -> UrdfJoint:
+    """``joint`` when it moves, else the first moving joint below it."""
+    if joint.name in moving:
         return joint
-    below = _movable(tree, joint.child, locked)
-    return below[0] if below else None
+    return next(j for link in tree.subtree(joint.child) for j in tree.below.get(link, []) if j.name in moving)
+
+
+def _default_chain(tree: _Tree, base: str, movable: list[UrdfJoint]) -> list[UrdfJoint]:
+    """The movable joints below base when they form one path (no movable branch)."""
+    moving = {j.name for j in movable}
+    carrying = set()  # links with a moving joint below them
+    for link in reversed(tree.subtree(base)):  # children before their parents
+        if any(j.name in moving or j.child in carrying for j in tree.below.get(link, [])):
+            carrying.add(link)
+    joints, link = [], base
+    while link in carrying:
+        branches = [j for j in tree.below.get(link, []) if j.name in moving or j.child in carrying]
+        if len(branches) > 1:
+            first, second = (_first_movable(tree, j, moving) for j in branches[:2])
+            raise tree.fail(f"joint {quoted(second.name)}", f"one serial chain (it branches off at link "
+                            f"{quoted(link)}, beside joint {quoted(first.name)}): choose robot.tip_link or lock the "
+                            "branch's joints in robot.locked_joints", second.name)
+        if branches[0].name in moving:
+            joints.append(branches[0])
+        link = branches[0].child
+    return joints
 
 
 def _arm_joints(tree: _Tree, base: str, tip: str | None, locked: frozenset[str]) -> list[UrdfJoint]:
@@ -206,18 +222,18 @@ def _arm_joints(tree: _Tree, base: str, tip: str | None, locked: frozenset[str])
     other movable joint below base must be locked."""
     movable = _movable(tree, base, locked)
     if tip is None:
-        arm = _default_chain(tree, base, locked)
+        arm = _default_chain(tree, base, movable)
     else:
         arm = [j for j in tree.path(base, tip) if j.type != "fixed" and j.name not in locked]
         off = [j for j in movable if j not in arm]
         if off:
-            raise tree.fail(f"joint '{off[0].name}'", f"a joint on the chain from '{base}' to tip_link '{tip}' (a "
-                            "movable joint off the chain or beyond the tip): lock it in robot.locked_joints or "
-                            "choose another tip_link", off[0].name)
+            raise tree.fail(f"joint {quoted(off[0].name)}", f"a joint on the chain from {quoted(base)} to tip_link "
+                            f"{quoted(tip)} (a movable joint off the chain or beyond the tip): lock it in "
+                            "robot.locked_joints or choose another tip_link", off[0].name)
     for j in arm:
         if j.mimic is not None:
-            raise tree.fail(f"joint '{j.name}'", f"an independent joint (it mimics '{j.mimic}'): lock it in "
-                            "robot.locked_joints", j.name)
+            raise tree.fail(f"joint {quoted(j.name)}", f"an independent joint (it mimics {quoted(j.mimic)}): lock it "
+                            "in robot.locked_joints", j.name)
     return arm
 
 
@@ -225,7 +241,7 @@ def _arm_joints(tree: _Tree, base: str, tip: str | None, locked: frozenset[str])
 
 def _link_inertia(tree: _Tree, link: str) -> tuple[float, np.ndarray, np.ndarray]:
     """(m, h = m c, I about the link frame's origin) of a link, in its frame."""
-    inertial = tree.model.link(link).inertial
+    inertial = tree.links[link].inertial
     if inertial is None:
         return 0.0, np.zeros(3), np.zeros((3, 3))
     T = inertial.origin.matrix()
@@ -288,7 +304,7 @@ def _check_masses(tree: _Tree, bodies: list[Body]) -> None:
     eig = np.linalg.eigvalsh(M)
     if not eig.min() > 1e-12 * max(1.0, eig.max()):
         weakest = int(np.argmin(np.abs(np.diag(M))))
-        raise tree.fail(f"joint '{bodies[weakest].joint}'", "an arm whose every joint moves some inertia (the mass "
+        raise tree.fail(f"joint {quoted(bodies[weakest].joint)}", "an arm whose every joint moves some inertia (the mass "
                         "matrix at q = 0 is singular: a massless body?)", f"eigenvalues {eig.tolist()}")
 
 
@@ -336,8 +352,9 @@ def arm_from_model(model: UrdfModel, key: str, name: str | None = None, base_lin
     at 0, the payload mount ``(link, offset)``, gravity in the base frame, and ``friction``
     replacing the URDF's damping and friction when given."""
     tree = _tree(model, key)
+    joints = {item.name for item in model.joints}
     for j in locked:
-        if j not in {item.name for item in model.joints}:
+        if j not in joints:
             raise ConfigError("robot.locked_joints", f"joints of {model.source}", j)
     base = _root(tree) if base_link is None else base_link
     _check_link(tree, "robot.base_link", base)
@@ -346,17 +363,23 @@ def arm_from_model(model: UrdfModel, key: str, name: str | None = None, base_lin
     arm = _arm_joints(tree, base, tip_link, frozenset(locked))
     if not 1 <= len(arm) <= MAX_JOINTS:
         raise ConfigError("robot.tip_link" if tip_link else key, f"1 to {MAX_JOINTS} revolute or continuous joints "
-                          f"in the chain below '{base}' of {model.source}", len(arm))
+                          f"in the chain below {quoted(base)} of {model.source}", len(arm))
     bodies, where = _bodies(tree, base, arm)
     _check_masses(tree, bodies)
     tip = tip_link or arm[-1].child
     return UrdfArm(
-        name=name or model.name or Path(model.source).stem, source=model.source, base_link=base, tip_link=tip,
+        name=name or _label(model), source=model.source, base_link=base, tip_link=tip,
         joints=tuple(j.name for j in arm), chain=tuple(bodies),
         payload=None if payload is None else _payload(tree, where, *payload), gravity=tuple(float(x) for x in gravity),
         effort_limits=_limits(arm, "effort"), velocity_limits=_limits(arm, "velocity"),
         position_limits=_position_limits(arm), friction=friction if friction is not None else _friction(arm),
         locked=tuple(locked))
+
+
+def _label(model: UrdfModel) -> str:
+    """The URDF's robot name when it is a label (1 to 100 printable characters), else its file's."""
+    name = model.name
+    return name if 1 <= len(name) <= 100 and name.isprintable() else Path(model.source).stem[:100] or "urdf_arm"
 
 
 def load_urdf_arm(path: str | Path, **options) -> UrdfArm:

@@ -14,12 +14,13 @@ frame; a joint's axis is in the joint frame (default x).
 from __future__ import annotations
 
 import xml.etree.ElementTree as ET
+from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from .errors import ConfigError
+from .errors import ConfigError, shorten
 from .robot import INERTIA_MAX, LENGTH_MAX, MASS_MAX
 from .schema import MAGNITUDE
 
@@ -27,6 +28,12 @@ MAX_URDF_BYTES = 16 * 2**20
 """The largest URDF file read (16 MiB; a real arm's file is 10 to 100 kB)."""
 JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed", "floating", "planar")
 """The joint types of the URDF specification."""
+NAME_SHOWN = 80  # characters of a link's or joint's name quoted in a message
+
+
+def quoted(name: str) -> str:
+    """A link's or joint's name as messages quote it (a pasted 10 000-character name is cut)."""
+    return f"'{shorten(name, NAME_SHOWN)}'"
 
 
 @dataclass(frozen=True)
@@ -101,8 +108,6 @@ class UrdfModel:
     joints: tuple[UrdfJoint, ...]
     source: str
 
-    def link(self, name: str) -> UrdfLink:
-        return next(link for link in self.links if link.name == name)
 
 
 class _Reader:
@@ -163,7 +168,7 @@ class _Reader:
 
     def link(self, element: ET.Element) -> UrdfLink:
         name = self.attribute(element, "name", "a <link>")
-        return UrdfLink(name, self.inertial(element.find("inertial"), f"link '{name}'"))
+        return UrdfLink(name, self.inertial(element.find("inertial"), f"link {quoted(name)}"))
 
     def axis(self, element: ET.Element | None, where: str, fixed: bool) -> tuple[float, float, float]:
         """The unit axis (a fixed joint's is ignored, and may be zero)."""
@@ -186,7 +191,7 @@ class _Reader:
 
     def joint(self, element: ET.Element) -> UrdfJoint:
         name = self.attribute(element, "name", "a <joint>")
-        where = f"joint '{name}'"
+        where = f"joint {quoted(name)}"
         kind = self.attribute(element, "type", where)
         if kind not in JOINT_TYPES:
             raise self.fail(f"{where} type", f"one of {list(JOINT_TYPES)}", kind)
@@ -210,8 +215,7 @@ class _Reader:
         links = tuple(self.link(e) for e in root.findall("link"))
         joints = tuple(self.joint(e) for e in root.findall("joint"))
         for kind, items in (("link", links), ("joint", joints)):
-            names = [item.name for item in items]
-            twice = sorted({n for n in names if names.count(n) > 1})
+            twice = sorted(name for name, count in Counter(item.name for item in items).items() if count > 1)
             if twice:
                 raise self.fail(f"{kind} names", f"each {kind} named once", twice[0])
         return UrdfModel(root.get("name", ""), links, joints, self.source)

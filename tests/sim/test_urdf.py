@@ -135,6 +135,8 @@ def test_builtin_arms_carry_their_urdf_limits_and_friction():
     assert panda.friction == Friction((0.003,) * 7, (0.0,) * 7)  # its <dynamics damping="0.003">
     assert panda.locked == ("panda_finger_joint1", "panda_finger_joint2")  # fingers held closed
     assert kinova.position_limits[0] == (-math.inf, math.inf)  # a continuous joint
+    text = "\n".join(panda.describe())
+    assert "panda_joint7" in text and "effort 12 N m" in text and "held at 0: panda_finger_joint1" in text
 
 
 # ----- the paper's arm as URDF ----------------------------------------------------------------
@@ -269,6 +271,8 @@ REFUSED = {
     "not a URDF": ("<sdf version='1.6'/>", {}, "robot.urdf", ["<robot> root", "xacro"]),
     "billion laughs": (LAUGHS, {}, "robot.urdf", ["well-formed XML"]),
     "thirteen joints": (_chain(13), {}, "robot.urdf", ["1 to 12"]),
+    "a 10 000-character name": (_chain(tail=FINGER.replace('name="slider"', f'name="{"s" * 10_000}"')), {},
+                                "robot.urdf", ["prismatic", "sss..."]),
     "gravity of 1000 g": (_chain(), {"gravity": (0.0, 0.0, -1e4)}, "robot.gravity", ["at most 1000"]),
 }
 
@@ -297,6 +301,14 @@ def test_a_missing_or_unreadable_urdf_file_is_a_config_error(tmp_path):
     (tmp_path / "latin1.urdf").write_bytes(_chain().replace("chain", "ch\xe4in").encode("latin-1"))
     with pytest.raises(ConfigError, match="UTF-8"):
         load_urdf_arm(tmp_path / "latin1.urdf")
+
+
+def test_a_urdf_file_of_more_than_16_mib_is_not_read(tmp_path):
+    big = tmp_path / "big.urdf"
+    with big.open("wb") as stream:
+        stream.truncate(17 * 2**20)  # sparse: no disk written
+    with pytest.raises(ConfigError, match="at most 16 MiB"):
+        load_urdf_arm(big)
 
 
 def test_builtin_arms_without_the_extra_name_it(monkeypatch):

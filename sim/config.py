@@ -16,7 +16,7 @@ from pydantic import AfterValidator, Discriminator, Field, Tag, model_validator
 from .robot import (BUILTIN_ROBOTS, Distance, Friction, Gravity, Inertia, Length, Link, Mass, PayloadMount, PointMass,
                     Robot, RobotSpec, builtin_robot)
 from .scenario import Disturbance, Noise, SampledVelocity, Sampling, Scenario
-from .schema import INT_MAX, Finite, Fraction, NonNegative, Positive, Seed, Strict
+from .schema import INT_MAX, Finite, Fraction, Label, NonNegative, Positive, Seed, Strict
 from .urdf import URDF_BUILTINS, UrdfArm, builtin_arm, load_urdf_arm
 from .trajectory import Expression, Quintic, Sinusoids, Trajectory, paper_trajectory
 
@@ -133,7 +133,7 @@ class UrdfRobotTable(Strict):
 
     builtin: Literal[tuple(URDF_BUILTINS)] | None = None  # type: ignore[valid-type]
     urdf: str | None = Field(None, description="a URDF file, relative to the TOML file that names it")
-    name: str | None = Field(None, description="default: the URDF's robot name (the built-in arm's name)")
+    name: Label | None = Field(None, description="default: the URDF's robot name (the built-in arm's name)")
     base_link: str | None = Field(None, description="the fixed link the chain starts at (default: the root link)")
     tip_link: str | None = Field(None, description="the link the chain ends at (default: the end of the only chain)")
     locked_joints: list[str] = Field([], description="movable joints held at 0 and merged (a gripper's fingers)")

@@ -97,7 +97,8 @@ class UrdfArm:
                               f"{quoted(self.base_link)} and tip_link {quoted(self.tip_link)}", len(self.chain))
         g = np.asarray(self.gravity, dtype=float)
         if g.shape != (3,) or not np.linalg.norm(g) <= GRAVITY_MAX:
-            raise ConfigError("robot.gravity", f"a vector [x, y, z] of at most {GRAVITY_MAX:g} m/s^2", list(self.gravity))
+            raise ConfigError("robot.gravity", f"a vector [x, y, z] of at most {GRAVITY_MAX:g} m/s^2",
+                              list(self.gravity))
         if self.friction is not None:
             check_friction(self.friction, self.n)
 
@@ -182,9 +183,9 @@ def _movable(tree: _Tree, link: str, locked: frozenset[str]) -> list[UrdfJoint]:
             if j.type == "fixed" or j.name in locked:
                 continue
             if j.type not in ARM_TYPES:
-                raise tree.fail(f"joint {quoted(j.name)}", "a revolute, continuous or fixed joint (prismatic, planar "
-                                "and floating joints are not supported; list it in robot.locked_joints to hold it at 0)",
-                                j.type)
+                raise tree.fail(f"joint {quoted(j.name)}", "a revolute, continuous or fixed joint (prismatic, "
+                                "planar and floating joints are not supported; list it in robot.locked_joints to hold "
+                                "it at 0)", j.type)
             out.append(j)
     return out
 
@@ -225,7 +226,8 @@ def _arm_joints(tree: _Tree, base: str, tip: str | None, locked: frozenset[str])
         arm = _default_chain(tree, base, movable)
     else:
         arm = [j for j in tree.path(base, tip) if j.type != "fixed" and j.name not in locked]
-        off = [j for j in movable if j not in arm]
+        on_path = {j.name for j in arm}
+        off = [j for j in movable if j.name not in on_path]
         if off:
             raise tree.fail(f"joint {quoted(off[0].name)}", f"a joint on the chain from {quoted(base)} to tip_link "
                             f"{quoted(tip)} (a movable joint off the chain or beyond the tip): lock it in "
@@ -304,8 +306,8 @@ def _check_masses(tree: _Tree, bodies: list[Body]) -> None:
     eig = np.linalg.eigvalsh(M)
     if not eig.min() > 1e-12 * max(1.0, eig.max()):
         weakest = int(np.argmin(np.abs(np.diag(M))))
-        raise tree.fail(f"joint {quoted(bodies[weakest].joint)}", "an arm whose every joint moves some inertia (the mass "
-                        "matrix at q = 0 is singular: a massless body?)", f"eigenvalues {eig.tolist()}")
+        raise tree.fail(f"joint {quoted(bodies[weakest].joint)}", "an arm whose every joint moves some inertia (the "
+                        "mass matrix at q = 0 is singular: a massless body?)", f"eigenvalues {eig.tolist()}")
 
 
 # ----- the arm ---------------------------------------------------------------------------------

@@ -204,9 +204,10 @@ class _Reader:
         dynamics, mimic = element.find("dynamics"), element.find("mimic")
         damping = 0.0 if dynamics is None else self.number(dynamics, "damping", f"{where} <dynamics>", 0.0, low=0.0)
         friction = 0.0 if dynamics is None else self.number(dynamics, "friction", f"{where} <dynamics>", 0.0, low=0.0)
+        follows = None if mimic is None else self.attribute(mimic, "joint", f"{where} <mimic>")
         return UrdfJoint(name, kind, ends["parent"], ends["child"], self.pose(element.find("origin"), where),
-                         self.axis(element.find("axis"), where, kind == "fixed"), self.limits(element.find("limit"), where),
-                         damping, friction, None if mimic is None else self.attribute(mimic, "joint", f"{where} <mimic>"))
+                         self.axis(element.find("axis"), where, kind == "fixed"),
+                         self.limits(element.find("limit"), where), damping, friction, follows)
 
     def model(self, root: ET.Element) -> UrdfModel:
         if root.tag != "robot":

@@ -60,7 +60,8 @@ def pin_model(pin, arm, path: Path, payload: float):
     if arm.payload is not None:
         frame = model.frames[model.getFrameId(arm.payload.link)]
         point = frame.placement.act(np.array(arm.payload.offset))
-        model.inertias[frame.parentJoint] = model.inertias[frame.parentJoint] + pin.Inertia(payload, point, np.zeros((3, 3)))
+        mass = pin.Inertia(payload, point, np.zeros((3, 3)))
+        model.inertias[frame.parentJoint] = model.inertias[frame.parentJoint] + mass
     return model
 
 
@@ -264,8 +265,10 @@ REFUSED = {
     "NaN mass": (_chain().replace('<mass value="1"/>', '<mass value="nan"/>', 1), {}, "robot.urdf", ["mass"]),
     "negative mass": (_chain().replace('<mass value="1"/>', '<mass value="-1"/>', 1), {}, "robot.urdf",
                       ["mass value", "[0, 100000]"]),
-    "impossible inertia": (_chain().replace('ixx="0.001"', 'ixx="-0.5"', 1), {}, "robot.urdf", ["positive semi-definite"]),
-    "zero axis": (_chain().replace('<axis xyz="0 0 1"/>', '<axis xyz="0 0 0"/>', 1), {}, "robot.urdf", ["non-zero axis"]),
+    "impossible inertia": (_chain().replace('ixx="0.001"', 'ixx="-0.5"', 1), {}, "robot.urdf",
+                           ["positive semi-definite"]),
+    "zero axis": (_chain().replace('<axis xyz="0 0 1"/>', '<axis xyz="0 0 0"/>', 1), {}, "robot.urdf",
+                  ["non-zero axis"]),
     "link named twice": (_chain().replace('<link name="l2">', '<link name="l1">'), {}, "robot.urdf", ["named once"]),
     "malformed XML": (_chain()[:-5], {}, "robot.urdf", ["well-formed XML"]),
     "not a URDF": ("<sdf version='1.6'/>", {}, "robot.urdf", ["<robot> root", "xacro"]),

@@ -216,15 +216,16 @@ def read_toml(path: str | Path) -> dict:
     return parse_toml(read_text(path), path)
 
 
-def parse_design(data: Mapping[str, Any]) -> Design:
-    """Build a Design from parsed TOML; errors name the key path."""
-    return _build_design(validate(DesignFile, data), data)
+def parse_design(data: Mapping[str, Any], folder: Path | None = None) -> Design:
+    """Build a Design from parsed TOML; errors name the key path. ``folder``: where a relative
+    ``robot.urdf`` lies (the design file's folder)."""
+    return _build_design(validate(DesignFile, data), data, folder)
 
 
-def _build_design(spec: DesignFile, data: Mapping[str, Any]) -> Design:
-    robot = spec.robot.build()
+def _build_design(spec: DesignFile, data: Mapping[str, Any], folder: Path | None = None) -> Design:
+    robot = spec.robot.build(folder)
     trajectory = spec.trajectory.build()
-    scenario = spec.scenario.build(robot.n)
+    scenario = spec.scenario.build(robot.n, robot)  # a URDF arm's effort limits are the default limits
     family = get_family(spec.controller.family, robot.n)
     theta = family.theta(spec.controller.gains)
     extra = {"certificate": data["certificate"]} if spec.certificate is not None else {}
@@ -254,7 +255,7 @@ def read_design(path: str | Path) -> tuple[Design, dict[str, Any]]:
     data = read_toml(path)
     try:
         spec = validate(DesignFile, data)
-        return _build_design(spec, data), content(spec)
+        return _build_design(spec, data, Path(path).parent), content(spec)
     except ConfigError as exc:
         raise exc.in_file(str(path)) from None
 

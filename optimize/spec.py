@@ -384,15 +384,15 @@ def campaign_schema() -> dict[str, Any]:
     return json_schema(CampaignFile)
 
 
-def _scenario(table: Mapping[str, Any], n: int, where: str) -> Scenario:
+def _scenario(table: Mapping[str, Any], robot, where: str) -> Scenario:
     """A scenario table read for a check or a sweep point: its errors are named under ``where``."""
     try:
-        return validate(ScenarioTable, table, "scenario").build(n)
+        return validate(ScenarioTable, table, "scenario").build(robot.n, robot)
     except ConfigError as exc:
         raise exc.moved("scenario", where) from None
 
 
-def _checks(spec: CampaignFile, data: Mapping[str, Any], n: int) -> list[Check]:
+def _checks(spec: CampaignFile, data: Mapping[str, Any], robot) -> list[Check]:
     """[[check]] tables (scenario keys that replace the study's; "none" removes one) and [sweep]
     rates (the study's scenario sampled at each rate, Hz)."""
     base = data.get("scenario", {})
@@ -400,11 +400,11 @@ def _checks(spec: CampaignFile, data: Mapping[str, Any], n: int) -> list[Check]:
     for i, raw in enumerate(data.get("check", []), start=1):
         merged = {**base, **{key: value for key, value in raw.items() if key != "name"}}
         merged = {key: value for key, value in merged.items() if value != "none"}
-        out.append(Check(raw["name"], _scenario(merged, n, f"check[{i}]")))
+        out.append(Check(raw["name"], _scenario(merged, robot, f"check[{i}]")))
     if spec.sweep is not None:
         for rate in spec.sweep.rates:
             sampling = {**base.get("sampling", {}), "rate": rate, "delay": spec.sweep.delay}
-            out.append(Check(f"{rate:g} Hz", _scenario({**base, "sampling": sampling}, n, "sweep"), swept_rate=rate))
+            out.append(Check(f"{rate:g} Hz", _scenario({**base, "sampling": sampling}, robot, "sweep"), swept_rate=rate))
     names = [c.name for c in out]
     if len(set(names)) != len(names):
         raise ConfigError("check", "distinct check names", names)
@@ -494,12 +494,12 @@ def parse_campaign(data: Mapping[str, Any], text: str, file: Path, load_baseline
     """Build a Campaign; ``load_baselines=False`` skips reading baseline design files (reports
     read a stored campaign whose baselines are in its store, wherever the files are now)."""
     spec = validate(CampaignFile, data)
-    robot = spec.robot.build()
-    scenario = spec.scenario.build(robot.n)
+    robot = spec.robot.build(Path(file).parent)  # a relative robot.urdf lies beside the campaign file
+    scenario = spec.scenario.build(robot.n, robot)
     tables = {key: data[key] for key in ("robot", "trajectory", "scenario", "certificate") if key in data}
     study = Study(robot, spec.trajectory.build(), scenario, spec.certificate.build(scenario, robot.n), tables)
     objective = spec.objective.build(scenario)
-    checks = tuple(_checks(spec, data, robot.n))
+    checks = tuple(_checks(spec, data, robot))
     families = tuple(_search(table, f"family[{i}]", study, file.parent, load_baselines)
                      for i, table in enumerate(spec.family, start=1))
     names = [f.name for f in families]

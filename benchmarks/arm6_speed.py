@@ -51,7 +51,6 @@ import statistics
 import subprocess
 import sys
 import time
-import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Callable
@@ -63,6 +62,7 @@ DESIGN = ROOT / "examples" / "ur5_linear.toml"
 CPP_SOURCE = ROOT / "benchmarks" / "pinocchio_cpp" / "arm6_loop.cpp"
 UR5_URDF = "ur_description/urdf/ur5_robot.urdf"  # inside example-robot-data's robots/ folder
 BATCH = 64
+MAX_HORIZON = 600.0  # s: the reference table of 6 joints takes 0.29 MB a simulated second
 AGREEMENT = 1e-9  # max |x_python - x_cpp| at the horizon, rad and rad/s
 GAINBENCH_AGREEMENT = 1e-8  # max |x_gainbench - x_python| at the horizon (issue 13, section 2)
 FLOORS = {  # name: (metric, comparison, bound); checked only when the rows exist
@@ -233,14 +233,22 @@ def design_case(path: Path, horizon: float | None) -> tuple[Any, Case]:
     v0 = np.zeros(n) if scenario.v0 is None else np.asarray(scenario.v0, float)
     steps = scenario.steps
     q, v, a = design.trajectory.evaluate(half_step_times(scenario.dt, steps))
-    case = Case(display(path), urdf_of(robot, path), str(mount.get("link", "tool0")),
-                np.asarray(mount.get("offset", (0.0, 0.0, 0.0)), float),
-                np.asarray(robot.get("gravity", (0.0, 0.0, -9.81)), float), scenario.payload,
-                scenario.payload_nominal, np.asarray(theta["kp"], float), np.asarray(theta["kd"], float),
-                np.concatenate([q0, v0]), scenario.dt, steps, np.ascontiguousarray(np.hstack([q, v, a])))
-    if case.offset.shape != (3,) or case.gravity.shape != (3,):
-        raise Skipped(f"{display(path)}: robot.payload.offset and robot.gravity must be 3-vectors here")
-    return design, case
+    return design, Case(display(path), urdf_of(robot, path), str(mount.get("link", "tool0")),
+                        vector3(mount.get("offset", (0.0, 0.0, 0.0)), "robot.payload.offset", path),
+                        vector3(robot.get("gravity", (0.0, 0.0, -9.81)), "robot.gravity", path), scenario.payload,
+                        scenario.payload_nominal, np.asarray(theta["kp"], float), np.asarray(theta["kd"], float),
+                        np.concatenate([q0, v0]), scenario.dt, steps, np.ascontiguousarray(np.hstack([q, v, a])))
+
+
+def vector3(value: Any, key: str, path: Path) -> np.ndarray:
+    """``value`` as a finite 3-vector, else Skipped naming the key (a planar arm's scalar gravity, ...)."""
+    try:
+        vec = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        vec = np.zeros(0)
+    if vec.shape != (3,) or not np.isfinite(vec).all():
+        raise Skipped(f"{display(path)}: {key} is {value!r}, not the 3-vector the Pinocchio loops need")
+    return vec
 
 
 def refuse_unmatched(design, scenario) -> None:
@@ -291,7 +299,10 @@ def import_pinocchio():
 def pin_model(case: Case, mass: float):
     """The case's URDF as a Pinocchio model, with ``mass`` kg at the payload frame and the case's gravity."""
     pin = import_pinocchio()
-    model = pin.buildModelFromUrdf(str(case.urdf))
+    try:
+        model = pin.buildModelFromUrdf(str(case.urdf))
+    except (ValueError, RuntimeError) as exc:  # a missing or malformed file
+        raise Skipped(f"Pinocchio cannot read {case.urdf}: {exc}") from None
     if model.nq != model.nv or model.nv != case.n:
         raise Skipped(f"{case.urdf.name}: Pinocchio gives nq {model.nq}, nv {model.nv} for {case.n} joints")
     if not model.existFrame(case.frame):
@@ -374,32 +385,57 @@ def cpp_command(prefix: Path, cxx: str, output: Path) -> list[str]:
 def build_cpp(cache: Path, quiet: bool) -> tuple[Path, float]:
     """The C++ loop's shared library in ``cache`` (built on a miss: about 20 s of g++), and the
     seconds g++ took (0 when it was cached). The name carries a digest of the source, the command
-    line, the compiler's version and pin's, so any change rebuilds."""
+    line, the compiler's version and pin's, so any change rebuilds; a record of the library's own
+    SHA-256 beside it catches a damaged file, which is rebuilt."""
     from gainbench.sim.compile import checked_cache_dir
 
-    cxx = os.environ.get("CXX") or shutil.which("g++")
-    if not cxx or not shutil.which(cxx):
-        raise Skipped("no C++ compiler (g++ or $CXX) on PATH")
+    cxx = os.environ.get("CXX") or "g++"
+    if not shutil.which(cxx):
+        raise Skipped(f"no C++ compiler ({cxx}) on PATH")
     prefix = cmeel_prefix()
     version = subprocess.run([cxx, "--version"], capture_output=True, text=True).stdout.splitlines()[:1]
     key = "\0".join([CPP_SOURCE.read_text(), *cpp_command(prefix, cxx, Path("OUT")), *version,
                      metadata.version("libpinocchio")])
+    checked_cache_dir(cache.parent)  # the library is loaded into this process: nobody else may swap either folder
     folder = checked_cache_dir(cache)
     library = folder / f"arm6_loop-{hashlib.sha256(key.encode()).hexdigest()[:16]}.so"
-    if library.is_file():
+    record = library.with_suffix(".sha256")
+    if library.is_file() and record.is_file() and record.read_text().strip() == file_digest(library):
         return library, 0.0
     log(f"building the C++ Pinocchio loop once (g++ -O3, about 20 s and 1 GB) into {library} ...", quiet)
-    partial = library.with_name(f"{library.name}.{os.getpid()}.tmp")
     start = time.perf_counter()
-    proc = subprocess.run(cpp_command(prefix, cxx, partial), capture_output=True, text=True)
-    seconds = time.perf_counter() - start
-    if proc.returncode != 0:
+    built = compile_to(cpp_command(prefix, cxx, library.with_name(f"{library.name}.{os.getpid()}.tmp")), library)
+    write_atomic(record, file_digest(built) + "\n")
+    return built, time.perf_counter() - start
+
+
+def file_digest(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def compile_to(command: list[str], library: Path) -> Path:
+    """Run the g++ ``command`` (whose output is the ``-o`` file) and move its output to ``library``
+    atomically (a concurrent run sees the old library or the new one); Skipped when g++ fails."""
+    partial = Path(command[command.index("-o") + 1])
+    try:
+        proc = subprocess.run(command, capture_output=True, text=True)
+        if proc.returncode != 0:
+            tail = (proc.stderr.strip().splitlines() or ["(no output)"])[-1]
+            raise Skipped(f"{Path(command[0]).name} failed on {display(CPP_SOURCE)} (exit {proc.returncode}): {tail}")
+        os.chmod(partial, 0o444)  # read-only, as gainbench keeps its libraries
+        os.replace(partial, library)
+    finally:
         partial.unlink(missing_ok=True)
-        tail = (proc.stderr.strip().splitlines() or ["(no output)"])[-1]
-        raise Skipped(f"g++ failed on {display(CPP_SOURCE)} (exit {proc.returncode}): {tail}")
-    os.chmod(partial, 0o444)  # read-only, as gainbench keeps its libraries
-    os.replace(partial, library)  # atomic: a concurrent run sees the old library or the new one
-    return library, seconds
+    return library
+
+
+def write_atomic(path: Path, text: str) -> None:
+    partial = path.with_name(f"{path.name}.{os.getpid()}.tmp")
+    try:
+        partial.write_text(text)
+        os.replace(partial, path)
+    finally:
+        partial.unlink(missing_ok=True)
 
 
 class CppLoop:
@@ -409,7 +445,10 @@ class CppLoop:
 
     def __init__(self, library: Path, case: Case):
         dbl = ctypes.POINTER(ctypes.c_double)
-        self._lib = lib = ctypes.CDLL(str(library))
+        try:
+            self._lib = lib = ctypes.CDLL(str(library))
+        except OSError as exc:
+            raise Skipped(f"cannot load the C++ loop {library}: {exc}") from None
         lib.arm6_open.argtypes = [ctypes.c_char_p, ctypes.c_char_p, dbl, ctypes.c_double, ctypes.c_double, dbl,
                                   ctypes.c_char_p, ctypes.c_int]
         lib.arm6_open.restype = ctypes.c_void_p
@@ -447,19 +486,31 @@ class CppLoop:
 
 # --- timing ------------------------------------------------------------------------------------
 
-@dataclass
+LABELS = {
+    "python": "Python RK4 loop on Pinocchio (crba, computeCoriolisMatrix, computeGeneralizedGravity, aba)",
+    "cpp": "C++ RK4 loop on Pinocchio, same calls (benchmarks/pinocchio_cpp/, g++ -O3)",
+    "single": "gainbench compiled closed loop, one run",
+    "batch": f"gainbench compiled closed loop, run_batch of {BATCH} (theta, payload), per run",
+}
+
+
+@dataclass(frozen=True, eq=False)
 class Row:
-    """One line of the table: a loop and its times per run, or the reason it was skipped."""
+    """One line of the table: a loop (``call``, its final state ``final``) and the wall and CPU
+    seconds per run of each round, or the reason it was skipped."""
 
     key: str
-    label: str
     call: Callable[[], object] | None = None
+    final: np.ndarray | None = None
     per_call: int = 1  # runs one call makes (the batch: BATCH)
-    cpu_clock: Callable[[], float] = time.thread_time
+    cpu_clock: Callable[[], float] = time.thread_time  # the batch's threads: time.process_time
     skipped: str | None = None
     wall: list[float] = field(default_factory=list)
     cpu: list[float] = field(default_factory=list)
-    final: np.ndarray | None = None
+
+    @property
+    def label(self) -> str:
+        return LABELS[self.key]
 
     @property
     def ms(self) -> float | None:
@@ -468,6 +519,12 @@ class Row:
     @property
     def cpu_ms(self) -> float | None:
         return statistics.median(self.cpu) * 1e3 if self.cpu else None
+
+
+def skipped(key: str, reason: str, quiet: bool) -> Row:
+    """A row that does not run, saying why (also on stderr)."""
+    log(f"{key}: skipped: {reason}", quiet)
+    return Row(key, skipped=reason)
 
 
 def time_rounds(rows: list[Row], repeat: int, quiet: bool) -> None:
@@ -482,59 +539,52 @@ def time_rounds(rows: list[Row], repeat: int, quiet: bool) -> None:
         log(f"round {r + 1}/{repeat}: " + ", ".join(f"{row.key} {row.wall[-1] * 1e3:.1f} ms" for row in live), quiet)
 
 
-def skip_row(row: Row, reason: str, quiet: bool) -> Row:
-    row.skipped = reason
-    log(f"{row.key}: skipped: {reason}", quiet)
-    return row
-
-
-def pinocchio_rows(case: Case, cpp: bool, cache: Path, quiet: bool) -> tuple[list[Row], dict]:
-    """The Python and C++ Pinocchio rows (each run once, for its final state) and the build facts."""
-    py = Row("python", "Python RK4 loop on Pinocchio (crba, computeCoriolisMatrix, computeGeneralizedGravity, aba)")
-    cc = Row("cpp", "C++ RK4 loop on Pinocchio, same calls (benchmarks/pinocchio_cpp/, g++ -O3)")
-    facts: dict[str, Any] = {"cpp_build_s": None, "cpp_library": None}
+def python_row(case: Case, quiet: bool) -> Row:
+    """The Python Pinocchio loop, run once for its final state."""
     try:
-        py.call = python_loop(case)
-        log(f"python: one run of {case.horizon:g} s ...", quiet)
-        py.final = py.call()
+        call = python_loop(case)
     except Skipped as exc:
-        skip_row(py, str(exc), quiet)
-    if not cpp:
-        return [py, skip_row(cc, "--no-cpp", quiet)], facts
+        return skipped("python", str(exc), quiet)
+    log(f"python: one run of {case.horizon:g} s ...", quiet)
+    return Row("python", call, call())
+
+
+def cpp_row(case: Case, cache: Path, quiet: bool) -> tuple[Row, dict]:
+    """The C++ Pinocchio loop (built on a cache miss), run once for its final state, and the build facts."""
     try:
         library, seconds = build_cpp(cache, quiet)
-        facts.update(cpp_build_s=seconds, cpp_library=str(library))
         loop = CppLoop(library, case)
-        cc.call = loop.run
-        cc.final = loop.run()
     except Skipped as exc:
-        skip_row(cc, str(exc), quiet)
-    return [py, cc], facts
+        return skipped("cpp", str(exc), quiet), {}
+    return Row("cpp", loop.run, loop.run()), {"cpp_build_s": seconds, "cpp_library": str(library)}
 
 
 def gainbench_rows(path: Path, horizon: float | None, quiet: bool) -> tuple[list[Row], Case | None, dict]:
-    """The compiled gainbench rows (single run, batch of BATCH) of a design file, the design's case,
-    and the start-up facts; rows skipped (case None) when gainbench cannot run the file."""
-    single = Row("single", "gainbench compiled closed loop, one run")
-    batch = Row("batch", f"gainbench compiled closed loop, run_batch of {BATCH} (theta, payload), per run",
-                per_call=BATCH, cpu_clock=time.process_time)
+    """The compiled gainbench rows (single run, batch of BATCH) of a design file, each run once
+    for its final state, the design's case and the start-up facts; both rows skipped (case None)
+    when gainbench cannot run the file."""
     try:
         design, case = design_case(path, horizon)
     except Skipped as exc:
-        return [skip_row(single, str(exc), quiet), skip_row(batch, str(exc), quiet)], None, {}
+        return [skipped("single", str(exc), quiet), skipped("batch", str(exc), quiet)], None, {}
     from gainbench.sim.simulator import Simulator
 
     log(f"gainbench: Simulator of {display(path)} (compiles on a cold cache) ...", quiet)
     start = time.perf_counter()
     sim = Simulator(design.closed_loop(design_scenario(design, horizon)))
     facts = {"gainbench_start_s": time.perf_counter() - start, "gainbench_compiled": bool(sim.compiled),
-             "threads": getattr(sim, "threads", None)}
-    theta = design.theta
+             "threads": sim.threads}
+    thetas = np.tile(design.theta, (BATCH, 1))
     payloads = np.linspace(0.0, case.payload, BATCH)  # the last one is the case's own payload
-    single.call = lambda: sim.run(theta)
-    batch.call = lambda: sim.run_batch(np.tile(theta, (BATCH, 1)), payloads)
-    single.final = np.asarray(single.call().final_state, float)
-    batch.final = np.asarray(batch.call()[-1].final_state, float)
+
+    def one():
+        return sim.run(design.theta)
+
+    def many():
+        return sim.run_batch(thetas, payloads)
+
+    single = Row("single", one, np.asarray(one().final_state, float))
+    batch = Row("batch", many, np.asarray(many()[-1].final_state, float), BATCH, time.process_time)
     return [single, batch], case, facts
 
 
@@ -555,12 +605,10 @@ def measure(design: Path, horizon: float | None, repeat: int, cpp: bool, gainben
     if gainbench:
         gb, case, facts = gainbench_rows(design, horizon, quiet)
     else:
-        gb, case, facts = [skip_row(Row("single", "gainbench compiled closed loop, one run"), "--no-gainbench", quiet),
-                           skip_row(Row("batch", f"gainbench compiled closed loop, run_batch of {BATCH}, per run",
-                                        per_call=BATCH), "--no-gainbench", quiet)], None, {}
+        gb, case, facts = [skipped("single", "--no-gainbench", quiet), skipped("batch", "--no-gainbench", quiet)], None, {}
     case = case or builtin_case(horizon)  # Skipped without example-robot-data: nothing can run
-    pin_rows, build = pinocchio_rows(case, cpp, cache, quiet)
-    rows = pin_rows + gb
+    cc, build = cpp_row(case, cache, quiet) if cpp else (skipped("cpp", "--no-cpp", quiet), {})
+    rows = [python_row(case, quiet), cc, *gb]
     time_rounds(rows, repeat, quiet)
     by = {row.key: row for row in rows}
     out = {
@@ -571,7 +619,7 @@ def measure(design: Path, horizon: float | None, repeat: int, cpp: bool, gainben
         "load_average_before": list(load_before),
         "load_average_after": list(os.getloadavg()),
         "machine": machine_info(),
-        **build, **facts,
+        "cpp_build_s": None, "cpp_library": None, **build, **facts,
     }
     out["single_vs_cpp"] = ratio(by["cpp"].ms, by["single"].ms)
     out["batch_vs_single"] = ratio(by["single"].ms, by["batch"].ms)
@@ -691,8 +739,8 @@ def table(out: dict) -> str:
 
 def markdown(out: dict) -> str:
     """The README's table: time per run and speed-ups, then the checks and floors in one paragraph."""
-    lines = ["| what | time per 10 s run | speed-up over Python + Pinocchio | speed-up over C++ Pinocchio |"
-             .replace("10 s", f"{out['case']['horizon_s']:g} s"), "| --- | --- | --- | --- |"]
+    lines = [f"| what | time per {out['case']['horizon_s']:g} s run | speed-up over Python + Pinocchio | "
+             "speed-up over C++ Pinocchio |", "| --- | --- | --- | --- |"]
     for r in out["rows"]:
         if r["skipped"]:
             lines.append(f"| {r['what']} | skipped: {r['skipped']} | | |")
@@ -713,8 +761,9 @@ def main(argv: list[str] | None = None) -> int:
                         help="where the C++ library is kept (default: gainbench's compile cache /pinocchio_cpp)")
     parser.add_argument("--no-cpp", action="store_true", help="skip the C++ Pinocchio loop")
     parser.add_argument("--no-gainbench", action="store_true", help="skip the gainbench rows")
-    parser.add_argument("--json", action="store_true", help="print one JSON object")
-    parser.add_argument("--markdown", action="store_true", help="print the README's table")
+    output = parser.add_mutually_exclusive_group()
+    output.add_argument("--json", action="store_true", help="print one JSON object")
+    output.add_argument("--markdown", action="store_true", help="print the README's table")
     parser.add_argument("--print-design", action="store_true", help="print the built-in case as a design file, exit")
     parser.add_argument("--quiet", action="store_true", help="no progress on stderr")
     args = parser.parse_args(argv)
@@ -723,11 +772,12 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     if args.repeat < 1:
         parser.error("--repeat must be at least 1")
-    if args.horizon is not None and not 0 < args.horizon <= 3600:
-        parser.error("--horizon must be in (0, 3600] seconds")
+    if args.horizon is not None and not 0 < args.horizon <= MAX_HORIZON:
+        parser.error(f"--horizon must be in (0, {MAX_HORIZON:g}] seconds")
     if args.design is not None and not args.design.is_file():
         parser.error(f"--design {args.design}: no such file")
     from gainbench.sim.compile import cache_dir
+    from gainbench.sim.errors import GainbenchError
 
     cache = cache_dir(args.cache_dir) / "pinocchio_cpp"
     try:
@@ -736,6 +786,9 @@ def main(argv: list[str] | None = None) -> int:
     except Skipped as exc:
         print(f"arm6_speed: nothing to time: {exc}", file=sys.stderr)
         return 1
+    except GainbenchError as exc:  # an unusable cache folder, a failed compile of the closed loop
+        print(f"arm6_speed: error: {exc}", file=sys.stderr)
+        return exc.exit_code
     if args.json:
         print(json.dumps(out, indent=2))
     elif args.markdown:

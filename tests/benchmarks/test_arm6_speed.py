@@ -43,6 +43,14 @@ PAPER_URDF = """<robot name="paper_two_link">
 """
 
 
+def needs_the_wheel_headers(bench) -> None:
+    """Skip unless the pin wheel, cmeel-eigen and cmeel-urdfdom-headers are all there."""
+    try:
+        bench.cmeel_prefix()
+    except bench.Skipped as exc:
+        pytest.skip(str(exc))
+
+
 @pytest.fixture(scope="module")
 def bench():
     spec = importlib.util.spec_from_file_location("arm6_speed", SCRIPT)
@@ -77,6 +85,58 @@ def test_designs_the_pinocchio_loops_cannot_match_are_skipped_with_the_reason(be
     bad.write_text('name = "x"\n[robot]\nbuiltin = "ur5"\n')
     with pytest.raises(bench.Skipped, match="gainbench cannot load"):
         bench.design_case(bad, None)
+
+
+@pytest.mark.parametrize("change, reason", [
+    ({"scenario": {"saturate": True, "torque_limits": [200.0, 80.0]}}, "torque saturation"),
+    ({"scenario": {"disturbance": {"bias": [1.0, 0.0], "amplitude": [0.0, 0.0], "frequency": [0.0, 0.0],
+                                   "phase": [0.0, 0.0]}}}, "a disturbance"),
+    ({"scenario": {"friction": {"viscous": [0.1, 0.0], "coulomb": [0.0, 0.0]}}}, "friction"),
+])
+def test_closed_loops_with_what_pinocchio_loops_lack_are_skipped(bench, tmp_path, change, reason):
+    import tomli_w
+
+    data = tomllib.loads((ROOT / "examples" / "paper_linear.toml").read_text())
+    for table, values in change.items():
+        data[table].update(values)
+    path = tmp_path / "design.toml"
+    path.write_text(tomli_w.dumps(data))
+    with pytest.raises(bench.Skipped, match=f"the design has {reason}, which the Pinocchio loops do not model"):
+        bench.design_case(path, None)
+
+
+def test_a_planar_gravity_is_not_taken_for_a_vector(bench, tmp_path):
+    with pytest.raises(bench.Skipped, match="robot.gravity is 9.81, not the 3-vector"):
+        bench.vector3(9.81, "robot.gravity", tmp_path / "d.toml")
+    with pytest.raises(bench.Skipped, match="robot.payload.offset"):
+        bench.vector3([0.0, "a", 1.0], "robot.payload.offset", tmp_path / "d.toml")
+    assert bench.vector3([0, 0, -9.81], "robot.gravity", tmp_path).tolist() == [0.0, 0.0, -9.81]
+
+
+@needs_pin
+def test_the_cpp_library_is_cached_and_a_damaged_one_rebuilt(bench, tmp_path, monkeypatch):
+    """The cache logic without g++: a hit returns 0 s; a library that no longer matches its
+    SHA-256 record is built again; the folder above the cache must be safe too."""
+    needs_the_wheel_headers(bench)
+    builds = []
+
+    def fake_compile(command, library):
+        builds.append(command)
+        library.write_bytes(b"library %d" % len(builds))
+        return library
+
+    monkeypatch.setattr(bench, "compile_to", fake_compile)
+    cache = tmp_path / "gainbench" / "pinocchio_cpp"
+    library, _ = bench.build_cpp(cache, quiet=True)
+    assert bench.build_cpp(cache, quiet=True) == (library, 0.0) and len(builds) == 1
+    library.write_bytes(b"damaged")
+    assert bench.build_cpp(cache, quiet=True)[0] == library and len(builds) == 2
+    assert library.read_bytes() == b"library 2"
+    assert "-O3" in builds[0] and "-DPINOCCHIO_ENABLE_TEMPLATE_INSTANTIATION" in builds[0]
+    (tmp_path / "gainbench").chmod(0o777)
+    from gainbench.sim.errors import EnvironmentFault
+    with pytest.raises(EnvironmentFault, match="unsafe compile cache"):
+        bench.build_cpp(cache, quiet=True)
 
 
 @needs_pin
@@ -138,6 +198,7 @@ def test_bad_arguments_exit_2(bench, capsys, tmp_path):
 def test_the_cpp_loop_builds_once_and_agrees_with_the_python_loop(bench, tmp_path):
     """g++ (about 20 s) into a fresh cache; a second build is a cache hit; the C++ and Python
     loops end in the same state to 1e-9; a missing frame is refused with C++'s own message."""
+    needs_the_wheel_headers(bench)
     cache = tmp_path / "cpp"
     library, seconds = bench.build_cpp(cache, quiet=True)
     assert seconds > 0 and library.is_file()

@@ -11,9 +11,9 @@ carries tool0. The rows:
   Python user writes; the first ratio column is against it;
 - the same loop in C++ on Pinocchio (benchmarks/pinocchio_cpp/arm6_loop.cpp), built once
   against the headers and libraries of the ``pin`` wheel (plus cmeel-eigen and
-  cmeel-urdfdom-headers) into the compile cache (g++ takes about 20 s and 1 GB; the library is
-  reused while the source, the flags and the compiler stay the same); the second ratio column
-  is against it;
+  cmeel-urdfdom-headers) into gainbench's compile cache, under pinocchio_cpp/ (g++ takes about
+  20 s and 1 GB; the library is reused while the source, the flags and the compiler stay the
+  same); the second ratio column is against it;
 - the compiled gainbench closed loop, one run and a batch of 64 (theta, payload) runs, through
   the public API (``load_design("examples/ur5_linear.toml")``, ``Simulator``, ``run``,
   ``run_batch``). Without that file, or without URDF arms in gainbench, these rows say
@@ -35,6 +35,7 @@ beside them (all threads' CPU for the batch). The machine's load average is prin
 Run from the repository root:
   python benchmarks/arm6_speed.py [--repeat N] [--markdown | --json] [--horizon S]
                                   [--design FILE] [--no-cpp] [--no-gainbench] [--cache-dir DIR]
+  python benchmarks/arm6_speed.py --print-design > examples/ur5_linear.toml   # the built-in case
 """
 from __future__ import annotations
 

@@ -161,7 +161,8 @@ def _robot_kind(value: object) -> str:
     tables = {BuiltinRobotTable: "builtin", UrdfRobotTable: "urdf", RobotDataTable: "data"}
     if type(value) in tables:
         return tables[type(value)]
-    if isinstance(value, dict) and ("urdf" in value or value.get("builtin") in URDF_BUILTINS):
+    builtin = value.get("builtin") if isinstance(value, dict) else None
+    if isinstance(value, dict) and ("urdf" in value or (isinstance(builtin, str) and builtin in URDF_BUILTINS)):
         return "urdf"
     return "builtin" if isinstance(value, dict) and "builtin" in value else "data"
 

@@ -1,21 +1,30 @@
 """Guaranteed bounds of Sections II-III: model uncertainty (2)-(7), (10)-(12) and gains (16)-(18).
 
-Every number is an upper (or, for m1 and the gain minima, a lower) bound obtained by interval
-evaluation of the CasADi model over a grid of cells, never a sampled extreme. Two modes:
+Every number is an upper (or, for m1 and the gain minima, a lower) bound obtained by affine and
+interval evaluation of the CasADi model over cells (``design.refine``), never a sampled extreme.
+Two modes:
 
 - ``paper``: the paper's recipe: k_C and k_C_delta by the Christoffel bound (3),
   k_C >= n^2 max |c_ijk|, and the componentwise velocity bound ||(sup |q_d,i'|)_i||; for
   Section V this gives k_C_delta = 2 and delta_C = 2 * 1.11 = 2.22 (the paper prints 2.2);
 - ``tight``: the same quantities as close to the true suprema as a guaranteed bound allows:
-  ||C(q, y) z|| <= sqrt(sum_k ||Gamma_k(q)||^2) ||y|| ||z|| with (Gamma_k)_ij = c_ijk, and
+  sup over q and unit y of ||C(q, y) y|| itself when that is a search over at most
+  FACES_MAX_DIMS dimensions (planar arms), else the Gram bound over q alone (``_gram``); and
   sup_t ||q_d'(t)|| itself.
 
+Every angle a function provably does not depend on is dropped before refining: structurally
+(CasADi's ``depends_on``: M never depends on the first joint), and for a URDF arm whose last
+body spins about its own axis by bounding models that do not depend on the last joint either
+(``_bounding_model``, ``_split_last_body``): a 6-joint arm's M is refined over 4 angles, not 6.
+
 m1, m2, delta_M, delta_g and the friction and disturbance bounds do not depend on the mode.
-The ``methods`` field says how each number was obtained.
+The ``methods`` field says how each number was obtained, ``refinement`` how close it came to
+its sampled value.
 """
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, field, replace
 from functools import lru_cache
 from typing import Annotated, Literal, get_args
@@ -202,6 +211,299 @@ def _bounds_scenario(scenario: Scenario) -> Scenario:
                    horizon=scenario.steps * scenario.plant_dt, dt=scenario.plant_dt)
 
 
+@dataclass(frozen=True)
+class _BoundingModel:
+    """Dynamics whose M(q, m) bounds the robot's from one side (or equals it), and the last joint
+    that none of its terms depends on: M_robot(q, m) - M(q, m) lies in [-eps(m) I, eps(m) I]
+    shifted by the side's positive semidefinite gap, eps(m) = eps_fixed + m eps_per_kg."""
+
+    dynamics: object
+    pinned: tuple[int, ...]  # joints set to 0: the model provably does not depend on them
+    eps_fixed: float = 0.0
+    eps_per_kg: float = 0.0
+    note: str = ""
+
+    def q(self, q):
+        """q with the pinned joints set to 0."""
+        return ca.vertcat(*[0.0 if i in self.pinned else q[i] for i in range(q.shape[0])])
+
+    def eps(self, mass: float) -> float:
+        return self.eps_fixed + mass * self.eps_per_kg
+
+
+def _plain_model(robot) -> _BoundingModel:
+    return _BoundingModel(build_dynamics(robot), ())
+
+
+@lru_cache(maxsize=32)
+def _bounding_model(robot, side: int) -> _BoundingModel:
+    """The model used for a bound: ``side`` -1 for lower bounds of M, +1 for upper bounds, 0 for
+    the payload's terms only (which see no body inertia). For a URDF arm whose last body spins
+    about its own axis (centre of mass and payload on the axis, to 1e-9 m), that body's inertia
+    is replaced by the nearest one below (side -1) or above (+1) it that is symmetric about the
+    axis: M then does not depend on the last joint (the body looks the same at every angle), so
+    the refinement has one dimension fewer, and M_low <= M <= M_high (M is linear in each body's
+    inertia, the gap is J^T (I - I_low) J >= 0). A payload a round-off off the axis is moved
+    onto it and the change of M (at most eps_per_kg per kg) is added to the bound."""
+    from ..sim.urdf import UrdfArm
+
+    if not isinstance(robot, UrdfArm):
+        return _plain_model(robot)
+    axisymmetric = _axisymmetric_last_body(robot, side)
+    if axisymmetric is None:
+        return _plain_model(robot)
+    arm, eps_fixed, eps_per_kg = axisymmetric
+    return _BoundingModel(build_dynamics(arm), (robot.n - 1,), eps_fixed, eps_per_kg,
+                          f"joint {robot.n} dropped: the last body is taken symmetric about its axis "
+                          f"({'from below' if side < 0 else 'from above' if side > 0 else 'payload only'}), "
+                          f"perturbation bound {eps_fixed:.1e} + {eps_per_kg:.1e} per kg")
+
+
+OFF_AXIS = 1e-9
+"""m (or kg m for a first moment): a centre of mass or payload this close to the last joint's axis
+is moved onto it, and the change bounded (the round-off of a URDF's rpy is about 1e-13)."""
+
+
+def _axis_frame(axis) -> tuple[np.ndarray, np.ndarray]:
+    """The unit axis u and an orthonormal basis Q (3 x 2) of the plane normal to it."""
+    u = np.asarray(axis, float) / np.linalg.norm(axis)
+    Q = np.linalg.svd(np.eye(3) - np.outer(u, u))[0][:, :2]
+    return u, Q
+
+
+def _symmetric_inertia(I: np.ndarray, axis, side: int) -> np.ndarray:
+    """The inertia beta u u^T + alpha Q Q^T just below (side -1) or above (+1) I: in the basis
+    (u, Q), I = [[a, b^T], [b, C]], and with t = |b| the difference is [[t, +-b^T], [+-b, C - lambda I
+    + t I]] >= 0. Side 0: I itself (only the payload's terms are wanted)."""
+    if side == 0:
+        return I
+    u, Q = _axis_frame(axis)
+    a, b, C = float(u @ I @ u), Q.T @ I @ u, Q.T @ I @ Q
+    t = float(np.linalg.norm(b)) + 1e-12 * float(np.abs(I).max())  # and a margin for rounding
+    lam = np.linalg.eigvalsh(C)
+    alpha, beta = (lam[0] - t, a - t) if side < 0 else (lam[-1] + t, a + t)
+    return beta * np.outer(u, u) + alpha * (Q @ Q.T)
+
+
+def _reach(robot) -> float:
+    """An upper bound on the distance from any joint origin to the last body's origin or payload."""
+    chain = robot.chain
+    total = sum(float(np.linalg.norm(b.translation)) for b in chain[1:])
+    point = robot.payload.load.point if robot.payload is not None else (0.0, 0.0, 0.0)
+    return total + float(np.linalg.norm(point))
+
+
+def _axisymmetric_last_body(robot, side: int):
+    """(arm, eps_fixed, eps_per_kg) for ``_bounding_model``, or None when the last body's centre
+    of mass or the payload is off its axis (then M depends on the last joint)."""
+    from dataclasses import replace as swap
+
+    from ..sim.chain import PointLoad
+
+    n, last = robot.n, robot.chain[-1]
+    u, _ = _axis_frame(last.axis)
+    h = np.asarray(last.first_moment, float)
+    h_off = h - (h @ u) * u
+    load = robot.payload.load if robot.payload is not None else None
+    p = np.asarray(load.point, float) if load is not None else np.zeros(3)
+    p_off = p - (p @ u) * u if load is not None and load.body == n - 1 else np.zeros(3)
+    if load is not None and load.body != n - 1:
+        return None
+    if side == 0:
+        h_off = np.zeros(3)  # the payload's terms see no body: only the payload must be on the axis
+    if np.linalg.norm(h_off) > OFF_AXIS or np.linalg.norm(p_off) > OFF_AXIS:
+        return None
+    R = _reach(robot)
+    # M is linear in the spatial inertias: moving h onto the axis changes M by J^T [[0, H], [H^T, 0]] J,
+    # ||J||^2 <= n (1 + R^2); moving the payload by d changes m J_p^T J_p by at most m (2 n R d + n d^2)
+    eps_fixed = float(np.linalg.norm(h_off)) * n * (1 + R * R) * (1 + 1e-9)
+    d = float(np.linalg.norm(p_off))
+    eps_per_kg = (2 * n * R * d + n * d * d) * (1 + 1e-9)
+    I = _symmetric_inertia(np.asarray(last.inertia, float), last.axis, side)
+    body = swap(last, first_moment=tuple(float(v) for v in h - h_off),
+                inertia=tuple(tuple(float(v) for v in row) for row in 0.5 * (I + I.T)))
+    arm = swap(robot, chain=robot.chain[:-1] + (body,))
+    if load is not None:
+        arm = swap(arm, payload=swap(robot.payload, load=PointLoad(load.body, tuple(float(v) for v in p - p_off))))
+    return arm, eps_fixed, eps_per_kg
+
+
+def _payload_matrix(dyn, q):
+    """B(q) = dM/dm: the payload's own inertia matrix (M is affine in the payload's mass), built
+    from the payload's terms alone, not as a difference of two inertia matrices."""
+    m = ca.SX.sym("m")
+    return ca.reshape(ca.jacobian(ca.vec(dyn.M(q, m)), m), q.shape[0], q.shape[0])
+
+
+def _gravity_norm(robot) -> float:
+    """|gravity| in m/s^2, for either robot type."""
+    return float(np.linalg.norm(np.atleast_1d(np.asarray(robot.gravity, float))))
+
+
+DIRECT_G_MAX_DIMS = 3
+"""sup ||g_B|| is refined directly over at most this many angles; beyond, the point-mass bound
+through B is as good and costs nothing (a 4-angle refinement of ||g_B||^2 did not converge in 20 s)."""
+FACES_MAX_DIMS = 5
+"""The most dimensions (angles the matrix depends on plus n - 1 on a face of the sphere) for which
+k_C is refined as the operator norm itself; beyond, by the Gram bound (``_gram``) over q alone."""
+
+
+def _gram(M_of, n: int):
+    """q -> W W^T, the rows of W (n x n^2) the Christoffel matrices (Gamma_k)_ij = c_ijk of
+    M_of(q) flattened. C(q, y) z = W (y kron z) and |y kron z| = |y| |z|, so
+    sup_{|y| = |z| = 1} ||C(q, y) z||^2 <= lambda_max(W W^T): a bound on k_C^2 by an n x n
+    eigenvalue over q alone, where the operator norm needs q and y (2n - 1 dimensions)."""
+    from ..sim.dynamics import christoffel
+
+    def build(q):
+        c = christoffel(M_of(q), q)
+        W = ca.vertcat(*[ca.horzcat(*[c[i][j][k] for i in range(n) for j in range(n)]) for k in range(n)])
+        return W @ W.T
+    return build
+
+
+def _dependent_angles(M_of, n: int) -> int:
+    q = ca.SX.sym("q", n)
+    M = ca.vec(M_of(q))
+    return sum(bool(ca.depends_on(M, q[i])) for i in range(n))
+
+
+def _orbit_average(I: np.ndarray, axis) -> np.ndarray:
+    """The average of R I R^T over the rotations R about the axis: symmetric about it."""
+    u, Q = _axis_frame(axis)
+    a = float(u @ I @ u)
+    return a * np.outer(u, u) + 0.5 * (float(np.trace(I)) - a) * (Q @ Q.T)
+
+
+def _split_last_body(robot):
+    """(arm_sym, arm_delta) with M0 = M_sym + M_delta exactly (M is linear in each body's
+    inertia): the last body's inertia averaged about its axis and its centre of mass moved onto
+    it in arm_sym (whose M0 does not depend on the last joint), the difference alone in
+    arm_delta (every other body massless); None for other robots, or a centre of mass off the
+    axis by more than OFF_AXIS."""
+    from dataclasses import replace as swap
+
+    from ..sim.urdf import UrdfArm
+
+    if not isinstance(robot, UrdfArm):
+        return None
+    last = robot.chain[-1]
+    u, _ = _axis_frame(last.axis)
+    h = np.asarray(last.first_moment, float)
+    h_off = h - (h @ u) * u
+    if np.linalg.norm(h_off) > OFF_AXIS:
+        return None
+    I = np.asarray(last.inertia, float)
+    I_avg = _orbit_average(I, last.axis)
+    as_tuple = lambda A: tuple(tuple(float(v) for v in row) for row in A)  # noqa: E731
+    sym = swap(last, first_moment=tuple(float(v) for v in h - h_off), inertia=as_tuple(I_avg))
+    delta = swap(last, mass=0.0, first_moment=tuple(float(v) for v in h_off), inertia=as_tuple(I - I_avg))
+    zero = [swap(b, mass=0.0, first_moment=(0.0, 0.0, 0.0), inertia=((0.0,) * 3,) * 3) for b in robot.chain[:-1]]
+    return (swap(robot, chain=robot.chain[:-1] + (sym,)),
+            swap(robot, chain=tuple(zero) + (delta,), payload=None))
+
+
+def _asymmetry_coriolis_bound(robot, delta_arm) -> float:
+    """A bound on sup ||C(q, y) z|| for M_delta = J^T dI J, the last body's inertia minus its
+    average about the axis (plus a first moment off the axis by at most OFF_AXIS). In the last
+    body's frame its joint axes J_a are unit vectors, |d J_a / d q_i| = |u_i x J_a| <= 1, and dI is
+    constant, so |dM_kj / dq_i| <= 2 ||dI|| and every Christoffel symbol |c_ijk| <= 3 ||dI||;
+    then ||C(q, y) z|| <= ||W||_F <= 3 ||dI|| n^1.5. A first moment h adds
+    J^T [[0, H], [H^T, 0]] J with linear velocities up to R: 3 (2 |h| (1 + R)^2) n^1.5 more."""
+    n, last = robot.n, delta_arm.chain[-1]
+    dI = float(np.linalg.norm(np.asarray(last.inertia, float), 2))
+    h = float(np.linalg.norm(last.first_moment))
+    R = _reach(robot)
+    return 3.0 * (dI + 2 * h * (1 + R) ** 2) * n**1.5 * (1 + 1e-9)
+
+
+def _payload_coriolis_eps(robot, model: _BoundingModel) -> float:
+    """A bound on how much moving the payload onto the last axis (by d) changes
+    sup ||C_B(q, y) z|| per kg: C_B(q, y) z = J^T P(y, z), P = sum p_ij y_i z_j (p_ij the
+    second derivatives of the payload's position, at most R), so the change is at most
+    n^1.5 d (2 R + 2 d)."""
+    if model.eps_per_kg == 0 or robot.payload is None:
+        return 0.0
+    n, R = robot.n, _reach(robot)
+    p = np.asarray(robot.payload.load.point, float)
+    u, _ = _axis_frame(robot.chain[-1].axis)
+    d = float(np.linalg.norm(p - (p @ u) * u))
+    return n**1.5 * d * (2 * R + 2 * d) * (1 + 1e-9)
+
+
+def _sampled_coriolis(dyn, n: int, mass: float | None, count: int = 8192, seed: int = 0) -> float:
+    """The largest ||C(q, y) y|| over ``count`` seeded random q and unit y (C of M(q, mass), or of
+    B = dM/dm when ``mass`` is None): the sampled value a k_C bound is compared with."""
+    rng = np.random.default_rng(seed)
+    q = rng.uniform(-math.pi, math.pi, (count, n))
+    y = rng.normal(size=(count, n))
+    y /= np.linalg.norm(y, axis=1, keepdims=True)
+    h = dyn.h.map(count)
+    if mass is None:
+        out = np.array(h(q.T, y.T, 1.0)) - np.array(h(q.T, y.T, 0.0))
+    else:
+        out = np.array(h(q.T, y.T, mass))
+    return float(np.linalg.norm(out, axis=0).max())
+
+
+def _record_operator_norms(robot, dyn, refinement: dict, k_C: float, k_C_delta: float, mass: float,
+                           dev: float) -> None:
+    """Record k_C and k_C_delta (sums of Gram bounds) against sampled operator norms, so their
+    tightness is the honest one (the parts are only compared with sampled Gram values)."""
+    from .refine import RefinedBound
+
+    start = time.perf_counter()
+    refinement["k_C"] = RefinedBound(k_C, _sampled_coriolis(dyn, robot.n, mass), 0, time.perf_counter() - start, False)
+    if robot.payload:
+        start = time.perf_counter()
+        refinement["k_C_delta"] = RefinedBound(k_C_delta, dev * _sampled_coriolis(dyn, robot.n, None), 0,
+                                               time.perf_counter() - start, False)
+
+
+def _tight_coriolis_bounds(robot, dyn, lo_m: float, hi_m: float, dev: float, refined, refinement: dict,
+                           how: str):
+    """(k_C, k_C_delta, and how each was obtained) in tight mode.
+
+    Few dimensions: sup over q and unit y of ||C(q, y) y|| itself (``_coriolis_square``) at
+    each payload extreme. More: C is linear in M, M(q, m) = M_sym(q) + M_delta(q) + m B(q), so
+    k_C(m) <= k(M_sym) + k(M_delta) + m k(B), each by the Gram bound (``_gram``) over q alone,
+    M_sym and B without their last joint when the arm allows it (``_split_last_body``,
+    ``_bounding_model``)."""
+    n = robot.n
+    if _dependent_angles(lambda q: dyn.M(q, 1.0), n) + n - 1 <= FACES_MAX_DIMS:
+        faces = _faces(n, n)
+        k_C = max(refined(f"k_C (payload {m:g})", _coriolis_square(lambda q, x, m=m: dyn.C(q, x, m)),
+                          faces, "max", 2 * n, True) for m in dict.fromkeys((lo_m, hi_m)))
+        k_C_delta = refined("k_C_delta", _coriolis_square(lambda q, x: dyn.C(q, x, 1.0) - dyn.C(q, x, 0.0)),
+                            faces, "max", 2 * n, True, dev) if robot.payload else 0.0
+        note = ("tight: sup over q and unit y of ||C(q, y)||_2 (the operator norm of the Christoffel form), "
+                f"y on a cube-face cover of the sphere: {how}")
+        return k_C, k_C_delta, note, note
+    split = _split_last_body(robot)
+    if split is None:
+        k_arm = refined("k_C (no payload)", _gram(lambda q: dyn.M(q, 0.0), n), _over_q(n), "max", n, True)
+        k_delta, parts = 0.0, "k(M(q, 0))"
+    else:
+        sym = build_dynamics(split[0])
+        pin = lambda q: ca.vertcat(q[:n - 1], 0.0)  # noqa: E731 - M_sym does not depend on the last joint
+        k_arm = refined("k_C (no payload, last body symmetric)", _gram(lambda q: sym.M(pin(q), 0.0), n),
+                        _over_q(n), "max", n, True)
+        k_delta = _asymmetry_coriolis_bound(robot, split[1])
+        parts = (f"k(M_sym) + k(M_delta) (joint {n} dropped from M_sym: last body averaged about its axis; "
+                 f"k(M_delta) = {k_delta:.3g} analytic, see _asymmetry_coriolis_bound)")
+    if robot.payload:
+        model = _bounding_model(robot, 0)
+        k_B = refined("k_C per kg of payload", _gram(lambda q: _payload_matrix(model.dynamics, model.q(q)), n),
+                      _over_q(n), "max", n, True) + _payload_coriolis_eps(robot, model)
+    else:
+        k_B = 0.0
+    k_C = k_arm + k_delta + max(lo_m, hi_m) * k_B
+    _record_operator_norms(robot, dyn, refinement, k_C, dev * k_B, max(lo_m, hi_m), dev)
+    gram = "sup_q sqrt(lambda_max(W W^T)), W the Christoffel matrices flattened (>= ||C(q, y) z|| for unit y, z)"
+    return (k_C, dev * k_B, f"tight (Gram bound): {parts} + m_max k(B), each {gram}: {how}",
+            f"tight (Gram bound): max|m - m_n| k(B), B = dM/dm, {gram}: {how}")
+
+
 @lru_cache(maxsize=32)
 def _model_bounds(robot: RobotSpec, trajectory: Trajectory, scenario: Scenario, uncertainty: UncertaintySet,
                   mode: str, tolerance: float, budget: float) -> ModelBounds:
@@ -212,33 +514,50 @@ def _model_bounds(robot: RobotSpec, trajectory: Trajectory, scenario: Scenario, 
     lo_m, hi_m, dev = uncertainty.payload_min, uncertainty.payload_max, uncertainty.max_deviation
     methods, refinement = {}, {}
 
-    def refined(name: str, build, boxes, which: str, dims: int, squared: bool = False, factor: float = 1.0):
+    def refined(name: str, build, boxes, which: str, dims: int, squared: bool = False, factor: float = 1.0,
+                shift: float = 0.0, time_budget: float | None = None):
         """The refined bound of ``factor * extreme`` (``factor * sqrt(extreme)`` when ``squared``),
-        recorded with its sampled value under ``name``."""
+        widened by ``shift`` (a perturbation bound, on the extreme itself), recorded with its
+        sampled value under ``name``."""
         # a bound on a square (|g|^2, ||C||^2) within 2 t of its sampled value gives its root within ~t
         raw = extreme_eigenvalue(SymmetricMatrixFunction(build, dims), boxes, which,
-                                 2 * tolerance if squared else tolerance, budget)
+                                 2 * tolerance if squared else tolerance, budget if time_budget is None else time_budget)
+        sign = -1.0 if which == "min" else 1.0
         root = (lambda v: math.sqrt(max(v, 0.0))) if squared else (lambda v: v)
-        result = replace(raw, bound=factor * root(raw.bound), sampled=factor * root(raw.sampled))
+        result = replace(raw, bound=factor * root(raw.bound + sign * shift), sampled=factor * root(raw.sampled))
         refinement[name] = result
         return result.bound
 
+
+    low, high, payload = _bounding_model(robot, -1), _bounding_model(robot, 1), _bounding_model(robot, 0)
+    how = "branch and bound proving S - mu I definite on every cell (design.refine)"
     # Property 3: the payload adds m * J^T J (positive semidefinite), so M(q, m) grows with m.
-    m1 = refined("m1", lambda q: dyn.M(q, lo_m), _over_q(n), "min", n)
-    m2 = refined("m2", lambda q: dyn.M(q, hi_m), _over_q(n), "max", n)
-    how = "adaptive mean-value enclosure in the eigenbasis of cell centres (design.refine)"
-    methods["m1"] = f"lambda_min of M(q) at the lightest payload: {how}"
-    methods["m2"] = f"lambda_max of M(q) at the heaviest payload: {how}"
+    m1 = refined("m1", lambda q: low.dynamics.M(low.q(q), lo_m), _over_q(n), "min", n, shift=low.eps(lo_m))
+    m2 = refined("m2", lambda q: high.dynamics.M(high.q(q), hi_m), _over_q(n), "max", n, shift=high.eps(hi_m))
+    methods["m1"] = f"lambda_min of M(q) at the lightest payload: {how}" + (f"; {low.note}" if low.note else "")
+    methods["m2"] = f"lambda_max of M(q) at the heaviest payload: {how}" + (f"; {high.note}" if high.note else "")
 
     # (10), (12): M - M_n = (m - m_n) B(q), g - g_n = (m - m_n) g_B(q)
     if robot.payload:
-        delta_M = refined("delta_M", lambda q: dyn.M(q, 1.0) - dyn.M(q, 0.0), _over_q(n), "max", n, factor=dev)
+        delta_M = refined("delta_M", lambda q: _payload_matrix(payload.dynamics, payload.q(q)), _over_q(n), "max",
+                          n, factor=dev, shift=payload.eps_per_kg)
+        # a point mass: B = J^T J and g_B = -J^T a, so |g_B| <= |a| sqrt(lambda_max(B)) (free, and
+        # within a few % for a spatial arm); the direct refinement is tighter where it converges
+        via_B = _gravity_norm(robot) * math.sqrt(max(delta_M / dev, 0.0)) * dev if dev > 0 else 0.0
         g_B = lambda q: dyn.g(q, 1.0) - dyn.g(q, 0.0)  # noqa: E731
-        delta_g = refined("delta_g", lambda q: ca.dot(g_B(q), g_B(q)), _over_q(n), "max", n, True, dev)
+        square = lambda q: ca.dot(g_B(q), g_B(q))  # noqa: E731
+        direct = _dependent_angles(g_B, n) <= DIRECT_G_MAX_DIMS
+        # beyond DIRECT_G_MAX_DIMS angles only the first cells are evaluated (for a sampled value)
+        delta_g = refined("delta_g", square, _over_q(n), "max", n, True, dev, time_budget=None if direct else 0.0)
+        if via_B < delta_g:
+            refinement["delta_g"] = replace(refinement["delta_g"], bound=via_B)
+            delta_g = via_B
     else:
         delta_M = delta_g = 0.0
-    methods["delta_M"] = f"max|m - m_n| * sup_q lambda_max(B(q)): {how}"
-    methods["delta_g"] = f"max|m - m_n| * sup_q ||g_B(q)||: {how}"
+    methods["delta_M"] = f"max|m - m_n| * sup_q lambda_max(B(q)), B = dM/dm: {how}" + (
+        f"; {payload.note}" if payload.note else "")
+    methods["delta_g"] = (f"max|m - m_n| * sup_q ||g_B(q)||: {how}, or |gravity| sqrt(sup lambda_max(B)) "
+                          "(a point-mass payload: g_B = -J^T a, B = J^T J), whichever is smaller")
 
     traj = trajectory_bounds(trajectory, scenario.steps * scenario.dt)
     if mode == "paper":
@@ -247,17 +566,9 @@ def _model_bounds(robot: RobotSpec, trajectory: Trajectory, scenario: Scenario, 
         methods["k_C"] = methods["k_C_delta"] = "paper: eq. (3), n^2 max |c_ijk| (interval), payload extremes"
         methods["k_qd1"] = methods["k_qd2"] = "paper: componentwise sup over [0, T], norm of the vector of sups"
     else:
-        faces = _faces(n, n)
-        k_C = max(refined(f"k_C (payload {m:g})", _coriolis_square(lambda q, x, m=m: dyn.C(q, x, m)),
-                          faces, "max", 2 * n, True) for m in dict.fromkeys((lo_m, hi_m)))
-        if robot.payload:
-            k_C_delta = refined("k_C_delta", _coriolis_square(lambda q, x: dyn.C(q, x, 1.0) - dyn.C(q, x, 0.0)),
-                                faces, "max", 2 * n, True, dev)
-        else:
-            k_C_delta = 0.0
+        k_C, k_C_delta, methods["k_C"], methods["k_C_delta"] = _tight_coriolis_bounds(
+            robot, dyn, lo_m, hi_m, dev, refined, refinement, how)
         k_qd1, k_qd2 = traj["velocity_norm"], traj["acceleration_norm"]
-        methods["k_C"] = methods["k_C_delta"] = ("tight: sup over q and unit y of ||C(q, y)||_2 (the operator norm "
-                                                 f"of the Christoffel form), y on a cube-face cover of the sphere: {how}")
         methods["k_qd1"] = methods["k_qd2"] = "tight: sup over [0, T] of the norm (interval over time cells)"
     delta_C = k_C_delta * k_qd1
     methods["delta_C"] = f"{mode}: k_C_delta * k_qd1 (eq. 11 via Property 2)"

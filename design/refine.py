@@ -1,22 +1,26 @@
-"""Guaranteed extreme eigenvalues of a smooth symmetric matrix function over boxes, refined
-adaptively until they are within a tolerance of the sampled extreme (or a time budget runs out).
+"""Guaranteed extreme eigenvalues of a smooth symmetric matrix function over boxes, proved by
+branch and bound to within a tolerance of the sampled extreme (or as close as a time budget
+allows).
 
-For a cell with centre c, let S(c) = V diag(lambda) V^T. In that eigenbasis
-A(x) = V^T S(x) V = diag(lambda) + O(|x - c|), and the mean-value form
-A(x) in A(c) + J_A(cell) (x - c) gives every entry of A over the cell (J_A: the Jacobian of
-A, enclosed by interval arithmetic over the cell). Splitting A into its first row/column:
-a = A_11 (its variation is second-order near a minimum, since d lambda_1 / dx is small there),
-b = A_{2:n,1} (first-order, but it enters squared) and the trailing block C >= c I (Weyl), the
-smallest eigenvalue satisfies lambda_min(A(x)) >= lambda_min([[a, |b|], [|b|, c]]) whenever
-c > a: A - tI >= 0 when (a - t)(c - t) >= |b|^2 (a Schur complement). So a cell's bound
-misses the true minimum by O(h^2 / gap) instead of the O(h) of a plain interval (Weyl)
-enclosure, which is what lets ill-conditioned inertia matrices of 3+ link arms certify.
+The smallest eigenvalue is bounded by proving S(x) - mu I positive definite on every cell for
+one mu just below the sampled minimum s, mu = s - tolerance |s|. On a cell with centre c:
 
-Branch and bound, best first: the cells with the weakest bounds are halved across the
-dimension that costs their bound most, until every remaining cell's bound is within the
-tolerance of the best sampled value (the smallest eigenvalue seen at any cell centre); cells
-that reach it are retired with their bounds. Whatever the budget, the result is a
-guaranteed bound: refinement only makes it tighter.
+- S over the cell is an affine form (``design.affine``): S(x) in S0 + sum_i G_i eps_i + [-R, R];
+- S(c) - mu I = U D U^T, factorised from the last joint to the first (U unit upper
+  triangular). For a serial arm the last rows of M are the inertia of the last bodies, nearly
+  constant, so in that basis the near-singular direction (a light wrist spinning) sits in one
+  pivot of D whose entry of U^-1 (S(x) - S(c)) U^-T is small, instead of being smeared over
+  every entry as in an eigenbasis;
+- then S(x) - mu I = U (D + E(x)) U^T with |E(x)| <= E^ elementwise, and D + E(x) > 0 for every
+  x of the cell when ||D^-1/2 E^ D^-1/2||_2 < 1 (a congruence and a scaled Weyl bound).
+
+A cell whose centre already has a pivot <= 0 is a sample below mu: mu moves down with the new
+sampled minimum. Cells that pass are retired; the others are halved across the dimension whose
+terms weigh most in that norm. Whatever the budget, the result is guaranteed: when time runs out
+mu is loosened (a cell proved for mu is proved for any smaller mu), and cells still unproved at
+the end contribute the plain bound lambda_min(S(c)) - ||E^||_2 of their last enclosure.
+
+The largest eigenvalue is the smallest of -S.
 """
 from __future__ import annotations
 
@@ -27,7 +31,8 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from .interval import evaluate
+from .affine import affine_enclose
+from .interval import cells as grid_cells
 
 
 @dataclass(frozen=True)
@@ -38,7 +43,7 @@ class RefinedBound:
     sampled: float  # the extreme seen at the sampled points (the cell centres): the truth lies between
     cells: int
     seconds: float
-    converged: bool  # within the tolerance of the sampled value
+    converged: bool  # proved within the tolerance of the sampled value
 
     @property
     def tightness(self) -> float:
@@ -57,73 +62,110 @@ class SymmetricMatrixFunction:
         S = ca.densify(ca.SX(build(x)))
         S = 0.5 * (S + S.T)
         self.n, self.dims = S.shape[0], dims
-        self._derivatives(x, S)
-
-    def _derivatives(self, x, S) -> None:
-        n = self.n
-        V = ca.SX.sym("V", n, n)
-        A = ca.vec(V.T @ S @ V)
-        J = ca.jacobian(A, x)
-        H = ca.vertcat(*[ca.vec(ca.jacobian(J[:, d], x)) for d in range(self.dims)])
         self.value = ca.Function("S", [x], [ca.vec(S)])
-        self.jacobian = ca.Function("JA", [ca.vertcat(x, ca.vec(V))], [ca.vec(J)])
-        self.hessian = ca.Function("HA", [ca.vertcat(x, ca.vec(V))], [H])
+        self.depends = np.array([bool(ca.depends_on(ca.vec(S), x[i])) for i in range(dims)])
 
     def matrices(self, points: np.ndarray) -> np.ndarray:
         """S at many points (rows): (points, n, n)."""
-        out = np.array(self.value.map(points.shape[0])(points.T))
+        count = points.shape[0]
+        maps = self.__dict__.setdefault("_maps", {})
+        if count not in maps:
+            maps[count] = self.value.map(count)
+        out = np.array(maps[count](points.T))
         return out.T.reshape(-1, self.n, self.n).transpose(0, 2, 1)
 
 
-def _cell_lower_bounds(fn: SymmetricMatrixFunction, lo: np.ndarray, hi: np.ndarray
-                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(guaranteed lower bound of lambda_min over each cell, lambda_min at its centre, the
-    dimension whose width costs the bound most: the one to split)."""
-    n, d = fn.n, fn.dims
+class _Negated(SymmetricMatrixFunction):
+    """-S: its smallest eigenvalue is minus the largest of S."""
+
+    def __init__(self, fn: SymmetricMatrixFunction):
+        x = ca.SX.sym("x", fn.dims)
+        self.n, self.dims, self.depends = fn.n, fn.dims, fn.depends
+        self.value = ca.Function("S", [x], [-fn.value(x)])
+
+
+@dataclass(frozen=True)
+class _Cells:
+    """The cells still to prove: boxes and the plain bound inherited from an enclosing cell."""
+
+    lo: np.ndarray
+    hi: np.ndarray
+    plain: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.lo)
+
+    def take(self, count: int) -> tuple["_Cells", "_Cells"]:
+        return (_Cells(self.lo[:count], self.hi[:count], self.plain[:count]),
+                _Cells(self.lo[count:], self.hi[count:], self.plain[count:]))
+
+    def join(self, other: "_Cells") -> "_Cells":
+        return _Cells(np.vstack([self.lo, other.lo]), np.vstack([self.hi, other.hi]),
+                      np.concatenate([self.plain, other.plain]))
+
+
+def _tip_first_ldl(A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A = U diag(D) U^T for a batch of symmetric matrices, U unit upper triangular, pivots
+    taken from the last row up (the tip of a serial arm first)."""
+    A = A.copy()
+    cells_, n, _ = A.shape
+    U = np.tile(np.eye(n), (cells_, 1, 1))
+    D = np.zeros((cells_, n))
+    for k in range(n - 1, -1, -1):
+        D[:, k] = A[:, k, k]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            col = A[:, :k, k] / D[:, k][:, None]
+        U[:, :k, k] = col
+        A[:, :k, :k] -= col[:, :, None] * A[:, None, :k, k]
+    return U, D
+
+
+def _norm(F: np.ndarray) -> np.ndarray:
+    """An upper bound on the spectral norm of every matrix dominated entrywise by the
+    nonnegative F: the Perron root of its symmetric part's entrywise maximum (its largest
+    eigenvalue, padded for rounding)."""
+    F = np.maximum(F, F.transpose(0, 2, 1))
+    return np.linalg.eigvalsh(F)[:, -1] * (1 + 1e-12) + 1e-300
+
+
+def _test_cells(fn: SymmetricMatrixFunction, part: _Cells, mu: float, split_dims: np.ndarray):
+    """For each cell: (proved lambda_min > mu on it, the centre's lambda_min, a plain guaranteed
+    lower bound of lambda_min over it, the dimension to split)."""
+    lo, hi = part.lo, part.hi
+    count, n = len(lo), fn.n
     centre, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
-    S = fn.matrices(centre)
-    lam, V = np.linalg.eigh(S)
-    # second-order Taylor form of A = V^T S V over the cell: the gradient at the centre (a point
-    # value) plus the Hessian enclosed over the cell, so the enclosure's width near an extreme
-    # is set by the true curvature, not by the dependency of an interval gradient
-    cells_ = len(lo)
-    inputs = np.hstack([centre, V.transpose(0, 2, 1).reshape(cells_, n * n)])  # column-major vec(V)
-    J = np.array(fn.jacobian.map(cells_)(inputs.T)).T.reshape(cells_, d, n * n)  # vec(J) is column-major
-    h_lo, h_hi = evaluate(fn.hessian, np.hstack([lo, inputs[:, d:]]), np.hstack([hi, inputs[:, d:]]))
-    H = np.maximum(np.abs(h_lo), np.abs(h_hi)).reshape(cells_, d, d, n * n)  # [cell, d, e, entry]
-    first = np.abs(J) * half[:, :, None]
-    second = 0.5 * H * half[:, :, None, None] * half[:, None, :, None]
-    spread = first + second.sum(axis=2)  # each dimension's share of the enclosure width
-    split = spread.max(axis=2).argmax(axis=1)
-    R = (first.sum(axis=1) + second.sum(axis=(1, 2))).reshape(cells_, n, n).transpose(0, 2, 1)
-    R = np.maximum(R, R.transpose(0, 2, 1))
-    Ac = np.einsum("cji,cjk,ckl->cil", V, S, V)
-    scale = np.abs(lam).max(axis=1)
-    R = R + (1e-13 * scale + 1e-15)[:, None, None]  # rounding of the centre's eigen-decomposition
-    finite = np.isfinite(R).all(axis=(1, 2)) & np.isfinite(Ac).all(axis=(1, 2))
-    R, Ac = np.where(finite[:, None, None], R, 0.0), np.where(finite[:, None, None], Ac, 0.0)
-    bound = np.where(finite, _lower_bound(0.5 * (Ac + Ac.transpose(0, 2, 1)), R), -np.inf)
-    bound = np.where(np.isnan(bound), -np.inf, bound)
-    return bound, lam[:, 0], split
-
-
-def _lower_bound(Ac: np.ndarray, R: np.ndarray) -> np.ndarray:
-    """A guaranteed lower bound of lambda_min over the symmetric interval matrices [Ac - R, Ac + R].
-
-    Weyl's bound lambda_min(Ac) - ||R||_2 always holds. When Ac is (nearly) diagonal with
-    ascending entries, the Schur complement of the first row does better: with
-    a = Ac_11 - R_11, beta >= ||A_{2:n,1}|| and c <= lambda_min(A_{2:n,2:n}) (this bound,
-    recursively), A - t I >= 0 whenever t < c and (a - t)(c - t) >= beta^2, i.e. for t up to the
-    smaller eigenvalue of [[a, beta], [beta, c]].
-    """
-    weyl = np.linalg.eigvalsh(Ac)[:, 0] - np.linalg.norm(R, ord=2, axis=(1, 2))
-    if Ac.shape[1] == 1:
-        return np.maximum(weyl, Ac[:, 0, 0] - R[:, 0, 0])
-    a = Ac[:, 0, 0] - R[:, 0, 0]
-    beta = np.sqrt(((np.abs(Ac[:, 1:, 0]) + R[:, 1:, 0]) ** 2).sum(axis=1))
-    c = _lower_bound(Ac[:, 1:, 1:], R[:, 1:, 1:])
-    schur = np.where(c > a, 0.5 * ((a + c) - np.sqrt((a - c) ** 2 + 4 * beta**2)), -np.inf)
-    return np.maximum(weyl, schur)
+    with np.errstate(all="ignore"):
+        Sc = fn.matrices(centre)
+        enc = affine_enclose(fn.value, lo, hi)
+        S0 = enc.centre.reshape(count, n, n) - Sc
+        G = enc.coefficients.reshape(count, -1, n, n)
+        R = enc.radius.reshape(count, n, n)
+        finite = np.isfinite(Sc).all(axis=(1, 2))
+        lam = np.where(finite, np.linalg.eigvalsh(np.where(finite[:, None, None], Sc, 0.0))[:, 0], -np.inf)
+        wide = np.abs(S0) + np.abs(G).sum(axis=1) + R  # |S(x) - S(c)| <= wide on the cell
+        plain = lam - _norm(np.where(np.isfinite(wide), wide, 0.0))
+        plain = np.where(np.isfinite(wide).all(axis=(1, 2)), plain, -np.inf)
+        U, D = _tip_first_ldl(Sc - mu * np.eye(n))
+        P = np.linalg.inv(np.where(np.isfinite(U), U, np.eye(n)))
+        Pt, absP = P.transpose(0, 2, 1), np.abs(P)
+        # P (S(c) - mu I) P^T is diag(D) up to rounding, which goes into E^ with the rest
+        rounding = np.abs(np.abs(P @ (Sc - mu * np.eye(n)) @ Pt) - np.abs(D)[:, :, None] * np.eye(n))
+        rounding = rounding + 1e-13 * (absP @ (np.abs(Sc) + abs(mu)) @ absP.transpose(0, 2, 1))
+        PG = np.abs(P[:, None] @ G @ Pt[:, None])
+        PR = absP @ R @ absP.transpose(0, 2, 1)
+        E = np.abs(P @ S0 @ Pt) + PG.sum(axis=1) + PR + rounding
+        scale = 1.0 / np.sqrt(np.where(D > 0, D, np.nan))
+        F = E * scale[:, :, None] * scale[:, None, :]
+        ok = (D > 0).all(axis=1) & np.isfinite(F).all(axis=(1, 2))
+        proved = ok & (_norm(np.where(ok[:, None, None], F, 0.0)) < 1.0 - 1e-9) & (lam > mu)
+        # split where the linear terms weigh most; the remainder is shared out by width
+        weight = np.sqrt(((PG * scale[:, None, :, None] * scale[:, None, None, :]) ** 2).sum(axis=(2, 3)))
+        rest = np.sqrt(((PR * scale[:, :, None] * scale[:, None, :]) ** 2).sum(axis=(1, 2)))
+    share = np.where(split_dims, half, 0.0)
+    share = share / np.maximum(share.sum(axis=1, keepdims=True), 1e-300)
+    score = np.where(np.isfinite(weight), weight, 0.0) + np.where(np.isfinite(rest), rest, 1e300)[:, None] * share
+    score = np.where(split_dims & (half > 0), score, -1.0)
+    return proved, lam, np.maximum(plain, part.plain), score.argmax(axis=1)
 
 
 def _halve(lo: np.ndarray, hi: np.ndarray, dims: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -136,73 +178,67 @@ def _halve(lo: np.ndarray, hi: np.ndarray, dims: np.ndarray) -> tuple[np.ndarray
     return np.vstack([lo, right_lo]), np.vstack([left_hi, hi])
 
 
-def extreme_eigenvalue(fn: SymmetricMatrixFunction, boxes: list[tuple[np.ndarray, np.ndarray]], which: str = "min",
-                       tolerance: float = 0.02, budget: float = 10.0, initial: int = 8, batch: int = 16384,
-                       max_cells: int = 2_000_000) -> RefinedBound:
-    """Guaranteed min (or max) over the union of ``boxes`` of the smallest (largest) eigenvalue of S.
-
-    Best first: the cells with the weakest bounds are halved (across the dimension that costs
-    their bound most), ``batch`` at a time, until every remaining cell's bound is within
-    ``tolerance`` (relative) of the best sampled value, or ``budget`` seconds or ``max_cells``
-    evaluated cells are spent. ``initial`` cells per dimension that S depends on to start.
-    """
-    from .interval import cells
-
-    sign = 1.0 if which == "min" else -1.0
-    target = fn if which == "min" else _Negated(fn)
-    start = time.perf_counter()
-    x = ca.SX.sym("x", fn.dims)
-    depends = np.array([bool(ca.depends_on(fn.value(x), x[i])) for i in range(fn.dims)])
-    los, his = [], []
+def _start(fn: SymmetricMatrixFunction, boxes, initial: int, samples: int, seed: int) -> tuple[_Cells, float]:
+    """The first cells (``initial`` per dimension S depends on) and the sampled minimum over
+    ``samples`` seeded random points of the boxes and the cells' centres."""
+    los, his, points = [], [], []
+    rng = np.random.default_rng(seed)
     for lower, upper in boxes:
         lower, upper = np.asarray(lower, float), np.asarray(upper, float)
-        split = depends & (upper > lower)
-        # the first grid fits one batch: in many dimensions best-first refinement, not a dense
-        # start, is what resolves the extreme
-        per = max(2, min(initial, int((batch / len(boxes)) ** (1.0 / max(int(split.sum()), 1)))))
-        lo, hi = cells(lower, upper, np.where(split, per, 1))
+        split = fn.depends & (upper > lower)
+        lo, hi = grid_cells(lower, upper, np.where(split, initial, 1))
         los.append(lo)
         his.append(hi)
+        points.append(lower + rng.uniform(size=(max(samples // len(boxes), 1), len(lower))) * (upper - lower))
     lo, hi = np.vstack(los), np.vstack(his)
+    points = np.vstack(points + [0.5 * (lo + hi)])
     with np.errstate(all="ignore"):
-        values = target.matrices(0.5 * (lo + hi))
-    if not np.all(np.isfinite(values)):  # an overflowing model: no finite bound exists, say so
-        return RefinedBound(-sign * math.inf, math.nan, len(lo), time.perf_counter() - start, False)
-    bound, centre_value, split = _cell_lower_bounds(target, lo, hi)
-    total, retired, sampled, converged = len(lo), np.inf, float(centre_value.min()), False
-    while True:
-        goal = sampled - tolerance * abs(sampled)
-        done = bound >= goal
-        if done.any():
-            retired = min(retired, float(bound[done].min()))
-            lo, hi, bound, split = lo[~done], hi[~done], bound[~done], split[~done]
-        if len(lo) == 0:
-            converged = True
+        values = fn.matrices(points)
+    if not np.all(np.isfinite(values)):
+        return _Cells(lo, hi, np.full(len(lo), -np.inf)), math.nan
+    return _Cells(lo, hi, np.full(len(lo), -np.inf)), float(np.linalg.eigvalsh(values)[:, 0].min())
+
+
+def extreme_eigenvalue(fn: SymmetricMatrixFunction, boxes: list[tuple[np.ndarray, np.ndarray]], which: str = "min",
+                       tolerance: float = 0.02, budget: float = 10.0, initial: int = 2, batch: int = 4096,
+                       max_cells: int = 4_000_000, samples: int = 2048, seed: int = 0) -> RefinedBound:
+    """Guaranteed min (or max) over the union of ``boxes`` of the smallest (largest) eigenvalue of S.
+
+    Proves lambda_min > mu = s - ``tolerance`` |s| (s the sampled minimum) on every cell, halving
+    the cells that do not yet pass, ``batch`` at a time, within ``budget`` seconds and
+    ``max_cells`` evaluated cells; past half the budget mu is loosened step by step (see the
+    module's docstring). ``initial`` cells per dimension that S depends on to start.
+    """
+    sign = 1.0 if which == "min" else -1.0
+    target = fn if which == "min" else _Negated(fn)
+    started = time.perf_counter()
+    queue, sampled = _start(target, boxes, initial, samples, seed)
+    if not math.isfinite(sampled):  # an overflowing model: no finite bound exists, say so
+        return RefinedBound(-sign * math.inf, math.nan, len(queue), time.perf_counter() - started, False)
+    slack, loosest = tolerance, max(64 * tolerance, 1.0)
+    mu = sampled - slack * abs(sampled)
+    first, total, loosen_at = len(queue), 0, 0.5
+    while len(queue) and total < max_cells:
+        elapsed = time.perf_counter() - started
+        if total >= first and elapsed > budget:  # the first cells are always tested, for a plain bound
             break
-        if time.perf_counter() - start > budget or total >= max_cells:
-            break
-        order = np.argsort(bound)[:batch]
-        keep = np.ones(len(lo), bool)
-        keep[order] = False
-        child_lo, child_hi = _halve(lo[order], hi[order], split[order])
-        with np.errstate(all="ignore"):
-            child_bound, child_value, child_split = _cell_lower_bounds(target, child_lo, child_hi)
-        total += len(child_lo)
-        sampled = min(sampled, float(child_value.min()))
-        lo, hi = np.vstack([lo[keep], child_lo]), np.vstack([hi[keep], child_hi])
-        bound = np.concatenate([bound[keep], child_bound])
-        split = np.concatenate([split[keep], child_split])
-    result = min(retired, float(bound.min()) if len(bound) else np.inf)
-    return RefinedBound(sign * result, sign * sampled, total, time.perf_counter() - start, converged)
-
-
-class _Negated(SymmetricMatrixFunction):
-    """-S: its smallest eigenvalue is minus the largest of S."""
-
-    def __init__(self, fn: SymmetricMatrixFunction):
-        self.n, self.dims = fn.n, fn.dims
-        x = ca.SX.sym("x", fn.dims)
-        self._derivatives(x, -ca.reshape(fn.value(x), fn.n, fn.n))
+        if elapsed > loosen_at * budget and slack < loosest:
+            # a looser mu each time half the remaining budget is spent: every cell proved so far
+            # still holds for it, and the rest need wider margins only
+            slack, loosen_at = min(4 * slack, loosest), 0.5 * (1 + loosen_at)
+            mu = sampled - slack * abs(sampled)
+        part, queue = queue.take(batch)
+        proved, lam, plain, split = _test_cells(target, part, mu, target.depends)
+        total += len(part)
+        if np.any(~(lam > mu)):  # a sample below mu: the minimum is lower than thought
+            sampled = min(sampled, float(np.nanmin(np.where(np.isnan(lam), np.inf, lam))))
+            mu = min(mu, sampled - slack * abs(sampled))
+        keep = ~proved
+        lo, hi = _halve(part.lo[keep], part.hi[keep], split[keep])
+        queue = queue.join(_Cells(lo, hi, np.tile(plain[keep], 2)))
+    converged = len(queue) == 0 and slack == tolerance
+    bound = min(mu, float(queue.plain.min())) if len(queue) else mu
+    return RefinedBound(sign * bound, sign * sampled, total, time.perf_counter() - started, converged)
 
 
 __all__ = ["RefinedBound", "SymmetricMatrixFunction", "extreme_eigenvalue"]

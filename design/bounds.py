@@ -504,18 +504,35 @@ def _tight_coriolis_bounds(robot, dyn, lo_m: float, hi_m: float, dev: float, ref
             f"tight (Gram bound): max|m - m_n| k(B), B = dM/dm, {gram}: {how}")
 
 
-@lru_cache(maxsize=32)
-def _model_bounds(robot: RobotSpec, trajectory: Trajectory, scenario: Scenario, uncertainty: UncertaintySet,
-                  mode: str, tolerance: float, budget: float) -> ModelBounds:
+@dataclass(frozen=True)
+class _Part:
+    """Some of the model bounds: values, how each was obtained, and their refinement records."""
+
+    values: dict
+    methods: dict
+    refinement: dict
+
+    def to_json(self) -> dict:
+        return {"values": self.values, "methods": self.methods,
+                "refinement": {k: [r.bound, r.sampled, r.cells, r.seconds, r.converged] for k, r in self.refinement.items()}}
+
+    @classmethod
+    def from_json(cls, data: dict) -> "_Part":
+        from .refine import RefinedBound
+
+        values = {str(k): float(v) for k, v in data["values"].items()}
+        methods = {str(k): str(v) for k, v in data["methods"].items()}
+        refinement = {str(k): RefinedBound(float(b), float(s), int(c), float(t), bool(ok))
+                      for k, (b, s, c, t, ok) in data["refinement"].items()}
+        return cls(values, methods, refinement)
+
+
+def _refiner(tolerance: float, budget: float, refinement: dict):
+    """``refined(name, build, boxes, which, dims, ...)``: a refined bound recorded in ``refinement``."""
     from .refine import SymmetricMatrixFunction, extreme_eigenvalue
 
-    n = robot.n
-    dyn = build_dynamics(robot)
-    lo_m, hi_m, dev = uncertainty.payload_min, uncertainty.payload_max, uncertainty.max_deviation
-    methods, refinement = {}, {}
-
     def refined(name: str, build, boxes, which: str, dims: int, squared: bool = False, factor: float = 1.0,
-                shift: float = 0.0, time_budget: float | None = None):
+                shift: float = 0.0, time_budget: float | None = None) -> float:
         """The refined bound of ``factor * extreme`` (``factor * sqrt(extreme)`` when ``squared``),
         widened by ``shift`` (a perturbation bound, on the extreme itself), recorded with its
         sampled value under ``name``."""
@@ -527,17 +544,34 @@ def _model_bounds(robot: RobotSpec, trajectory: Trajectory, scenario: Scenario, 
         result = replace(raw, bound=factor * root(raw.bound + sign * shift), sampled=factor * root(raw.sampled))
         refinement[name] = result
         return result.bound
+    return refined
 
 
+HOW = "branch and bound proving S - mu I definite on every cell (design.refine)"
+
+
+@lru_cache(maxsize=32)
+def _inertia_part(robot, uncertainty: UncertaintySet, tolerance: float, budget: float) -> _Part:
+    """m1, m2, delta_M, delta_g: the same in both modes (stored on disk, see ``_stored``)."""
+    return _stored("inertia", (robot, uncertainty, tolerance, budget),
+                   lambda: _inertia_bounds(robot, uncertainty, tolerance, budget))
+
+
+def _inertia_bounds(robot, uncertainty: UncertaintySet, tolerance: float, budget: float) -> _Part:
+    n = robot.n
+    dyn = build_dynamics(robot)
+    lo_m, hi_m, dev = uncertainty.payload_min, uncertainty.payload_max, uncertainty.max_deviation
+    methods, refinement = {}, {}
+    refined = _refiner(tolerance, budget, refinement)
     low, high, payload = _bounding_model(robot, -1), _bounding_model(robot, 1), _bounding_model(robot, 0)
-    how = "branch and bound proving S - mu I definite on every cell (design.refine)"
     # Property 3: the payload adds m * J^T J (positive semidefinite), so M(q, m) grows with m.
     m1 = refined("m1", lambda q: low.dynamics.M(low.q(q), lo_m), _over_q(n), "min", n, shift=low.eps(lo_m))
     m2 = refined("m2", lambda q: high.dynamics.M(high.q(q), hi_m), _over_q(n), "max", n, shift=high.eps(hi_m))
-    methods["m1"] = f"lambda_min of M(q) at the lightest payload: {how}" + (f"; {low.note}" if low.note else "")
-    methods["m2"] = f"lambda_max of M(q) at the heaviest payload: {how}" + (f"; {high.note}" if high.note else "")
+    methods["m1"] = f"lambda_min of M(q) at the lightest payload: {HOW}" + (f"; {low.note}" if low.note else "")
+    methods["m2"] = f"lambda_max of M(q) at the heaviest payload: {HOW}" + (f"; {high.note}" if high.note else "")
 
     # (10), (12): M - M_n = (m - m_n) B(q), g - g_n = (m - m_n) g_B(q)
+    delta_M = delta_g = 0.0
     if robot.payload:
         delta_M = refined("delta_M", lambda q: _payload_matrix(payload.dynamics, payload.q(q)), _over_q(n), "max",
                           n, factor=dev, shift=payload.eps_per_kg)
@@ -552,24 +586,49 @@ def _model_bounds(robot: RobotSpec, trajectory: Trajectory, scenario: Scenario, 
         if via_B < delta_g:
             refinement["delta_g"] = replace(refinement["delta_g"], bound=via_B)
             delta_g = via_B
-    else:
-        delta_M = delta_g = 0.0
-    methods["delta_M"] = f"max|m - m_n| * sup_q lambda_max(B(q)), B = dM/dm: {how}" + (
+    methods["delta_M"] = f"max|m - m_n| * sup_q lambda_max(B(q)), B = dM/dm: {HOW}" + (
         f"; {payload.note}" if payload.note else "")
-    methods["delta_g"] = (f"max|m - m_n| * sup_q ||g_B(q)||: {how}, or |gravity| sqrt(sup lambda_max(B)) "
+    methods["delta_g"] = (f"max|m - m_n| * sup_q ||g_B(q)||: {HOW}, or |gravity| sqrt(sup lambda_max(B)) "
                           "(a point-mass payload: g_B = -J^T a, B = J^T J), whichever is smaller")
+    return _Part({"m1": m1, "m2": m2, "delta_M": delta_M, "delta_g": delta_g}, methods, refinement)
 
-    traj = trajectory_bounds(trajectory, scenario.steps * scenario.dt)
+
+@lru_cache(maxsize=32)
+def _coriolis_part(robot, uncertainty: UncertaintySet, mode: str, tolerance: float, budget: float) -> _Part:
+    """k_C and k_C_delta of one mode (stored on disk, see ``_stored``)."""
+    return _stored(f"coriolis-{mode}", (robot, uncertainty, tolerance, budget),
+                   lambda: _coriolis_bounds(robot, uncertainty, mode, tolerance, budget))
+
+
+def _coriolis_bounds(robot, uncertainty: UncertaintySet, mode: str, tolerance: float, budget: float) -> _Part:
+    n, dyn = robot.n, build_dynamics(robot)
+    lo_m, hi_m, dev = uncertainty.payload_min, uncertainty.payload_max, uncertainty.max_deviation
+    methods, refinement = {}, {}
     if mode == "paper":
         k_C, k_C_delta = _christoffel_paper_bounds(dyn, n, lo_m, hi_m, dev, bool(robot.payload))
-        k_qd1, k_qd2 = traj["velocity_componentwise"], traj["acceleration_componentwise"]
         methods["k_C"] = methods["k_C_delta"] = "paper: eq. (3), n^2 max |c_ijk| (interval), payload extremes"
-        methods["k_qd1"] = methods["k_qd2"] = "paper: componentwise sup over [0, T], norm of the vector of sups"
     else:
         k_C, k_C_delta, methods["k_C"], methods["k_C_delta"] = _tight_coriolis_bounds(
-            robot, dyn, lo_m, hi_m, dev, refined, refinement, how)
+            robot, dyn, lo_m, hi_m, dev, _refiner(tolerance, budget, refinement), refinement, HOW)
+    return _Part({"k_C": k_C, "k_C_delta": k_C_delta}, methods, refinement)
+
+
+@lru_cache(maxsize=32)
+def _model_bounds(robot: RobotSpec, trajectory: Trajectory, scenario: Scenario, uncertainty: UncertaintySet,
+                  mode: str, tolerance: float, budget: float) -> ModelBounds:
+    n = robot.n
+    inertia = _inertia_part(robot, uncertainty, tolerance, budget)
+    coriolis = _coriolis_part(robot, uncertainty, mode, tolerance, budget)
+    methods = {**inertia.methods, **coriolis.methods}
+    refinement = {**inertia.refinement, **coriolis.refinement}
+    traj = trajectory_bounds(trajectory, scenario.steps * scenario.dt)
+    if mode == "paper":
+        k_qd1, k_qd2 = traj["velocity_componentwise"], traj["acceleration_componentwise"]
+        methods["k_qd1"] = methods["k_qd2"] = "paper: componentwise sup over [0, T], norm of the vector of sups"
+    else:
         k_qd1, k_qd2 = traj["velocity_norm"], traj["acceleration_norm"]
         methods["k_qd1"] = methods["k_qd2"] = "tight: sup over [0, T] of the norm (interval over time cells)"
+    k_C, k_C_delta = coriolis.values["k_C"], coriolis.values["k_C_delta"]
     delta_C = k_C_delta * k_qd1
     methods["delta_C"] = f"{mode}: k_C_delta * k_qd1 (eq. 11 via Property 2)"
 
@@ -579,9 +638,94 @@ def _model_bounds(robot: RobotSpec, trajectory: Trajectory, scenario: Scenario, 
     d = scenario.disturbance
     k_ud = float(np.linalg.norm(np.abs(d.bias) + np.abs(d.amplitude))) if d else 0.0
     methods.update(k_fd1="min F_d", k_fd2="max F_d", k_fs="||f_s amplitudes||", k_ud="||(|bias| + |amplitude|)_i||")
-    return ModelBounds(mode, m1, m2, k_C, k_C_delta, delta_M, delta_C, delta_g, k_qd1, k_qd2,
+    v = inertia.values
+    return ModelBounds(mode, v["m1"], v["m2"], k_C, k_C_delta, v["delta_M"], delta_C, v["delta_g"], k_qd1, k_qd2,
                        float(viscous.min()), float(viscous.max()), float(np.linalg.norm(coulomb)), k_ud, methods,
                        refinement)
+
+
+# -- the bounds of a robot, kept on disk ------------------------------------------------------
+
+STORE_FORMAT = 1
+STORE_ENV = "GAINBENCH_BOUNDS_STORE"
+"""Set to 0 to compute every bound afresh (the store is on by default)."""
+STORE_MAX_BYTES = 1 << 20
+_SOURCES = ("design/affine.py", "design/interval.py", "design/refine.py", "design/bounds.py", "sim/chain.py",
+            "sim/dynamics.py", "sim/robot.py", "sim/urdf.py")
+
+
+@lru_cache(maxsize=1)
+def _code_digest() -> str:
+    """The SHA-256 of the code the bounds come from: a stored bound is never reused by other code."""
+    import hashlib
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    digest = hashlib.sha256()
+    for name in _SOURCES:
+        path = root / name
+        digest.update(name.encode() + b"\0" + (path.read_bytes() if path.exists() else b"") + b"\0")
+    return digest.hexdigest()
+
+
+def _stored(kind: str, key: tuple, compute) -> _Part:
+    """``compute()``, kept in the compile cache folder as JSON (numbers and text only) under the
+    SHA-256 of its inputs and of the code: a 6-joint arm's bounds take a minute, and a campaign
+    needs them in every worker and again for the final certificates and the report. One
+    process computes while the others wait on a lock, then read. The files are checked as the
+    compile cache checks its own (the user's own, not writable by others, no link): a file that
+    fails is a fault of the machine (EnvironmentFault); a folder that cannot be written only
+    means the bounds are computed again next time."""
+    import contextlib
+    import hashlib
+    import json
+    import os
+    import tempfile
+
+    from ..sim.compile import _locked, _read, cache_dir, checked_cache_dir
+    from ..sim.errors import EnvironmentFault
+
+    if os.environ.get(STORE_ENV, "1") == "0":
+        return compute()
+    text = repr((kind, STORE_FORMAT, _code_digest(), key))
+    name = f"bounds-{hashlib.sha256(text.encode()).hexdigest()[:40]}"
+    try:
+        folder = checked_cache_dir(cache_dir())
+    except EnvironmentFault:
+        return compute()  # no usable folder: nothing to reuse, nothing unsafe read
+    path = folder / f"{name}.json"
+    with _locked(folder / f"{name}.lock", exclusive=True):
+        raw = _read(path, STORE_MAX_BYTES + 1)
+        if raw is not None and len(raw) <= STORE_MAX_BYTES:
+            try:
+                data = json.loads(raw)
+                if data.get("key") == text:
+                    return _Part.from_json(data["part"])
+            except (ValueError, KeyError, TypeError, AttributeError):
+                pass  # a damaged file: computed again and replaced
+        part = compute()
+        tmp = None
+        try:
+            fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".json", dir=folder)
+            with os.fdopen(fd, "w") as f:
+                json.dump({"key": text, "part": part.to_json()}, f)
+            os.chmod(tmp, 0o444)
+            os.replace(tmp, path)
+            tmp = None
+        except OSError:
+            pass  # a read-only or full folder: the bounds are right, only not kept
+        finally:
+            if tmp is not None:
+                with contextlib.suppress(OSError):
+                    os.unlink(tmp)
+        return part
+
+
+def clear_caches() -> None:
+    """Forget the bounds computed in this process (the disk store stays: set
+    GAINBENCH_BOUNDS_STORE=0 to bypass it, e.g. to time the computation)."""
+    for cached in (_model_bounds, _inertia_part, _coriolis_part, _bounding_model):
+        cached.cache_clear()
 
 
 def _christoffel_paper_bounds(dyn, n: int, lo_m: float, hi_m: float, dev: float, payload: bool) -> tuple[float, float]:

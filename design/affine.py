@@ -146,6 +146,18 @@ class _Ops:
             mag = np.where(straddles, np.inf, 1.0 / np.maximum(np.abs(near), 1e-300))
         return self._form(c, G, r, mag)
 
+    def fabs(self, a: _Form) -> _Form:
+        """|a|: +-a where the enclosing interval keeps one sign, else the chord slope
+        alpha = (hi + lo) / (hi - lo) with |x| - alpha x in [0, 2 delta] (min-range, Stolfi)."""
+        rho = a.spread()
+        lo, hi = a.c - rho, a.c + rho
+        with np.errstate(divide="ignore", invalid="ignore"):
+            straddles = (lo < 0) & (hi > 0)
+            alpha = np.where(straddles, (hi + lo) / np.where(straddles, hi - lo, 1.0), np.sign(a.c))
+            delta = np.where(straddles, 0.5 * hi * (1 - alpha), 0.0)
+        G = None if a.G is None else a.G * np.reshape(alpha, (-1, 1))
+        return self._form(alpha * a.c + delta, G, np.abs(alpha) * a.r + delta, a.mag)
+
     def from_interval(self, lo, hi) -> _Form:
         """The form of an interval: its midpoint with its half-width as the private error."""
         with np.errstate(invalid="ignore", over="ignore"):
@@ -162,8 +174,10 @@ def _interval_of(form: _Form, boxes: int) -> tuple[np.ndarray, np.ndarray]:
     return c - rho, c + rho
 
 
-def _fallback(fn: ca.Function, k: int, args: list, boxes: int, ops: _Ops) -> _Form:
-    """An instruction without an affine rule, in interval arithmetic on its inputs' intervals."""
+def _fallback(fn: ca.Function, k: int, args: list, boxes: int, ops: _Ops, symbol: int, d: int) -> _Form:
+    """An instruction without an affine rule, in interval arithmetic on its inputs' intervals,
+    its result a new noise symbol (column ``symbol`` of ``d``): two uses of one uncertain sign or
+    comparison then cancel where they should (a clamped quintic's velocity at its kink)."""
     x = [ca.SX.sym(f"a{i}") for i in range(len(args))]
     op = fn.instruction_id(k)
     expr = ca.SX.binary(op, x[0], x[1]) if len(args) > 1 else ca.SX.unary(op, x[0])
@@ -172,7 +186,11 @@ def _fallback(fn: ca.Function, k: int, args: list, boxes: int, ops: _Ops) -> _Fo
     lo = np.column_stack([b[0] for b in bounds])
     hi = np.column_stack([b[1] for b in bounds])
     out_lo, out_hi = interval._walk(single, lo, hi)
-    return ops.from_interval(out_lo[:, 0], out_hi[:, 0])
+    form = ops.from_interval(out_lo[:, 0], out_hi[:, 0])
+    finite = np.isfinite(form.r)
+    G = np.zeros((boxes, d))
+    G[:, symbol] = np.where(finite, form.r, 0.0)
+    return _Form(form.c, G, np.where(finite, 0.0, np.inf), form.mag)
 
 
 def affine_enclose(fn: ca.Function, lo: np.ndarray, hi: np.ndarray) -> AffineEnclosure:
@@ -184,18 +202,25 @@ def affine_enclose(fn: ca.Function, lo: np.ndarray, hi: np.ndarray) -> AffineEnc
         raise TypeError("affine evaluation needs an SX function")
     lo, hi = np.atleast_2d(np.asarray(lo, float)), np.atleast_2d(np.asarray(hi, float))
     boxes, d = lo.shape
+    extra = {k: d + j for j, k in enumerate(k for k in range(fn.n_instructions())
+                                            if fn.instruction_id(k) not in _NATIVE)}
     with np.errstate(over="ignore", invalid="ignore"):
-        centre, out_G, radius = _walk(fn, lo, hi, _Ops(d))
-        # the outputs' rounding margin, as interval.widen pads an interval enclosure
+        centre, out_G, radius = _walk(fn, lo, hi, _Ops(d + len(extra)), extra)
+        # the outputs' rounding margin, as interval.widen pads an interval enclosure; the symbols
+        # of the operations without an affine rule join the radius (only the inputs' are kept)
+        radius = radius + np.abs(out_G[:, d:]).sum(axis=1)
+        out_G = out_G[:, :d]
         radius = radius + 1e-12 * (np.abs(centre) + np.abs(out_G).sum(axis=1) + radius) + 1e-14
     bad = ~(np.isfinite(centre) & np.isfinite(radius) & np.isfinite(out_G).all(axis=1))
     return AffineEnclosure(np.where(bad, 0.0, centre), np.where(bad[:, None, :], 0.0, out_G),
                            np.where(bad, np.inf, radius))
 
 
-def _walk(fn: ca.Function, lo: np.ndarray, hi: np.ndarray, ops: _Ops):
-    """The instruction list of ``fn`` in affine arithmetic: (centre, coefficients, radius)."""
-    boxes, d = lo.shape
+def _walk(fn: ca.Function, lo: np.ndarray, hi: np.ndarray, ops: _Ops, extra: dict[int, int]):
+    """The instruction list of ``fn`` in affine arithmetic: (centre, coefficients, radius), with
+    a noise symbol per input and one per instruction in ``extra`` (instruction -> symbol)."""
+    boxes, inputs = lo.shape
+    d = inputs + len(extra)
     offsets = np.cumsum([0] + [fn.numel_out(i) for i in range(fn.n_out())])
     centre, radius = np.zeros((boxes, offsets[-1])), np.zeros((boxes, offsets[-1]))
     out_G = np.zeros((boxes, d, offsets[-1]))
@@ -220,11 +245,17 @@ def _walk(fn: ca.Function, lo: np.ndarray, hi: np.ndarray, ops: _Ops):
             c = fn.instruction_constant(k)
             w[o[0]] = _Form(c, None, 0.0, abs(c))
             continue
-        w[o[0]] = _apply(fn, k, op, [w[j] for j in i], boxes, ops)
+        args = [w[j] for j in i]
+        w[o[0]] = _fallback(fn, k, args, boxes, ops, extra[k], d) if k in extra else _apply(op, args, ops)
     return centre, out_G, radius
 
 
-def _apply(fn: ca.Function, k: int, op: int, args: list, boxes: int, ops: _Ops) -> _Form:
+_NATIVE = {ca.OP_INPUT, ca.OP_OUTPUT, ca.OP_CONST, ca.OP_ASSIGN, ca.OP_ADD, ca.OP_SUB, ca.OP_MUL, ca.OP_NEG,
+           ca.OP_TWICE, ca.OP_SQ, ca.OP_SIN, ca.OP_COS, ca.OP_INV, ca.OP_DIV, ca.OP_FABS}
+
+
+def _apply(op: int, args: list, ops: _Ops) -> _Form:
+    """An operation with an affine rule."""
     a = args[0]
     if op == ca.OP_ASSIGN:
         return a
@@ -246,12 +277,14 @@ def _apply(fn: ca.Function, k: int, op: int, args: list, boxes: int, ops: _Ops) 
         return ops.sin(a, math.pi / 2)
     if op == ca.OP_INV:
         return ops.inv(a)
+    if op == ca.OP_FABS:
+        return ops.fabs(a)
     if op == ca.OP_DIV:
         b = args[1]
         if b.point and np.all(b.c != 0):
             return ops.scale(a, 1.0 / np.asarray(b.c))
         return ops.mul(a, ops.inv(b))
-    return _fallback(fn, k, args, boxes, ops)
+    raise AssertionError(f"no affine rule for operation {op}")
 
 
 __all__ = ["AffineEnclosure", "affine_enclose"]

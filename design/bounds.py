@@ -41,6 +41,7 @@ from ..sim.schema import NonNegative, Positive, require
 from ..sim.trajectory import Trajectory
 
 from .families import GainFamily
+from .affine import affine_enclose
 from .interval import cells, enclose, evaluate
 
 BoundsMode = Literal["paper", "tight"]
@@ -133,14 +134,53 @@ def _upper_abs(lo, hi):
     return np.maximum(np.abs(lo), np.abs(hi))
 
 
+def _kinks_as_abs(expr, t):
+    """``expr`` (SX of the scalar ``t``) rebuilt with every fmin(a, b) as (a + b - |a - b|) / 2
+    and fmax as (a + b + |a - b|) / 2: the same function, whose derivative CasADi forms with
+    sign(a - b) (the interval [-1, 1] on a cell holding the kink) instead of the ratio
+    (a <= b) / ((a <= b) + (b <= a)) (0 / 0 in interval arithmetic there, so a clamped
+    quintic's velocity bound came out 8 times too large, or infinite)."""
+    fn = ca.Function("q", [t], [expr])
+    work: list = [None] * fn.sz_w()
+    out = [ca.SX(0)] * fn.numel_out(0)
+    for k in range(fn.n_instructions()):
+        op, i, o = fn.instruction_id(k), fn.instruction_input(k), fn.instruction_output(k)
+        if op == ca.OP_INPUT:
+            work[o[0]] = t
+        elif op == ca.OP_OUTPUT:
+            out[fn.sparsity_out(0).find()[o[1]]] = work[i[0]]
+        elif op == ca.OP_CONST:
+            work[o[0]] = ca.SX(fn.instruction_constant(k))
+        elif op in (ca.OP_FMIN, ca.OP_FMAX):
+            a, b = work[i[0]], work[i[1]]
+            work[o[0]] = 0.5 * (a + b + (1 if op == ca.OP_FMAX else -1) * ca.fabs(a - b))
+        elif len(i) > 1:
+            work[o[0]] = ca.SX.binary(op, work[i[0]], work[i[1]])
+        else:
+            work[o[0]] = ca.SX.unary(op, work[i[0]])
+    return ca.vertcat(*out)
+
+
+def _time_cells(horizon: float, count: int) -> tuple[np.ndarray, np.ndarray]:
+    return cells([0.0], [horizon], count)
+
+
 def trajectory_bounds(trajectory: Trajectory, horizon: float, cells: int = 20000) -> dict[str, float]:
-    """Guaranteed sup over [0, horizon] of |q_d,i'|, ||q_d'||, |q_d,i''|, ||q_d''||."""
+    """Guaranteed sup over [0, horizon] of |q_d,i'|, ||q_d'||, |q_d,i''|, ||q_d''||, from the
+    derivatives of the position with its kinks written with abs (``_kinks_as_abs``)."""
     t = ca.SX.sym("t")
-    _, v, a = trajectory.function(t)
+    q = _kinks_as_abs(ca.cse(ca.densify(ca.vertcat(trajectory.position(t)))), t)
+    v = ca.jacobian(q, t)
+    a = ca.jacobian(v, t)
     fn = ca.Function("va", [t], [ca.densify(ca.vertcat(v, a))])
     lo, hi = enclose(fn, [0.0], [horizon], cells)
+    # and in affine arithmetic: both are guaranteed, the smaller counts (affine keeps the
+    # cancellation of the product rule's terms at a kink, where intervals lose it)
+    t_lo, t_hi = _time_cells(horizon, cells)
+    parts = [affine_enclose(fn, t_lo[i:i + 1000], t_hi[i:i + 1000]).interval() for i in range(0, len(t_lo), 1000)]
+    a_lo, a_hi = np.vstack([p[0] for p in parts]), np.vstack([p[1] for p in parts])
     n = trajectory.n
-    absmax = _upper_abs(lo, hi)
+    absmax = np.minimum(_upper_abs(lo, hi), _upper_abs(a_lo, a_hi))
     v_abs, a_abs = absmax[:, :n], absmax[:, n:]
     return {
         "velocity_componentwise": float(np.linalg.norm(v_abs.max(axis=0))),
@@ -778,25 +818,54 @@ def _gain_enclosure_function(family: GainFamily) -> tuple[ca.Function, tuple[boo
     return ca.Function("gains", [x], [out]), depends
 
 
-def gain_bounds_population(family: GainFamily, thetas, region: Region, budget: int = 256) -> list[GainBounds]:
-    """Gain bounds of many parameter vectors in one vectorised interval evaluation.
+@lru_cache(maxsize=64)
+def _gain_groups(family: GainFamily) -> tuple[tuple[tuple[int, ...], ca.Function, np.ndarray], ...]:
+    """The outputs of ``_gain_enclosure_function`` grouped by the errors they depend on, each
+    group with a function of its outputs alone: (dimensions of (e, ed), function, output
+    indices). A diagonal family's k_pii depends on e_i only and k_dii on (e_i, ed_i), so each is
+    gridded over one or two dimensions instead of all 2n (4^12 cells for a 6-joint arm)."""
+    fn, _ = _gain_enclosure_function(family)
+    n = family.n_joints
+    x = ca.SX.sym("x", fn.size1_in(0))
+    out = fn(x)
+    pattern = ca.jacobian(out, x[:2 * n]).sparsity()
+    rows, cols = pattern.get_triplet()
+    uses: dict[int, set[int]] = {}
+    for r, c in zip(rows, cols):
+        uses.setdefault(r, set()).add(c)
+    groups: dict[tuple[int, ...], list[int]] = {}
+    for index in range(out.shape[0]):
+        groups.setdefault(tuple(sorted(uses.get(index, ()))), []).append(index)
+    return tuple((dims, ca.Function("g", [x], [out[idx]]), np.array(idx)) for dims, idx in groups.items())
 
-    ``budget`` is the number of cells of the (e, ed) grid per candidate: every bound is
-    guaranteed whatever the budget; more cells only make it tighter.
+
+def gain_bounds_population(family: GainFamily, thetas, region: Region, budget: int = 256) -> list[GainBounds]:
+    """Gain bounds of many parameter vectors in vectorised interval evaluations.
+
+    ``budget`` is the number of cells of each group's grid per candidate (``_gain_groups``):
+    every bound is guaranteed whatever the budget; more cells only make it tighter. The
+    enclosures of a group's cells are joined into one hull per output, which Gershgorin's bound
+    for k_d1 (``_reduce``) then combines: valid, as every output's hull holds on the whole region.
     """
     n = family.n_joints
     if len(region.error) != n or len(region.velocity_error) != n:
         raise ConfigError("certificate.error_bound", f"{n} half-widths (one per joint)", list(region.error))
     thetas = np.atleast_2d(np.asarray(thetas, float))
-    fn, depends = _gain_enclosure_function(family)
-    per = _cells_per_dim(sum(depends), budget, most=256)
+    P = thetas.shape[0]
     box = np.concatenate([region.error, region.velocity_error])
-    cell_lo, cell_hi = cells(-box, box, [per if dep else 1 for dep in depends])
-    count, P = cell_lo.shape[0], thetas.shape[0]
-    lo = np.hstack([np.tile(cell_lo, (P, 1)), np.repeat(thetas, count, axis=0)])
-    hi = np.hstack([np.tile(cell_hi, (P, 1)), np.repeat(thetas, count, axis=0)])
-    out_lo, out_hi = evaluate(fn, lo, hi)
-    return _reduce(family, thetas, out_lo.reshape(P, count, -1), out_hi.reshape(P, count, -1))
+    size = _gain_enclosure_function(family)[0].numel_out(0)
+    hull_lo, hull_hi = np.full((P, size), np.inf), np.full((P, size), -np.inf)
+    for dims, fn, index in _gain_groups(family):
+        per = _cells_per_dim(len(dims), budget, most=256) if dims else 1
+        counts = [per if d in dims else 1 for d in range(2 * n)]
+        cell_lo, cell_hi = cells(-box, box, counts)
+        count = cell_lo.shape[0]
+        lo = np.hstack([np.tile(cell_lo, (P, 1)), np.repeat(thetas, count, axis=0)])
+        hi = np.hstack([np.tile(cell_hi, (P, 1)), np.repeat(thetas, count, axis=0)])
+        out_lo, out_hi = evaluate(fn, lo, hi)
+        hull_lo[:, index] = out_lo.reshape(P, count, -1).min(axis=1)
+        hull_hi[:, index] = out_hi.reshape(P, count, -1).max(axis=1)
+    return _reduce(family, thetas, hull_lo[:, None, :], hull_hi[:, None, :])
 
 
 def gain_bounds(family: GainFamily, theta, region: Region, budget: int = 120_000) -> GainBounds:

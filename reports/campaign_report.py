@@ -130,7 +130,7 @@ def _setup_blocks(data: CampaignResult) -> list[tuple[str, list[str]]]:
     study, sc, cert = c.study, c.study.scenario, c.study.certificate
     robot = study.robot
     traj = study.tables.get("trajectory", {})
-    traj_lines = [", ".join(f"{k} = {v}" for k, v in traj.items())]
+    traj_lines = _trajectory_lines(traj)
     if traj.get("kind") == "paper":
         traj_lines.append("eq. (58): q_d1 = pi/4 + 0.5 (1 - cos(pi t / 2)), q_d2 = pi/2 + 0.25 (1 - cos(pi t))")
     o, opt = c.objective, c.optimizer
@@ -143,7 +143,7 @@ def _setup_blocks(data: CampaignResult) -> list[tuple[str, list[str]]]:
                                      f"uncertainty set [{cert.uncertainty.payload_min}, {cert.uncertainty.payload_max}] kg"]),
         ("Trajectory", traj_lines),
         ("Scenario", [f"horizon {sc.horizon} s, RK4 step {sc.dt} s, start q0 = {list(sc.q0 or [0.0] * robot.n)} rad at rest",
-                      f"torque limits {list(sc.torque_limits or [])} N m (tolerance {sc.torque_tolerance * 100:g} %), "
+                      f"{_torque_limit_text(sc, robot)} (tolerance {sc.torque_tolerance * 100:g} %), "
                       f"saturation {'on' if sc.saturate else 'off'}, tail window from {sc.tail_time} s"]),
         ("Operating region and bounds", [f"|q~_i| <= {list(cert.region.error)} rad, |q~'_i| <= "
                                          f"{list(cert.region.velocity_error)} rad/s; bounds mode {cert.mode}"]),
@@ -157,7 +157,26 @@ def _setup_blocks(data: CampaignResult) -> list[tuple[str, list[str]]]:
     ]
 
 
+FORMULA_SHOWN = 90
+"""Characters of a trajectory formula the set-up page shows (a pick-and-place joint's has 600)."""
+
+
+def _trajectory_lines(table: Mapping) -> list[str]:
+    """The [trajectory] table: its scalar keys on one line, a formula or a list per joint on its own."""
+    lines = [", ".join(f"{k} = {v}" for k, v in table.items() if k != "q")]
+    for joint, formula in enumerate(table.get("q", []) or []):
+        text = str(formula)
+        shown = text if len(text) <= FORMULA_SHOWN else f"{text[:FORMULA_SHOWN]}... ({len(text)} characters)"
+        lines.append(f"q_d,{joint + 1}(t) = {shown}")
+    return lines
+
+
 def _robot_lines(robot) -> list[str]:
+    """The robot's description: its own ``describe()`` when it has one (a URDF arm: source,
+    chain, the mass each joint moves, effort limits, payload mount), else the planar arm's links."""
+    describe = getattr(robot, "describe", None)
+    if callable(describe):
+        return list(describe())
     lines = [f"{robot.name}: {robot.n} links, gravity {robot.gravity} m/s^2 (along -y), q1 from the horizontal"]
     for i, link in enumerate(robot.links):
         lines.append(f"  link {i + 1}: length {link.length} m, mass {link.mass} kg, COM {link.com} m, "
@@ -169,6 +188,14 @@ def _robot_lines(robot) -> list[str]:
     if robot.friction:
         lines.append(f"  friction: viscous {list(robot.friction.viscous)}, Coulomb {list(robot.friction.coulomb)}")
     return lines
+
+
+def _torque_limit_text(scenario, robot) -> str:
+    """The scenario's torque limits, or the robot's effort limits that stand in for them."""
+    if scenario.torque_limits is not None:
+        return f"torque limits {list(scenario.torque_limits)} N m"
+    effort = getattr(robot, "effort_limits", None)
+    return f"torque limits (the robot's effort limits) {list(effort)} N m" if effort else "no torque limits"
 
 
 def gains_page(data: CampaignResult) -> list[Page]:

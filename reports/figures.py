@@ -24,6 +24,9 @@ LIMIT_COLOUR = "0.45"
 LIMIT_STYLE = "--"
 TAIL_STYLE = ":"
 FALLBACK = "0.35"
+FIGURE1_COLUMNS = {5: 3, 6: 3}
+"""Panels per row of Figure 1's error and torque blocks by number of joints (default 4): two
+rows of three for 5-6 joints, so each panel keeps a third of the page's width."""
 
 
 def design_colours(labels: Sequence[str]) -> dict[str, str]:
@@ -78,7 +81,7 @@ def figure1(series: Sequence[tuple[str, TimeSeries]], torque_limits: Sequence[fl
     per labelled time series. The grid grows with the number of joints."""
     colours = colours or design_colours([label for label, _ in series])
     n = max((ts.error.shape[1] for _, ts in series), default=1)
-    rows, cols = _grid(n)
+    rows, cols = _grid(n, FIGURE1_COLUMNS.get(n, 4))
     mosaic = [["norm"] * cols]
     mosaic += _block("e", n, rows, cols) + _block("u", n, rows, cols)
     fig = new_figure((LANDSCAPE[0], max(LANDSCAPE[1], 2.3 * len(mosaic) + 1.0)), layout="constrained")
@@ -115,8 +118,9 @@ def _plot_series(axes: dict, label: str, ts: TimeSeries, colour: str) -> None:
 
 def _label_figure1(axes: dict, n: int, torque_limits: Sequence[float] | None) -> None:
     axes["norm"].set(title="(a) position error norm", xlabel="t [s]", ylabel="||q~|| [rad]")
+    note = " (dotted: tail bound)" if n <= 3 else ""  # beyond, the legend's entry says it (the panels are narrow)
     for joint in range(n):
-        axes[f"e{joint}"].set(title=f"({_letter(1 + joint)}) joint {joint + 1} error (dotted: tail bound)",
+        axes[f"e{joint}"].set(title=f"({_letter(1 + joint)}) joint {joint + 1} error{note}",
                               xlabel="t [s]", ylabel=f"q~{joint + 1} [rad]")
         ax = axes[f"u{joint}"]
         ax.set(title=f"({_letter(1 + n + joint)}) joint {joint + 1} torque", xlabel="t [s]",

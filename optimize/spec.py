@@ -468,12 +468,15 @@ def _search(table: FamilyTable, key: str, study: Study, base: Path, load_baselin
     return FamilySearch(family, lower, upper, log_scale, kp_cap, kd_cap, baseline, requirement, at_least, content)
 
 
-def canonical_json(spec: CampaignFile, families: tuple[FamilySearch, ...]) -> str:
+def canonical_json(spec: CampaignFile, families: tuple[FamilySearch, ...], robot=None) -> str:
     """The campaign as canonical JSON: the validated file (defaults filled in, ``$schema`` left
     out, keys sorted, numbers as floats or integers as declared) with each loaded baseline path
-    replaced by that design file's own validated content."""
+    replaced by that design file's own validated content, and a URDF arm by what its file
+    describes (``fingerprint``), so editing the URDF changes the hash."""
     data = content(spec)
     data.pop("cache_dir", None)  # a machine's setting, not the campaign's meaning
+    if hasattr(robot, "fingerprint"):
+        data["robot"]["model_sha256"] = robot.fingerprint()
     for table, search in zip(data["family"], families):
         if search.baseline_content is not None:
             table["baseline"] = search.baseline_content
@@ -523,7 +526,7 @@ def parse_campaign(data: Mapping[str, Any], text: str, file: Path, load_baseline
     # the output folder is relative to where the campaign is run from, like any command's output
     return Campaign(spec.name, spec.description, study, objective, spec.optimizer.build(), families, spec.budget,
                     tuple(spec.seeds), Path(spec.output or f"runs/{spec.name}"), text, file, checks, pareto,
-                    canonical_json(spec, families),
+                    canonical_json(spec, families, study.robot),
                     None if spec.cache_dir is None else (Path(file).parent / Path(spec.cache_dir).expanduser()))
 
 

@@ -15,7 +15,9 @@ The built-in arms are the URDF files of the example-robot-data package (an optio
 """
 from __future__ import annotations
 
+import hashlib
 import importlib.metadata as metadata
+import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -75,6 +77,24 @@ class UrdfArm:
     @property
     def n(self) -> int:
         return len(self.chain)
+
+    def fingerprint(self) -> str:
+        """SHA-256 of what the arm is (every body's numbers, the joints, limits, payload mount,
+        gravity, friction), not of its file: a campaign whose URDF changed cannot be resumed,
+        one whose URDF was only reformatted can."""
+        def numbers(value):
+            return [float(x) for x in np.ravel(np.asarray(value, float))]
+
+        data = {"joints": list(self.joints), "base": self.base_link, "tip": self.tip_link,
+                "bodies": [[b.joint, numbers(b.rotation), numbers(b.translation), numbers(b.axis), float(b.mass),
+                            numbers(b.first_moment), numbers(b.inertia)] for b in self.chain],
+                "payload": None if self.payload is None else [self.payload.link, numbers(self.payload.offset)],
+                "gravity": numbers(self.gravity), "effort": None if self.effort_limits is None else numbers(self.effort_limits),
+                "friction": None if self.friction is None else [numbers(self.friction.viscous),
+                                                                numbers(self.friction.coulomb),
+                                                                float(self.friction.smooth_velocity)],
+                "locked": list(self.locked)}
+        return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()
 
     def describe(self) -> list[str]:
         """Lines that describe the arm in a report: its source, chain, bodies, limits, payload."""

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -301,3 +302,17 @@ def test_a_comment_edit_does_not_block_resume(tmp_path, capsys):
     capsys.readouterr()
     assert main(["run", str(path), "--out", out, "--workers", "1", "--quiet", "--no-report", "--resume"]) == 0
     assert "already finished" in capsys.readouterr().out
+
+
+def test_the_config_hash_holds_a_urdf_arm_by_what_its_file_describes(tmp_path):
+    """Reformatting the URDF keeps the hash (and --resume); changing a mass changes it."""
+    urdf = (ROOT / "examples" / "planar_two_link.urdf").read_text()
+    (tmp_path / "arm.urdf").write_text(urdf)
+    robot = '[robot]\nurdf = "arm.urdf"\n[robot.payload]\nlink = "tip"\n'
+    text = small_campaign_text().replace('[robot]\nbuiltin = "paper_two_link"\n', robot)
+    text = re.sub(r"baseline = .*\n", "", text)  # the paper's designs are for the built-in arm
+    base = _hash(tmp_path, text)
+    (tmp_path / "arm.urdf").write_text(urdf.replace("<robot ", "<!-- reformatted -->\n<robot  "))
+    assert _hash(tmp_path, text) == base
+    (tmp_path / "arm.urdf").write_text(urdf.replace('<mass value="1.0"/>', '<mass value="1.01"/>', 1))
+    assert _hash(tmp_path, text) != base

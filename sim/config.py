@@ -18,7 +18,7 @@ from .robot import (BUILTIN_ROBOTS, Distance, Friction, Gravity, Inertia, Length
 from .scenario import Disturbance, Noise, SampledVelocity, Sampling, Scenario
 from .schema import INT_MAX, Finite, Fraction, Label, NonNegative, Positive, Seed, Strict
 from .urdf import URDF_BUILTINS, UrdfArm, builtin_arm, load_urdf_arm
-from .trajectory import Expression, Quintic, Sinusoids, Trajectory, paper_trajectory
+from .trajectory import Expression, Quintic, Sinusoids, Trajectory, Waypoints, paper_trajectory
 
 PerJoint = list[Finite]
 LinkNumber = Annotated[int, Field(ge=1, le=INT_MAX, description="link number, counted from 1 at the base")]
@@ -210,6 +210,19 @@ class QuinticTrajectory(Strict):
         return Quintic(tuple(self.start), tuple(self.goal), self.duration, self.t0)
 
 
+class WaypointsTrajectory(Strict):
+    """Point to point: the arm reaches ``points[k]`` (one angle per joint, rad) at rest at
+    ``times[k]`` (s, increasing), moving by rest-to-rest quintic blends; two equal points in a row
+    are a dwell; held after the last point."""
+
+    kind: Literal["waypoints"]
+    points: list[PerJoint] = Field(description="joint angles of each waypoint, rad")
+    times: list[NonNegative] = Field(description="when each waypoint is reached, s")
+
+    def build(self) -> Trajectory:
+        return Waypoints(tuple(tuple(p) for p in self.points), tuple(self.times))
+
+
 class ExpressionTrajectory(Strict):
     """Formulas of t, one per joint: arithmetic (+ - * / **), t, pi, e, sin, cos, tan, exp, log,
     sqrt, tanh, atan, abs (one argument), min, max (two or more). Each formula has at most 2000
@@ -223,7 +236,8 @@ class ExpressionTrajectory(Strict):
         return Expression(tuple(self.q))
 
 
-TrajectoryTable = Annotated[Union[PaperTrajectory, SinusoidsTrajectory, QuinticTrajectory, ExpressionTrajectory],
+TrajectoryTable = Annotated[Union[PaperTrajectory, SinusoidsTrajectory, QuinticTrajectory, WaypointsTrajectory,
+                                  ExpressionTrajectory],
                             Field(discriminator="kind")]
 """[trajectory]: the reference, by ``kind``."""
 

@@ -113,6 +113,46 @@ class Quintic(Trajectory):
         return ca.vertcat(*[a + (b - a) * blend for a, b in zip(self.start, self.goal)])
 
 
+@dataclass(frozen=True, eq=False)
+class Waypoints(Trajectory):
+    """Point to point through joint-space waypoints, as a robot cell runs: waypoint k is reached
+    at ``times[k]`` at rest, each move a rest-to-rest quintic blend s^3 (10 - 15 s + 6 s^2) (the
+    arm stops at every waypoint; two equal waypoints in a row are a dwell), held after the last.
+    Velocity and acceleration are continuous; the jerk jumps at the waypoints."""
+
+    points: tuple[tuple[float, ...], ...]
+    times: tuple[float, ...]
+
+    def __post_init__(self) -> None:
+        if len(self.points) < 2:
+            raise ConfigError("trajectory.points", "at least two waypoints", len(self.points))
+        if len(self.times) != len(self.points):
+            raise ConfigError("trajectory.times", f"{len(self.points)} times (one per waypoint)", list(self.times))
+        for k, point in enumerate(self.points):
+            if len(point) != len(self.points[0]):
+                raise ConfigError(f"trajectory.points[{k}]", f"{len(self.points[0])} joint angles (as the first)",
+                                  list(point))
+        for k in range(1, len(self.times)):
+            if not self.times[k] > self.times[k - 1]:
+                raise ConfigError(f"trajectory.times[{k}]", f"a time after times[{k - 1}] = {self.times[k - 1]}",
+                                  self.times[k])
+
+    @property
+    def n(self) -> int:
+        return len(self.points[0])
+
+    def position(self, t):
+        q = [ca.SX(a) for a in self.points[0]]
+        for k in range(1, len(self.points)):
+            t0, duration = self.times[k - 1], self.times[k] - self.times[k - 1]
+            s = ca.fmin(ca.fmax((t - t0) / duration, 0.0), 1.0)
+            blend = s**3 * (10 - 15 * s + 6 * s**2)
+            for i, (a, b) in enumerate(zip(self.points[k - 1], self.points[k])):
+                if b != a:
+                    q[i] = q[i] + (b - a) * blend
+        return ca.vertcat(*q)
+
+
 _FUNCTIONS = {
     "sin": ca.sin, "cos": ca.cos, "tan": ca.tan, "exp": ca.exp, "log": ca.log,
     "sqrt": ca.sqrt, "tanh": ca.tanh, "atan": ca.atan, "abs": ca.fabs,

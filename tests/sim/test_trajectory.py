@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from gainbench.sim.errors import ConfigError
-from gainbench.sim.trajectory import Expression, FunctionTrajectory, Quintic, Sinusoids, paper_trajectory
+from gainbench.sim.errors import ConfigError
+from gainbench.sim.trajectory import Expression, FunctionTrajectory, Quintic, Sinusoids, Waypoints, paper_trajectory
 
 TIMES = np.array([0.0, 0.37, 1.0, 2.5, 7.9])
 
@@ -59,6 +60,34 @@ def test_quintic_is_rest_to_rest():
     q_mid, v_mid, _ = traj.evaluate([2.0])
     np.testing.assert_allclose(q_mid, [[0.7, -0.25]])
     assert math.isclose(v_mid[0, 0], 1.0 * 15 / 8 / 2.0)  # peak speed of a quintic: 15/8 * span / T
+
+
+def test_waypoints_stop_at_every_point_and_chain_quintics():
+    points = ((0.0, 1.0), (0.5, 1.0), (0.5, 1.0), (-0.5, 0.0))  # a move, a dwell, a move of both
+    traj = Waypoints(points, (0.0, 1.0, 1.3, 3.3))
+    q, v, a = traj.evaluate([0.0, 1.0, 1.15, 1.3, 3.3, 4.0])
+    np.testing.assert_allclose(q, [points[0], points[1], points[1], points[2], points[3], points[3]], atol=1e-15)
+    np.testing.assert_allclose(v, 0.0, atol=1e-12)
+    np.testing.assert_allclose(a, 0.0, atol=1e-12)
+    times = np.linspace(1.3, 3.3, 41)  # the last move is one quintic, from its own start
+    single = Quintic(points[2], points[3], duration=2.0, t0=1.3)
+    for x, y in zip(traj.evaluate(times), single.evaluate(times)):
+        np.testing.assert_allclose(x, y, atol=1e-13)
+    _, v, a = traj.evaluate(TIMES[1:])
+    v_fd, a_fd = _central_differences(traj, TIMES[1:])
+    np.testing.assert_allclose(v, v_fd, atol=1e-6)
+
+
+@pytest.mark.parametrize("points, times, key", [
+    (((0.0,),), (0.0,), "trajectory.points"),
+    (((0.0,), (1.0,)), (0.0, 1.0, 2.0), "trajectory.times"),
+    (((0.0, 1.0), (1.0,)), (0.0, 1.0), "trajectory.points[1]"),
+    (((0.0,), (1.0,), (2.0,)), (0.0, 2.0, 2.0), "trajectory.times[2]"),
+])
+def test_waypoints_refuse_what_cannot_be_run(points, times, key):
+    with pytest.raises(ConfigError) as info:
+        Waypoints(points, times)
+    assert info.value.key == key
 
 
 @pytest.mark.parametrize("formula, bad", [("import_os(t)", "import_os"), ("t +", "t +"), ("x * t", "x"),

@@ -7,7 +7,8 @@ Every number in the README that comes from a run sits between two markers,
   paper's own comparison), ``certificates`` (Theorem 1 of the paper's designs, both bounds
   modes), ``families`` (every family's parameters, from the registry), ``tests`` (how many);
 - from a finished campaign folder (``--campaign DIR``): ``paper-campaign`` (its best designs
-  and its report's page count);
+  and its report's page count); ``--campaign-block NAME=DIR`` writes the same table of another
+  campaign into block NAME (``ur5-campaign``);
 - from a benchmark's markdown output (``--insert NAME=FILE``): ``sim-speed``, ``campaign-speed``.
 
 ``--check`` compares instead of writing and exits 1 naming each block that differs (the tests
@@ -119,24 +120,32 @@ def tests() -> str:
     return f"The suite has {total} tests, {marked} of them marked `slow`.\n"
 
 
+def _figure(x: float, decimals: int) -> str:
+    """``decimals`` decimals, or three significant digits for a number too small for them."""
+    return f"{x:.{decimals}f}" if abs(x) >= 10.0 ** (2 - decimals) else f"{x:.3g}"
+
+
 def paper_campaign(folder: Path) -> str:
     import pypdfium2
 
     from gainbench.optimize.results import load_results
 
     result = load_results(folder)
-    rows = ["| family | best ISE (seed) | tail max error, rad | peak torque, N m | the paper's gains | certificate |",
-            "| --- | --- | --- | --- | --- | --- |"]
+    baselines = any(f.baseline is not None for f in result.families)  # the paper's gains, when given
+    rows = ["| family | best ISE (seed) | tail max error, rad | peak torque, N m |"
+            + (" the paper's gains |" if baselines else "") + " certificate |",
+            "| --- | --- | --- | --- |" + (" --- |" if baselines else "") + " --- |"]
     for f in result.families:
         if f.best is None:
-            rows.append(f"| {f.name} | none found | - | - | - | - |")
+            rows.append(f"| {f.name} | none found | - | - |" + (" - |" if baselines else "") + " - |")
             continue
         m, cert = f.best.record.metrics, f.best.certificate
         base = f.baseline
         paper = f"ISE {base.metrics['ise']:.4f}, tail {base.metrics['tail']:.3f}" if base and base.metrics else "-"
         verdict = cert.get("verdict", "-")
-        rows.append(f"| {f.name} | {m['ise']:.4f} (seed {f.best.seed}) | {m['tail']:.3f} | "
-                    f"{', '.join(f'{p:.1f}' for p in m['peak_torque'])} | {paper} | {verdict}, {cert.get('scope')} |")
+        rows.append(f"| {f.name} | {_figure(m['ise'], 4)} (seed {f.best.seed}) | {_figure(m['tail'], 3)} | "
+                    f"{', '.join(f'{p:.1f}' for p in m['peak_torque'])} |" + (f" {paper} |" if baselines else "")
+                    + f" {verdict}, {cert.get('scope')} |")
     pages = len(pypdfium2.PdfDocument(str(folder / "report.pdf")))
     rows.append(f"\nIts report (`{folder.name}/report.pdf`) has {pages} pages.")
     if result.checks:
@@ -177,6 +186,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--only", nargs="*", default=list(FAST), help=f"blocks to compute (default: {' '.join(FAST)})")
     parser.add_argument("--campaign", type=Path, help="a finished paper-campaign folder: also write paper-campaign")
+    parser.add_argument("--campaign-block", action="append", default=[], metavar="NAME=DIR",
+                        help="a finished campaign folder's table of best designs into block NAME")
     parser.add_argument("--insert", action="append", default=[], metavar="NAME=FILE",
                         help="put FILE's text (a benchmark's markdown table) into block NAME")
     parser.add_argument("--check", action="store_true", help="compare, do not write; exit 1 when a block differs")
@@ -185,6 +196,9 @@ def main(argv: list[str] | None = None) -> int:
     inserts = dict(item.split("=", 1) for item in args.insert)
     names = list(args.only) + (["paper-campaign"] if args.campaign else [])
     fresh = generate(names, args.campaign, {k: Path(v) for k, v in inserts.items()})
+    for item in args.campaign_block:
+        name, folder = item.split("=", 1)
+        fresh[name] = paper_campaign(Path(folder))
     text = args.readme.read_text()
     current = blocks(text)
     missing = [name for name in fresh if name not in current]

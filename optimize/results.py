@@ -246,6 +246,8 @@ def summary_table(result: CampaignResult) -> str:
     lines.append("")
     for f in result.families:
         if f.best is None:
+            if not any(r.status == "no_certified_design" for r in result.runs if r.family == f.name):
+                lines.append(f"best {f.name}: none: no evaluated design was feasible (see the evaluations by status)")
             continue
         b, cert, base = f.best, f.best.certificate, f.baseline
         versus = ""

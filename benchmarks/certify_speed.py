@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 import time
 from dataclasses import replace
@@ -77,6 +78,12 @@ def sampled_extremes(design, samples: int = 50_000, seed: int = 0) -> dict[str, 
     }
 
 
+def bounds_store_variable() -> str:
+    from gainbench.design.bounds import STORE_ENV
+
+    return STORE_ENV
+
+
 def measure(design) -> dict:
     from gainbench.design import bounds
     from gainbench.design.certificate import certify
@@ -84,7 +91,7 @@ def measure(design) -> dict:
     spec = design.certificate_spec()
     rows = {}
     for mode in ("paper", "tight"):
-        bounds._model_bounds.cache_clear()
+        bounds.clear_caches()  # every bound computed afresh (the disk store is off: main sets its variable)
         start = time.perf_counter()
         cert = certify(design, replace(spec, mode=mode))
         rows[mode] = {"seconds": time.perf_counter() - start, "verdict": cert.verdict, "delta_C": cert.bounds.delta_C,
@@ -120,6 +127,7 @@ def markdown(results: list[dict]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    os.environ[bounds_store_variable()] = "0"  # time the computation, not the bounds store
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--markdown", action="store_true", help="print the README's tables")

@@ -130,18 +130,17 @@ def json_ready(value):
 
 
 def format_table(rows: list[dict]) -> str:
-    """The comparison as a plain-text table for the terminal."""
-    head = f"{'design':<28} {'ISE':>9} {'IAE':>9} {'peak torque, N m':>20} {'tail error, rad':>18} " \
-           f"{'into 0.01 rad':>18} {'limits':>7} {'verdict':>12}"
-    lines = [head]
-    for row in rows:
-        peak = ", ".join(f"{p:.1f}" for p in row["peak_torque"])
-        tail = ", ".join(f"{t:.4f}" for t in row["tail_max_error"])
-        band = band_text(row["time_into_band"])
-        verdict = row["verdict"] or "-"
-        lines.append(f"{row['design']:<28} {row['ise']:>9.4g} {row['iae']:>9.4g} {peak:>20} {tail:>18} "
-                     f"{band:>18} {'held' if row['torque_limits_ok'] else 'EXCEED':>7} {verdict:>12}")
-    return "\n".join(lines)
+    """The comparison as a plain-text table for the terminal, each column as wide as its widest
+    cell (a 7-joint arm's per-joint lists fit, headers stay over their columns)."""
+    header = ("design", "ISE", "IAE", "peak torque, N m", "tail error, rad", "into 0.01 rad", "limits", "verdict")
+    cells = [[row["design"], f"{row['ise']:.4g}", f"{row['iae']:.4g}",
+              ", ".join(f"{p:.1f}" for p in row["peak_torque"]),
+              ", ".join(f"{t:.4f}" for t in row["tail_max_error"]), band_text(row["time_into_band"]),
+              "held" if row["torque_limits_ok"] else "EXCEED", row["verdict"] or "-"] for row in rows]
+    widths = [max(len(line[i]) for line in [header, *cells]) for i in range(len(header))]
+    align = lambda line: " ".join(c.ljust(w) if i == 0 else c.rjust(w)  # noqa: E731
+                                  for i, (c, w) in enumerate(zip(line, widths))).rstrip()
+    return "\n".join(align(line) for line in [header, *cells])
 
 
 def finite(value) -> bool:

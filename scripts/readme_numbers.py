@@ -121,8 +121,8 @@ def tests() -> str:
 
 
 def _figure(x: float, decimals: int) -> str:
-    """``decimals`` decimals, or three significant digits for a number too small for them."""
-    return f"{x:.{decimals}f}" if abs(x) >= 10.0 ** (2 - decimals) else f"{x:.3g}"
+    """``decimals`` decimals, or three significant digits when they would show fewer."""
+    return f"{x:.{decimals}f}" if abs(x) >= 10.0 ** (3 - decimals - 1) else f"{x:.3g}"
 
 
 def paper_campaign(folder: Path) -> str:

@@ -291,7 +291,7 @@ def quality_population(b: ModelBounds, gains: list[GainBounds], potentials: np.n
     half = math.inf if region is None else region.smallest_half_width
     e_norm, ed_norm = float(np.linalg.norm(e0)), float(np.linalg.norm(ed0))
 
-    def judge(s, w, index):
+    def judge(s, w, index, req):
         """(score, miss, r, mu) at grid coordinates s, w (arrays broadcast against ``index``)."""
         kp1_, kd2_ = kp1[index], kd2[index]
         k_star = kd2_ + b.k_C * b.k_qd1 + b.k_fd2 + b.delta_C
@@ -315,29 +315,37 @@ def quality_population(b: ModelBounds, gains: list[GainBounds], potentials: np.n
             score = np.where(feasible, 1e3 * miss + np.log(np.where(np.isfinite(r), r, 1e300)), np.inf)
         return score, miss, r, mu
 
-    S, W = np.meshgrid(_GRID_S, _GRID_W, indexing="ij")
-    index = np.repeat(np.arange(P), S.size)
-    score, *_ = judge(np.tile(S.ravel(), P), np.tile(W.ravel(), P), index)
-    best = score.reshape(P, -1).argmin(axis=1)
-    s_best, w_best = S.ravel()[best], W.ravel()[best]
-    step = np.tile([_GRID_S[1] - _GRID_S[0], _GRID_W[1] - _GRID_W[0]], (P, 1))  # each candidate's own step
-    current, miss, r, mu = judge(s_best, w_best, np.arange(P))
-    moves = np.array([(1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (-1, -1), (1, -1), (-1, 1)], float)
-    for _ in range(refine):
-        trial_s = s_best[:, None] + moves[None, :, 0] * step[:, :1]
-        trial_w = w_best[:, None] + moves[None, :, 1] * step[:, 1:]
-        trial_s = np.minimum(trial_s, -1e-12)
-        t_score, t_miss, t_r, t_mu = judge(trial_s, trial_w, np.repeat(np.arange(P)[:, None], len(moves), axis=1))
-        pick = t_score.argmin(axis=1)
-        rows = np.arange(P)
-        better = t_score[rows, pick] < current
-        s_best = np.where(better, trial_s[rows, pick], s_best)
-        w_best = np.where(better, trial_w[rows, pick], w_best)
-        current = np.where(better, t_score[rows, pick], current)
-        miss = np.where(better, t_miss[rows, pick], miss)
-        r = np.where(better, t_r[rows, pick], r)
-        mu = np.where(better, t_mu[rows, pick], mu)
-        step = np.where(better[:, None], step, 0.5 * step)
+    def search(req):
+        """Each candidate's (s, w): the best grid point, then the pattern search from it."""
+        S, W = np.meshgrid(_GRID_S, _GRID_W, indexing="ij")
+        index = np.repeat(np.arange(P), S.size)
+        score, *_ = judge(np.tile(S.ravel(), P), np.tile(W.ravel(), P), index, req)
+        best = score.reshape(P, -1).argmin(axis=1)
+        s_best, w_best = S.ravel()[best], W.ravel()[best]
+        step = np.tile([_GRID_S[1] - _GRID_S[0], _GRID_W[1] - _GRID_W[0]], (P, 1))  # each candidate's own step
+        current = judge(s_best, w_best, np.arange(P), req)[0]
+        moves = np.array([(1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (-1, -1), (1, -1), (-1, 1)], float)
+        for _ in range(refine):
+            trial_s = np.minimum(s_best[:, None] + moves[None, :, 0] * step[:, :1], -1e-12)
+            trial_w = w_best[:, None] + moves[None, :, 1] * step[:, 1:]
+            t_score = judge(trial_s, trial_w, np.repeat(np.arange(P)[:, None], len(moves), axis=1), req)[0]
+            pick = t_score.argmin(axis=1)
+            rows = np.arange(P)
+            better = t_score[rows, pick] < current
+            s_best = np.where(better, trial_s[rows, pick], s_best)
+            w_best = np.where(better, trial_w[rows, pick], w_best)
+            current = np.where(better, t_score[rows, pick], current)
+            step = np.where(better[:, None], step, 0.5 * step)
+        return s_best, w_best
+
+    # The search for the requirement, and the plain one (smallest r) as a second start: a design
+    # whose requirement was set from its own plain search (a baseline) then meets it exactly,
+    # wherever the requirement's own search ends.
+    starts = [search(req)] + ([search(Requirement())] if req.active else [])
+    judged = [judge(s_best, w_best, np.arange(P), req) for s_best, w_best in starts]
+    pick = np.argmin(np.stack([score for score, *_ in judged]), axis=0)
+    rows = np.arange(P)
+    score, miss, r, mu = (np.stack(column)[pick, rows] for column in zip(*judged))
     return {"r": r, "mu": mu, "violation": miss}
 
 

@@ -254,3 +254,31 @@ def test_population_quality_matches_the_single_certificate(paper_linear):
     assert q["violation"][0] == 0.0
     strict = quality_population(cert.bounds, gains, potentials, e0, ed0, Requirement(max_r=cert.r * 0.5), spec.region)
     assert strict["violation"][0] > 0
+
+
+# the best linear design of a campaign that a robust campaign started from and then judged
+# uncertified by 2 %: mu 7.43e-5 < 7.60e-5 before the fix
+NEAR_THE_BOUNDARY = (72.69668828928782, 41.894906479467686, 27.708449817688805, 2.2314878400791045)
+
+
+@pytest.mark.parametrize("design, theta", [("paper_linear", None), ("paper_nonlinear", None),
+                                           ("paper_linear", NEAR_THE_BOUNDARY)])
+def test_a_design_meets_the_requirement_set_from_its_own_screening(design, theta, request):
+    """A baseline's requirement (its own rate and radius, as the screening finds them) is met
+    by the baseline itself: the requirement's search also starts where the plain search ended
+    (before, the robust campaign's search judged its own baseline uncertified by 2 %)."""
+    from gainbench.design.bounds import gain_bounds_population
+    from gainbench.design.certificate import Requirement, quality_population
+
+    d = request.getfixturevalue(design)
+    if theta is not None:
+        d = replace(d, theta=np.asarray(theta))
+    spec = d.certificate_spec()
+    cert = certify(d, spec)
+    (e0, ed0) = (v[0] for v in d.trajectory.evaluate([0.0])[:2])
+    e0 = e0 - np.asarray(d.scenario.q0 if d.scenario.q0 is not None else np.zeros(d.robot.n))
+    gains = gain_bounds_population(d.family, d.theta[None, :], spec.region)
+    potentials = potentials_population(d.family, d.theta[None, :], e0)
+    plain = quality_population(cert.bounds, gains, potentials, e0, ed0, Requirement(), spec.region)
+    own = Requirement(cert.verdict, float(plain["mu"][0]), float(plain["r"][0]))
+    assert quality_population(cert.bounds, gains, potentials, e0, ed0, own, spec.region)["violation"][0] == 0.0

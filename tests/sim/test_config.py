@@ -103,7 +103,7 @@ def test_bad_robot_tables(case):
 
 
 BAD_TRAJECTORIES = {
-    "unknown kind": ({"kind": "spline"}, "trajectory.kind", "one of ['paper', 'sinusoids', 'quintic', 'expression']"),
+    "unknown kind": ({"kind": "spline"}, "trajectory.kind", "one of ['paper', 'sinusoids', 'quintic', 'waypoints', 'expression']"),
     "missing kind": ({"start": [0.0]}, "trajectory.kind", "the key is missing"),
     "unknown key": ({"kind": "paper", "period": 2.0}, "trajectory.period", "known keys are ['kind']"),
     "unknown key (quintic)": ({"kind": "quintic", "start": [0.0], "goal": [1.0], "duration": 1.0, "t1": 2.0},

@@ -5,7 +5,9 @@ region and a bounds mode, ``certify`` computes the bounds of ``design.bounds``, 
 conditions (K_d > 0 with k_d1 > delta_C, structure (15)-(16), K_p^m > 0 and K_p^M > 0 as SDPs),
 chooses alpha, rho and beta2 to make the ultimate-bound radius r = sqrt(eps / (mu c_lo)) as
 small as the theorem allows, and says whether the set the theorem confines the errors to stays
-inside the region where a regional certificate's bounds hold.
+inside the region where a regional certificate's bounds hold. Beside it, the SDP certificate of
+``design.ultimate`` (the ultimate bound), on the same bounds: a regional certificate whose SDP
+invariant set holds the initial error and lies in the region is proved.
 """
 from __future__ import annotations
 
@@ -20,6 +22,7 @@ from .files import CertificateSpec, Design
 from .families import GainFamily
 from .interval import evaluate
 from .sdp import psd_margin
+from .ultimate import UltimateBound, ultimate_bound
 
 
 @dataclass(frozen=True)
@@ -130,21 +133,28 @@ class Certificate:
     region_invariant: bool
     ball_in_region: bool
     notes: tuple[str, ...] = field(default=())
+    ultimate: UltimateBound | None = None  # the SDP certificate (design.ultimate), None when not computed
 
     @property
     def scope(self) -> str:
         return self.gains.scope
 
     @property
+    def invariant_in_region(self) -> bool:
+        """Whether some proof keeps the errors in the region: Theorem 1's confinement set or the
+        SDP invariant set (holding the initial error) lies inside it."""
+        return self.region_invariant or bool(self.ultimate is not None and self.ultimate.invariant_set_in_region)
+
+    @property
     def verdict(self) -> str:
         """``proved``: every condition holds and the conclusion is valid where it is claimed (a
-        global certificate, or a regional one whose confinement set lies inside the region);
-        ``conditional``: the conditions hold on the region but the region is not shown
-        invariant, so the conclusion holds only while the errors stay in it; ``failed``: a
-        condition fails (see ``failures``)."""
+        global certificate, or a regional one whose confinement set, or SDP invariant set holding
+        the initial error, lies inside the region); ``conditional``: the conditions hold on the
+        region but the region is not shown invariant, so the conclusion holds only while the
+        errors stay in it; ``failed``: a condition fails (see ``failures``)."""
         if not self.certified:
             return "failed"
-        return "proved" if self.region_invariant else "conditional"
+        return "proved" if self.invariant_in_region else "conditional"
 
     @property
     def failures(self) -> list[Condition]:
@@ -176,6 +186,7 @@ class Certificate:
         for key in ("alpha", "rho", "mu", "epsilon", "r"):
             out[key] = constants.get(key)
         out["theorem"] = constants
+        out["ultimate_bound"] = self.ultimate.to_dict() if self.ultimate is not None else None
         return _json_safe(out)
 
 
@@ -504,11 +515,14 @@ def hypotheses(b: ModelBounds, g: GainBounds, kd_margin: float = 0.0) -> list[Co
     ]
 
 
-def certify(design: Design, spec: CertificateSpec | None = None, requirement: Requirement | None = None) -> Certificate:
+def certify(design: Design, spec: CertificateSpec | None = None, requirement: Requirement | None = None,
+            ultimate: bool = True) -> Certificate:
     """The Theorem 1 certificate of one design against ``spec`` (default: the design's own
     [certificate] table). The one entry point: the CLI, campaigns, reports and compare all
     certify through it, so every option of the spec counts everywhere alike. With a campaign's
-    ``requirement``, alpha and rho are chosen to meet its rate where they can."""
+    ``requirement``, alpha and rho are chosen to meet its rate where they can. With
+    ``ultimate`` the SDP certificate of ``design.ultimate`` is computed beside it (about 2 s for
+    the paper's arm): its bound, and a regional verdict it can upgrade to proved."""
     spec = design.certificate_spec() if spec is None else spec
     robot, trajectory, scenario = design.robot, design.trajectory, design.scenario
     family, theta, region = design.family, np.asarray(design.theta, float), spec.region
@@ -523,6 +537,7 @@ def certify(design: Design, spec: CertificateSpec | None = None, requirement: Re
     conditions = model_conditions(b) + hypotheses(b, g, spec.kd_margin)
     notes: list[str] = []
     constants = None
+    potential0 = None
     if all(c.holds for c in conditions):
         potential0 = float(potentials_population(family, theta[None, :], e0, cells_per_joint=2048)[0])
         half = region.smallest_half_width if g.scope != "global" else None
@@ -544,6 +559,8 @@ def certify(design: Design, spec: CertificateSpec | None = None, requirement: Re
         if not c.holds:
             notes.append(f"fails: {c.name} (margin {c.margin:.4g})" + (f": {c.detail}" if c.key in LOOSE_HINTS else ""))
 
+    sdp = ultimate_bound(design, spec, b, g, potential0) if ultimate else None
+    upgraded = sdp is not None and sdp.invariant_set_in_region
     half = region.smallest_half_width
     outside = [i for i in range(n) if abs(e0[i]) > region.error[i] or abs(ed0[i]) > region.velocity_error[i]]
     if constants is not None:
@@ -559,12 +576,28 @@ def certify(design: Design, spec: CertificateSpec | None = None, requirement: Re
         region_invariant = certified and confinement <= half and not outside
         if outside:
             notes.append(f"the initial error lies outside the operating region on joints {[i + 1 for i in outside]}")
-        if certified and not region_invariant:
+        if certified and not region_invariant and not upgraded:
             notes.append(
                 f"CONDITIONAL: the theorem confines the errors to ||(q~, q~')|| <= {confinement:.4g}, which does not "
                 f"lie inside the operating region (smallest half-width {half:.4g}); the regional bounds are only "
                 f"known to hold inside it, so the conclusion holds only while the errors stay in the region")
         if certified and not ball_in_region:
             notes.append(f"the ultimate-bound ball B(r), r = {constants.r:.4g}, is larger than the region itself")
+    if sdp is not None:
+        notes.extend(_ultimate_notes(sdp, certified, g.scope == "global" or region_invariant))
     return Certificate(b, g, tuple(conditions), certified, constants, confinement, region_invariant,
-                       ball_in_region, tuple(notes))
+                       ball_in_region, tuple(notes), sdp)
+
+
+def _ultimate_notes(sdp: UltimateBound, certified: bool, invariant: bool) -> list[str]:
+    """What the SDP certificate adds to the notes: its bound, and the verdict it proves."""
+    if not sdp.feasible:
+        return [f"SDP ultimate bound: none ({'; '.join(sdp.notes)})"]
+    bound = ", ".join(f"{v:.3g}" for v in sdp.position_bound)
+    out = [f"SDP ultimate bound: |q~_i| <= ({bound}) rad"
+           + ("" if sdp.contains_initial_error else " for initial errors in its invariant set (which does not hold "
+              "the design's own)")]
+    if certified and not invariant and sdp.invariant_set_in_region:
+        out.append("PROVED by the SDP certificate: its invariant set holds the initial error and lies inside the "
+                   "operating region, so the errors never leave it and the regional bounds hold throughout")
+    return out

@@ -28,6 +28,7 @@ from __future__ import annotations
 import itertools
 import math
 import time
+import warnings
 from dataclasses import dataclass, field
 from functools import lru_cache
 
@@ -576,7 +577,9 @@ def _solve(kind: str, bounds: StageBounds, lam: float, extra: dict) -> Solution 
     for key, value in extra.items():
         sdp.params[key].value = value
     try:
-        sdp.problem.solve(solver=cp.CLARABEL)
+        with warnings.catch_warnings():  # an inaccurate solution is checked like any other
+            warnings.simplefilter("ignore", UserWarning)
+            sdp.problem.solve(solver=cp.CLARABEL)
     except (cp.error.SolverError, ValueError, ArithmeticError):
         return None
     if sdp.problem.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
@@ -736,6 +739,7 @@ class UltimateBound:
     contains_initial_error: bool
     initial_level: float
     invariant_set_in_region: bool
+    invariant_set_inside: bool  # the invariant set lies in the operating region (holding x0 or not)
     settling_time: float
     solve_time: float
     stages: tuple[Stage, ...] = ()
@@ -773,7 +777,8 @@ class UltimateBound:
         return {"method": self.method, "feasible": self.feasible, "position_bound": vec(self.position_bound),
                 "velocity_bound": vec(self.velocity_bound), "state_bound": num(self.state_bound),
                 "invariant_set_in_region": self.invariant_set_in_region,
-                "contains_initial_error": self.contains_initial_error, "initial_level": num(self.initial_level),
+                "contains_initial_error": self.contains_initial_error, "invariant_set_inside": self.invariant_set_inside,
+                "initial_level": num(self.initial_level),
                 "invariant_position_bound": vec(self.invariant_position_bound),
                 "invariant_velocity_bound": vec(self.invariant_velocity_bound),
                 "settling_time": num(self.settling_time), "solve_time": num(self.solve_time),
@@ -782,7 +787,7 @@ class UltimateBound:
 
 
 def _not_applicable(reason: str, started: float) -> UltimateBound:
-    return UltimateBound(METHOD, False, None, None, math.inf, None, None, False, math.inf, False, math.inf,
+    return UltimateBound(METHOD, False, None, None, math.inf, None, None, False, math.inf, False, False, math.inf,
                          time.perf_counter() - started, (), (reason,))
 
 
@@ -798,6 +803,8 @@ def _context(design, spec, b: ModelBounds, g: GainBounds, potential0: float | No
     gains = (g.k_p1, g.k_p2, g.k_d1, g.k_d2) + tuple(g.kp_min) + tuple(g.kp_max)
     if not g.structure_ok or not all(math.isfinite(v) for v in gains) or min(g.kp_min) <= 0:
         return "not applicable: the gains are not of structure (15) with finite, positive k_pii^m on the region"
+    if not _has_potential(design.family):
+        return "not applicable: some k_pii depends on more than q~_i, so K_p(q~) q~ has no potential U"
     n = robot.n
     qd0, vd0, _ = design.trajectory.evaluate([0.0])
     q0 = np.zeros(n) if sc.q0 is None else np.asarray(sc.q0, float)
@@ -815,6 +822,17 @@ def _context(design, spec, b: ModelBounds, g: GainBounds, potential0: float | No
                     (u.payload_min, u.payload_max), u.payload_nominal, b, g, spec.region,
                     np.asarray(f.viscous, float) if f else np.zeros(n), np.asarray(f.coulomb, float) if f else np.zeros(n),
                     np.abs(d.bias) + np.abs(d.amplitude) if d else np.zeros(n), e0, ed0, q0, float(potential0))
+
+
+def _has_potential(family) -> bool:
+    """Whether K_p(q~) q~ is a gradient, as (15) has it: k_pii a function of q~_i alone (and the
+    off-diagonal entries constant, which GainBounds.structure_ok checks)."""
+    n = family.n_joints
+    for dims, _, index in _gain_groups(family):
+        for out in index:
+            if out < n * n and out % (n + 1) == 0 and not set(dims) <= {out // (n + 1)}:
+                return False
+    return True
 
 
 def _initial(ctx: _Context) -> _Initial:
@@ -941,9 +959,14 @@ def ultimate_bound(design, spec, bounds: ModelBounds, gains: GainBounds, potenti
     state = min(s.solution.state_norm(s.rho) for s in general)
     inv = stages[0].extents(level)
     region = np.r_[ctx.region.error, ctx.region.velocity_error]
-    in_region = bool(contains and np.all(inv <= region))
+    inside = bool(np.all(inv <= region))
+    settle = x0_chain[-1].settled()
+    if settle > ctx.horizon:
+        notes.append(f"the ultimate set is reached by t = {settle:.3g} s, after the horizon {ctx.horizon:g} s: the bounds "
+                     "of the reference hold on the horizon only, so that time counts only for a reference that stays "
+                     "within them (a periodic one whose period the horizon covers)")
     notes.append(f"{len(stages)} stage(s); invariant set {'contains' if contains else 'does NOT contain'} the initial "
                  f"error (V_0 there <= {x0_level:.4g} of the invariant level)")
     return UltimateBound(METHOD, True, tuple(ultimate[:n].tolist()), tuple(ultimate[n:].tolist()), state,
-                         tuple(inv[:n].tolist()), tuple(inv[n:].tolist()), contains, x0_level, in_region,
-                         x0_chain[-1].settled(), time.perf_counter() - started, tuple(general), tuple(notes))
+                         tuple(inv[:n].tolist()), tuple(inv[n:].tolist()), contains, x0_level, contains and inside,
+                         inside, settle, time.perf_counter() - started, tuple(general), tuple(notes))

@@ -50,11 +50,15 @@ the ultimate set {V <= rho} only as t -> infinity (as Lemma 2's ball B(r))."""
 MAX_STAGES = 8
 SHRINK_STOP = 0.03  # stop re-bounding when no position bound shrinks by more than this fraction
 REFINE_TOLERANCE = 0.01
-REFINE_BUDGET = 0.3  # seconds per refined bound
+REFINE_BUDGET = 0.15  # seconds per refined bound (guaranteed whatever the budget, only looser)
 MAX_REFINED_DIMS = 4  # guaranteed refinement over at most this many dimensions, else the model bounds
+MAX_DAMPING_VERTEX_JOINTS = 4  # 2^4 vertex LMIs at most; wider damping boxes are partly norm-bounded
 LMI_MARGIN = 1e-8  # the LMIs are solved as <= -LMI_MARGIN I, then checked as <= 0
 VELOCITY_WEIGHT = 0.1  # weight of the velocity bounds in the ultimate stages' objective
-_LAMBDA_GRID = 10.0 ** np.arange(-2.0, 2.51, 0.5)
+_LAMBDA_GRID = np.arange(-2.0, 2.51, 0.5)  # log10 lambda; every other point beyond 3 joints
+TIME_BUDGET = 20.0
+"""Seconds for the whole certificate at most: past it no new lambda, box or stage is tried, and
+what was proved so far is the result (each stage is proved on its own)."""
 
 
 # -- boxes and what is guaranteed on them ---------------------------------------------------
@@ -85,8 +89,8 @@ class StageBounds:
     """What one stage's LMIs use, every number guaranteed on ``box`` (``methods`` says how).
 
     M_lo <= M(q, m) <= M_hi (Loewner) for every q the box allows and every payload; K_p^m,
-    K_p^M as (17)-(18); damping K_d + F_d between diag(kd_lo) and diag(kd_hi) when it is
-    diagonal, else kd_centre I + Delta, ||Delta|| <= kd_radius; ||C(q, y) z|| <= k_C |y| |z|;
+    K_p^M as (17)-(18); damping K_d + F_d = D + O, D diagonal between diag(kd_lo) and
+    diag(kd_hi), ||O|| <= kd_radius (0 when K_d is structurally diagonal); ||C(q, y) z|| <= k_C |y| |z|;
     ||C(q, q_d') z|| <= coriolis_ref |z|; ||(C - C_n)(q, q_d') z|| <= payload_coriolis |z|;
     |w0_i| <= omega_i; ||q~|| <= e_norm on the set the stage holds on.
     """
@@ -106,13 +110,38 @@ class StageBounds:
     omega: np.ndarray
     methods: dict = field(default_factory=dict)
 
+    def _enumerated(self) -> list[int]:
+        """The joints whose damping interval is enumerated by vertices: the widest
+        MAX_DAMPING_VERTEX_JOINTS with a positive width (the others go into damping_radius)."""
+        widths = self.kd_hi - self.kd_lo
+        order = [int(i) for i in np.argsort(-widths) if widths[i] > 0]
+        return sorted(order[:MAX_DAMPING_VERTEX_JOINTS])
+
     @property
     def damping_vertices(self) -> list[np.ndarray]:
-        """The vertices of the damping's box (one matrix when it is norm-bounded)."""
-        if self.kd_radius > 0:
-            return [np.diag(0.5 * (self.kd_lo + self.kd_hi))]
-        choices = [sorted({lo, hi}) for lo, hi in zip(self.kd_lo, self.kd_hi)]
-        return [np.diag(v) for v in itertools.product(*choices)]
+        """The vertices of the damping's box over the enumerated joints, the others at their
+        midpoints: -kappa q~'^T K q~' - eps q~^T K q~' is affine in K, so a bound at every vertex
+        bounds it on the whole box."""
+        mid = 0.5 * (self.kd_lo + self.kd_hi)
+        enumerated = self._enumerated()
+        out = []
+        for corner in itertools.product(*[(self.kd_lo[i], self.kd_hi[i]) for i in enumerated]):
+            k = mid.copy()
+            k[enumerated] = corner
+            out.append(np.diag(k))
+        return out
+
+    @property
+    def damping_radius(self) -> float:
+        """||Delta|| bound of the damping's norm-bounded part: K_d's coupling, and the half-widths
+        of the joints not enumerated (a diagonal of entries in [-r_i, r_i] has norm max r_i)."""
+        rest = [i for i in range(len(self.kd_lo)) if i not in self._enumerated()]
+        half = max((0.5 * (self.kd_hi[i] - self.kd_lo[i]) for i in rest), default=0.0)
+        return self.kd_radius + half
+
+    @property
+    def finite_gains(self) -> bool:
+        return bool(np.all(np.isfinite(self.Kp_m)) and np.all(np.isfinite(self.omega)))
 
     @property
     def finite(self) -> bool:
@@ -319,12 +348,42 @@ def _gain_hulls(ctx: _Context, box: Box, budget: int = 256) -> tuple[np.ndarray,
 
 
 def _gain_box_bounds(ctx: _Context, box: Box) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float, str]:
-    """(K_p^m, K_p^M, damping lo, damping hi, damping radius, how) on the box, friction included."""
+    """(K_p^m, K_p^M, damping lo, damping hi, K_d coupling radius, how) on the box, friction
+    included: interval hulls of the family's gains on a finite box, intersected with the
+    family's global bounds when it has them (an unbounded box has only those)."""
     n, g = ctx.n, ctx.gains
-    if not box.finite:  # only for a global family: its analytic bounds hold everywhere
+    if box.finite:
+        with np.errstate(over="ignore", invalid="ignore"):  # overflowing gains stay non-finite: refused later
+            Kp_m, Kp_M, kd_lo, kd_hi, coupling, how = _finite_box_gains(ctx, box)
+    else:
+        inf = np.full(n, np.inf)
+        Kp_m, Kp_M, kd_lo, kd_hi = g.couplings - np.diag(inf), g.couplings + np.diag(inf), -inf, inf
+        coupling, how = 0.0, "the family's global bounds"
+    if ctx.is_global and coupling == 0:
         bounds = [np.asarray(v, float) for v in ctx.family.global_bounds(ctx.family.split(ctx.theta))]
-        Kp_m, Kp_M = g.couplings + np.diag(bounds[0]), g.couplings + np.diag(bounds[1])
-        return Kp_m, Kp_M, bounds[2] + ctx.viscous, bounds[3] + ctx.viscous, 0.0, "the family's global bounds"
+        diag = np.arange(n)
+        Kp_m[diag, diag] = np.maximum(Kp_m[diag, diag], bounds[0])
+        Kp_M[diag, diag] = np.minimum(Kp_M[diag, diag], bounds[1])
+        kd_lo, kd_hi = np.maximum(kd_lo, bounds[2] + ctx.viscous), np.minimum(kd_hi, bounds[3] + ctx.viscous)
+        how += ", within the family's global bounds" if box.finite else ""
+    return Kp_m, Kp_M, kd_lo, kd_hi, coupling, how
+
+
+@lru_cache(maxsize=64)
+def _diagonal_damping(family) -> bool:
+    """Whether K_d's off-diagonal entries are structurally zero (CasADi sparsity, exact)."""
+    from .families import CASADI_OPS
+
+    n = family.n_joints
+    e, ed, th = ca.SX.sym("e", n), ca.SX.sym("ed", n), ca.SX.sym("theta", family.n_params)
+    _, Kd = family.gains(e, ed, family.split(th), CASADI_OPS)
+    Kd = ca.SX(Kd)
+    return all(Kd[i, j].is_zero() for i in range(n) for j in range(n) if i != j)
+
+
+def _finite_box_gains(ctx: _Context, box: Box):
+    """``_gain_box_bounds`` on a finite box: from the gains' interval hulls."""
+    n = ctx.n
     lo, hi = _gain_hulls(ctx, box)
     nn = n * n
     kp_lo, kp_hi = lo[:nn].reshape(n, n, order="F"), hi[:nn].reshape(n, n, order="F")
@@ -337,15 +396,13 @@ def _gain_box_bounds(ctx: _Context, box: Box) -> tuple[np.ndarray, np.ndarray, n
         nan = np.full((n, n), np.nan)  # not structure (15) on this box: no potential U, no bound
         return nan, nan, np.full(n, np.nan), np.full(n, np.nan), math.nan, "K_p is not of structure (15) on the box"
     Kp_m, Kp_M = couplings + np.diag(kp_lo[diag, diag]), couplings + np.diag(kp_hi[diag, diag])
-    off_abs = np.where(off, np.maximum(np.abs(kd_lo), np.abs(kd_hi)), 0.0)
     how = "interval enclosures of the family's gains on the box"
-    if off_abs.max(initial=0.0) <= 1e-12:
+    if _diagonal_damping(ctx.family):
         return Kp_m, Kp_M, kd_lo[diag, diag] + ctx.viscous, kd_hi[diag, diag] + ctx.viscous, 0.0, how
-    # not diagonal: Gershgorin's interval [k_lo, k_hi] for K_d's eigenvalues, as centre +- radius
-    k_lo = float((kd_lo[diag, diag] - off_abs.sum(axis=1)).min())
-    k_hi = float((kd_hi[diag, diag] + off_abs.sum(axis=1)).max())
-    centre = 0.5 * (k_lo + k_hi) + ctx.viscous
-    return Kp_m, Kp_M, centre, centre, 0.5 * (k_hi - k_lo), how + " (K_d coupled: Gershgorin, norm-bounded)"
+    # coupled: K_d = D + O with D between its diagonal hulls and ||O|| <= the largest row sum of |O|
+    off_abs = np.where(off, np.maximum(np.abs(kd_lo), np.abs(kd_hi)), 0.0)
+    return (Kp_m, Kp_M, kd_lo[diag, diag] + ctx.viscous, kd_hi[diag, diag] + ctx.viscous,
+            float(off_abs.sum(axis=1).max()), how + " (K_d coupled: its off-diagonal part norm-bounded)")
 
 
 def stage_bounds(ctx: _Context, box: Box, e_norm: float) -> StageBounds:
@@ -389,7 +446,7 @@ def _dissipation(v: dict, d: dict, K, lam, Z, ops: dict, norm_bounded: bool):
     with the bounds: eps q~'^T M q~' <= eps q~'^T M_hi q~'; -eps q~'^T C(q, q~') q~ <= eps k_C e_norm
     |q~'|^2; -eps q~^T K_p q~ <= -eps q~^T K_p^m q~; p = C(q, q_d') q~ with |p| <= coriolis_ref |q~|;
     w1 = -(C - C_n)(q, q_d') q~' with |w1| <= payload_coriolis |q~'|; w0 = Omega w0_hat, |w0_hat_i| <= 1;
-    r = Delta q~' with |r| <= kd_radius |q~'| when K_d is only norm-bounded."""
+    r = Delta q~' with |r| <= damping_radius |q~'| for the damping's norm-bounded part."""
     kap, eps, S, mu = v["kappa"], v["eps"], v["S"], v["mu"]
     tp, t1 = v["tau_p"], v["tau_1"]
     n = d["n"]
@@ -488,7 +545,7 @@ def _data(bounds: StageBounds) -> dict:
     n = len(bounds.omega)
     return {"n": n, "M_lo": bounds.M_lo, "M_hi": bounds.M_hi, "Kp_m": bounds.Kp_m, "Kp_M": bounds.Kp_M,
             "Omega": np.diag(bounds.omega), "ref2": bounds.coriolis_ref**2, "pay2": bounds.payload_coriolis**2,
-            "kCe": bounds.k_C * bounds.e_norm, "rad2": bounds.kd_radius**2}
+            "kCe": bounds.k_C * bounds.e_norm, "rad2": bounds.damping_radius**2}
 
 
 @dataclass(frozen=True)
@@ -554,7 +611,7 @@ def _checked(values: dict, bounds: StageBounds, lam: float) -> Solution | None:
     Q_lo, Q_hi = _lyapunov_bounds(v, d, _NUM)
     worst = -math.inf
     for K in bounds.damping_vertices:
-        T = _dissipation(v, d, K, lam, Q_hi, _NUM, bounds.kd_radius > 0)
+        T = _dissipation(v, d, K, lam, Q_hi, _NUM, bounds.damping_radius > 0)
         worst = max(worst, float(np.linalg.eigvalsh(T)[-1]))
     if not (worst <= 0 and np.all(np.isfinite(Q_lo)) and np.linalg.eigvalsh(0.5 * (Q_lo + Q_lo.T))[0] > 0):
         return None
@@ -565,7 +622,7 @@ def _checked(values: dict, bounds: StageBounds, lam: float) -> Solution | None:
 def _solve(kind: str, bounds: StageBounds, lam: float, extra: dict) -> Solution | None:
     """Solve one stage's SDP at a given lambda; None when infeasible or refuted by the check."""
     vertices = bounds.damping_vertices
-    norm_bounded = bounds.kd_radius > 0
+    norm_bounded = bounds.damping_radius > 0
     sdp = _sdp(len(bounds.omega), len(vertices), norm_bounded, kind)
     d = _data(bounds)
     for key, par in sdp.params.items():
@@ -590,16 +647,20 @@ def _solve(kind: str, bounds: StageBounds, lam: float, extra: dict) -> Solution 
     return _checked(values, bounds, lam)
 
 
-def _line_search(score, centre: float | None = None, rounds: int = 6):
+def _line_search(score, centre: float | None = None, rounds: int = 6, deadline: float = math.inf,
+                 coarse: bool = False):
     """min over lambda of score(lambda) (inf: infeasible), searched on log10 lambda: from a
     previous stage's lambda (``centre``) by steps of 10^0.5 while the value improves, else on
-    the grid _LAMBDA_GRID; then golden sections of the bracket around the best point.
+    the grid _LAMBDA_GRID (every other point when ``coarse``); then golden sections of the
+    bracket around the best point. Past ``deadline`` (perf_counter) nothing new is tried.
     Returns (lambda, solution, value) or None."""
     results = {}
 
     def at(x: float) -> float:
         x = round(float(x), 9)
         if x not in results:
+            if time.perf_counter() > deadline:
+                return math.inf
             results[x] = score(10.0**x)
         return results[x][1]
 
@@ -611,7 +672,7 @@ def _line_search(score, centre: float | None = None, rounds: int = 6):
                 x += direction * step
         lo, hi = x - step, x + step
     else:
-        logs = np.log10(_LAMBDA_GRID)
+        logs = _LAMBDA_GRID[::2] if coarse else _LAMBDA_GRID
         values = [at(x) for x in logs]
         best = int(np.argmin(values))
         if not math.isfinite(values[best]):
@@ -626,6 +687,8 @@ def _line_search(score, centre: float | None = None, rounds: int = 6):
         else:
             lo, a = a, b
             b = lo + ratio * (hi - lo)
+    if not results:
+        return None
     key = min(results, key=lambda k: results[k][1])
     if not math.isfinite(results[key][1]):
         return None
@@ -852,23 +915,29 @@ def _first_boxes(ctx: _Context):
     yield stage_bounds(ctx, region, math.inf)
     if ctx.is_global:
         unbounded = stage_bounds(ctx, Box((math.inf,) * ctx.n, (math.inf,) * ctx.n), math.inf)
-        scale = float(np.linalg.norm(ctx.e0)) or float(np.linalg.norm(region.error)) / 4
-        for k in (1.05, 1.25, 1.6, 2.2, 3.2, 5.0):
+        # around the initial error, or around the static deflection K_p^m^-1 omega when it is zero
+        scale = float(np.linalg.norm(ctx.e0))
+        factors = (1.05, 1.25, 1.6, 2.2, 3.2, 5.0)
+        if scale == 0 and unbounded.finite_gains:
+            scale, factors = float(np.linalg.norm(np.linalg.solve(unbounded.Kp_m, unbounded.omega))), (1.5, 3.0, 6.0, 12.0)
+        for k in factors:
             yield _with_norm(unbounded, scale * k)
     else:
         for k in range(1, 6):
             yield stage_bounds(ctx, Box(tuple(0.5**k * np.asarray(region.error)), region.velocity), math.inf)
 
 
-def _first_stage(ctx: _Context, initial: _Initial) -> tuple[StageBounds, Solution, float] | None:
+def _first_stage(ctx: _Context, initial: _Initial, deadline: float) -> tuple[StageBounds, Solution, float] | None:
     """The invariant stage on the first box of ``_first_boxes`` whose set contains the initial
     error (or, failing that, the best of them; for a regional family the largest feasible one).
     Returns (bounds, solution, V_0's level at the initial error) or None."""
     best = None
     for bounds in _first_boxes(ctx):
+        if time.perf_counter() > deadline:
+            break
         if not bounds.finite:
             continue
-        found = _line_search(_invariant_score(bounds, initial))
+        found = _line_search(_invariant_score(bounds, initial), deadline=deadline, coarse=ctx.n > 3)
         if found is None:
             continue
         _, sol, value = found
@@ -913,21 +982,25 @@ def _settled_box(stage: Stage, box: Box, margin: float = SETTLE_MARGIN) -> Box:
     return Box(tuple(ext[:n].tolist()), tuple(ext[n:].tolist())).meet(box)
 
 
-def ultimate_bound(design, spec, bounds: ModelBounds, gains: GainBounds, potential0: float | None = None
-                   ) -> UltimateBound:
+def ultimate_bound(design, spec, bounds: ModelBounds, gains: GainBounds, potential0: float | None = None,
+                   budget: float = TIME_BUDGET) -> UltimateBound:
     """The SDP certificate of a design on the spec's uncertainty set and operating region, from
     the guaranteed model and gain bounds certify computes (``potential0``: a guaranteed upper
     bound of U at the initial error, computed when not given). Never raises for infeasible
-    LMIs: ``feasible`` is then False and ``notes`` says why."""
+    LMIs: ``feasible`` is then False and ``notes`` says why. ``budget``: seconds at most
+    (TIME_BUDGET)."""
     started = time.perf_counter()
+    deadline = started + budget
     ctx = _context(design, spec, bounds, gains, potential0)
     if isinstance(ctx, str):
         return _not_applicable(ctx, started)
     initial = _initial(ctx)
-    first = _first_stage(ctx, initial)
+    first = _first_stage(ctx, initial, deadline)
     if first is None:
         return _not_applicable("infeasible: no lambda makes the invariant-set LMIs feasible on the region"
-                               + (" or with a bound on ||q~||" if ctx.is_global else ""), started)
+                               + (" or with a bound on ||q~||" if ctx.is_global else "")
+                               + (f" (time budget {budget:g} s spent)" if time.perf_counter() > deadline else ""),
+                               started)
     b0, sol0, x0_level = first
     level = max(1.0, sol0.rho)
     contains = x0_level <= 1.0
@@ -935,13 +1008,16 @@ def ultimate_bound(design, spec, bounds: ModelBounds, gains: GainBounds, potenti
     box = _settled_box(stages[0], b0.box)
     notes = []
     while len(stages) < MAX_STAGES:
+        if time.perf_counter() > deadline:
+            notes.append(f"time budget {budget:g} s spent after {len(stages)} stage(s)")
+            break
         prev = stages[-1]
         e_norm = min(float(np.linalg.norm(box.error)), prev.solution.e_norm((1 + SETTLE_MARGIN) * prev.rho))
         b = stage_bounds(ctx, box, e_norm)
         if not b.finite:
             notes.append(f"stage {len(stages) + 1}: a bound is not finite on the box, stopped")
             break
-        found = _line_search(_ultimate_score(b), centre=prev.solution.lam)
+        found = _line_search(_ultimate_score(b), centre=prev.solution.lam, deadline=deadline)
         if found is None:
             notes.append(f"stage {len(stages) + 1}: the LMIs are infeasible on the box, stopped")
             break

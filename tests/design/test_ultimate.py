@@ -250,6 +250,31 @@ def test_the_derivation_holds_at_random_states(name, designs, certificates):
         assert np.all(seen > 0.2), seen  # the mismatch bound is not vacuous: sampled values come near it
 
 
+def test_a_pendulum_whose_steady_error_is_known_exactly():
+    """One link, no gravity or Coriolis, a constant worst-case disturbance d = 2 N m and k_p = 5:
+    the steady error is d / k_p = 0.4 rad exactly, and the bound must lie between it and 1 % above
+    (a bound below it would be wrong, one far above it loose)."""
+    from gainbench.design.bounds import Region, UncertaintySet
+    from gainbench.design.files import CertificateSpec, Design
+    from gainbench.design.families import linear_pd
+    from gainbench.sim.robot import Link, PayloadMount, RobotSpec
+    from gainbench.sim.scenario import Disturbance, Scenario
+    from gainbench.sim.trajectory import Sinusoids
+
+    robot = RobotSpec("pendulum", (Link(1.0, 1.0, 0.5, 1.0),), payload=PayloadMount(0, 1.0), gravity=0.0)
+    scenario = Scenario(horizon=40.0, payload=0.5, payload_nominal=0.5,
+                        disturbance=Disturbance((2.0,), (0.0,), (0.0,), (0.0,)))
+    family = linear_pd(1)
+    design = Design("pendulum", robot, Sinusoids((0.0,), ((0.0,),), ((1.0,),), ((0.0,),)), scenario, family,
+                    family.theta({"kp": [5.0], "kd": [20.0]}))
+    cert = certify(design, CertificateSpec(UncertaintySet(0.5, 0.5, 0.5), Region((2.0,), (10.0,)), "paper"))
+    u = cert.ultimate
+    assert u.contains_initial_error and u.invariant_set_in_region
+    assert 0.4 <= u.position_bound[0] <= 0.404
+    ts = Simulator(ClosedLoop(robot, design.trajectory, family, scenario)).series(design.theta)
+    assert np.abs(ts.error[ts.t >= 35.0]).max() == pytest.approx(0.4, rel=1e-3)
+
+
 def test_an_initial_error_inside_the_invariant_set_proves_the_regional_certificate(paper_nonlinear):
     """The paper's nonlinear design started 0.05 rad off its reference: the SDP invariant set holds
     that error and lies inside the region, so the regional certificate is proved (Theorem 1 alone

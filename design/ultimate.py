@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import threading
 import time
 import warnings
 from dataclasses import dataclass, field
@@ -471,11 +472,13 @@ def _dissipation(v: dict, d: dict, K, lam, Z, ops: dict, norm_bounded: bool):
 
 @dataclass
 class _Problem:
-    """A compiled parametrised SDP (DPP: re-solved with new numbers without recompiling)."""
+    """A compiled parametrised SDP (DPP: re-solved with new numbers without recompiling); one
+    solve at a time (its parameters are shared state)."""
 
     problem: cp.Problem
     params: dict
     variables: dict
+    lock: threading.Lock = field(default_factory=threading.Lock)
 
 
 def _gram2(a, b, c):
@@ -624,6 +627,11 @@ def _solve(kind: str, bounds: StageBounds, lam: float, extra: dict) -> Solution 
     vertices = bounds.damping_vertices
     norm_bounded = bounds.damping_radius > 0
     sdp = _sdp(len(bounds.omega), len(vertices), norm_bounded, kind)
+    with sdp.lock:
+        return _solve_locked(sdp, bounds, vertices, lam, extra)
+
+
+def _solve_locked(sdp: _Problem, bounds: StageBounds, vertices, lam: float, extra: dict) -> Solution | None:
     d = _data(bounds)
     for key, par in sdp.params.items():
         if key in d:
@@ -923,8 +931,13 @@ def _first_boxes(ctx: _Context):
         for k in factors:
             yield _with_norm(unbounded, scale * k)
     else:
-        for k in range(1, 6):
-            yield stage_bounds(ctx, Box(tuple(0.5**k * np.asarray(region.error)), region.velocity), math.inf)
+        for k in (0.5, 0.25, 0.125, 0.0625, 0.03125):
+            yield _shrunk(ctx, region, k)
+
+
+def _shrunk(ctx: _Context, region: Box, factor: float) -> StageBounds:
+    """Stage bounds on the region with its error widths times ``factor``."""
+    return stage_bounds(ctx, Box(tuple(factor * np.asarray(region.error)), region.velocity), math.inf)
 
 
 def _first_stage(ctx: _Context, initial: _Initial, deadline: float) -> tuple[StageBounds, Solution, float] | None:
@@ -945,6 +958,21 @@ def _first_stage(ctx: _Context, initial: _Initial, deadline: float) -> tuple[Sta
             best = (bounds, sol, value)
         if value <= 1.0 or not ctx.is_global:
             break
+    return best
+    region = Box(tuple(ctx.region.error), tuple(ctx.region.velocity_error))
+    factor = best[0].box.error[0] / region.error[0]
+    if factor >= 1.0:
+        return best
+    step = 2 ** 0.5
+    for _ in range(2):
+        if time.perf_counter() > deadline or factor * step > 1.0:
+            break
+        bounds = _shrunk(ctx, region, factor * step)
+        found = _line_search(_invariant_score(bounds, initial), deadline=deadline, coarse=ctx.n > 3) \
+            if bounds.finite else None
+        if found is not None and found[2] < best[2]:
+            best, factor = (bounds, found[1], found[2]), factor * step
+        step = step ** 0.5
     return best
 
 

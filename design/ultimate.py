@@ -114,7 +114,7 @@ class StageBounds:
     def _enumerated(self) -> list[int]:
         """The joints whose damping interval is enumerated by vertices: the widest
         MAX_DAMPING_VERTEX_JOINTS with a positive width (the others go into damping_radius)."""
-        widths = self.kd_hi - self.kd_lo
+        widths = 0.5 * self.kd_hi - 0.5 * self.kd_lo
         order = [int(i) for i in np.argsort(-widths) if widths[i] > 0]
         return sorted(order[:MAX_DAMPING_VERTEX_JOINTS])
 
@@ -123,7 +123,7 @@ class StageBounds:
         """The vertices of the damping's box over the enumerated joints, the others at their
         midpoints: -kappa q~'^T K q~' - eps q~^T K q~' is affine in K, so a bound at every vertex
         bounds it on the whole box."""
-        mid = 0.5 * (self.kd_lo + self.kd_hi)
+        mid = 0.5 * self.kd_lo + 0.5 * self.kd_hi  # no overflow for huge finite gains
         enumerated = self._enumerated()
         out = []
         for corner in itertools.product(*[(self.kd_lo[i], self.kd_hi[i]) for i in enumerated]):
@@ -137,7 +137,7 @@ class StageBounds:
         """||Delta|| bound of the damping's norm-bounded part: K_d's coupling, and the half-widths
         of the joints not enumerated (a diagonal of entries in [-r_i, r_i] has norm max r_i)."""
         rest = [i for i in range(len(self.kd_lo)) if i not in self._enumerated()]
-        half = max((0.5 * (self.kd_hi[i] - self.kd_lo[i]) for i in rest), default=0.0)
+        half = max((0.5 * self.kd_hi[i] - 0.5 * self.kd_lo[i] for i in rest), default=0.0)
         return self.kd_radius + half
 
     @property

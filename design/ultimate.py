@@ -848,7 +848,8 @@ class UltimateBound:
         return {"method": self.method, "feasible": self.feasible, "position_bound": vec(self.position_bound),
                 "velocity_bound": vec(self.velocity_bound), "state_bound": num(self.state_bound),
                 "invariant_set_in_region": self.invariant_set_in_region,
-                "contains_initial_error": self.contains_initial_error, "invariant_set_inside": self.invariant_set_inside,
+                "contains_initial_error": self.contains_initial_error,
+                "invariant_set_inside": self.invariant_set_inside,
                 "initial_level": num(self.initial_level),
                 "invariant_position_bound": vec(self.invariant_position_bound),
                 "invariant_velocity_bound": vec(self.invariant_velocity_bound),
@@ -891,7 +892,8 @@ def _context(design, spec, b: ModelBounds, g: GainBounds, potential0: float | No
     u = spec.uncertainty
     return _Context(robot, design.trajectory, sc.steps * sc.plant_dt, design.family, np.asarray(design.theta, float),
                     (u.payload_min, u.payload_max), u.payload_nominal, b, g, spec.region,
-                    np.asarray(f.viscous, float) if f else np.zeros(n), np.asarray(f.coulomb, float) if f else np.zeros(n),
+                    np.asarray(f.viscous, float) if f else np.zeros(n),
+                    np.asarray(f.coulomb, float) if f else np.zeros(n),
                     np.abs(d.bias) + np.abs(d.amplitude) if d else np.zeros(n), e0, ed0, q0, float(potential0))
 
 
@@ -927,7 +929,8 @@ def _first_boxes(ctx: _Context):
         scale = float(np.linalg.norm(ctx.e0))
         factors = (1.05, 1.25, 1.6, 2.2, 3.2, 5.0)
         if scale == 0 and unbounded.finite_gains:
-            scale, factors = float(np.linalg.norm(np.linalg.solve(unbounded.Kp_m, unbounded.omega))), (1.5, 3.0, 6.0, 12.0)
+            scale = float(np.linalg.norm(np.linalg.solve(unbounded.Kp_m, unbounded.omega)))
+            factors = (1.5, 3.0, 6.0, 12.0)
         for k in factors:
             yield _with_norm(unbounded, scale * k)
     else:
@@ -1066,9 +1069,9 @@ def ultimate_bound(design, spec, bounds: ModelBounds, gains: GainBounds, potenti
     inside = bool(np.all(inv <= region))
     settle = x0_chain[-1].settled()
     if settle > ctx.horizon:
-        notes.append(f"the ultimate set is reached by t = {settle:.3g} s, after the horizon {ctx.horizon:g} s: the bounds "
-                     "of the reference hold on the horizon only, so that time counts only for a reference that stays "
-                     "within them (a periodic one whose period the horizon covers)")
+        notes.append(f"the ultimate set is reached by t = {settle:.3g} s, after the horizon {ctx.horizon:g} s: "
+                     "the bounds of the reference hold on the horizon only, so that time counts only for a "
+                     "reference that stays within them (a periodic one whose period the horizon covers)")
     notes.append(f"{len(stages)} stage(s); invariant set {'contains' if contains else 'does NOT contain'} the initial "
                  f"error (V_0 there <= {x0_level:.4g} of the invariant level)")
     return UltimateBound(METHOD, True, tuple(ultimate[:n].tolist()), tuple(ultimate[n:].tolist()), state,

@@ -325,6 +325,38 @@ def test_infeasible_lmis_are_reported_not_raised(paper_nonlinear):
     assert any(note.startswith("SDP ultimate bound: none") for note in cert.notes)
 
 
+def _coupled_damping(e, ed, p, ops):
+    """K_p = diag(kp), K_d = [[kd_1, c], [c, kd_2]]: a symmetric coupled damping."""
+    if ops.abs is np.abs:
+        return ops.diag(p["kp"]), np.array([[p["kd"][0], p["c"][0]], [p["c"][0], p["kd"][1]]], dtype=float)
+    return ops.diag(p["kp"]), ca.vertcat(ca.horzcat(p["kd"][0], p["c"][0]), ca.horzcat(p["c"][0], p["kd"][1]))
+
+
+def test_a_coupled_damping_is_norm_bounded_and_still_certified(paper_linear):
+    from gainbench.design.families import GainFamily, Parameter
+
+    family = GainFamily("coupled_kd", 2, (Parameter("kp", 1, 2000), Parameter("kd", 0.1, 500),
+                                          Parameter("c", -10, 10, per="pair")), _coupled_damping)
+    design = replace(paper_linear, family=family, theta=np.array([197.06, 41.94, 70.11, 14.6, 3.0]))
+    u = certify(design).ultimate
+    assert u.feasible and u.stages[0].bounds.kd_radius == pytest.approx(3.0, rel=1e-9)
+    assert "coupled" in u.stages[0].bounds.methods["gains"]
+    sim = Simulator(design.closed_loop())
+    for payload in (0.0, 1.0):
+        assert np.all(np.asarray(sim.run(design.theta, payload=payload).tail_max_error) <= u.position_bound)
+
+
+def test_a_proportional_gain_of_another_joint_has_no_potential(paper_linear):
+    """k_p11 depending on q~_2: K_p(q~) q~ is not a gradient, so V has no potential term to use."""
+    from gainbench.design.families import GainFamily, Parameter
+
+    def cross(e, ed, p, ops):
+        return ops.diag(p["kp"] * (1 + 0.1 * ops.abs(e[::-1]))), ops.diag(p["kd"])
+    family = GainFamily("cross_kp", 2, (Parameter("kp", 1, 2000), Parameter("kd", 0.1, 500)), cross)
+    cert = certify(replace(paper_linear, family=family, theta=paper_linear.theta))
+    assert not cert.ultimate.feasible and "no potential" in cert.ultimate.notes[0]
+
+
 def test_a_saturating_controller_is_not_claimed(paper_linear):
     scenario = replace(paper_linear.scenario, saturate=True)
     cert = certify(replace(paper_linear, scenario=scenario))

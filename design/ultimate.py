@@ -608,14 +608,16 @@ def _checked(values: dict, bounds: StageBounds, lam: float) -> Solution | None:
     v["S"] = 0.5 * (v["S"] + v["S"].T)
     if v["kappa"] <= 0:
         return None
-    need = v["eps"] ** 2 / v["kappa"] * (1 + 1e-12)
-    v["a_lo"], v["a_hi"] = max(v["a_lo"], need), max(v["a_hi"], need)
+    need = v["eps"] ** 2 / v["kappa"] * (1 + 1e-12)  # G = [[a, eps], [eps, kappa]] >= 0, and a >= 0
+    v["a_lo"], v["a_hi"] = max(v["a_lo"], need, 0.0), max(v["a_hi"], need, 0.0)
     d = _data(bounds)
     Q_lo, Q_hi = _lyapunov_bounds(v, d, _NUM)
     worst = -math.inf
     for K in bounds.damping_vertices:
         T = _dissipation(v, d, K, lam, Q_hi, _NUM, bounds.damping_radius > 0)
-        worst = max(worst, float(np.linalg.eigvalsh(T)[-1]))
+        # the computed largest eigenvalue is within about size * u * ||T||_F of the true one
+        rounding = 8 * T.shape[0] * np.finfo(float).eps * float(np.linalg.norm(T))
+        worst = max(worst, float(np.linalg.eigvalsh(T)[-1]) + rounding)
     if not (worst <= 0 and np.all(np.isfinite(Q_lo)) and np.linalg.eigvalsh(0.5 * (Q_lo + Q_lo.T))[0] > 0):
         return None
     return Solution(lam, v["kappa"], v["eps"], v["S"], v["mu"], 0.5 * (Q_lo + Q_lo.T), 0.5 * (Q_hi + Q_hi.T),

@@ -81,17 +81,26 @@ class Requirement:
     ``verdict``: at least "conditional" or "proved"; ``min_mu``: a rate mu (1/s) at least this;
     ``max_r``: an ultimate-bound radius r at most this; ``damping_margin`` m: k_d1 >= (1 + m)
     delta_C, which keeps designs off the boundary k_d1 = delta_C where mu tends to 0. The rate
-    and radius must be met at one admissible choice of alpha and rho.
+    and radius must be met at one admissible choice of alpha and rho. ``max_position_bound``
+    (rad, per joint): the SDP ultimate bound (``design.ultimate``) proved, from an invariant set
+    holding the design's own initial error, and at most this on every joint; it costs an SDP
+    solve per design, so a campaign checks it on its finalists, not in the screening.
     """
 
     verdict: str | None = None
     min_mu: float = 0.0
     max_r: float = math.inf
     damping_margin: float = 0.0
+    max_position_bound: tuple[float, ...] | None = None
+
+    def __post_init__(self) -> None:
+        if self.max_position_bound is not None:  # read back from JSON as a list
+            object.__setattr__(self, "max_position_bound", tuple(float(x) for x in self.max_position_bound))
 
     @property
     def active(self) -> bool:
-        return self.verdict is not None or self.min_mu > 0 or math.isfinite(self.max_r) or self.damping_margin > 0
+        return (self.verdict is not None or self.min_mu > 0 or math.isfinite(self.max_r) or self.damping_margin > 0
+                or self.max_position_bound is not None)
 
     def at_least(self, verdict: str) -> bool:
         """Whether ``verdict`` meets this requirement's verdict."""
@@ -108,8 +117,10 @@ class Requirement:
     def stronger(self, other: "Requirement") -> "Requirement":
         """Both requirements at once."""
         verdict = max((v for v in (self.verdict, other.verdict) if v), key=VERDICTS.index, default=None)
+        bounds = [b for b in (self.max_position_bound, other.max_position_bound) if b is not None]
+        position = tuple(min(pair) for pair in zip(*bounds)) if bounds else None
         return Requirement(verdict, max(self.min_mu, other.min_mu), min(self.max_r, other.max_r),
-                           max(self.damping_margin, other.damping_margin))
+                           max(self.damping_margin, other.damping_margin), position)
 
     def describe(self) -> str:
         parts = [f"verdict {self.verdict} or better"] if self.verdict else []
@@ -119,6 +130,8 @@ class Requirement:
             parts.append(f"r <= {self.max_r:.4g}")
         if self.damping_margin > 0:
             parts.append(f"k_d1 >= {1 + self.damping_margin:g} delta_C")
+        if self.max_position_bound is not None:
+            parts.append(f"SDP ultimate bound |q~_i| <= {list(self.max_position_bound)} rad")
         return ", ".join(parts) or "none"
 
 
@@ -487,7 +500,20 @@ def meets(cert: "Certificate", requirement: Requirement) -> tuple[bool, list[str
         misses.append(f"r {cert.r:.4g} > {requirement.max_r:.4g}")
     if requirement.damping_margin > 0 and not cert.gains.k_d1 >= (1 + requirement.damping_margin) * cert.bounds.delta_C:
         misses.append(f"k_d1 {cert.gains.k_d1:.4g} < (1 + {requirement.damping_margin:g}) delta_C")
+    if requirement.max_position_bound is not None:
+        misses.extend(_position_misses(cert.ultimate, requirement.max_position_bound))
     return not misses, misses
+
+
+def _position_misses(sdp: "UltimateBound | None", limits: tuple[float, ...]) -> list[str]:
+    """Why an SDP ultimate bound does not meet ``limits`` (nothing when it does)."""
+    if sdp is None or not sdp.feasible or sdp.position_bound is None:
+        return ["no SDP ultimate bound proved" + (f" ({sdp.notes[0]})" if sdp is not None and sdp.notes else "")]
+    if not sdp.contains_initial_error:
+        return ["the SDP invariant set does not hold the initial error"]
+    over = [f"joint {i + 1}: {b:.4g} > {m:.4g}" for i, (b, m) in enumerate(zip(sdp.position_bound, limits))
+            if not b <= m]
+    return [f"SDP ultimate bound over max_position_bound ({', '.join(over)}) rad"] if over else []
 
 
 def hypotheses(b: ModelBounds, g: GainBounds, kd_margin: float = 0.0) -> list[Condition]:

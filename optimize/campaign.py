@@ -394,7 +394,7 @@ def _run_checks(store: Store, campaign: Campaign, progress: Progress) -> None:
         return
     for search in campaign.families:
         designs = []
-        best = store.best(family=search.name)
+        best = store.exported(search.name)
         if best is not None:
             designs.append(("best", best.record.theta))
         if search.baseline is not None:
@@ -416,20 +416,38 @@ def _export(store: Store, campaign: Campaign, folder: Path, progress: Progress,
 
     study = campaign.study
     for search in campaign.families:
-        best = store.best(family=search.name)
-        if best is None:
-            continue
-        theta = np.array(best.record.theta)
         requirement = requirements.get(search.name, Requirement())
-        cert = certify(study.design(search.family, theta), study.certificate, requirement)
-        ok, misses = meets(cert, requirement)
+        finalists = store.ranked(search.name, FINALISTS if requirement.max_position_bound is not None else 1)
+        if not finalists:
+            continue
+        best, cert, ok, misses, tried = _first_meeting(study, search, requirement, finalists)
+        theta = np.array(best.record.theta)
         record = {**cert.to_dict(), "requirement": requirement.describe(), "meets_requirement": ok,
-                  "requirement_misses": misses, "damping_margin": _damping(cert)}
+                  "requirement_misses": misses, "damping_margin": _damping(cert), "eval_id": best.eval_id,
+                  "finalists_tried": tried}
         store.set_certificate(search.name, best.eval_id, record)
         write_design(folder / f"best_{search.name}.toml", campaign, search, theta, best, cert.certified)
         progress.advance(1)
         progress.event(f"{search.name}: best design {cert.verdict} ({cert.scope}), mu {cert.mu:.3g}, r {cert.r:.3g}"
                        + ("" if ok else f"; misses its requirement: {'; '.join(misses)}"))
+
+
+FINALISTS = 20
+"""How many of a family's best feasible designs are certified, best first, to find one that
+meets a requirement the screening cannot check (the SDP ultimate bound's max_position_bound)."""
+
+
+def _first_meeting(study, search: FamilySearch, requirement: Requirement, finalists: list):
+    """The first finalist whose final certificate meets ``requirement`` (else the best one,
+    with what it misses): (evaluation, certificate, ok, misses, how many were certified)."""
+    first = None
+    for tried, candidate in enumerate(finalists, 1):
+        cert = certify(study.design(search.family, np.array(candidate.record.theta)), study.certificate, requirement)
+        ok, misses = meets(cert, requirement)
+        if ok:
+            return candidate, cert, ok, misses, tried
+        first = first or (candidate, cert, ok, misses)
+    return (*first, len(finalists))
 
 
 def _damping(cert: Certificate) -> float | None:

@@ -183,6 +183,10 @@ def _result(folder: Path, campaign: Campaign, contents: Contents) -> CampaignRes
         notes.append("the best designs shown are the best of the intact evaluations (a damaged one may have been better)")
     for search in campaign.families:
         stored = contents.best(family=search.name)
+        chosen = contents.certificates.get(search.name, {}).get("eval_id")
+        if stored is not None and chosen is not None and chosen != stored.eval_id:
+            # the export chose a later finalist: the best that meets a requirement checked at the end
+            stored = next((e for e in contents.evaluations if e.eval_id == chosen), stored)
         best = None
         if stored is not None:
             seed = next(r.seed for r in main.values() if r.family == search.name and r.best is not None

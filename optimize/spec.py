@@ -303,9 +303,18 @@ class RequireTable(Strict):
     at_least: Literal["baseline"] | None = Field(
         None, description='"baseline": at least as strong as the baseline design\'s own certificate (its verdict or '
                           'better, mu no smaller, r no larger), computed when the campaign starts')
+    max_position_bound: Union[Positive, list[Positive], None] = Field(
+        None, description="rad: the SDP ultimate bound on |q~_i| at most this (one number for every joint, or one "
+                          "per joint), proved from the design's own initial error; checked on the finalists")
 
-    def build(self) -> tuple[Requirement, bool]:
-        return (Requirement(self.verdict, self.min_rate or 0.0, self.max_radius or math.inf, self.damping_margin),
+    def build(self, n: int, key: str = "require") -> tuple[Requirement, bool]:
+        position = self.max_position_bound
+        if isinstance(position, list):
+            check_length(f"{key}.max_position_bound", position, n)
+        elif position is not None:
+            position = [position] * n
+        return (Requirement(self.verdict, self.min_rate or 0.0, self.max_radius or math.inf, self.damping_margin,
+                            None if position is None else tuple(position)),
                 self.at_least == "baseline")
 
 
@@ -461,7 +470,7 @@ def _search(table: FamilyTable, key: str, study: Study, base: Path, load_baselin
             check_length(f"{key}.caps.{cap}", getattr(table.caps, cap), n)
     kp_cap, kd_cap = (tuple(c) if c is not None else None for c in (table.caps.kp_max, table.caps.kd_max))
     baseline, content = _baseline(table, key, family, study, base) if table.baseline and load_baselines else (None, None)
-    requirement, at_least = table.require.build()
+    requirement, at_least = table.require.build(n, f"{key}.require")
     if at_least and not table.baseline:
         raise ConfigError(f"{key}.require.at_least", "a baseline design file in this [[family]] to be as strong as",
                           "baseline")

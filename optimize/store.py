@@ -582,6 +582,24 @@ class Store:
         row = self.db.execute(query, args).fetchone()
         return None if row is None else self._stored(row)
 
+    def exported(self, family: str) -> StoredEvaluation | None:
+        """The design exported as a family's best: the finalist its certificate record names
+        (the best that meets the requirement), else the best feasible one."""
+        row = self.db.execute("SELECT eval_id FROM certificates WHERE family = ?", (family,)).fetchone()
+        if row is not None and row["eval_id"] is not None:
+            found = self.db.execute("SELECT * FROM evaluations WHERE eval_id = ?", (row["eval_id"],)).fetchone()
+            if found is not None:
+                return self._stored(found)
+        return self.best(family=family)
+
+    def ranked(self, family: str, limit: int, variant: str = "") -> list[StoredEvaluation]:
+        """A family's ``limit`` best feasible evaluations of one variant, best first (the order
+        of ``best``): the finalists a requirement checked only at the end is tried on."""
+        rows = self.db.execute(
+            "SELECT e.* FROM evaluations e JOIN runs r ON e.run_id = r.run_id WHERE e.feasible = 1 AND r.variant = ? "
+            "AND r.family = ? ORDER BY e.objective, e.eval_id LIMIT ?", (variant, family, limit)).fetchall()
+        return [self._stored(row) for row in rows]
+
     def status_counts(self) -> dict[str, int]:
         return {r["status"]: r["n"] for r in self.db.execute("SELECT status, COUNT(*) AS n FROM evaluations GROUP BY status")}
 

@@ -84,8 +84,8 @@ class Views:
             spec = self.certificate
             design = Design(label, self.robot, self.trajectory, self.scenario, family, theta)
             primary = spec.mode
-            for mode in dict.fromkeys((spec.mode, *self.modes)):
-                certificates[mode] = certify(design, replace(spec, mode=mode))
+            for mode in dict.fromkeys((spec.mode, *self.modes)):  # the SDP bound in the spec's own mode only
+                certificates[mode] = certify(design, replace(spec, mode=mode), ultimate=mode == primary)
             low, high = spec.uncertainty.payload_min, spec.uncertainty.payload_max
         else:
             low = high = self.scenario.payload
@@ -95,6 +95,23 @@ class Views:
                  "tail": np.array([max(r.tail_max_error) for r in runs]),
                  "peak": np.array([r.peak_torque for r in runs])}
         return DesignView(label, family, theta, ts, ts.result, settle_time(ts), certificates, sweep, primary)
+
+
+def ultimate_cells(sdp: dict | None) -> tuple[str, str]:
+    """The SDP ultimate bound of a certificate record as two cells: its per-joint bound and what
+    its invariant set holds ('-' when it was not computed, 'not proved' when its LMIs failed)."""
+    if sdp is None:
+        return "-", "-"
+    if not sdp.get("feasible") or sdp.get("position_bound") is None:
+        return "not proved", "-"
+    bound = ", ".join(fmt(b, 3) for b in sdp["position_bound"])
+    held = "holds q~(0)" if sdp.get("contains_initial_error") else "not q~(0)"
+    return bound, held + (", in region" if sdp.get("invariant_set_in_region") else "")
+
+
+def _ultimate_cell(sdp: dict | None) -> str:
+    bound, held = ultimate_cells(sdp)
+    return bound if held == "-" else f"{bound} ({held})"
 
 
 def comparison_rows(views: list[DesignView]) -> list[dict]:
@@ -109,6 +126,7 @@ def comparison_rows(views: list[DesignView]) -> list[dict]:
             "time_into_band": list(v.settle_time), "band": BAND, "torque_limits_ok": r.torque_limits_ok,
             "verdict": v.verdict, "diverged": r.diverged,
             "mu": v.certificate.mu if v.certificate else None, "r": v.certificate.r if v.certificate else None,
+            "ultimate_bound": v.certificate.ultimate.to_dict() if v.certificate and v.certificate.ultimate else None,
         })
     return rows
 
@@ -132,11 +150,13 @@ def json_ready(value):
 def format_table(rows: list[dict]) -> str:
     """The comparison as a plain-text table for the terminal, each column as wide as its widest
     cell (a 7-joint arm's per-joint lists fit, headers stay over their columns)."""
-    header = ("design", "ISE", "IAE", "peak torque, N m", "tail error, rad", "into 0.01 rad", "limits", "verdict")
+    header = ("design", "ISE", "IAE", "peak torque, N m", "tail error, rad", "into 0.01 rad", "limits", "verdict",
+              "SDP bound, rad")
     cells = [[row["design"], f"{row['ise']:.4g}", f"{row['iae']:.4g}",
               ", ".join(f"{p:.1f}" for p in row["peak_torque"]),
               ", ".join(f"{t:.4f}" for t in row["tail_max_error"]), band_text(row["time_into_band"]),
-              "held" if row["torque_limits_ok"] else "EXCEED", row["verdict"] or "-"] for row in rows]
+              "held" if row["torque_limits_ok"] else "EXCEED", row["verdict"] or "-",
+              ultimate_cells(row.get("ultimate_bound"))[0]] for row in rows]
     widths = [max(len(line[i]) for line in [header, *cells]) for i in range(len(header))]
     align = lambda line: " ".join(c.ljust(w) if i == 0 else c.rjust(w)  # noqa: E731
                                   for i, (c, w) in enumerate(zip(line, widths))).rstrip()
@@ -159,7 +179,7 @@ def fmt(value, digits: int = 4) -> str:
 
 
 COMPARISON_COLUMNS = ("design", "ISE", "IAE", "peak torque [N m]", "tail max |error| [rad]",
-                      f"into {BAND:g} rad (per joint)", "limits", "certificate")
+                      f"into {BAND:g} rad (per joint)", "limits", "certificate", "SDP bound |q~_i| [rad]")
 
 
 def comparison_cells(rows: list[dict], family: bool = False) -> tuple[list[str], list[list[str]]]:
@@ -171,7 +191,8 @@ def comparison_cells(rows: list[dict], family: bool = False) -> tuple[list[str],
     for r in rows:
         cell = [r["design"], fmt(r["ise"]), fmt(r["iae"]), ", ".join(f"{p:.1f}" for p in r["peak_torque"]),
                 ", ".join(f"{t:.4f}" for t in r["tail_max_error"]), band_text(r["time_into_band"]),
-                "held" if r["torque_limits_ok"] else "EXCEEDED", r["verdict"] or "-"]
+                "held" if r["torque_limits_ok"] else "EXCEEDED", r["verdict"] or "-",
+                _ultimate_cell(r.get("ultimate_bound"))]
         if family:
             cell.insert(1, r["family"])
         cells.append(cell)

@@ -18,7 +18,7 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from .analysis import DesignView, Views, comparison_cells, comparison_rows, finite, fmt
+from .analysis import DesignView, Views, comparison_cells, comparison_rows, finite, fmt, ultimate_cells
 from .figures import (convergence_figure, design_colours, figure1, pareto_figure, rate_sweep_figure,
                       robustness_figure)
 from .layout import Flow, Page, plot_page, table_pages, text_pages
@@ -225,10 +225,14 @@ def certificates_page(views: Sequence[DesignView]) -> list[Page]:
     return table_pages(
         "certificates", "Theorem 1 certificates of the best designs and the paper's gains",
         ["design", "bounds", "delta_C", "k_d1", "k_d1 - delta_C", "K_p^m margin", "scope", "rate mu [1/s]",
-         "radius r", "region invariant", "verdict"],
+         "radius r", "SDP bound |q~_i| [rad]", "SDP invariant set", "region invariant", "verdict"],
         _certificate_rows(views),
         notes=["margin > 0: the condition holds. r is the radius of the ball B(r) the errors converge to "
                "(rad and rad/s together); mu the guaranteed rate.",
+               "SDP bound: the ultimate bound on each |q~_i| proved by the SDP certificate (docs/ultimate_bound.md) "
+               "on the same model bounds and payload interval; its invariant set: 'holds q~(0)' when the design's "
+               "own initial error lies in it (else the bound holds for errors that start inside it), 'in region' "
+               "when it also lies in the operating region (then a regional certificate is proved).",
                "verdict: proved = every condition holds and the conclusion is valid where it is claimed (global, or "
                "the confinement set inside the region); conditional = the conditions hold on the region but the "
                "region is not shown invariant, so the conclusion holds only while the errors stay in it; failed = a "
@@ -244,8 +248,9 @@ def _certificate_rows(views: Sequence[DesignView]) -> list[list[str]]:
             margin = d["k_d1"] - d["delta_C"] if finite(d["k_d1"]) and finite(d["delta_C"]) else None
             rows.append([v.label, mode, fmt(d["delta_C"]), fmt(d["k_d1"]), fmt(margin),
                          fmt(kpm.margin if kpm else None), d["scope"], fmt(d["mu"]), fmt(d["r"]),
-                         fmt(d["region_invariant"]), d["verdict"]])
+                         *ultimate_cells(d.get("ultimate_bound")), fmt(d["region_invariant"]), d["verdict"]])
     return rows
+
 
 
 def figure1_page(views: Sequence[DesignView], limits: Sequence[float] | None, colours: Mapping[str, str]) -> list[Page]:

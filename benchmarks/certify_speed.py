@@ -1,8 +1,8 @@
 """Certificate speed and bound tightness: the paper's arm, a 3-link and a 4-link planar arm.
 
-For each arm and both bounds modes: the time of one `certify` (model bounds, gain bounds, SDP
-conditions, alpha and rho), and for every refined bound its guaranteed value against the
-value sampled by dense random sampling (the truth lies between the two, so their ratio is how
+For each arm and both bounds modes: the time of one Theorem 1 `certify` (model bounds, gain
+bounds, SDP conditions, alpha and rho; without the SDP ultimate bound, timed in its own tests),
+and for every refined bound its guaranteed value against the value sampled by dense random sampling (the truth lies between the two, so their ratio is how
 loose the guarantee can be). Targets (issue "Certificates that mean what they say"): the
 paper's arm under 0.5 s, a 3-link arm under 5 s, every bound within 10 % of its sampled value.
 
@@ -93,7 +93,7 @@ def measure(design) -> dict:
     for mode in ("paper", "tight"):
         bounds.clear_caches()  # every bound computed afresh (the disk store is off: main sets its variable)
         start = time.perf_counter()
-        cert = certify(design, replace(spec, mode=mode))
+        cert = certify(design, replace(spec, mode=mode), ultimate=False)  # Theorem 1 alone (the SDP: README)
         rows[mode] = {"seconds": time.perf_counter() - start, "verdict": cert.verdict, "delta_C": cert.bounds.delta_C,
                       "m1": cert.bounds.m1, "refinement": cert.bounds.refinement}
     sampled = sampled_extremes(design)

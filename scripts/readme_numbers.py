@@ -5,7 +5,7 @@ Every number in the README that comes from a run sits between two markers,
 
 - computed here, in seconds: ``paper-designs`` (simulate the paper's gains), ``compare`` (the
   paper's own comparison), ``certificates`` (Theorem 1 of the paper's designs, both bounds
-  modes), ``families`` (every family's parameters, from the registry), ``tests`` (how many);
+  modes), ``ultimate-bound`` (their SDP ultimate bound against their simulated tail errors), ``families`` (every family's parameters, from the registry), ``tests`` (how many);
 - from a finished campaign folder (``--campaign DIR``): ``paper-campaign`` (its best designs
   and its report's page count); ``--campaign-block NAME=DIR`` writes the same table of another
   campaign into block NAME (``ur5-campaign``);
@@ -29,7 +29,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
 EXAMPLES = ROOT / "examples"
-FAST = ("paper-designs", "compare", "certificates", "families", "tests")
+FAST = ("paper-designs", "compare", "certificates", "ultimate-bound", "families", "tests")
 
 
 def _marker(name: str) -> re.Pattern:
@@ -91,6 +91,28 @@ def certificates() -> str:
                         f"{c.alpha:.2g} | {c.mu:.2g} | {c.r:.3g} | {cert.scope} | {verdict} |" if c else
                         f"| {name.replace('_', ' ')} | {mode} | {cert.bounds.delta_C:.3g} | {cert.gains.k_d1:.3g} | "
                         f"- | - | - | {cert.scope} | {verdict} |")
+    return "\n".join(rows) + "\n"
+
+
+def ultimate_bound() -> str:
+    """The SDP ultimate bound of the paper's designs against their simulated tail errors."""
+    from gainbench.design.certificate import certify
+    from gainbench.design.files import load_design
+    from gainbench.sim.simulator import Simulator
+
+    rows = ["| design | simulated tail max \\|q~_i\\|, t >= 5 s | SDP ultimate bound \\|q~_i\\| | bound / tail | "
+            "invariant set \\|q~_i\\| <= | holds q~(0) | in the region | verdict | Theorem 1's r |",
+            "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for name in ("paper_linear", "paper_nonlinear"):
+        design = load_design(EXAMPLES / f"{name}.toml")
+        tail = Simulator(design.closed_loop()).run(design.theta).tail_max_error
+        cert = certify(design)
+        u = cert.ultimate
+        listed = lambda xs, f=".3g": ", ".join(f"{x:{f}}" for x in xs)  # noqa: E731
+        rows.append(f"| {name.replace('_', ' ')} | {listed(tail)} | {listed(u.position_bound)} | "
+                    f"{listed([b / t for b, t in zip(u.position_bound, tail)], '.2g')} | "
+                    f"{listed(u.invariant_position_bound)} | {'yes' if u.contains_initial_error else 'no'} | "
+                    f"{'yes' if u.invariant_set_inside else 'no'} | {cert.verdict} | {cert.r:.3g} |")
     return "\n".join(rows) + "\n"
 
 
@@ -170,6 +192,7 @@ def paper_campaign(folder: Path) -> str:
 
 def generate(names: list[str], campaign: Path | None, inserts: dict[str, Path]) -> dict[str, str]:
     makers = {"paper-designs": paper_designs, "compare": compare, "certificates": certificates,
+              "ultimate-bound": ultimate_bound,
               "families": families, "tests": tests}
     out = {}
     for name in names:

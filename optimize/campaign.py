@@ -342,7 +342,9 @@ def _as_strong_as_baseline(campaign: Campaign, search: FamilySearch) -> Requirem
     from ..design.certificate import potentials_population, quality_population
 
     study, theta = campaign.study, np.asarray(search.baseline.theta, float)[None, :]
-    paper = certify(study.design(search.family, theta[0]), study.certificate)
+    # Theorem 1 alone: the screening judges candidates by it (an SDP-proved baseline would ask
+    # every regional candidate for a proof the screening cannot give)
+    paper = certify(study.design(search.family, theta[0]), study.certificate, ultimate=False)
     if paper.verdict == "failed":
         return Requirement()
     judge = Evaluator(study, search, campaign.objective, requirement=Requirement())

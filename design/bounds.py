@@ -839,6 +839,19 @@ def _gain_groups(family: GainFamily) -> tuple[tuple[tuple[int, ...], ca.Function
     return tuple((dims, ca.Function("g", [x], [out[idx]]), np.array(idx)) for dims, idx in groups.items())
 
 
+@lru_cache(maxsize=64)
+def kp_separable(family: GainFamily) -> bool:
+    """Whether every k_pii is a function of q~_i alone, as (14)-(15) have it: then K_p(q~) q~ is
+    a gradient (the potential of Theorem 1's V and of the SDP's exists). A k_p11 that depends on
+    q~_2 or on a velocity error is not structure (15), whatever its bounds."""
+    n = family.n_joints
+    for dims, _, index in _gain_groups(family):
+        for out in index:
+            if out < n * n and out % (n + 1) == 0 and not set(dims) <= {out // (n + 1)}:
+                return False
+    return True
+
+
 def gain_bounds_population(family: GainFamily, thetas, region: Region, budget: int = 256) -> list[GainBounds]:
     """Gain bounds of many parameter vectors in vectorised interval evaluations.
 
@@ -904,9 +917,10 @@ def _reduce(family: GainFamily, thetas: np.ndarray, lo: np.ndarray, hi: np.ndarr
     k_d1 = (kd_lo[:, :, diag, diag] - kd_offdiag).min(axis=(1, 2))
     k_d2 = (kd_hi[:, :, diag, diag] + kd_offdiag).max(axis=(1, 2))
     kd_coupled = kd_absmax.reshape(P, -1).max(axis=1) > 1e-9
+    separable = kp_separable(family)
     out = []
     for i in range(P):
-        notes = []
+        notes = [] if separable else ["a k_pii depends on another error than q~_i: not structure (15)"]
         if not kp_constant[i]:
             notes.append("off-diagonal entries of K_p vary with the error: not structure (15)")
         if not kp_symmetric[i]:
@@ -930,7 +944,8 @@ def _reduce(family: GainFamily, thetas: np.ndarray, lo: np.ndarray, hi: np.ndarr
             scope=scope, kp_min=tuple(p_min.tolist()), kp_max=tuple(p_max.tolist()), kd_max=tuple(d_max.tolist()),
             Kp_m=Kp_m, Kp_M=Kp_M, couplings=couplings[i],
             k_p1=_eigenvalue(Kp_m, 0), k_p2=_eigenvalue(Kp_M, -1),
-            k_d1=d1, k_d2=d2, structure_ok=bool(kp_constant[i] and kp_symmetric[i] and asym[i] <= 1e-9),
+            k_d1=d1, k_d2=d2,
+            structure_ok=bool(separable and kp_constant[i] and kp_symmetric[i] and asym[i] <= 1e-9),
             structure_note="; ".join(notes) or "structure (15) holds", scope_note=scope_note,
         ))
     return out

@@ -537,7 +537,8 @@ def hypotheses(b: ModelBounds, g: GainBounds, kd_margin: float = 0.0) -> list[Co
     return [
         Condition("gains_finite", "every gain bound is a finite number", not non_finite, -1.0 if non_finite else 0.0,
                   "non-finite: " + ", ".join(non_finite) if non_finite else ""),
-        Condition("structure", "structure (15): K_p symmetric with constant off-diagonal entries, K_d symmetric",
+        Condition("structure", "structure (15): K_p symmetric with constant off-diagonal entries, each k_pii a "
+                               "function of q~_i, K_d symmetric",
                   g.structure_ok, 0.0 if g.structure_ok else -1.0, g.structure_note),
         Condition("kp_min", "(16): k_pii^m > 0", min(g.kp_min) > 0, min(g.kp_min), f"k_pii^m = {list(g.kp_min)}"),
         Condition("kd_positive", "K_d positive definite: k_d1 > 0", g.k_d1 > 0, g.k_d1, g.scope_note),

@@ -39,7 +39,7 @@ import numpy as np
 
 from ..sim.dynamics import build_dynamics
 from ..sim.scenario import plant_friction
-from .bounds import GainBounds, ModelBounds, Region, _gain_groups, _kinks_as_abs, _payload_matrix
+from .bounds import GainBounds, ModelBounds, Region, _gain_groups, _kinks_as_abs, _payload_matrix, kp_separable
 from .interval import cells as grid_cells, evaluate
 from .refine import SymmetricMatrixFunction, extreme_eigenvalue
 
@@ -902,12 +902,7 @@ def _context(design, spec, b: ModelBounds, g: GainBounds, potential0: float | No
 def _has_potential(family) -> bool:
     """Whether K_p(q~) q~ is a gradient, as (15) has it: k_pii a function of q~_i alone (and the
     off-diagonal entries constant, which GainBounds.structure_ok checks)."""
-    n = family.n_joints
-    for dims, _, index in _gain_groups(family):
-        for out in index:
-            if out < n * n and out % (n + 1) == 0 and not set(dims) <= {out // (n + 1)}:
-                return False
-    return True
+    return kp_separable(family)
 
 
 def _initial(ctx: _Context) -> _Initial:

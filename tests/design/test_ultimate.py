@@ -8,6 +8,8 @@ under every stage's proved envelope; and their tail errors against the ultimate 
 """
 from __future__ import annotations
 
+import re
+
 import json
 import math
 from dataclasses import replace
@@ -354,7 +356,10 @@ def test_a_proportional_gain_of_another_joint_has_no_potential(paper_linear):
         return ops.diag(p["kp"] * (1 + 0.1 * ops.abs(e[::-1]))), ops.diag(p["kd"])
     family = GainFamily("cross_kp", 2, (Parameter("kp", 1, 2000), Parameter("kd", 0.1, 500)), cross)
     cert = certify(replace(paper_linear, family=family, theta=paper_linear.theta))
-    assert not cert.ultimate.feasible and "no potential" in cert.ultimate.notes[0]
+    assert not cert.ultimate.feasible and re.search("no potential|structure [(]15[)]", cert.ultimate.notes[0])
+    # nor is it Theorem 1's structure (15): the theorem's V needs the same potential
+    structure = next(c for c in cert.conditions if c.key == "structure")
+    assert not structure.holds and "another error" in structure.detail and cert.verdict == "failed"
 
 
 def test_a_saturating_controller_is_not_claimed(paper_linear):

@@ -198,21 +198,33 @@ def _torque_limit_text(scenario, robot) -> str:
     return f"torque limits (the robot's effort limits) {list(effort)} N m" if effort else "no torque limits"
 
 
+PER_JOINT_ROWS = 3
+"""Up to this many joints the gains table has one row per parameter and joint; beyond, one row
+per parameter with every joint's value in it (a 6-joint arm's two families: 17 rows, not 102)."""
+
+
 def gains_page(data: CampaignResult) -> list[Page]:
-    """The best gains of every family beside the paper's, one row per parameter and joint."""
+    """The best gains of every family beside the paper's."""
+    wide = any(f.family.n_joints > PER_JOINT_ROWS for f in data.families)
+    best, paper = ("best found (joint 1, 2, ...)", "paper (joint 1, 2, ...)") if wide else ("best found", "paper")
     return table_pages("gains", "Best gains of each family, and the paper's published gains",
-                       ["family", "parameter", "unit", "best found", "paper"], gains_rows(data.families),
-                       landscape=False)
+                       ["family", "parameter", "unit", best, paper], gains_rows(data.families), landscape=wide)
 
 
 def gains_rows(families) -> list[list[str]]:
-    """family, parameter[joint], unit, best, paper: every parameter of every joint."""
+    """family, parameter, unit, best, paper: per parameter and joint, or per parameter with every
+    joint's value in one cell for arms of more than PER_JOINT_ROWS joints."""
     rows = []
     for f in families:
         best = f.family.as_dict(np.array(f.best.record.theta)) if f.best else {}
         paper = f.family.as_dict(np.array(f.baseline.theta)) if f.baseline else {}
         for p in f.family.parameters:
-            for j in range(p.length(f.family.n_joints)):
+            length = p.length(f.family.n_joints)
+            if f.family.n_joints > PER_JOINT_ROWS:
+                cells = [", ".join(fmt(v[p.key][j], 4) for j in range(length)) if v else "-" for v in (best, paper)]
+                rows.append([f.name, p.key, p.unit, *cells])
+                continue
+            for j in range(length):
                 rows.append([f.name, f"{p.key}[{j + 1}]", p.unit, fmt(best[p.key][j], 5) if best else "-",
                              fmt(paper[p.key][j], 5) if paper else "-"])
     return rows

@@ -262,3 +262,12 @@ def test_every_check_has_its_note_and_the_pareto_runs_are_listed(realism_pages):
     assert "torque-limit factor" in provenance and "0.8" in provenance
     pareto_runs = [r for r in data.runs if r.variant]
     assert pareto_runs and provenance.count("0.8") == len(pareto_runs)
+
+
+def test_the_gains_table_of_a_six_joint_arm_has_a_row_per_parameter():
+    family = linear_pd(6)
+    theta = family.theta({"kp": [1.0, 2.0, 3.0, 4.0, 5.0, 6.0], "kd": [7.0, 8.0, 9.0, 10.0, 11.0, 12.0]})
+    outcome = SimpleNamespace(name="linear_pd", family=family, best=SimpleNamespace(record=SimpleNamespace(theta=theta)),
+                              baseline=None)
+    assert gains_rows([outcome]) == [["linear_pd", "kp", "N m/rad", "1, 2, 3, 4, 5, 6", "-"],
+                                     ["linear_pd", "kd", "N m s/rad", "7, 8, 9, 10, 11, 12", "-"]]

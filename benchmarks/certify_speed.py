@@ -78,12 +78,6 @@ def sampled_extremes(design, samples: int = 50_000, seed: int = 0) -> dict[str, 
     }
 
 
-def bounds_store_variable() -> str:
-    from gainbench.design.bounds import STORE_ENV
-
-    return STORE_ENV
-
-
 def measure(design) -> dict:
     from gainbench.design import bounds
     from gainbench.design.certificate import certify
@@ -127,7 +121,9 @@ def markdown(results: list[dict]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    os.environ[bounds_store_variable()] = "0"  # time the computation, not the bounds store
+    from gainbench.design.bounds import STORE_ENV
+
+    os.environ[STORE_ENV] = "0"  # time the computation, not the bounds store
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--markdown", action="store_true", help="print the README's tables")

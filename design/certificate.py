@@ -362,10 +362,11 @@ def quality_population(b: ModelBounds, gains: list[GainBounds], potentials: np.n
             step = np.where(better[:, None], step, 0.5 * step)
         return s_best, w_best
 
-    # The search for the requirement, and the plain one (smallest r) as a second start: a design
-    # whose requirement was set from its own plain search (a baseline) then meets it exactly,
-    # wherever the requirement's own search ends.
-    starts = [search(req)] + ([search(Requirement())] if req.active else [])
+    # The search for the requirement, and, when it asks for a rate or a radius, the plain one
+    # (smallest r) as a second start: a design whose requirement was set from its own plain
+    # search (a baseline) then meets it exactly, wherever the requirement's own search ends.
+    wants_quality = req.min_mu > 0 or math.isfinite(req.max_r)
+    starts = [search(req)] + ([search(Requirement())] if wants_quality else [])
     judged = [judge(s_best, w_best, np.arange(P), req) for s_best, w_best in starts]
     pick = np.argmin(np.stack([score for score, *_ in judged]), axis=0)
     rows = np.arange(P)

@@ -70,10 +70,30 @@ def _copy_of_the_repository(tmp_path: Path) -> Path:
     return copy
 
 
+def _layered_venv(copy: Path) -> Path:
+    """A virtual environment for the copy, layered over this one (its site folder added by a
+    .pth line, so its own .pth files, cmeel's included, apply), with the copy installed editable. The tour's own ``pip install -e`` lines then
+    install into it: they must never re-point this environment's editable install at the copy."""
+    venv = copy / ".venv"
+    subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(venv)], check=True)
+    site = subprocess.run([str(venv / "bin" / "python"), "-c", "import sysconfig; print(sysconfig.get_path('purelib'))"],
+                          capture_output=True, text=True, check=True).stdout.strip()
+    ours = subprocess.run([sys.executable, "-c", "import sysconfig; print(sysconfig.get_path('purelib'))"],
+                          capture_output=True, text=True, check=True).stdout.strip()
+    # processed after the copy's own editable finder (names sort), so gainbench is the copy's
+    (Path(site) / "zz_tour_base.pth").write_text(f"import site; site.addsitedir({ours!r})\n")
+    (venv / "bin" / "pip").write_text(f"#!/bin/sh\nexec {venv / 'bin' / 'python'} -m pip \"$@\"\n")
+    (venv / "bin" / "pip").chmod(0o755)
+    subprocess.run([str(venv / "bin" / "pip"), "install", "-q", "--no-deps", "-e", str(copy)],
+                   check=True, capture_output=True)
+    return venv
+
+
 @pytest.mark.slow
 def test_the_tour_runs_verbatim_in_order(tmp_path):
     copy = _copy_of_the_repository(tmp_path)
-    bin_dir = Path(sys.executable).parent
+    ours = Path(__import__("gainbench").__file__).resolve()
+    bin_dir = _layered_venv(copy) / "bin"
     env = {**os.environ, "PATH": f"{bin_dir}{os.pathsep}{os.environ['PATH']}", "GAINBENCH_BUDGET": "160",
            "VIRTUAL_ENV": str(bin_dir.parent), "MPLBACKEND": "Agg"}
     main_job = next(line for block in _blocks("sh") for line in block.splitlines() if line.startswith("python3 -m venv"))
@@ -84,8 +104,12 @@ def test_the_tour_runs_verbatim_in_order(tmp_path):
         assert out.returncode == expected, f"`{command}` exited {out.returncode}:\n{out.stdout[-2000:]}\n{out.stderr[-3000:]}"
         assert "Traceback" not in out.stderr, f"`{command}`:\n{out.stderr[-3000:]}"
     for index, code in enumerate(_blocks("python")):
-        out = subprocess.run([sys.executable, "-c", code], cwd=copy, env=env, capture_output=True, text=True, timeout=900)
+        out = subprocess.run([str(bin_dir / "python"), "-c", code], cwd=copy, env=env, capture_output=True, text=True,
+                             timeout=900)
         assert out.returncode == 0, f"python block {index + 1} failed:\n{out.stderr[-3000:]}"
+    where = subprocess.run([sys.executable, "-c", "import gainbench; print(gainbench.__file__)"], capture_output=True,
+                           text=True, check=True).stdout.strip()
+    assert Path(where).resolve() == ours, "the tour re-pointed the test environment's gainbench at its copy"
 
 
 @pytest.mark.slow

@@ -25,8 +25,11 @@ assumptions and why each LMI implies the claim are in docs/ultimate_bound.md.
 """
 from __future__ import annotations
 
+import collections
+import hashlib
 import itertools
 import math
+import pickle
 import threading
 import time
 import warnings
@@ -1010,13 +1013,53 @@ def _settled_box(stage: Stage, box: Box, margin: float = SETTLE_MARGIN) -> Box:
     return Box(tuple(ext[:n].tolist()), tuple(ext[n:].tolist())).meet(box)
 
 
+_SOLVED: collections.OrderedDict[str, UltimateBound] = collections.OrderedDict()
+_SOLVED_LOCK = threading.Lock()
+_SOLVED_MOST = 64
+
+
+def _inputs_digest(design, spec, bounds, gains, potential0, budget) -> str | None:
+    """SHA-256 of everything the SDP certificate is a function of (None if it cannot be pickled)."""
+    try:
+        data = pickle.dumps((design.robot, design.trajectory, design.scenario, design.family,
+                             np.asarray(design.theta, float), spec, bounds, gains, potential0, budget), protocol=5)
+    except Exception:  # noqa: BLE001 - an unpicklable input is only not remembered
+        return None
+    return hashlib.sha256(data).hexdigest()
+
+
+def forget_solved() -> None:
+    """Forget the SDP certificates solved in this process (e.g. to time a fresh solve)."""
+    with _SOLVED_LOCK:
+        _SOLVED.clear()
+
+
 def ultimate_bound(design, spec, bounds: ModelBounds, gains: GainBounds, potential0: float | None = None,
                    budget: float = TIME_BUDGET) -> UltimateBound:
     """The SDP certificate of a design on the spec's uncertainty set and operating region, from
     the guaranteed model and gain bounds certify computes (``potential0``: a guaranteed upper
     bound of U at the initial error, computed when not given). Never raises for infeasible
     LMIs: ``feasible`` is then False and ``notes`` says why. ``budget``: seconds at most
-    (TIME_BUDGET)."""
+    (TIME_BUDGET). A process remembers the last certificates it solved by their inputs, so a
+    design certified by certify, compare and a report within one process is solved once (and
+    the three cannot disagree when the time budget runs out at different points)."""
+    key = _inputs_digest(design, spec, bounds, gains, potential0, budget)
+    with _SOLVED_LOCK:
+        if key is not None and key in _SOLVED:
+            _SOLVED.move_to_end(key)
+            return _SOLVED[key]
+    result = _solve_ultimate(design, spec, bounds, gains, potential0, budget)
+    if key is not None:
+        with _SOLVED_LOCK:
+            _SOLVED[key] = result
+            while len(_SOLVED) > _SOLVED_MOST:
+                _SOLVED.popitem(last=False)
+    return result
+
+
+def _solve_ultimate(design, spec, bounds: ModelBounds, gains: GainBounds, potential0: float | None,
+                    budget: float) -> UltimateBound:
+    """ultimate_bound, solved."""
     started = time.perf_counter()
     deadline = started + budget
     ctx = _context(design, spec, bounds, gains, potential0)

@@ -389,3 +389,17 @@ def test_ultimate_bound_directly_on_given_bounds(paper_linear, certificates):
     cert = certificates["paper_linear"]
     again = ultimate_bound(paper_linear, paper_linear.certificate_spec(), cert.bounds, cert.gains)
     assert again.position_bound == pytest.approx(cert.ultimate.position_bound, rel=1e-6)
+
+
+def test_one_process_solves_a_certificate_once(paper_linear, certificates):
+    """certify, compare and a report of the same design in one process share one SDP solve (and
+    so cannot disagree where the time budget ran out); forget_solved makes the next one fresh."""
+    from gainbench.design.ultimate import forget_solved
+
+    first = certificates["paper_linear"].ultimate
+    again = certify(paper_linear).ultimate
+    assert again is first
+    forget_solved()
+    fresh = certify(paper_linear).ultimate
+    assert fresh is not first
+    assert fresh.position_bound == pytest.approx(first.position_bound, rel=1e-6)

@@ -1,7 +1,7 @@
 """Certificate speed and bound tightness: the paper's arm, a 3-link and a 4-link planar arm.
 
 For each arm and both bounds modes: the time of one Theorem 1 `certify` (model bounds, gain
-bounds, SDP conditions, alpha and rho; without the SDP ultimate bound, timed in its own tests),
+bounds, SDP conditions, alpha and rho), the time of the SDP ultimate bound beside it (solved afresh),
 and for every refined bound its guaranteed value against the value sampled by dense random sampling (the truth lies between the two, so their ratio is how
 loose the guarantee can be). Targets (issue "Certificates that mean what they say"): the
 paper's arm under 0.5 s, a 3-link arm under 5 s, every bound within 10 % of its sampled value.
@@ -90,6 +90,7 @@ def measure(design) -> dict:
         cert = certify(design, replace(spec, mode=mode), ultimate=False)  # Theorem 1 alone (the SDP: README)
         rows[mode] = {"seconds": time.perf_counter() - start, "verdict": cert.verdict, "delta_C": cert.bounds.delta_C,
                       "m1": cert.bounds.m1, "refinement": cert.bounds.refinement}
+    sdp = _time_sdp(design, spec)
     sampled = sampled_extremes(design)
     tight = rows["tight"]["refinement"]
     table = []
@@ -101,17 +102,34 @@ def measure(design) -> dict:
                           "seconds": tight[name].seconds})
     return {"design": design.name, "joints": design.robot.n,
             "certify_seconds": {m: rows[m]["seconds"] for m in rows}, "verdict": {m: rows[m]["verdict"] for m in rows},
-            "bounds": table}
+            "sdp": sdp, "bounds": table}
+
+
+def _time_sdp(design, spec) -> dict:
+    """The SDP ultimate bound (design.ultimate) in the spec's own bounds mode, solved afresh
+    (cvxpy's compilation of the problem's shape included for the first arm of each size)."""
+    from gainbench.design.certificate import certify
+    from gainbench.design.ultimate import forget_solved, ultimate_bound
+
+    cert = certify(design, spec, ultimate=False)
+    forget_solved()
+    start = time.perf_counter()
+    result = ultimate_bound(design, spec, cert.bounds, cert.gains)
+    return {"seconds": time.perf_counter() - start, "feasible": result.feasible,
+            "position_bound": list(result.position_bound) if result.feasible else None}
 
 
 def markdown(results: list[dict]) -> str:
-    lines = ["| arm | certify, paper bounds | certify, tight bounds | verdict (tight) | loosest bound / sampled |",
-             "| --- | --- | --- | --- | --- |"]
+    lines = ["| arm | certify, paper bounds | certify, tight bounds | verdict (tight) | loosest bound / sampled "
+             "| SDP ultimate bound (own mode) |",
+             "| --- | --- | --- | --- | --- | --- |"]
     for r in results:
         worst = max(r["bounds"], key=lambda b: abs(b["ratio"] - 1))
+        sdp = r["sdp"]
         lines.append(f"| {r['design']} ({r['joints']} joints) | {r['certify_seconds']['paper']:.2f} s | "
                      f"{r['certify_seconds']['tight']:.2f} s | {r['verdict']['tight']} | "
-                     f"{worst['bound_name']}: {worst['ratio']:.3f} |")
+                     f"{worst['bound_name']}: {worst['ratio']:.3f} | {sdp['seconds']:.2f} s, "
+                     f"{'feasible' if sdp['feasible'] else 'infeasible'} |")
     lines += ["", "| arm | bound | guaranteed | sampled | ratio |", "| --- | --- | --- | --- | --- |"]
     for r in results:
         for b in r["bounds"]:

@@ -201,13 +201,16 @@ def _start(fn: SymmetricMatrixFunction, boxes, initial: int, samples: int, seed:
 
 def extreme_eigenvalue(fn: SymmetricMatrixFunction, boxes: list[tuple[np.ndarray, np.ndarray]], which: str = "min",
                        tolerance: float = 0.02, budget: float = 10.0, initial: int = 2, batch: int = 4096,
-                       max_cells: int = 4_000_000, samples: int = 2048, seed: int = 0) -> RefinedBound:
+                       max_cells: int = 4_000_000, samples: int = 2048, seed: int = 0,
+                       by_cells: bool = False) -> RefinedBound:
     """Guaranteed min (or max) over the union of ``boxes`` of the smallest (largest) eigenvalue of S.
 
     Proves lambda_min > mu = s - ``tolerance`` |s| (s the sampled minimum) on every cell, halving
     the cells that do not yet pass, ``batch`` at a time, within ``budget`` seconds and
     ``max_cells`` evaluated cells; past half the budget mu is loosened step by step (see the
-    module's docstring). ``initial`` cells per dimension that S depends on to start.
+    module's docstring). ``initial`` cells per dimension that S depends on to start. With
+    ``by_cells`` the budget that loosens mu is ``max_cells``, not seconds: the bound is then the
+    same on every machine, however loaded (``budget`` stays as a safety stop).
     """
     sign = 1.0 if which == "min" else -1.0
     target = fn if which == "min" else _Negated(fn)
@@ -222,7 +225,8 @@ def extreme_eigenvalue(fn: SymmetricMatrixFunction, boxes: list[tuple[np.ndarray
         elapsed = time.perf_counter() - started
         if total >= first and elapsed > budget:  # the first cells are always tested, for a plain bound
             break
-        if elapsed > loosen_at * budget and slack < loosest:
+        spent_past = total > loosen_at * max_cells if by_cells else elapsed > loosen_at * budget
+        if spent_past and slack < loosest:
             # a looser mu each time half the remaining budget is spent: every cell proved so far
             # still holds for it, and the rest need wider margins only
             slack, loosen_at = min(4 * slack, loosest), 0.5 * (1 + loosen_at)

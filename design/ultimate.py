@@ -54,7 +54,9 @@ the ultimate set {V <= rho} only as t -> infinity (as Lemma 2's ball B(r))."""
 MAX_STAGES = 8
 SHRINK_STOP = 0.03  # stop re-bounding when no position bound shrinks by more than this fraction
 REFINE_TOLERANCE = 0.01
-REFINE_BUDGET = 0.15  # seconds per refined bound (guaranteed whatever the budget, only looser)
+REFINE_CELLS = 60_000  # cells per refined bound (guaranteed whatever the budget, only looser); a count,
+# not seconds, so a bound is the same on a loaded machine (the paper's arms converge within 18 000)
+REFINE_SAFETY = 10.0  # seconds: a safety stop only
 MAX_REFINED_DIMS = 4  # guaranteed refinement over at most this many dimensions, else the model bounds
 MAX_DAMPING_VERTEX_JOINTS = 4  # 2^4 vertex LMIs at most; wider damping boxes are partly norm-bounded
 LMI_MARGIN = 1e-8  # the LMIs are solved as <= -LMI_MARGIN I, then checked as <= 0
@@ -261,7 +263,8 @@ def _coriolis_function(robot, trajectory, mass: float | None, relative: bool) ->
 
 def _refined_root(fn: SymmetricMatrixFunction, boxes) -> float:
     """A guaranteed sup over ``boxes`` of the root of fn's largest eigenvalue."""
-    result = extreme_eigenvalue(fn, boxes, "max", REFINE_TOLERANCE, REFINE_BUDGET)
+    result = extreme_eigenvalue(fn, boxes, "max", REFINE_TOLERANCE, REFINE_SAFETY, max_cells=REFINE_CELLS,
+                                by_cells=True)
     return math.sqrt(max(result.bound, 0.0))
 
 
@@ -326,8 +329,10 @@ def _inertia_sandwich(ctx: _Context, box: Box) -> tuple[np.ndarray, np.ndarray, 
     alpha, beta = math.inf, -math.inf
     for m in set(ctx.payloads):
         fn = SymmetricMatrixFunction(lambda x, m=m: L_inv @ dyn.M(x, m) @ L_inv.T, n)
-        alpha = min(alpha, extreme_eigenvalue(fn, [(lo, hi)], "min", REFINE_TOLERANCE, REFINE_BUDGET).bound)
-        beta = max(beta, extreme_eigenvalue(fn, [(lo, hi)], "max", REFINE_TOLERANCE, REFINE_BUDGET).bound)
+        alpha = min(alpha, extreme_eigenvalue(fn, [(lo, hi)], "min", REFINE_TOLERANCE, REFINE_SAFETY,
+                                                max_cells=REFINE_CELLS, by_cells=True).bound)
+        beta = max(beta, extreme_eigenvalue(fn, [(lo, hi)], "max", REFINE_TOLERANCE, REFINE_SAFETY,
+                                               max_cells=REFINE_CELLS, by_cells=True).bound)
     if not (alpha > 0 and math.isfinite(beta)):
         return scalar
     return alpha * M_c, beta * M_c, "alpha M_c <= M <= beta M_c, extreme eigenvalues refined on the box"

@@ -25,8 +25,13 @@ def pytest_collection_modifyitems(config, items):
 
 @pytest.fixture(scope="session", autouse=True)
 def _session_cache(tmp_path_factory):
-    """A compile cache private to the test session, so tests never depend on earlier runs."""
-    folder = tmp_path_factory.mktemp("gainbench-cache")
+    """A compile cache private to the test session, so tests never depend on earlier runs (one
+    for all pytest-xdist workers of the session: the cache is safe for concurrent builders)."""
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        folder = tmp_path_factory.getbasetemp().parent / "gainbench-cache"
+        folder.mkdir(mode=0o700, exist_ok=True)
+    else:
+        folder = tmp_path_factory.mktemp("gainbench-cache")
     old = os.environ.get("GAINBENCH_CACHE_DIR")
     os.environ["GAINBENCH_CACHE_DIR"] = str(folder)
     yield folder

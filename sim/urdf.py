@@ -374,10 +374,13 @@ def arm_from_model(model: UrdfModel, key: str, name: str | None = None, base_lin
     at 0, the payload mount ``(link, offset)``, gravity in the base frame, and ``friction``
     replacing the URDF's damping and friction when given."""
     tree = _tree(model, key)
-    joints = {item.name for item in model.joints}
+    joints = {item.name: item for item in model.joints}
     for j in locked:
         if j not in joints:
             raise ConfigError("robot.locked_joints", f"joints of {model.source}", j)
+        if joints[j].type == "fixed":
+            raise ConfigError("robot.locked_joints", f"movable joints of {model.source} (joint {quoted(j)} is fixed: "
+                              "it is merged already)", j)
     base = _root(tree) if base_link is None else base_link
     _check_link(tree, "robot.base_link", base)
     if tip_link is not None:

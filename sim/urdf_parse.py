@@ -13,6 +13,8 @@ frame; a joint's axis is in the joint frame (default x).
 """
 from __future__ import annotations
 
+import os
+import stat
 import xml.etree.ElementTree as ET
 from collections import Counter
 from dataclasses import dataclass
@@ -233,13 +235,27 @@ def parse_urdf(text: str, key: str, source: str) -> UrdfModel:
     return reader.model(root)
 
 
-def read_urdf(path: Path, key: str) -> UrdfModel:
-    """Read and parse a URDF file (at most MAX_URDF_BYTES, UTF-8)."""
+def _read_regular_file(path: Path, key: str, limit: int) -> bytes:
+    """At most ``limit + 1`` bytes of a regular file. Opened without blocking and checked before
+    reading: a FIFO would block the open (or the read) for ever, and a device (/dev/zero,
+    /dev/urandom) or a directory is no URDF."""
     try:
-        with path.open("rb") as stream:
-            raw = stream.read(MAX_URDF_BYTES + 1)
-    except OSError as exc:
-        raise ConfigError(key, "a readable URDF file", f"{path}: {exc.strerror or exc}") from None
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
+    except (OSError, ValueError) as exc:  # ValueError: a NUL byte in the path
+        raise ConfigError(key, "a readable URDF file", f"{path}: {getattr(exc, 'strerror', None) or exc}") from None
+    if not stat.S_ISREG(os.fstat(fd).st_mode):
+        os.close(fd)
+        raise ConfigError(key, "a regular URDF file (not a directory, FIFO or device)", str(path))
+    with os.fdopen(fd, "rb") as stream:
+        try:
+            return stream.read(limit + 1)
+        except OSError as exc:
+            raise ConfigError(key, "a readable URDF file", f"{path}: {exc.strerror or exc}") from None
+
+
+def read_urdf(path: Path, key: str) -> UrdfModel:
+    """Read and parse a URDF file (a regular file of at most MAX_URDF_BYTES, UTF-8)."""
+    raw = _read_regular_file(path, key, MAX_URDF_BYTES)
     if len(raw) > MAX_URDF_BYTES:
         raise ConfigError(key, f"a URDF file of at most {MAX_URDF_BYTES // 2**20} MiB", str(path))
     try:

@@ -26,6 +26,12 @@ from .bounds import BoundsMode, HalfWidths, Region, UncertaintySet
 from .families import FAMILIES, GainFamily, GainVector, Parameter, domain_schema, get_family
 
 
+MIN_HALF_WIDTH = 1e-12
+"""The narrowest operating region taken, rad or rad/s per joint: far below any sensor's
+resolution, and above the widths whose 1/width^2 overflows in the SDP's containment constraints
+(1e-200 divided by zero there)."""
+
+
 @dataclass(frozen=True)
 class CertificateSpec:
     """The [certificate] table: the uncertainty set, the operating region and the bounds mode."""
@@ -59,8 +65,13 @@ class CertificateTable(Strict):
         high = max(scenario.payload, scenario.payload_nominal)
         uncertainty = UncertaintySet(low if self.payload_min is None else self.payload_min,
                                      high if self.payload_max is None else self.payload_max, scenario.payload_nominal)
-        check_length("certificate.error_bound", self.error_bound, n)
-        check_length("certificate.velocity_error_bound", self.velocity_error_bound, n)
+        for key in ("error_bound", "velocity_error_bound"):
+            widths = getattr(self, key)
+            check_length(f"certificate.{key}", widths, n)
+            for i, width in enumerate(widths):
+                if width < MIN_HALF_WIDTH:
+                    raise ConfigError(f"certificate.{key}[{i + 1}]", f"a half-width of at least {MIN_HALF_WIDTH:g}",
+                                      width)
         if not uncertainty.payload_min <= scenario.payload <= uncertainty.payload_max:
             raise ConfigError("certificate.payload_max", f"an interval containing the actual payload {scenario.payload}",
                               [uncertainty.payload_min, uncertainty.payload_max])

@@ -216,7 +216,7 @@ class WaypointsTrajectory(Strict):
     are a dwell; held after the last point."""
 
     kind: Literal["waypoints"]
-    points: list[PerJoint] = Field(description="joint angles of each waypoint, rad")
+    points: list[PerJoint] = Field(description="joint angles of each waypoint, rad (2 to 50 waypoints)")
     times: list[NonNegative] = Field(description="when each waypoint is reached, s")
 
     def build(self) -> Trajectory:

@@ -113,6 +113,13 @@ class Quintic(Trajectory):
         return ca.vertcat(*[a + (b - a) * blend for a, b in zip(self.start, self.goal)])
 
 
+MAX_WAYPOINTS = 50
+"""The most waypoints a trajectory may have: the certificate's guaranteed bounds on q_d' and
+q_d'' enclose the whole reference over time cells, at a cost that grows with the square of the
+number of moves (50 waypoints of a 6-joint arm: 45 s and 1.5 GB; 100 of a 2-joint arm: 130 s
+and 4 GB; 1000: past any budget)."""
+
+
 @dataclass(frozen=True, eq=False)
 class Waypoints(Trajectory):
     """Point to point through joint-space waypoints, as a robot cell runs: waypoint k is reached
@@ -124,8 +131,8 @@ class Waypoints(Trajectory):
     times: tuple[float, ...]
 
     def __post_init__(self) -> None:
-        if len(self.points) < 2:
-            raise ConfigError("trajectory.points", "at least two waypoints", len(self.points))
+        if not 2 <= len(self.points) <= MAX_WAYPOINTS:
+            raise ConfigError("trajectory.points", f"2 to {MAX_WAYPOINTS} waypoints", len(self.points))
         if len(self.times) != len(self.points):
             raise ConfigError("trajectory.times", f"{len(self.points)} times (one per waypoint)", list(self.times))
         for k, point in enumerate(self.points):

@@ -96,12 +96,33 @@ def _paper_campaign() -> dict:
     return data
 
 
+def _urdf_arm() -> dict:
+    """The paper's arm as URDF (examples/planar_two_link.urdf, copied beside the file: its text is
+    mutated too, see ``urdf_mutation``)."""
+    data = _short(_example("paper_linear.toml"))
+    data["name"] = "urdf_arm"
+    data["robot"] = {"urdf": URDF_NAME, "payload": {"link": "tip", "offset": [0.0, 0.0, 0.0]},
+                     "gravity": [0.0, 0.0, -9.81]}
+    return data
+
+
+def _waypoints() -> dict:
+    data = _short(_example("paper_linear.toml"))
+    data["trajectory"] = {"kind": "waypoints", "points": [[0.0, 0.0], [0.4, -0.3], [0.4, -0.3], [0.1, 0.2]],
+                          "times": [0.0, 0.02, 0.03, 0.045]}
+    return data
+
+
+URDF_NAME = "planar_two_link.urdf"
+URDF_TEXT = (EXAMPLES / URDF_NAME).read_bytes()
 DESIGNS = {
     "paper_linear": _short(_example("paper_linear.toml")),
     "paper_nonlinear": _short(_example("paper_nonlinear.toml")),
     "three_link": _short(_example("three_link_linear.toml")),
     "custom": _custom(),
     "quintic": _quintic(),
+    "urdf_arm": _urdf_arm(),
+    "waypoints": _waypoints(),
 }
 CAMPAIGNS = {"paper_campaign": _paper_campaign(), "small": tomllib.loads(small_campaign_text(budget=16))}
 
@@ -143,7 +164,8 @@ Path_ = tuple  # a key path: str keys of tables, int indices of lists
 @dataclass(frozen=True)
 class Mutation:
     """One change: ``set`` a value at ``path`` (a new key when it did not exist), ``delete`` it,
-    or change the file's bytes (``text``: ``value`` is (kind, position, bytes))."""
+    or change the file's bytes (``text``: ``value`` is (kind, position, bytes)), or the URDF's
+    beside it (``urdf``: the same)."""
 
     op: str
     path: Path_ = ()
@@ -153,9 +175,9 @@ class Mutation:
         where = ".".join(f"[{p + 1}]" if isinstance(p, int) else p for p in self.path).replace(".[", "[")
         if self.op == "delete":
             return f"delete {where}"
-        if self.op == "text":
+        if self.op in ("text", "urdf"):
             kind, position, data = self.value
-            return f"text {kind} at {position}: {data[:60]!r}{'...' if len(data) > 60 else ''}"
+            return f"{self.op} {kind} at {position}: {data[:60]!r}{'...' if len(data) > 60 else ''}"
         shown = toml_value(self.value) if not isinstance(self.value, str) else json.dumps(self.value)
         return f"{where} = {shown[:80]}{'...' if len(shown) > 80 else ''}"
 
@@ -195,16 +217,26 @@ def mutated(base: dict, mutations: tuple[Mutation, ...]) -> bytes:
         if m.op == "text":
             texts.append(m)
             continue
+        if m.op == "urdf":
+            continue
         try:
             _apply(data, m)
         except (KeyError, IndexError, TypeError):  # an earlier mutation removed or replaced its table
             continue
-    raw = toml_text(data).encode()
-    for m in texts:
+    return _edited(toml_text(data).encode(), texts)
+
+
+def _edited(raw: bytes, edits: list[Mutation]) -> bytes:
+    for m in edits:
         kind, position, piece = m.value
         at = min(position, len(raw))
         raw = raw[:at] + piece + (raw[at:] if kind == "insert" else raw[at + len(piece):] if kind == "overwrite" else b"")
     return raw
+
+
+def mutated_urdf(mutations: tuple[Mutation, ...]) -> bytes:
+    """The URDF beside a ``urdf_arm`` case, with its ``urdf`` mutations applied."""
+    return _edited(URDF_TEXT, [m for m in mutations if m.op == "urdf"])
 
 
 def _apply(data: dict, m: Mutation) -> None:
@@ -290,12 +322,32 @@ def text_mutation(draw, base: dict) -> Mutation:
     return Mutation("text", (), (kind, position, piece))
 
 
+URDF_PIECES = [b'"nan"', b'"-1"', b'"1e308"', b'"0 0 0"', b'"1 2"', b"<", b">", b"</robot>", b"<!--", b'"', b"&lol;",
+               b'<!DOCTYPE r [<!ENTITY x SYSTEM "file:///etc/passwd">]>', b'<link name="tip"/>',
+               b'<joint name="joint2" type="fixed"><parent link="link2"/><child link="link1"/></joint>',
+               b'type="prismatic"', b'<mimic joint="joint1"/>', b"\xff\xfe", b"\x00", b"e" * 5000]
+
+
+@st.composite
+def urdf_mutation(draw) -> Mutation:
+    """Bytes of the URDF inserted or overwritten, or the file cut short; half the positions are
+    at a quote or a '<', where a piece changes a number, a name or the tree."""
+    kind = draw(st.sampled_from(["insert", "overwrite", "cut"]))
+    quotes = [i for i in range(len(URDF_TEXT)) if URDF_TEXT[i:i + 1] in (b'"', b"<")]
+    position = draw(st.one_of(st.sampled_from(quotes), st.integers(min_value=0, max_value=len(URDF_TEXT))))
+    piece = b"" if kind == "cut" else draw(st.one_of(st.sampled_from(URDF_PIECES), st.binary(min_size=1, max_size=8)))
+    return Mutation("urdf", (), (kind, position, piece))  # "cut": the file ends at position
+
+
 def cases(bases: dict[str, dict]) -> st.SearchStrategy:
     @st.composite
     def case(draw) -> Case:
         name = draw(st.sampled_from(sorted(bases)))
         base = bases[name]
-        one = st.one_of(data_mutation(base), data_mutation(base), data_mutation(base), text_mutation(base))
+        options = [data_mutation(base), data_mutation(base), data_mutation(base), text_mutation(base)]
+        if name == "urdf_arm":
+            options += [urdf_mutation()] * 4
+        one = st.one_of(options)
         return Case(name, tuple(draw(st.lists(one, min_size=1, max_size=2))))
     return case()
 
@@ -423,6 +475,8 @@ def run_command(argv: list[str], compiler: bool = False) -> Outcome:
 def write_case(folder: Path, case: Case, bases: dict[str, dict]) -> Path:
     file = folder / f"{case.base}.toml"
     file.write_bytes(mutated(bases[case.base], case.mutations))
+    if case.base == "urdf_arm":
+        (folder / URDF_NAME).write_bytes(mutated_urdf(case.mutations))
     return file
 
 
@@ -533,6 +587,15 @@ FOUND_DESIGNS = [  # crashes and hangs the generated cases found (see /work/brie
     _set("paper_nonlinear", ("scenario", "dt"), 1e-300),
     _set("paper_linear", ("scenario", "horizon"), 1e7),
 ]
+URDF_DESIGNS = [  # the re-audit's cases (/work/briefs/audit10.md): URDF arms and waypoints
+    Case("urdf_arm", (Mutation("set", ("robot", "urdf"), "a\x00b.urdf"),)),
+    Case("urdf_arm", (Mutation("set", ("robot", "locked_joints"), ["tip_mount"]),)),
+    Case("urdf_arm", (Mutation("urdf", (), ("overwrite", 0, b"\xff\xfe")),)),
+    Case("urdf_arm", (Mutation("urdf", (), ("cut", len(URDF_TEXT) // 2, b"")),)),
+    _set("urdf_arm", ("certificate", "error_bound"), [1e-200, 1e-200]),
+    _set("waypoints", ("trajectory", "points"), [[0.0, 0.0]] * 1000),
+    _set("waypoints", ("trajectory", "times"), [0.0, 0.02, 0.02, 0.045]),
+]
 FOUND_CAMPAIGNS = [
     Case("small", (Mutation("text", (), ("insert", 217, b"a" * 10_000)),)),
     _set("small", ("family", 1, "baseline"), str(EXAMPLES / "paper_nonlinear.toml") * 1000),
@@ -557,12 +620,17 @@ def test_the_design_cases_the_fuzz_found(case):
     assert_handled(case, design_outcomes(case))
 
 
+@pytest.mark.parametrize("case", URDF_DESIGNS, ids=str)
+def test_the_urdf_and_waypoints_cases_of_the_re_audit(case):
+    assert_handled(case, design_outcomes(case))
+
+
 @pytest.mark.parametrize("case", FOUND_CAMPAIGNS, ids=str)
 def test_the_campaign_cases_the_fuzz_found(case):
     assert_handled(case, campaign_outcomes(case))
 
 
-@settings(FUZZ, max_examples=150)
+@settings(FUZZ, max_examples=250)
 @given(case=cases(DESIGNS))
 def test_mutated_designs_are_simulated_certified_or_refused(case):
     assert_handled(case, design_outcomes(case))

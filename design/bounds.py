@@ -38,7 +38,7 @@ from ..sim.errors import ConfigError
 from ..sim.robot import RobotSpec
 from ..sim.scenario import Scenario, plant_friction
 from ..sim.schema import NonNegative, Positive, require
-from ..sim.trajectory import Trajectory
+from ..sim.trajectory import Trajectory, Waypoints
 
 from .families import GainFamily
 from .affine import affine_enclose
@@ -165,9 +165,22 @@ def _time_cells(horizon: float, count: int) -> tuple[np.ndarray, np.ndarray]:
     return cells([0.0], [horizon], count)
 
 
+WAYPOINT_VELOCITY = 15.0 / 8.0  # max over s of d/ds s^3 (10 - 15 s + 6 s^2), at s = 1/2
+WAYPOINT_ACCELERATION = 10.0 / math.sqrt(3.0)  # max of |d^2/ds^2|, at s = 1/2 -+ sqrt(3)/6
+_ROUNDING = 1.0 + 1e-12  # the closed forms below in floating point, padded for their rounding
+
+
 def trajectory_bounds(trajectory: Trajectory, horizon: float, cells: int = 20000) -> dict[str, float]:
     """Guaranteed sup over [0, horizon] of |q_d,i'|, ||q_d'||, |q_d,i''|, ||q_d''||, from the
-    derivatives of the position with its kinks written with abs (``_kinks_as_abs``)."""
+    derivatives of the position with its kinks written with abs (``_kinks_as_abs``); for
+    waypoints, in closed form (``_waypoint_bounds``)."""
+    if isinstance(trajectory, Waypoints):
+        return _waypoint_bounds(trajectory, horizon)
+    return _enclosed_trajectory_bounds(trajectory, horizon, cells)
+
+
+def _enclosed_trajectory_bounds(trajectory: Trajectory, horizon: float, cells: int) -> dict[str, float]:
+    """trajectory_bounds of any trajectory, by interval and affine enclosures over time cells."""
     t = ca.SX.sym("t")
     q = _kinks_as_abs(ca.cse(ca.densify(ca.vertcat(trajectory.position(t)))), t)
     v = ca.jacobian(q, t)
@@ -187,6 +200,30 @@ def trajectory_bounds(trajectory: Trajectory, horizon: float, cells: int = 20000
         "velocity_norm": float(np.linalg.norm(v_abs, axis=1).max()),
         "acceleration_componentwise": float(np.linalg.norm(a_abs.max(axis=0))),
         "acceleration_norm": float(np.linalg.norm(a_abs, axis=1).max()),
+    }
+
+
+def _waypoint_bounds(trajectory: Waypoints, horizon: float) -> dict[str, float]:
+    """trajectory_bounds of waypoints, exact: one move runs at a time, every joint on the same
+    blend b(s), s = (t - t_k) / T_k, so over move k q_d' = D_k b'(s) / T_k and q_d'' =
+    D_k b''(s) / T_k^2 (D_k the step), whose sups are WAYPOINT_VELOCITY |D_k| / T_k and
+    WAYPOINT_ACCELERATION |D_k| / T_k^2, attained. Moves that start at or after the horizon do not
+    count; one that the horizon cuts counts whole (a bound, no longer exact). Before the first
+    waypoint's time and after the last the arm rests."""
+    points, times = np.asarray(trajectory.points, float), np.asarray(trajectory.times, float)
+    steps, durations = np.diff(points, axis=0), np.diff(times)
+    active = times[:-1] < horizon
+    if not np.any(active):
+        return dict.fromkeys(("velocity_componentwise", "velocity_norm", "acceleration_componentwise",
+                              "acceleration_norm"), 0.0)
+    steps, durations = steps[active], durations[active]
+    v = WAYPOINT_VELOCITY * np.abs(steps) / durations[:, None] * _ROUNDING
+    a = WAYPOINT_ACCELERATION * np.abs(steps) / durations[:, None] ** 2 * _ROUNDING
+    return {
+        "velocity_componentwise": float(np.linalg.norm(v.max(axis=0)) * _ROUNDING),
+        "velocity_norm": float(np.linalg.norm(v, axis=1).max() * _ROUNDING),
+        "acceleration_componentwise": float(np.linalg.norm(a.max(axis=0)) * _ROUNDING),
+        "acceleration_norm": float(np.linalg.norm(a, axis=1).max() * _ROUNDING),
     }
 
 

@@ -33,7 +33,7 @@ import pickle
 import threading
 import time
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import lru_cache
 
 import casadi as ca
@@ -177,6 +177,7 @@ class _Context:
     ed0: np.ndarray
     q0: np.ndarray
     potential0: float  # a guaranteed upper bound of U(e0)
+    deadline: float = math.inf  # perf_counter: refinement past it tests only its first cells
 
     @property
     def n(self) -> int:
@@ -261,11 +262,17 @@ def _coriolis_function(robot, trajectory, mass: float | None, relative: bool) ->
     return SymmetricMatrixFunction(build, 1 + robot.n)
 
 
-def _refined_root(fn: SymmetricMatrixFunction, boxes) -> float:
+def _refined(fn: SymmetricMatrixFunction, boxes, which: str, ctx: _Context) -> float:
+    """A guaranteed extreme eigenvalue of fn over ``boxes``: budgeted in cells (the same on every
+    machine), stopped early only by the certificate's own time budget (then still guaranteed)."""
+    seconds = max(0.0, min(REFINE_SAFETY, ctx.deadline - time.perf_counter()))
+    return extreme_eigenvalue(fn, boxes, which, REFINE_TOLERANCE, seconds, max_cells=REFINE_CELLS,
+                              by_cells=True).bound
+
+
+def _refined_root(fn: SymmetricMatrixFunction, boxes, ctx: _Context) -> float:
     """A guaranteed sup over ``boxes`` of the root of fn's largest eigenvalue."""
-    result = extreme_eigenvalue(fn, boxes, "max", REFINE_TOLERANCE, REFINE_SAFETY, max_cells=REFINE_CELLS,
-                                by_cells=True)
-    return math.sqrt(max(result.bound, 0.0))
+    return math.sqrt(max(_refined(fn, boxes, "max", ctx), 0.0))
 
 
 def _refinable(ctx: _Context, relative: bool) -> bool:
@@ -287,7 +294,7 @@ def _mismatch_bounds(ctx: _Context, box: Box) -> tuple[np.ndarray, str]:
         b = ctx.model
         bound = b.delta_M * b.k_qd2 + b.k_C_delta * b.k_qd1**2 + b.delta_g  # Theorem 1's eta1 terms
         return np.full(n, bound) + rest, "model bounds: delta_M k_qd2 + k_C_delta k_qd1^2 + delta_g on every joint"
-    out = np.array([ctx.deviation * _refined_root(_mismatch_function(ctx.robot, ctx.trajectory, i, relative), boxes)
+    out = np.array([ctx.deviation * _refined_root(_mismatch_function(ctx.robot, ctx.trajectory, i, relative), boxes, ctx)
                     for i in range(n)])
     return out + rest, "max|m - m_n| sup |h_i| over (t, q~) on the box, refined (design.refine)"
 
@@ -303,8 +310,8 @@ def _coriolis_bounds(ctx: _Context, box: Box) -> tuple[float, float, str]:
     def operator(mass):
         return _coriolis_function(ctx.robot, ctx.trajectory, mass, relative)
     # ||C|| is convex in the payload (C is affine in it): its sup is at an end of the interval
-    refined_ref = max(_refined_root(operator(m), boxes) for m in sorted(set(ctx.payloads)))
-    refined_payload = ctx.deviation * _refined_root(operator(None), boxes) if ctx.robot.payload else 0.0
+    refined_ref = max(_refined_root(operator(m), boxes, ctx) for m in sorted(set(ctx.payloads)))
+    refined_payload = ctx.deviation * _refined_root(operator(None), boxes, ctx) if ctx.robot.payload else 0.0
     return (min(ref, refined_ref), min(payload, refined_payload),
             "sup of the operator norms over (t, q~) on the box, refined, at most k_C k_qd1 and delta_C")
 
@@ -329,10 +336,8 @@ def _inertia_sandwich(ctx: _Context, box: Box) -> tuple[np.ndarray, np.ndarray, 
     alpha, beta = math.inf, -math.inf
     for m in set(ctx.payloads):
         fn = SymmetricMatrixFunction(lambda x, m=m: L_inv @ dyn.M(x, m) @ L_inv.T, n)
-        alpha = min(alpha, extreme_eigenvalue(fn, [(lo, hi)], "min", REFINE_TOLERANCE, REFINE_SAFETY,
-                                                max_cells=REFINE_CELLS, by_cells=True).bound)
-        beta = max(beta, extreme_eigenvalue(fn, [(lo, hi)], "max", REFINE_TOLERANCE, REFINE_SAFETY,
-                                               max_cells=REFINE_CELLS, by_cells=True).bound)
+        alpha = min(alpha, _refined(fn, [(lo, hi)], "min", ctx))
+        beta = max(beta, _refined(fn, [(lo, hi)], "max", ctx))
     if not (alpha > 0 and math.isfinite(beta)):
         return scalar
     return alpha * M_c, beta * M_c, "alpha M_c <= M <= beta M_c, extreme eigenvalues refined on the box"
@@ -642,6 +647,8 @@ def _solve(kind: str, bounds: StageBounds, lam: float, extra: dict) -> Solution 
 
 
 def _solve_locked(sdp: _Problem, bounds: StageBounds, vertices, lam: float, extra: dict) -> Solution | None:
+    if not all(np.all(np.isfinite(value)) for value in extra.values()):
+        return None  # a containment that cannot be written in floating point: nothing is proved
     d = _data(bounds)
     for key, par in sdp.params.items():
         if key in d:
@@ -754,8 +761,12 @@ class Stage:
 
 
 def _margin_width(w: float) -> float:
-    """1 / width^2 of a containment constraint, a little inside the width (0: unbounded)."""
-    return 1.0 / (w * (1 - 1e-6)) ** 2 if math.isfinite(w) else 0.0
+    """1 / width^2 of a containment constraint, a little inside the width (0: unbounded; inf for a
+    width too small to square, which no solve accepts)."""
+    if not math.isfinite(w):
+        return 0.0
+    inside = w * (1 - 1e-6)
+    return 1.0 / inside**2 if inside > 1e-150 else math.inf
 
 
 def _invariant_score(bounds: StageBounds, initial: _Initial):
@@ -1070,6 +1081,7 @@ def _solve_ultimate(design, spec, bounds: ModelBounds, gains: GainBounds, potent
     ctx = _context(design, spec, bounds, gains, potential0)
     if isinstance(ctx, str):
         return _not_applicable(ctx, started)
+    ctx = replace(ctx, deadline=deadline)
     initial = _initial(ctx)
     first = _first_stage(ctx, initial, deadline)
     if first is None:

@@ -114,10 +114,10 @@ class Quintic(Trajectory):
 
 
 MAX_WAYPOINTS = 50
-"""The most waypoints a trajectory may have: the certificate's guaranteed bounds on q_d' and
-q_d'' enclose the whole reference over time cells, at a cost that grows with the square of the
-number of moves (50 waypoints of a 6-joint arm: 45 s and 1.5 GB; 100 of a 2-joint arm: 130 s
-and 4 GB; 1000: past any budget)."""
+"""The most waypoints a trajectory may have. Theorem 1's bounds on q_d' and q_d'' are in closed
+form for waypoints (design.bounds), but the SDP ultimate bound refines over (t, q~) through the
+whole reference, whose size grows with the number of moves: 49 moves of a 2-joint arm spend its
+20 s budget and 3 GB (10 moves of the UR5: 13 s). A longer programme is several designs."""
 
 
 @dataclass(frozen=True, eq=False)

@@ -138,3 +138,36 @@ def test_bad_sets_name_their_key(make, key):
     with pytest.raises(ConfigError) as info:
         make()
     assert info.value.key == key
+
+
+def test_waypoint_bounds_in_closed_form_are_the_attained_sups():
+    """Waypoints (with a dwell, a move cut by the horizon and one after it): the closed form is
+    above dense sampling and within 0.1 % of it, and never above the generic enclosure."""
+    import casadi as ca
+
+    from gainbench.design.bounds import _enclosed_trajectory_bounds, trajectory_bounds
+    from gainbench.sim.trajectory import Waypoints
+
+    rng = np.random.default_rng(3)
+    points = [tuple(p) for p in rng.uniform(-1.0, 1.0, (6, 3))]
+    points.insert(2, points[1])  # a dwell
+    times = tuple(float(x) for x in np.cumsum(rng.uniform(0.4, 1.2, len(points))))
+    w = Waypoints(tuple(points), times)
+    horizon = 0.5 * (times[-2] + times[-1])  # the last move cut in half
+    exact = trajectory_bounds(w, horizon)
+    t = ca.SX.sym("t")
+    q = w.position(t)
+    v = ca.jacobian(q, t)
+    fn = ca.Function("va", [t], [ca.vertcat(v, ca.jacobian(v, t))])
+    ts = np.linspace(0.0, times[-1], 400_001)  # the whole last move: its sup counts whole
+    va = np.array(fn(ts[None, :])).T
+    vs, acc = np.abs(va[:, :3]), np.abs(va[:, 3:])
+    sampled = {"velocity_componentwise": np.linalg.norm(vs.max(axis=0)),
+               "velocity_norm": np.linalg.norm(vs, axis=1).max(),
+               "acceleration_componentwise": np.linalg.norm(acc.max(axis=0)),
+               "acceleration_norm": np.linalg.norm(acc, axis=1).max()}
+    generic = _enclosed_trajectory_bounds(w, times[-1], 20000)  # the whole of every move
+    for key, value in sampled.items():
+        assert value <= exact[key] <= value * 1.001, (key, value, exact[key])
+        assert exact[key] <= generic[key] * (1 + 1e-9), (key, exact[key], generic[key])
+    assert trajectory_bounds(w, times[0] * 0.5)["velocity_norm"] == 0.0  # at rest before the first move

@@ -404,3 +404,13 @@ def test_one_process_solves_a_certificate_once(paper_linear, certificates):
     fresh = certify(paper_linear).ultimate
     assert fresh is not first
     assert fresh.position_bound == pytest.approx(first.position_bound, rel=1e-6)
+
+
+def test_a_width_too_small_to_square_is_no_solve():
+    """A containment width below 1e-150 (1 / w^2 overflows) makes no SDP call and proves nothing
+    (the design files refuse such regions; this is the SDP's own guard)."""
+    from gainbench.design.ultimate import _margin_width
+
+    assert _margin_width(math.inf) == 0.0
+    assert _margin_width(1e-200) == math.inf
+    assert _margin_width(2.0) == pytest.approx(0.25, rel=1e-5)

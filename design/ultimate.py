@@ -978,21 +978,6 @@ def _first_stage(ctx: _Context, initial: _Initial, deadline: float) -> tuple[Sta
         if value <= 1.0 or not ctx.is_global:
             break
     return best
-    region = Box(tuple(ctx.region.error), tuple(ctx.region.velocity_error))
-    factor = best[0].box.error[0] / region.error[0]
-    if factor >= 1.0:
-        return best
-    step = 2 ** 0.5
-    for _ in range(2):
-        if time.perf_counter() > deadline or factor * step > 1.0:
-            break
-        bounds = _shrunk(ctx, region, factor * step)
-        found = _line_search(_invariant_score(bounds, initial), deadline=deadline, coarse=ctx.n > 3) \
-            if bounds.finite else None
-        if found is not None and found[2] < best[2]:
-            best, factor = (bounds, found[1], found[2]), factor * step
-        step = step ** 0.5
-    return best
 
 
 def _with_norm(bounds: StageBounds, e_norm: float) -> StageBounds:

@@ -17,6 +17,7 @@ from pydantic import ConfigDict, Field
 from ..sim.closed_loop import ClosedLoop
 from ..sim.config import RobotTable, ScenarioTable, TrajectoryTable
 from ..sim.errors import ConfigError
+from ..sim.input_files import UnreadableFile, read_regular_file
 from ..sim.robot import RobotSpec
 from ..sim.scenario import Scenario
 from ..sim.schema import Label, NonNegative, Positive, Strict, at_most, check_length, json_schema, validate
@@ -185,10 +186,9 @@ def read_text(path: str | Path) -> str:
     allowed); anything else is a ConfigError naming the file."""
     path = Path(path)
     try:
-        with path.open("rb") as stream:
-            raw = stream.read(MAX_FILE_BYTES + 1)
-    except OSError as exc:
-        raise ConfigError("(file)", "a readable TOML file", exc.strerror or str(exc), file=str(path)) from None
+        raw = read_regular_file(path, MAX_FILE_BYTES)
+    except UnreadableFile as exc:
+        raise ConfigError("(file)", "a readable TOML file", str(exc), file=str(path)) from None
     if len(raw) > MAX_FILE_BYTES:
         raise ConfigError("(file)", f"a TOML file of at most {MAX_FILE_BYTES // 2**20} MiB", "a larger file",
                           file=str(path))

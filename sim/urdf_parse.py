@@ -13,8 +13,6 @@ frame; a joint's axis is in the joint frame (default x).
 """
 from __future__ import annotations
 
-import os
-import stat
 import xml.etree.ElementTree as ET
 from collections import Counter
 from dataclasses import dataclass
@@ -23,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import ConfigError, shorten
+from .input_files import UnreadableFile, read_regular_file
 from .robot import INERTIA_MAX, LENGTH_MAX, MASS_MAX
 from .schema import MAGNITUDE
 
@@ -235,27 +234,13 @@ def parse_urdf(text: str, key: str, source: str) -> UrdfModel:
     return reader.model(root)
 
 
-def _read_regular_file(path: Path, key: str, limit: int) -> bytes:
-    """At most ``limit + 1`` bytes of a regular file. Opened without blocking and checked before
-    reading: a FIFO would block the open (or the read) for ever, and a device (/dev/zero,
-    /dev/urandom) or a directory is no URDF."""
-    try:
-        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
-    except (OSError, ValueError) as exc:  # ValueError: a NUL byte in the path
-        raise ConfigError(key, "a readable URDF file", f"{path}: {getattr(exc, 'strerror', None) or exc}") from None
-    if not stat.S_ISREG(os.fstat(fd).st_mode):
-        os.close(fd)
-        raise ConfigError(key, "a regular URDF file (not a directory, FIFO or device)", str(path))
-    with os.fdopen(fd, "rb") as stream:
-        try:
-            return stream.read(limit + 1)
-        except OSError as exc:
-            raise ConfigError(key, "a readable URDF file", f"{path}: {exc.strerror or exc}") from None
-
-
 def read_urdf(path: Path, key: str) -> UrdfModel:
     """Read and parse a URDF file (a regular file of at most MAX_URDF_BYTES, UTF-8)."""
-    raw = _read_regular_file(path, key, MAX_URDF_BYTES)
+    try:
+        raw = read_regular_file(path, MAX_URDF_BYTES)
+    except UnreadableFile as exc:
+        raise ConfigError(key, "a regular URDF file" if exc.special else "a readable URDF file",
+                          f"{path}: {exc}") from None
     if len(raw) > MAX_URDF_BYTES:
         raise ConfigError(key, f"a URDF file of at most {MAX_URDF_BYTES // 2**20} MiB", str(path))
     try:

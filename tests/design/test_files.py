@@ -201,3 +201,27 @@ def test_the_content_of_a_design_ignores_comments_and_spelling(tmp_path):
     assert read_design(a)[1] == read_design(b)[1]
     b.write_text(LINEAR.replace("horizon = 10.0", "horizon = 9.0"))
     assert read_design(a)[1] != read_design(b)[1]
+
+
+@pytest.mark.parametrize("kind", ["fifo", "nul", "device"])
+def test_a_design_file_that_is_no_regular_file_is_refused_without_blocking(kind, tmp_path):
+    """A FIFO would block the open for ever, a NUL byte in the path is no path, a device is no
+    TOML file: each is one ConfigError naming the file (the reader URDF files share)."""
+    import os
+    import signal
+
+    from gainbench.design.files import load_design
+
+    if kind == "fifo":
+        path = tmp_path / "design.toml"
+        os.mkfifo(path)
+    else:
+        path = tmp_path / "a\x00b.toml" if kind == "nul" else Path("/dev/zero")
+    expected = {"fifo": "a FIFO", "nul": "NUL byte", "device": "a device"}[kind]
+    signal.signal(signal.SIGALRM, lambda *_: pytest.fail("the read blocked"))
+    signal.alarm(10)
+    try:
+        with pytest.raises(ConfigError, match=rf"\(file\): expected a readable TOML file, got .*{expected}"):
+            load_design(path)
+    finally:
+        signal.alarm(0)

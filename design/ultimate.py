@@ -42,7 +42,7 @@ import numpy as np
 
 from ..sim.dynamics import build_dynamics
 from ..sim.scenario import plant_friction
-from .bounds import GainBounds, ModelBounds, Region, _gain_groups, _kinks_as_abs, _payload_matrix, kp_separable
+from .bounds import GainBounds, ModelBounds, Region, _gain_groups, _kinks_as_abs, _payload_matrix
 from .interval import cells as grid_cells, evaluate
 from .refine import SymmetricMatrixFunction, extreme_eigenvalue
 
@@ -894,10 +894,10 @@ def _context(design, spec, b: ModelBounds, g: GainBounds, potential0: float | No
     if not b.finite or not b.m1 > 0:
         return "not applicable: the model bounds are not finite or m1 is not positive"
     gains = (g.k_p1, g.k_p2, g.k_d1, g.k_d2) + tuple(g.kp_min) + tuple(g.kp_max)
+    # structure (15) includes each k_pii depending on q~_i alone (bounds.kp_separable): K_p(q~) q~
+    # is then the gradient of the potential U that V uses
     if not g.structure_ok or not all(math.isfinite(v) for v in gains) or min(g.kp_min) <= 0:
         return "not applicable: the gains are not of structure (15) with finite, positive k_pii^m on the region"
-    if not _has_potential(design.family):
-        return "not applicable: some k_pii depends on more than q~_i, so K_p(q~) q~ has no potential U"
     n = robot.n
     qd0, vd0, _ = design.trajectory.evaluate([0.0])
     q0 = np.zeros(n) if sc.q0 is None else np.asarray(sc.q0, float)
@@ -916,12 +916,6 @@ def _context(design, spec, b: ModelBounds, g: GainBounds, potential0: float | No
                     np.asarray(f.viscous, float) if f else np.zeros(n),
                     np.asarray(f.coulomb, float) if f else np.zeros(n),
                     np.abs(d.bias) + np.abs(d.amplitude) if d else np.zeros(n), e0, ed0, q0, float(potential0))
-
-
-def _has_potential(family) -> bool:
-    """Whether K_p(q~) q~ is a gradient, as (15) has it: k_pii a function of q~_i alone (and the
-    off-diagonal entries constant, which GainBounds.structure_ok checks)."""
-    return kp_separable(family)
 
 
 def _initial(ctx: _Context) -> _Initial:

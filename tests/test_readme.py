@@ -15,6 +15,7 @@ import re
 import shutil
 import subprocess
 import sys
+import sysconfig
 from pathlib import Path
 
 import pytest
@@ -72,14 +73,14 @@ def _copy_of_the_repository(tmp_path: Path) -> Path:
 
 def _layered_venv(copy: Path) -> Path:
     """A virtual environment for the copy, layered over this one (its site folder added by a
-    .pth line, so its own .pth files, cmeel's included, apply), with the copy installed editable. The tour's own ``pip install -e`` lines then
-    install into it: they must never re-point this environment's editable install at the copy."""
+    .pth line, so its own .pth files, cmeel's included, apply), with the copy installed
+    editable. The tour's own ``pip install -e`` lines then install into it: they must never
+    re-point this environment's editable install at the copy."""
     venv = copy / ".venv"
     subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(venv)], check=True)
     site = subprocess.run([str(venv / "bin" / "python"), "-c", "import sysconfig; print(sysconfig.get_path('purelib'))"],
                           capture_output=True, text=True, check=True).stdout.strip()
-    ours = subprocess.run([sys.executable, "-c", "import sysconfig; print(sysconfig.get_path('purelib'))"],
-                          capture_output=True, text=True, check=True).stdout.strip()
+    ours = sysconfig.get_path("purelib")  # this interpreter's
     # processed after the copy's own editable finder (names sort), so gainbench is the copy's
     (Path(site) / "zz_tour_base.pth").write_text(f"import site; site.addsitedir({ours!r})\n")
     (venv / "bin" / "pip").write_text(f"#!/bin/sh\nexec {venv / 'bin' / 'python'} -m pip \"$@\"\n")

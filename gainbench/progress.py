@@ -55,3 +55,5 @@ def campaign_progress(quiet: bool) -> Progress:
         except ImportError:  # pragma: no cover - rich is a dependency, but a display must never stop a run
             pass
     return Lines(sys.stderr)
+
+__all__ = ["RichProgress", "campaign_progress"]

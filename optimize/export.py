@@ -24,3 +24,5 @@ def write_design(path: Path, campaign: Campaign, search: FamilySearch, theta: np
     tmp = path.with_suffix(".toml.tmp")
     tmp.write_text(header + tomli_w.dumps(data))
     tmp.replace(path)
+
+__all__ = ["write_design"]

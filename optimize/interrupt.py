@@ -46,3 +46,5 @@ def deferred_interrupts() -> Iterator[Interrupts]:
         yield interrupts
     finally:
         signal.signal(signal.SIGINT, previous)
+
+__all__ = ["Interrupts", "deferred_interrupts"]

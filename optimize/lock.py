@@ -110,3 +110,5 @@ def _read_holder(fd: int) -> str:
         return f"process {info['pid']} on {info['host']}, since {info['since']}"
     except (ValueError, KeyError, OSError, UnicodeDecodeError):
         return "a process whose details the lock file does not show"
+
+__all__ = ["LOCK_FILE", "FolderBusy", "FolderLock"]

@@ -78,3 +78,5 @@ class Lines:
 
     def close(self) -> None:
         self._end()
+
+__all__ = ["Progress", "Silent", "Lines"]

@@ -548,3 +548,8 @@ def load_campaign(path: str | Path) -> Campaign:
         return parse_campaign(data, text, path.resolve())
     except ConfigError as exc:
         raise exc.in_file(str(path)) from None
+
+__all__ = ["Study", "Objective", "Pareto", "pareto_envelope", "Check", "FamilySearch", "OptimizerSpec", "Campaign",
+           "WeightsTable", "ObjectiveTable", "CmaesTable", "DeTable", "CapsTable", "RequireTable", "FamilyTable",
+           "SweepTable", "ParetoTable", "CampaignFile", "campaign_schema", "canonical_json", "parse_campaign",
+           "load_campaign"]

@@ -263,3 +263,5 @@ def pareto_figure(fronts: Mapping[str, list[tuple[float, object]]], limits: Sequ
             _design_handles(shown, family_colours, marker="o"))
     return fig
 
+__all__ = ["design_colours", "figure1", "convergence_figure", "robustness_figure", "rate_sweep_figure",
+           "pareto_figure"]

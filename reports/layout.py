@@ -237,3 +237,5 @@ def table_pages(name: str, title: str, columns: Sequence[str], rows: Sequence[Se
 def plot_page(name: str, figure: Figure) -> list[Page]:
     """A figure as a one-page list, to sit among the page functions' results."""
     return [Page(name, figure)]
+
+__all__ = ["LANDSCAPE", "Page", "new_figure", "Flow", "text_pages", "table_pages", "plot_page"]

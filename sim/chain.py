@@ -150,3 +150,6 @@ def gravity_torques(bodies: tuple[Body, ...], q, gravity: Vector3, load: PointLo
 def velocity_torques(bodies: tuple[Body, ...], q, v, load: PointLoad | None = None, mass=0.0):
     """C(q, v) v: the velocity-product torques (Coriolis and centrifugal), without gravity."""
     return newton_euler(bodies, q, v, (0.0, 0.0, 0.0), load, mass)
+
+__all__ = ["Body", "PointLoad", "kinematics", "inertias", "mass_matrix", "newton_euler", "gravity_torques",
+           "velocity_torques"]

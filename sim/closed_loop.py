@@ -669,3 +669,7 @@ class ClosedLoop:
         q0 = np.zeros(self.n) if sc.q0 is None else np.asarray(sc.q0, float)
         v0 = np.zeros(self.n) if sc.v0 is None else np.asarray(sc.v0, float)
         return np.concatenate([q0, v0])
+
+__all__ = ["SERIES_CHUNK", "METRICS", "metric_names", "Field", "fields", "Blocks", "Layout", "rk4_step", "repeat",
+           "running_max", "vector_max", "is_running", "advance_state", "initial_state", "metrics_vector",
+           "FeedbackLaw", "SERIES_FIELDS", "default_block", "ClosedLoop"]

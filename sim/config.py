@@ -314,3 +314,8 @@ class ScenarioTable(Strict):
             noise=self.noise.build(n) if self.noise else None,
             friction=self.friction.build() if self.friction else None,
         )
+
+__all__ = ["LinkTable", "PointMassTable", "PayloadTable", "FrictionTable", "BuiltinRobotTable", "RobotDataTable",
+           "UrdfPayloadTable", "UrdfRobotTable", "RobotTable", "PaperTrajectory", "SinusoidsTrajectory",
+           "QuinticTrajectory", "WaypointsTrajectory", "ExpressionTrajectory", "TrajectoryTable",
+           "DisturbanceTable", "SamplingTable", "NoiseTable", "ScenarioTable"]

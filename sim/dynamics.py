@@ -209,3 +209,6 @@ def build_dynamics(robot: Robot) -> Dynamics:
         h=ca.Function("h", [q, v, m], [h], ["q", "v", "payload"], ["h"]),
         Cw=ca.Function("Cw", [q, v, w, m], [Cw], ["q", "v", "w", "payload"], ["Cw"]),
     )
+
+__all__ = ["inertia_coefficients", "inertia_matrix", "gravity_coefficients", "gravity_vector", "christoffel",
+           "coriolis_matrix", "Dynamics", "model_terms", "velocity_terms", "build_dynamics"]

@@ -61,3 +61,5 @@ class CompileError(EnvironmentFault):
     """The generated C code could not be compiled or loaded (or no compiler was found where one
     is required): a fault of the machine's toolchain, not of the input, so exit 1 and never a
     result."""
+
+__all__ = ["shorten", "GainbenchError", "ConfigError", "EnvironmentFault", "CompileError"]

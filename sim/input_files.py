@@ -50,3 +50,5 @@ def _kind(mode: int) -> str:
     if stat.S_ISCHR(mode) or stat.S_ISBLK(mode):
         return "a device, not a regular file"
     return "not a regular file"
+
+__all__ = ["UnreadableFile", "read_regular_file"]

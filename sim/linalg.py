@@ -40,3 +40,5 @@ def ldl_solve(A, b):
     for i in reversed(range(n)):
         x[i] = y[i] / D[i] - sum(L[k][i] * x[k] for k in range(i + 1, n))
     return ca.vertcat(*x)
+
+__all__ = ["spd_solve", "ldl_solve"]

@@ -194,3 +194,7 @@ def builtin_robot(name: str) -> RobotSpec:
         return BUILTIN_ROBOTS[name]()
     except KeyError:
         raise ConfigError("robot.builtin", f"one of {sorted(BUILTIN_ROBOTS)}", name) from None
+
+__all__ = ["LENGTH_MAX", "MASS_MAX", "INERTIA_MAX", "GRAVITY_MAX", "Length", "Distance", "Mass", "Inertia",
+           "Gravity", "Link", "PointMass", "PayloadMount", "Friction", "RobotSpec", "Robot", "validate_robot",
+           "check_friction", "paper_two_link", "BUILTIN_ROBOTS", "builtin_robot"]

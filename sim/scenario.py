@@ -213,3 +213,6 @@ def with_robot_defaults(scenario: Scenario, robot) -> Scenario:
     if scenario.torque_limits is None and limits is not None:
         return replace(scenario, torque_limits=tuple(limits))
     return scenario
+
+__all__ = ["MAX_STEPS", "SampledVelocity", "Disturbance", "Sampling", "Noise", "Scenario", "plant_friction",
+           "with_robot_defaults"]

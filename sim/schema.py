@@ -312,3 +312,8 @@ class TomlJsonSchema(GenerateJsonSchema):
 def json_schema(model: type[BaseModel]) -> dict[str, Any]:
     """The JSON Schema of a file model, for editors (taplo, Even Better TOML) and validators."""
     return {"$schema": JSON_SCHEMA_DIALECT, **model.model_json_schema(schema_generator=TomlJsonSchema)}
+
+__all__ = ["Strict", "MAGNITUDE", "INT_MAX", "Finite", "Positive", "NonNegative", "Fraction", "Count",
+           "NonNegativeInt", "Seed", "Pair", "Label", "at_most", "distinct", "tagged", "removable", "validate",
+           "require", "check_length", "unknown_key", "short_key", "join", "config_error", "TomlJsonSchema",
+           "json_schema"]

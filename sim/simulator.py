@@ -433,3 +433,5 @@ class Simulator:
             return None
         slack = 1.0 + sc.torque_tolerance
         return all(pk <= lim * slack for pk, lim in zip(peak, limits))
+
+__all__ = ["SimResult", "TimeSeries", "direct_call", "ChunkInputs", "Simulator"]

@@ -361,3 +361,6 @@ class FunctionTrajectory(Trajectory):
         if q.shape[0] != self.n_joints:
             raise ConfigError("trajectory", f"{self.n_joints} expressions", q.shape[0])
         return q
+
+__all__ = ["Trajectory", "Sinusoids", "paper_trajectory", "Quintic", "Waypoints", "parse_formula", "Expression",
+           "check_finite", "FunctionTrajectory"]

@@ -462,3 +462,6 @@ def builtin_arm(builtin: str, **options) -> UrdfArm:
     locked = tuple(dict.fromkeys(URDF_BUILTINS[builtin].locked + tuple(options.pop("locked", ()))))
     model = read_urdf(path, "robot.builtin")
     return arm_from_model(model, "robot.builtin", name=options.pop("name", None) or builtin, locked=locked, **options)
+
+__all__ = ["UrdfPayload", "UrdfArm", "arm_from_model", "load_urdf_arm", "BuiltinArm", "URDF_BUILTINS",
+           "robots_folder", "builtin_arm_path", "builtin_arm"]

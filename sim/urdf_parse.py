@@ -248,3 +248,5 @@ def read_urdf(path: Path, key: str) -> UrdfModel:
     except UnicodeDecodeError:
         raise ConfigError(key, "a URDF file in UTF-8", str(path)) from None
     return parse_urdf(text, key, path.name)
+
+__all__ = ["quoted", "Pose", "Inertial", "UrdfLink", "Limits", "UrdfJoint", "UrdfModel", "parse_urdf", "read_urdf"]

@@ -10,7 +10,9 @@ command line start fast):
 - errors: ``GainbenchError``, ``ConfigError``.
 
 The layers are ``gainbench.sim``, ``gainbench.design``, ``gainbench.optimize`` and
-``gainbench.reports`` (each imports only the ones before it).
+``gainbench.reports`` (each imports only the ones before it; each says in its docstring what its
+modules offer). ``gainbench.cli`` is the command line (``gainbench``, ``python -m gainbench``),
+a thin shell over them, and ``gainbench.progress`` its live progress display.
 """
 from __future__ import annotations
 
@@ -41,7 +43,9 @@ _EXPORTS = {
     "ConfigError": "gainbench.sim.errors",
 }
 
-__all__ = ["__version__", *_EXPORTS]
+__all__ = ["__version__", "load_design", "Design", "CertificateSpec", "ClosedLoop", "Simulator", "SimResult",
+           "TimeSeries", "certify", "Certificate", "load_campaign", "run_campaign", "load_results", "summary_table",
+           "Store", "GainbenchError", "ConfigError"]
 
 
 def __getattr__(name: str):

@@ -46,7 +46,18 @@ class RichProgress:
 
 
 def campaign_progress(quiet: bool) -> Progress:
-    """Silent with --quiet; live bars when stderr is a terminal; else plain lines (logs, pipes, CI)."""
+    """Silent with --quiet; live bars when stderr is a terminal; else plain lines (logs, pipes, CI).
+
+    Parameters
+    ----------
+    quiet : bool
+        Whether the command line was given ``--quiet``.
+
+    Returns
+    -------
+    Progress
+        The display of the campaign's progress.
+    """
     if quiet:
         return Silent()
     if sys.stderr.isatty():

@@ -12,6 +12,26 @@ from .store import StoredEvaluation
 
 def write_design(path: Path, campaign: Campaign, search: FamilySearch, theta: np.ndarray,
                  best: StoredEvaluation, certified: bool) -> None:
+    """Write a family's best design as a design file (replacing the file in one step).
+
+    The file holds the campaign's robot, trajectory and scenario tables and the family's gains at
+    ``theta``, under a header that names the campaign and the commands that read it.
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        The design file to write.
+    campaign : Campaign
+        The campaign the design comes from.
+    search : FamilySearch
+        The family searched.
+    theta : numpy.ndarray
+        The family's parameters of the best design.
+    best : StoredEvaluation
+        The stored evaluation of that design (its id and objective go into the description).
+    certified : bool
+        Whether Theorem 1 certifies it, for the description.
+    """
     data = {
         "name": f"{campaign.name}_{search.name}",
         "description": (f"best {search.name} design of campaign {campaign.name} (evaluation {best.eval_id}, "

@@ -35,7 +35,13 @@ class Interrupts:
 @contextmanager
 def deferred_interrupts() -> Iterator[Interrupts]:
     """Hold SIGINT until ``check`` (the previous handler is restored on exit). Off the main
-    thread, where Python allows no handler, the signal is left alone and ``check`` never fires."""
+    thread, where Python allows no handler, the signal is left alone and ``check`` never fires.
+
+    Yields
+    ------
+    Interrupts
+        The interrupts noted while the block runs.
+    """
     interrupts = Interrupts()
     if threading.current_thread() is not threading.main_thread() or \
             signal.getsignal(signal.SIGINT) is not signal.default_int_handler:

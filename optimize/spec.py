@@ -79,7 +79,18 @@ class Pareto:
 def pareto_envelope(points: list[tuple[float, object]]) -> list[tuple[float, object]]:
     """The non-dominated front of (limit factor, best record) points: a design found under
     tighter limits also meets looser ones, so each point keeps the best record at or below its
-    factor."""
+    factor.
+
+    Parameters
+    ----------
+    points : list of tuple
+        (limit factor, best record or None) per point of the sweep.
+
+    Returns
+    -------
+    list of tuple
+        (limit factor, best record at or below it, or None), by increasing factor.
+    """
     out, best = [], None
     for scale, record in sorted(points, key=lambda p: p[0]):
         if record is not None and (best is None or record.objective < best.objective):
@@ -148,6 +159,8 @@ class FamilySearch:
 
 @dataclass(frozen=True)
 class OptimizerSpec:
+    """[optimizer]: which optimiser searches the unit cube of each family's parameters, and its settings."""
+
     name: str = "cmaes"
     popsize: int = 16
     sigma0: float = 0.25  # CMA-ES step size in the unit cube
@@ -158,6 +171,9 @@ class OptimizerSpec:
 
 @dataclass(frozen=True)
 class Campaign:
+    """A validated campaign: the study, its objective, the families to search, the optimiser, the
+    budget and seeds, the checks and the Pareto sweep, and the file it was read from."""
+
     name: str
     description: str
     study: Study
@@ -393,7 +409,13 @@ class CampaignFile(Strict):
 
 
 def campaign_schema() -> dict[str, Any]:
-    """The JSON Schema of campaign files (``gainbench schema campaign``)."""
+    """The JSON Schema of campaign files (``gainbench schema campaign``).
+
+    Returns
+    -------
+    dict
+        The JSON Schema.
+    """
     return json_schema(CampaignFile)
 
 
@@ -481,7 +503,22 @@ def canonical_json(spec: CampaignFile, families: tuple[FamilySearch, ...], robot
     """The campaign as canonical JSON: the validated file (defaults filled in, ``$schema`` left
     out, keys sorted, numbers as floats or integers as declared) with each loaded baseline path
     replaced by that design file's own validated content, and a URDF arm by what its file
-    describes (``fingerprint``), so editing the URDF changes the hash."""
+    describes (``fingerprint``), so editing the URDF changes the hash.
+
+    Parameters
+    ----------
+    spec : CampaignFile
+        The validated campaign file.
+    families : tuple of FamilySearch
+        Its families, in the file's order, with their baselines loaded.
+    robot : Robot or None
+        The robot built from the file (a URDF arm adds its fingerprint).
+
+    Returns
+    -------
+    str
+        The JSON text (its hash identifies the campaign).
+    """
     data = content(spec)
     data.pop("cache_dir", None)  # a machine's setting, not the campaign's meaning
     if hasattr(robot, "fingerprint"):
@@ -509,7 +546,24 @@ def _finite_reference(trajectory: Trajectory, scenarios: list[Scenario]) -> None
 
 def parse_campaign(data: Mapping[str, Any], text: str, file: Path, load_baselines: bool = True) -> Campaign:
     """Build a Campaign; ``load_baselines=False`` skips reading baseline design files (reports
-    read a stored campaign whose baselines are in its store, wherever the files are now)."""
+    read a stored campaign whose baselines are in its store, wherever the files are now).
+
+    Parameters
+    ----------
+    data : mapping
+        The campaign file's parsed TOML.
+    text : str
+        The file's text, kept with the campaign.
+    file : pathlib.Path
+        The file's path (relative robot and baseline paths are beside it).
+    load_baselines : bool
+        Whether to read the baseline design files.
+
+    Returns
+    -------
+    Campaign
+        The campaign; ConfigError names the first bad key.
+    """
     spec = validate(CampaignFile, data)
     robot = spec.robot.build(Path(file).parent)  # a relative robot.urdf lies beside the campaign file
     scenario = spec.scenario.build(robot.n, robot)
@@ -540,7 +594,18 @@ def parse_campaign(data: Mapping[str, Any], text: str, file: Path, load_baseline
 
 
 def load_campaign(path: str | Path) -> Campaign:
-    """Read and validate a campaign file; every error names the file and the key."""
+    """Read and validate a campaign file; every error names the file and the key.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The campaign file.
+
+    Returns
+    -------
+    Campaign
+        The campaign.
+    """
     path = Path(path)
     text = read_text(path)
     data = parse_toml(text, path)

@@ -30,7 +30,18 @@ rows of three for 5-6 joints, so each panel keeps a third of the page's width.""
 
 
 def design_colours(labels: Sequence[str]) -> dict[str, str]:
-    """One colour per design label, in the order given (tab10, repeating after ten)."""
+    """One colour per design label, in the order given (tab10, repeating after ten).
+
+    Parameters
+    ----------
+    labels : sequence of str
+        Design labels (repeats take the first one's colour).
+
+    Returns
+    -------
+    dict
+        Label -> hex colour.
+    """
     palette = colormaps["tab10"].colors
     return {label: to_hex(palette[i % len(palette)]) for i, label in enumerate(dict.fromkeys(labels))}
 
@@ -78,7 +89,22 @@ def figure1(series: Sequence[tuple[str, TimeSeries]], torque_limits: Sequence[fl
             colours: Mapping[str, str] | None = None) -> Figure:
     """(a) ||q~|| on a log scale, then one panel per joint error with its tail bound (dotted,
     over the tail window) and one per joint torque with its limit (dashed grey); one colour
-    per labelled time series. The grid grows with the number of joints."""
+    per labelled time series. The grid grows with the number of joints.
+
+    Parameters
+    ----------
+    series : sequence of (str, TimeSeries)
+        The labelled time series, one per design.
+    torque_limits : sequence of float or None
+        The joints' torque limits (N m), or None for none drawn.
+    colours : mapping or None
+        Label -> colour; None for ``design_colours`` of the labels.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure.
+    """
     colours = colours or design_colours([label for label, _ in series])
     n = max((ts.error.shape[1] for _, ts in series), default=1)
     rows, cols = _grid(n, FIGURE1_COLUMNS.get(n, 4))
@@ -134,7 +160,24 @@ def convergence_figure(histories: Mapping[str, Sequence], baselines: Mapping[str
                        family_colours: Mapping[str, str] | None = None,
                        baseline_colours: Mapping[str, str] | None = None) -> Figure:
     """Best feasible objective against evaluations, one line per seed (shades of the family's
-    best-design colour), the spread across seeds, and the paper's gains (their design colour)."""
+    best-design colour), the spread across seeds, and the paper's gains (their design colour).
+
+    Parameters
+    ----------
+    histories : mapping
+        Family name -> its runs (each with ``seed``, ``counts`` and ``best_so_far``).
+    baselines : mapping
+        Family name -> the paper's gains' objective, or None if they have none feasible.
+    family_colours : mapping or None
+        Family name -> the colour of its best design.
+    baseline_colours : mapping or None
+        Family name -> the colour of its paper's gains.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        One panel per family.
+    """
     family_colours, baseline_colours = family_colours or {}, baseline_colours or {}
     fig = new_figure(LANDSCAPE, layout="constrained")
     axes = fig.subplots(1, max(1, len(histories)), squeeze=False)[0]
@@ -175,7 +218,22 @@ def _spread(ax, curves: list) -> None:
 
 def robustness_figure(views, torque_limits: Sequence[float] | None, colours: Mapping[str, str] | None = None) -> Figure:
     """ISE, tail error and the peak torque of every joint across the payload interval, one line
-    per design, the torque limits dashed grey."""
+    per design, the torque limits dashed grey.
+
+    Parameters
+    ----------
+    views : sequence of DesignView
+        The designs, each with a ``label`` and its payload ``sweep`` (payloads in kg).
+    torque_limits : sequence of float or None
+        The joints' torque limits (N m), or None for none drawn.
+    colours : mapping or None
+        Label -> colour; None for ``design_colours`` of the labels.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure.
+    """
     colours = colours or design_colours([v.label for v in views])
     n = max((v.sweep["peak"].shape[1] for v in views), default=1)
     rows, cols = _grid(n + 2, 3 if n + 2 > 4 else 2)
@@ -206,7 +264,22 @@ def robustness_figure(views, torque_limits: Sequence[float] | None, colours: Map
 def rate_sweep_figure(series: Mapping[str, list[tuple[float, float, float]]],
                       reference: Mapping[str, tuple[float, float]], colours: Mapping[str, str] | None = None) -> Figure:
     """ISE and tail error against the control rate, one line per design; dashed: the design on
-    the study's own scenario. The rate axis is ticked at the swept rates."""
+    the study's own scenario. The rate axis is ticked at the swept rates.
+
+    Parameters
+    ----------
+    series : mapping
+        Design label -> (control rate (Hz), ISE (rad^2 s), tail error (rad)) points.
+    reference : mapping
+        Design label -> (ISE, tail error) on the study's own scenario.
+    colours : mapping or None
+        Label -> colour; None for ``design_colours`` of the labels.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure.
+    """
     colours = colours or design_colours(list(series))
     fig = new_figure(LANDSCAPE, layout="constrained")
     a_ise, a_tail = fig.subplots(1, 2)
@@ -243,7 +316,22 @@ def pareto_figure(fronts: Mapping[str, list[tuple[float, object]]], limits: Sequ
                   family_colours: Mapping[str, str] | None = None) -> Figure:
     """The trade-off between tracking error and the torque the actuators may use: the best
     objective found with the limits scaled by each factor, one front per family (in the colour
-    of the family's best design)."""
+    of the family's best design).
+
+    Parameters
+    ----------
+    fronts : mapping
+        Family name -> (limit factor, best record or None) points.
+    limits : sequence of float
+        The study's torque limits (N m); the first scales the x axis.
+    family_colours : mapping or None
+        Family name -> colour; None for ``design_colours`` of the names.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure.
+    """
     family_colours = family_colours or design_colours(list(fronts))
     fig = new_figure(LANDSCAPE, layout="constrained")
     a_obj, a_tail = fig.subplots(1, 2)

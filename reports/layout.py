@@ -32,7 +32,20 @@ class Page:
 
 
 def new_figure(size: tuple[float, float] = LANDSCAPE, layout: str | None = None) -> Figure:
-    """A figure on its own Agg canvas (so it can be measured), untouched by pyplot state."""
+    """A figure on its own Agg canvas (so it can be measured), untouched by pyplot state.
+
+    Parameters
+    ----------
+    size : tuple of float
+        Width and height (inches).
+    layout : str or None
+        matplotlib's layout engine, e.g. ``"constrained"``.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure.
+    """
     fig = Figure(figsize=size, layout=layout)
     FigureCanvasAgg(fig)
     return fig
@@ -212,7 +225,26 @@ class Flow:
 
 def text_pages(name: str, title: str, blocks: Sequence[tuple[str, Sequence[str]]], subtitle: str = "",
                size: tuple[float, float] = A4) -> list[Page]:
-    """Headed blocks of monospace lines (the title, set-up and provenance pages)."""
+    """Headed blocks of monospace lines (the title, set-up and provenance pages).
+
+    Parameters
+    ----------
+    name : str
+        The pages' name.
+    title : str
+        The title at the top.
+    blocks : sequence of (str, sequence of str)
+        (heading, lines) blocks.
+    subtitle : str
+        A line under the title.
+    size : tuple of float
+        The page size (inches).
+
+    Returns
+    -------
+    list of Page
+        The pages.
+    """
     flow = Flow(name, title, size, subtitle)
     for heading, lines in blocks:
         flow.heading(heading)
@@ -223,7 +255,30 @@ def text_pages(name: str, title: str, blocks: Sequence[tuple[str, Sequence[str]]
 
 def table_pages(name: str, title: str, columns: Sequence[str], rows: Sequence[Sequence[str]],
                 notes: Sequence[str] = (), landscape: bool = True, font: float = 8.0) -> list[Page]:
-    """A table (strings already formatted), split over pages if long, and its notes below it."""
+    """A table (strings already formatted), split over pages if long, and its notes below it.
+
+    Parameters
+    ----------
+    name : str
+        The pages' name.
+    title : str
+        The title at the top.
+    columns : sequence of str
+        The column headings.
+    rows : sequence of sequence of str
+        The table's cells.
+    notes : sequence of str
+        Paragraphs below the table.
+    landscape : bool
+        Landscape A4 pages, else portrait.
+    font : float
+        The table's font size (points).
+
+    Returns
+    -------
+    list of Page
+        The pages.
+    """
     flow = Flow(name, title, LANDSCAPE if landscape else A4)
     if rows:
         flow.table(columns, rows, font, keep_with=sum(flow.height_of(n, gap=NOTE_GAP) for n in notes))
@@ -235,7 +290,20 @@ def table_pages(name: str, title: str, columns: Sequence[str], rows: Sequence[Se
 
 
 def plot_page(name: str, figure: Figure) -> list[Page]:
-    """A figure as a one-page list, to sit among the page functions' results."""
+    """A figure as a one-page list, to sit among the page functions' results.
+
+    Parameters
+    ----------
+    name : str
+        The page's name.
+    figure : matplotlib.figure.Figure
+        The figure.
+
+    Returns
+    -------
+    list of Page
+        One page.
+    """
     return [Page(name, figure)]
 
 __all__ = ["LANDSCAPE", "Page", "new_figure", "Flow", "text_pages", "table_pages", "plot_page"]

@@ -63,13 +63,44 @@ def _rotation(axis: Vector3, angle):
 
 
 def kinematics(bodies: tuple[Body, ...], q) -> tuple[list, list]:
-    """E_i (body i -> body i-1 rotation) and r_i (joint i's origin in body i-1) at q."""
+    """E_i (body i -> body i-1 rotation) and r_i (joint i's origin in body i-1) at q.
+
+    Parameters
+    ----------
+    bodies : tuple of Body
+        The chain, base first.
+    q : casadi.SX or array_like
+        Joint angles (rad), one per body.
+
+    Returns
+    -------
+    E : list of casadi.DM or casadi.SX
+        Each body's 3 x 3 rotation into its parent's frame.
+    r : list of casadi.DM
+        Each joint's origin in its parent's frame (m).
+    """
     E = [_dm(b.rotation) @ _rotation(b.axis, q[i]) for i, b in enumerate(bodies)]
     return E, [_dm(b.translation) for b in bodies]
 
 
 def inertias(bodies: tuple[Body, ...], load: PointLoad | None, mass) -> list[tuple]:
-    """(m, h, I) of every body with the point load of mass ``mass`` (a number or a symbol) added."""
+    """(m, h, I) of every body with the point load of mass ``mass`` (a number or a symbol) added.
+
+    Parameters
+    ----------
+    bodies : tuple of Body
+        The chain, base first.
+    load : PointLoad or None
+        Where the payload sits; None for no payload.
+    mass : float or casadi.SX
+        The payload's mass (kg).
+
+    Returns
+    -------
+    list of tuple
+        Per body ``(m, h, I)``: mass (kg), first moment (kg m) and inertia about the frame's
+        origin (kg m^2), in the body's frame.
+    """
     out = [(b.mass, _dm(b.first_moment), _dm(b.inertia)) for b in bodies]
     if load is not None:
         p = np.asarray(load.point, dtype=float)
@@ -86,7 +117,24 @@ def _to_parent(m, h, I, R, p):
 
 
 def mass_matrix(bodies: tuple[Body, ...], q, load: PointLoad | None = None, mass=0.0):
-    """M(q) by the composite-rigid-body algorithm (n x n, symmetric)."""
+    """M(q) by the composite-rigid-body algorithm (n x n, symmetric).
+
+    Parameters
+    ----------
+    bodies : tuple of Body
+        The chain, base first.
+    q : casadi.SX or array_like
+        Joint angles (rad).
+    load : PointLoad or None
+        Where the payload sits; None for no payload.
+    mass : float or casadi.SX
+        The payload's mass (kg).
+
+    Returns
+    -------
+    casadi.SX
+        M(q), n x n (kg m^2).
+    """
     n = len(bodies)
     E, r = kinematics(bodies, q)
     composite = inertias(bodies, load, mass)
@@ -111,7 +159,28 @@ def newton_euler(bodies: tuple[Body, ...], q, v=None, gravity: Vector3 = (0.0, 0
                  load: PointLoad | None = None, mass=0.0):
     """The joint torques that keep the chain at velocity v (None: at rest) with no joint
     acceleration, under gravity (a vector in the base frame): C(q, v) v + g(q), by the recursive
-    Newton-Euler algorithm with the base accelerating at -gravity."""
+    Newton-Euler algorithm with the base accelerating at -gravity.
+
+    Parameters
+    ----------
+    bodies : tuple of Body
+        The chain, base first.
+    q : casadi.SX or array_like
+        Joint angles (rad).
+    v : casadi.SX or array_like or None
+        Joint velocities (rad/s); None for the chain at rest.
+    gravity : tuple of float
+        Gravity's acceleration in the base frame (m/s^2).
+    load : PointLoad or None
+        Where the payload sits; None for no payload.
+    mass : float or casadi.SX
+        The payload's mass (kg).
+
+    Returns
+    -------
+    casadi.SX
+        The n joint torques (N m).
+    """
     n = len(bodies)
     E, r = kinematics(bodies, q)
     parts = inertias(bodies, load, mass)
@@ -143,12 +212,50 @@ def newton_euler(bodies: tuple[Body, ...], q, v=None, gravity: Vector3 = (0.0, 0
 
 
 def gravity_torques(bodies: tuple[Body, ...], q, gravity: Vector3, load: PointLoad | None = None, mass=0.0):
-    """g(q): the torques that hold the chain still against gravity."""
+    """g(q): the torques that hold the chain still against gravity.
+
+    Parameters
+    ----------
+    bodies : tuple of Body
+        The chain, base first.
+    q : casadi.SX or array_like
+        Joint angles (rad).
+    gravity : tuple of float
+        Gravity's acceleration in the base frame (m/s^2).
+    load : PointLoad or None
+        Where the payload sits; None for no payload.
+    mass : float or casadi.SX
+        The payload's mass (kg).
+
+    Returns
+    -------
+    casadi.SX
+        g(q), the n joint torques (N m).
+    """
     return newton_euler(bodies, q, None, gravity, load, mass)
 
 
 def velocity_torques(bodies: tuple[Body, ...], q, v, load: PointLoad | None = None, mass=0.0):
-    """C(q, v) v: the velocity-product torques (Coriolis and centrifugal), without gravity."""
+    """C(q, v) v: the velocity-product torques (Coriolis and centrifugal), without gravity.
+
+    Parameters
+    ----------
+    bodies : tuple of Body
+        The chain, base first.
+    q : casadi.SX or array_like
+        Joint angles (rad).
+    v : casadi.SX or array_like
+        Joint velocities (rad/s).
+    load : PointLoad or None
+        Where the payload sits; None for no payload.
+    mass : float or casadi.SX
+        The payload's mass (kg).
+
+    Returns
+    -------
+    casadi.SX
+        C(q, v) v, the n joint torques (N m).
+    """
     return newton_euler(bodies, q, v, (0.0, 0.0, 0.0), load, mass)
 
 __all__ = ["Body", "PointLoad", "kinematics", "inertias", "mass_matrix", "newton_euler", "gravity_torques",

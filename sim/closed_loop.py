@@ -48,7 +48,18 @@ INTEGRALS = ("ise", "iae", "itae")  # the metrics RK4 integrates along with the 
 
 
 def metric_names(metrics: str | Iterable[str] = "all") -> tuple[str, ...]:
-    """The metrics to compile, in canonical order, from ``"all"``, one name or several."""
+    """The metrics to compile, in canonical order, from ``"all"``, one name or several.
+
+    Parameters
+    ----------
+    metrics : str or iterable of str
+        ``"all"``, a name of METRICS, or several; another raises ConfigError.
+
+    Returns
+    -------
+    tuple of str
+        The names, in the order of METRICS.
+    """
     if isinstance(metrics, str):
         metrics = METRICS if metrics == "all" else (metrics,)
     names = tuple(metrics)
@@ -73,6 +84,22 @@ def fields(n: int, metrics: tuple[str, ...], extra: int, p_size: int) -> tuple[F
 
     x and the integrals come first and together (RK4 advances them as one vector y). Metrics
     that were not asked for are left out of both, so their states are never compiled.
+
+    Parameters
+    ----------
+    n : int
+        The number of joints.
+    metrics : tuple of str
+        The metrics asked for.
+    extra : int
+        Extra states (the sampled-data loop's).
+    p_size : int
+        Entries of the run-time parameters p.
+
+    Returns
+    -------
+    tuple of Field
+        The blocks, in order, the empty ones left out.
     """
     every = (
         Field("x", 2 * n),
@@ -189,6 +216,30 @@ def rk4_step(f: Callable, y, t, h: float, *args, live=None, times: tuple | None 
     f takes at t + h/2 and t + h when the caller has better expressions than those sums, or
     something else than a time: the continuous loop passes (time, reference) pairs.
     Returns (y_next, the other outputs of f at the first stage).
+
+    Parameters
+    ----------
+    f : callable
+        ``f(y, t, *args)`` returning (y', *other outputs).
+    y : casadi.MX or casadi.SX
+        The state at t.
+    t : casadi.MX or float
+        The time (s), or what ``f`` takes in its place.
+    h : float
+        The step (s).
+    *args
+        Passed on to ``f``.
+    live : casadi.MX or None
+        The running flag (1 or 0).
+    times : tuple or None
+        What ``f`` takes at t + h/2 and at t + h.
+
+    Returns
+    -------
+    y_next : casadi.MX or casadi.SX
+        The state at t + h.
+    first : list
+        The other outputs of ``f`` at (y, t).
     """
     def move(c: float):
         return c if live is None else c * live
@@ -210,6 +261,20 @@ def repeat(f: ca.Function, count: int, name: str | None = None) -> ca.Function:
     (1 GB for 10^5 iterations of a step without per-iteration inputs), the tower what one level
     holds (1 MB), plus what the per-iteration inputs take. The calls, and so the results, are
     the same.
+
+    Parameters
+    ----------
+    f : casadi.Function
+        One iteration, (z, *u) -> (z, *y).
+    count : int
+        Iterations.
+    name : str or None
+        The name of the function built.
+
+    Returns
+    -------
+    casadi.Function
+        ``count`` iterations, (z, U) -> (z, Y).
     """
     levels = [f]
     while FOLD_BASE ** len(levels) <= count:
@@ -234,19 +299,60 @@ def repeat(f: ca.Function, count: int, name: str | None = None) -> ca.Function:
 def running_max(peak, value):
     """max(peak, value) for a running maximum ``peak`` (never NaN): ``value`` when it is larger,
     else ``peak``, so a NaN value is ignored, as by fmax. A select, not a libm call: it keeps
-    the loop free of calls to fmax, which gcc may not inline."""
+    the loop free of calls to fmax, which gcc may not inline.
+
+    Parameters
+    ----------
+    peak : casadi.MX
+        The maximum so far.
+    value : casadi.MX
+        The new value.
+
+    Returns
+    -------
+    casadi.MX
+        The new maximum.
+    """
     return ca.if_else(value > peak, value, peak)
 
 
 def vector_max(peak, values):
-    """running_max over the entries of ``values``."""
+    """running_max over the entries of ``values``.
+
+    Parameters
+    ----------
+    peak : casadi.MX
+        The maximum so far.
+    values : casadi.MX
+        The new values.
+
+    Returns
+    -------
+    casadi.MX
+        The new maximum.
+    """
     for i in range(values.numel()):
         peak = running_max(peak, values[i])
     return peak
 
 
 def is_running(lay: Layout, z, divergence_limit: float):
-    """1 while the error stayed within the divergence limit, else 0 (the run is stopped)."""
+    """1 while the error stayed within the divergence limit, else 0 (the run is stopped).
+
+    Parameters
+    ----------
+    lay : Layout
+        The layout of z.
+    z : casadi.MX
+        The augmented state.
+    divergence_limit : float
+        The largest joint error allowed (rad).
+
+    Returns
+    -------
+    casadi.MX
+        The running flag, 1 or 0.
+    """
     return z[lay.state["max_error"]] <= divergence_limit
 
 
@@ -256,6 +362,32 @@ def advance_state(lay: Layout, z, y_next, u, abs_e, t_next, h: float, live, extr
 
     ``u`` is the commanded torque of the step (for the peak), ``abs_e`` = |q~(t_next)|,
     ``live`` the running flag of the step. The tail window opens at tail_start, to half a step.
+
+    Parameters
+    ----------
+    lay : Layout
+        The layout of z.
+    z : casadi.MX
+        The augmented state before the step.
+    y_next : casadi.MX
+        x and the integrals after the step.
+    u : casadi.MX
+        The commanded torque of the step (N m).
+    abs_e : casadi.MX
+        |q~| at the step's end (rad).
+    t_next : casadi.MX
+        The time at the step's end (s).
+    h : float
+        The step's length (s).
+    live : casadi.MX
+        The running flag of the step.
+    extras : casadi.MX or None
+        The sampled-data loop's extra states after the step.
+
+    Returns
+    -------
+    casadi.MX
+        z after the step.
     """
     st = lay.state
     values = {name: y_next[st[name]] for name in ("x", *lay.integrals)}  # y is the head of z
@@ -270,7 +402,24 @@ def advance_state(lay: Layout, z, y_next, u, abs_e, t_next, h: float, live, extr
 
 
 def initial_state(lay: Layout, x0, p, extras=None):
-    """z at t = 0: the state x0, zero integrals, counter and maxima, the parameters p."""
+    """z at t = 0: the state x0, zero integrals, counter and maxima, the parameters p.
+
+    Parameters
+    ----------
+    lay : Layout
+        The layout of z.
+    x0 : casadi.MX
+        The initial state (q, q') (rad, rad/s).
+    p : casadi.MX
+        The run-time parameters.
+    extras : casadi.MX or None
+        The sampled-data loop's extra states at t = 0.
+
+    Returns
+    -------
+    casadi.MX
+        z at t = 0.
+    """
     values = {name: ca.MX.zeros(s.stop - s.start) for name, s in lay.state.slices.items()}
     values.update(x=x0, p=p)
     if extras is not None:
@@ -279,7 +428,28 @@ def initial_state(lay: Layout, x0, p, extras=None):
 
 
 def metrics_vector(lay: Layout, z_final, u0, e0, e_final, steps):
-    """The output vector (``lay.output``) from the final state and the t = 0 and end values."""
+    """The output vector (``lay.output``) from the final state and the t = 0 and end values.
+
+    Parameters
+    ----------
+    lay : Layout
+        The layouts of z and of the output.
+    z_final : casadi.MX
+        The augmented state at the horizon.
+    u0 : casadi.MX
+        The torque at t = 0 (N m).
+    e0 : casadi.MX
+        The joint error at t = 0 (rad).
+    e_final : casadi.MX
+        The joint error at the horizon (rad).
+    steps : casadi.MX
+        The plant steps taken.
+
+    Returns
+    -------
+    casadi.MX
+        The metrics output.
+    """
     st = lay.state
     values = {name: z_final[st[name]] for name in lay.output.names if name in st}
     values.update(max_error=ca.fmax(values["max_error"], ca.mmax(ca.fabs(e0))), u0=u0,
@@ -306,7 +476,18 @@ INLINED_JOINTS = 3
 def default_block(n: int) -> int:
     """RK4 steps inlined per iteration for an n-joint arm: for 2 or 3 joints 5 to 16 run alike
     and 5 compiles fastest; gcc's time grows faster than the code, so a 6-joint arm's step is
-    not inlined (UR5: 25 s to compile 5 steps, 3.5 s for 1, which runs as fast)."""
+    not inlined (UR5: 25 s to compile 5 steps, 3.5 s for 1, which runs as fast).
+
+    Parameters
+    ----------
+    n : int
+        The number of joints.
+
+    Returns
+    -------
+    int
+        RK4 steps per iteration.
+    """
     return 5 if n <= INLINED_JOINTS else 1
 
 

@@ -52,6 +52,17 @@ def inertia_coefficients(robot: RobotSpec) -> list[list[dict]]:
     For a planar chain J_k . J_l = sum_{a>=k, b>=l} r_a r_b cos(phi_a - phi_b), so M depends on
     q_2..q_n only, through one cosine per pair of links. Folding the numbers here, rather
     than in the generated code, keeps that code as lean as a hand-derived model.
+
+    Parameters
+    ----------
+    robot : RobotSpec
+        A planar arm.
+
+    Returns
+    -------
+    list of list of dict
+        ``coef[k][l]`` (k <= l) maps each basis key to its (fixed (kg m^2), per kg of payload
+        (m^2)) coefficients.
     """
     n = robot.n
     coef = [[{} for _ in range(n)] for _ in range(n)]
@@ -71,7 +82,22 @@ def inertia_coefficients(robot: RobotSpec) -> list[list[dict]]:
 
 
 def inertia_matrix(robot: RobotSpec, q, payload_mass):
-    """M(q) = sum m J_v^T J_v + I J_w^T J_w over all bodies, in closed form (inertia_coefficients)."""
+    """M(q) = sum m J_v^T J_v + I J_w^T J_w over all bodies, in closed form (inertia_coefficients).
+
+    Parameters
+    ----------
+    robot : RobotSpec
+        A planar arm.
+    q : casadi.SX
+        Joint angles (rad).
+    payload_mass : float or casadi.SX
+        The payload's mass (kg).
+
+    Returns
+    -------
+    casadi.SX
+        M(q), n x n (kg m^2).
+    """
     n = robot.n
     cosines = {}
 
@@ -91,7 +117,18 @@ def inertia_matrix(robot: RobotSpec, q, payload_mass):
 
 def gravity_coefficients(robot: RobotSpec) -> list[tuple[float, float]]:
     """g_i = sum_{a >= i} (fixed_a + per_kg_a m) cos(phi_a), phi_a = q_1 + ... + q_(a+1):
-    the (fixed, per kg of payload) weight of every link's absolute angle."""
+    the (fixed, per kg of payload) weight of every link's absolute angle.
+
+    Parameters
+    ----------
+    robot : RobotSpec
+        A planar arm.
+
+    Returns
+    -------
+    list of tuple of float
+        Per link angle, (fixed (N m), per kg of payload (N m / kg)).
+    """
     weights = [(0.0, 0.0)] * robot.n
     for mass, link, _, reach in _bodies(robot):
         for a in range(link + 1):
@@ -102,7 +139,22 @@ def gravity_coefficients(robot: RobotSpec) -> list[tuple[float, float]]:
 
 
 def gravity_vector(robot: RobotSpec, q, payload_mass):
-    """g(q) = dP/dq for the potential of every body (gravity along -y), in closed form."""
+    """g(q) = dP/dq for the potential of every body (gravity along -y), in closed form.
+
+    Parameters
+    ----------
+    robot : RobotSpec
+        A planar arm.
+    q : casadi.SX
+        Joint angles (rad).
+    payload_mass : float or casadi.SX
+        The payload's mass (kg).
+
+    Returns
+    -------
+    casadi.SX
+        g(q), n joint torques (N m).
+    """
     n = robot.n
     phi = [sum(q[j] for j in range(a + 1)) for a in range(n)]
     terms = [_affine(*w, payload_mass) * ca.cos(phi[a]) for a, w in enumerate(gravity_coefficients(robot))]
@@ -110,7 +162,20 @@ def gravity_vector(robot: RobotSpec, q, payload_mass):
 
 
 def christoffel(M, q) -> list[list[list]]:
-    """c[i][j][k] = 1/2 (dM_kj/dq_i + dM_ki/dq_j - dM_ij/dq_k), so C_kj = sum_i c_ijk v_i."""
+    """c[i][j][k] = 1/2 (dM_kj/dq_i + dM_ki/dq_j - dM_ij/dq_k), so C_kj = sum_i c_ijk v_i.
+
+    Parameters
+    ----------
+    M : casadi.SX
+        The inertia matrix, an expression of ``q``.
+    q : casadi.SX
+        The joint angle symbols (rad).
+
+    Returns
+    -------
+    list of list of list of casadi.SX
+        ``c[i][j][k]``, n x n x n.
+    """
     n = M.shape[0]
     dM = [ca.jacobian(M[:, :].reshape((n * n, 1)), q[i]).reshape((n, n)) for i in range(n)]
     return [
@@ -120,7 +185,20 @@ def christoffel(M, q) -> list[list[list]]:
 
 
 def coriolis_matrix(c, v):
-    """C(q, v) from the Christoffel symbols: C_kj = sum_i c_ijk v_i."""
+    """C(q, v) from the Christoffel symbols: C_kj = sum_i c_ijk v_i.
+
+    Parameters
+    ----------
+    c : list of list of list of casadi.SX
+        The Christoffel symbols (``christoffel``).
+    v : casadi.SX
+        Joint velocities (rad/s).
+
+    Returns
+    -------
+    casadi.SX
+        C(q, v), n x n (kg m^2 / s).
+    """
     n = len(c)
     rows = [[sum(c[i][j][k] * v[i] for i in range(n)) for j in range(n)] for k in range(n)]
     return ca.vertcat(*[ca.horzcat(*row) for row in rows])
@@ -152,7 +230,22 @@ class Dynamics:
 @singledispatch
 def model_terms(robot, q, payload_mass) -> tuple:
     """(M(q), g(q)) of a robot as CasADi expressions of q and the payload mass. A new robot
-    type registers its own (``@model_terms.register``)."""
+    type registers its own (``@model_terms.register``).
+
+    Parameters
+    ----------
+    robot : RobotSpec or UrdfArm
+        The robot; its type picks the implementation.
+    q : casadi.SX
+        Joint angle symbols (rad).
+    payload_mass : float or casadi.SX
+        The payload's mass (kg).
+
+    Returns
+    -------
+    tuple of casadi.SX
+        (M(q) (kg m^2), g(q) (N m)).
+    """
     raise TypeError(f"no dynamics for a robot of type {type(robot).__name__}")
 
 
@@ -170,7 +263,24 @@ def _urdf_terms(robot: UrdfArm, q, payload_mass) -> tuple:
 
 @singledispatch
 def velocity_terms(robot, q, v, payload_mass):
-    """C(q, v) v by a recursion of the robot type, or None (then it is formed from C)."""
+    """C(q, v) v by a recursion of the robot type, or None (then it is formed from C).
+
+    Parameters
+    ----------
+    robot : RobotSpec or UrdfArm
+        The robot; its type picks the implementation.
+    q : casadi.SX
+        Joint angle symbols (rad).
+    v : casadi.SX
+        Joint velocity symbols (rad/s).
+    payload_mass : float or casadi.SX
+        The payload's mass (kg).
+
+    Returns
+    -------
+    casadi.SX or None
+        C(q, v) v (N m), or None when the type has no recursion.
+    """
     return None
 
 
@@ -189,7 +299,18 @@ def _products(robot: Robot, q, v, w, m, C) -> tuple:
 
 
 def build_dynamics(robot: Robot) -> Dynamics:
-    """Derive M, C, g and the Christoffel symbols symbolically from the robot data."""
+    """Derive M, C, g and the Christoffel symbols symbolically from the robot data.
+
+    Parameters
+    ----------
+    robot : Robot
+        A planar arm or a URDF arm.
+
+    Returns
+    -------
+    Dynamics
+        Its CasADi functions.
+    """
     n = robot.n
     q = ca.SX.sym("q", n)
     v = ca.SX.sym("v", n)

@@ -8,7 +8,20 @@ SHOWN = 200  # characters of a bad value quoted in a message: a pasted array mus
 
 
 def shorten(text: str, limit: int = SHOWN) -> str:
-    """``text`` cut to at most ``limit`` characters, marked with an ellipsis when cut."""
+    """``text`` cut to at most ``limit`` characters, marked with an ellipsis when cut.
+
+    Parameters
+    ----------
+    text : str
+        The text to show.
+    limit : int
+        The most characters returned.
+
+    Returns
+    -------
+    str
+        ``text``, or its first ``limit - 3`` characters and ``...``.
+    """
     return text if len(text) <= limit else text[: limit - 3] + "..."
 
 

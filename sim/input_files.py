@@ -20,7 +20,20 @@ def read_regular_file(path: str | Path, limit: int) -> bytes:
     """At most ``limit + 1`` bytes of the regular file ``path`` (one more than ``limit`` says it is
     larger). The open does not block and the file is checked before reading: a FIFO would block
     the open (or the read) for ever, and a device (/dev/zero, /dev/urandom) or a directory is no
-    input file. Raises UnreadableFile."""
+    input file. Raises UnreadableFile.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The file to read.
+    limit : int
+        The most bytes the caller accepts.
+
+    Returns
+    -------
+    bytes
+        The file's first ``limit + 1`` bytes at most.
+    """
     try:
         fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
     except ValueError:  # a NUL byte in the path

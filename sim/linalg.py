@@ -12,6 +12,18 @@ def spd_solve(A, b):
     division leaves the critical path and x costs two multiply-adds (measured 4 % faster per
     run than the factorisation). Larger arms take an unrolled LDL^T factorisation, cheaper
     than CasADi's generic symbolic QR for the small inertia matrices of an arm.
+
+    Parameters
+    ----------
+    A : casadi.SX
+        A symmetric positive definite n x n matrix.
+    b : casadi.SX
+        The right-hand side, n rows.
+
+    Returns
+    -------
+    casadi.SX
+        x, n rows.
     """
     if A.shape[0] == 2:
         return _inverse_2x2(A) @ b
@@ -25,7 +37,20 @@ def _inverse_2x2(A):
 
 
 def ldl_solve(A, b):
-    """Solve A x = b for symmetric positive definite A by an unrolled LDL^T factorisation."""
+    """Solve A x = b for symmetric positive definite A by an unrolled LDL^T factorisation.
+
+    Parameters
+    ----------
+    A : casadi.SX
+        A symmetric positive definite n x n matrix.
+    b : casadi.SX
+        The right-hand side, n rows.
+
+    Returns
+    -------
+    casadi.SX
+        x, n rows.
+    """
     n = A.shape[0]
     L = [[None] * n for _ in range(n)]
     D = [None] * n

@@ -132,7 +132,13 @@ def validate_robot(robot: RobotSpec) -> None:
     """Check physical sense: finite non-negative data within the plausibility limits (LENGTH_MAX,
     MASS_MAX, INERTIA_MAX, GRAVITY_MAX), positive lengths, every mass on an existing link and
     within its length, one friction value per joint. Link numbers in messages count from 1, as in
-    the files."""
+    the files.
+
+    Parameters
+    ----------
+    robot : RobotSpec
+        The robot to check; raises ConfigError on the first bad value.
+    """
     if len(robot.links) == 0:
         raise ConfigError("robot.links", "at least one link", 0)
     for i, link in enumerate(robot.links, start=1):
@@ -153,7 +159,15 @@ def validate_robot(robot: RobotSpec) -> None:
 
 
 def check_friction(friction: Friction, n: int) -> None:
-    """One non-negative viscous and Coulomb value per joint, a non-negative smoothing velocity."""
+    """One non-negative viscous and Coulomb value per joint, a non-negative smoothing velocity.
+
+    Parameters
+    ----------
+    friction : Friction
+        The friction to check; raises ConfigError on the first bad value.
+    n : int
+        The number of joints.
+    """
     for key, vec in (("viscous", friction.viscous), ("coulomb", friction.coulomb)):
         check_length(f"robot.friction.{key}", vec, n)
         require(f"robot.friction.{key}", list[NonNegative], list(vec))
@@ -174,6 +188,11 @@ def paper_two_link() -> RobotSpec:
 
     l1 = l2 = 1 m, m1 = m2 = 1 kg at mid-links, I1 = I2 = 0.0833 kg m^2, motor 2 of 0.5 kg at
     the elbow, payload at the distal end of link 2, g = 9.81 m/s^2, no friction.
+
+    Returns
+    -------
+    RobotSpec
+        The two-link arm.
     """
     link = Link(length=1.0, mass=1.0, com=0.5, inertia=0.0833)
     return RobotSpec(
@@ -189,7 +208,18 @@ BUILTIN_ROBOTS = {"paper_two_link": paper_two_link}
 
 
 def builtin_robot(name: str) -> RobotSpec:
-    """A named built-in robot."""
+    """A named built-in robot.
+
+    Parameters
+    ----------
+    name : str
+        A key of ``BUILTIN_ROBOTS``; another raises ConfigError.
+
+    Returns
+    -------
+    RobotSpec
+        The robot.
+    """
     try:
         return BUILTIN_ROBOTS[name]()
     except KeyError:

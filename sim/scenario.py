@@ -202,13 +202,39 @@ class Scenario:
 
 
 def plant_friction(robot, scenario: Scenario) -> Friction | None:
-    """The friction the plant has: the scenario's when it states one, else the robot's."""
+    """The friction the plant has: the scenario's when it states one, else the robot's.
+
+    Parameters
+    ----------
+    robot : Robot
+        The robot, with its ``friction`` (or None).
+    scenario : Scenario
+        The scenario, with its ``friction`` (or None).
+
+    Returns
+    -------
+    Friction or None
+        The plant's friction; None for none.
+    """
     return scenario.friction if scenario.friction is not None else robot.friction
 
 
 def with_robot_defaults(scenario: Scenario, robot) -> Scenario:
     """The scenario with the torque limits it leaves out taken from the robot (a URDF arm's
-    effort limits); the friction is the robot's unless the scenario states one (plant_friction)."""
+    effort limits); the friction is the robot's unless the scenario states one (plant_friction).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario as read.
+    robot : Robot
+        The robot; a URDF arm has ``effort_limits`` (N m).
+
+    Returns
+    -------
+    Scenario
+        The scenario, with the robot's torque limits when it states none.
+    """
     limits = getattr(robot, "effort_limits", None)
     if scenario.torque_limits is None and limits is not None:
         return replace(scenario, torque_limits=tuple(limits))

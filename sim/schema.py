@@ -61,7 +61,20 @@ Label = Annotated[str, AfterValidator(_label)]
 
 def at_most(kind: Any, limit: float) -> Any:
     """A number type ``kind`` (Positive, NonNegative, ...) with the smaller upper limit ``limit``
-    (a physical plausibility limit: the JSON Schema and the messages say it)."""
+    (a physical plausibility limit: the JSON Schema and the messages say it).
+
+    Parameters
+    ----------
+    kind : type
+        A number type of this module.
+    limit : float
+        The largest value allowed.
+
+    Returns
+    -------
+    typing.Annotated
+        The limited type.
+    """
     return Annotated[kind, Field(le=limit)]
 
 
@@ -72,13 +85,39 @@ def _distinct(values: list) -> list:
 
 
 def distinct(kind: Any) -> Any:
-    """A list type ``kind`` whose entries must differ (``uniqueItems`` in the JSON Schema)."""
+    """A list type ``kind`` whose entries must differ (``uniqueItems`` in the JSON Schema).
+
+    Parameters
+    ----------
+    kind : type
+        A list type.
+
+    Returns
+    -------
+    typing.Annotated
+        The list type that refuses repeated entries.
+    """
     return Annotated[kind, Field(json_schema_extra={"uniqueItems": True}), AfterValidator(_distinct)]
 
 
 def tagged(key: str, tags: tuple[str, ...], default: str | None = None) -> Discriminator:
     """A discriminator that reads ``key`` of a table (``default`` when the key is absent), for a
-    union whose members are ``Annotated[Model, Tag(tag)]``; an unknown tag names ``key``."""
+    union whose members are ``Annotated[Model, Tag(tag)]``; an unknown tag names ``key``.
+
+    Parameters
+    ----------
+    key : str
+        The key that names the member.
+    tags : tuple of str
+        The members' tags, the first taken for a value that is no table.
+    default : str or None
+        The tag when the key is absent.
+
+    Returns
+    -------
+    pydantic.Discriminator
+        The union's discriminator.
+    """
 
     def tag(value: Any) -> str | None:
         if isinstance(value, BaseModel):  # a validated model written out (model_dump)
@@ -93,7 +132,18 @@ def tagged(key: str, tags: tuple[str, ...], default: str | None = None) -> Discr
 
 
 def removable(kind: Any) -> Any:
-    """``kind`` or the string "none" (which removes the value: a [[check]] dropping a sub-table)."""
+    """``kind`` or the string "none" (which removes the value: a [[check]] dropping a sub-table).
+
+    Parameters
+    ----------
+    kind : type
+        The type of the value.
+
+    Returns
+    -------
+    typing.Annotated
+        The union of ``kind`` and ``"none"``.
+    """
     return Annotated[Union[Annotated[Literal["none"], Tag("none")], Annotated[kind, Tag("value")]],
                      Discriminator(lambda v: "none" if v == "none" else "value")]
 
@@ -112,7 +162,22 @@ def _adapter(kind: Any) -> TypeAdapter:
 
 def validate(kind: type[M] | Any, data: Any, prefix: str = "") -> M | Any:
     """``data`` read as ``kind`` (a model, or a union of them such as ``RobotTable``); the first
-    problem is a ConfigError whose key path starts with ``prefix``."""
+    problem is a ConfigError whose key path starts with ``prefix``.
+
+    Parameters
+    ----------
+    kind : type
+        A pydantic model, or a union of them.
+    data : object
+        The data read from a file (tables as dicts).
+    prefix : str
+        The key path of ``data`` in its file, for the messages.
+
+    Returns
+    -------
+    object
+        The validated model.
+    """
     try:
         return _adapter(kind).validate_python(data)
     except ValidationError as exc:
@@ -125,6 +190,17 @@ def require(key: str, kind: Any, value: Any, expected: str | None = None) -> Non
 
     The error names ``key`` (plus the 1-based entry of a list); with ``expected`` it reports the
     whole value at ``key`` in those words instead.
+
+    Parameters
+    ----------
+    key : str
+        The value's key path, for the message.
+    kind : type
+        The type the file model declares.
+    value : object
+        The value to check.
+    expected : str or None
+        Words for the message, replacing the type's own.
     """
     try:
         _adapter(kind).validate_python(value)
@@ -134,24 +210,75 @@ def require(key: str, kind: Any, value: Any, expected: str | None = None) -> Non
 
 
 def check_length(key: str, values: Any, n: int, what: str = "numbers (one per joint)") -> None:
-    """Refuse a per-joint vector whose length is not the number of joints ``n``."""
+    """Refuse a per-joint vector whose length is not the number of joints ``n``.
+
+    Parameters
+    ----------
+    key : str
+        The vector's key path, for the message.
+    values : sequence
+        The vector.
+    n : int
+        The number of joints.
+    what : str
+        What the entries are, for the message.
+    """
     if len(values) != n:
         raise ConfigError(key, f"a list of {n} {what}", list(values))
 
 
 def unknown_key(key: str, known: list[str], name: str) -> ConfigError:
     """The error for a key nobody reads (typos must not pass silently); a pasted 10 000-character
-    key is shortened like any value, so the message stays one readable line."""
+    key is shortened like any value, so the message stays one readable line.
+
+    Parameters
+    ----------
+    key : str
+        The unknown key's path.
+    known : list of str
+        The keys read at that place.
+    name : str
+        The unknown key as written.
+
+    Returns
+    -------
+    ConfigError
+        The error, to raise.
+    """
     return ConfigError(short_key(key), f"no such key here; known keys are {sorted(known)}", name)
 
 
 def short_key(key: str) -> str:
-    """A key path for a message: at most KEY_SHOWN characters (a key can be as long as a value)."""
+    """A key path for a message: at most KEY_SHOWN characters (a key can be as long as a value).
+
+    Parameters
+    ----------
+    key : str
+        A key path.
+
+    Returns
+    -------
+    str
+        The path, shortened.
+    """
     return shorten(key, KEY_SHOWN)
 
 
 def join(prefix: str, path: str) -> str:
-    """``prefix`` and a key path: ``a`` + ``b`` is ``a.b``, ``a`` + ``[2]`` is ``a[2]``."""
+    """``prefix`` and a key path: ``a`` + ``b`` is ``a.b``, ``a`` + ``[2]`` is ``a[2]``.
+
+    Parameters
+    ----------
+    prefix : str
+        The outer key path (may be empty).
+    path : str
+        The inner key path (may be empty).
+
+    Returns
+    -------
+    str
+        The joined path.
+    """
     if not prefix or not path:
         return prefix or path
     return prefix + path if path.startswith("[") else f"{prefix}.{path}"
@@ -161,6 +288,20 @@ def config_error(exc: ValidationError, root: Any, prefix: str = "") -> ConfigErr
     """The first error of ``exc`` (validating ``root``) as a ConfigError with a dotted key path.
 
     A missing key next to an unknown one is most likely its typo: the unknown key is reported.
+
+    Parameters
+    ----------
+    exc : pydantic.ValidationError
+        What validation found.
+    root : type
+        The model (or union) validated.
+    prefix : str
+        The key path of the validated data in its file.
+
+    Returns
+    -------
+    ConfigError
+        The error, to raise.
     """
     errors = exc.errors(include_url=False)
     error = errors[0]
@@ -310,7 +451,18 @@ class TomlJsonSchema(GenerateJsonSchema):
 
 
 def json_schema(model: type[BaseModel]) -> dict[str, Any]:
-    """The JSON Schema of a file model, for editors (taplo, Even Better TOML) and validators."""
+    """The JSON Schema of a file model, for editors (taplo, Even Better TOML) and validators.
+
+    Parameters
+    ----------
+    model : type of pydantic.BaseModel
+        A file model.
+
+    Returns
+    -------
+    dict
+        The JSON Schema (draft 2020-12 dialect).
+    """
     return {"$schema": JSON_SCHEMA_DIALECT, **model.model_json_schema(schema_generator=TomlJsonSchema)}
 
 __all__ = ["Strict", "MAGNITUDE", "INT_MAX", "Finite", "Positive", "NonNegative", "Fraction", "Count",

@@ -99,6 +99,16 @@ def direct_call(fn: ca.Function) -> Callable[..., np.ndarray | tuple[np.ndarray,
     for the parameters alone and several milliseconds for the reference table, more than the
     gap to a hand-written C loop. Buffers are reused from a pool (list.pop and append are
     atomic), so concurrent calls from several threads never share one.
+
+    Parameters
+    ----------
+    fn : casadi.Function
+        A compiled or symbolic function.
+
+    Returns
+    -------
+    callable
+        ``call(*inputs)`` on numpy arrays, returning numpy arrays.
     """
     if not all(fn.sparsity_out(i).is_dense() for i in range(fn.n_out())):
         # a buffer holds an output's nonzeros only: a structural zero (a joint whose reference is

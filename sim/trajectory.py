@@ -80,7 +80,13 @@ class Sinusoids(Trajectory):
 
 
 def paper_trajectory() -> Sinusoids:
-    """Eq. (58): q_d1 = pi/4 + 0.5 (1 - cos(pi t / 2)), q_d2 = pi/2 + 0.25 (1 - cos(pi t))."""
+    """Eq. (58): q_d1 = pi/4 + 0.5 (1 - cos(pi t / 2)), q_d2 = pi/2 + 0.25 (1 - cos(pi t)).
+
+    Returns
+    -------
+    Sinusoids
+        The reference (rad).
+    """
     return Sinusoids(
         offset=(0.25 * math.pi + 0.5, 0.5 * math.pi + 0.25),
         amplitude=((-0.5,), (-0.25,)),
@@ -259,7 +265,20 @@ def _evaluate(node, t, key: str):
 
 def parse_formula(text: str, key: str) -> ast.Expression:
     """A formula of t parsed and checked for length and depth (MAX_FORMULA_LENGTH characters,
-    MAX_FORMULA_DEPTH levels), before anything recurses into it."""
+    MAX_FORMULA_DEPTH levels), before anything recurses into it.
+
+    Parameters
+    ----------
+    text : str
+        The formula.
+    key : str
+        Its key path, for the message of the ConfigError raised.
+
+    Returns
+    -------
+    ast.Expression
+        The parsed formula.
+    """
     if len(text) > MAX_FORMULA_LENGTH:
         raise ConfigError(key, f"a formula of at most {MAX_FORMULA_LENGTH} characters", text)
     deep = f"a formula nested at most {MAX_FORMULA_DEPTH} levels deep (calls, powers, signs, parenthesised operands)"
@@ -320,7 +339,19 @@ def check_finite(trajectory: Trajectory, horizon: float, step: float, key: str =
     """Refuse a reference whose q, q' or q'' is not finite, or exceeds MAGNITUDE, at any time the
     simulator evaluates it on [0, horizon] with steps ``step`` (the RK4 stage times t, t + step/2;
     a dense sample of CHECK_POINTS times for very long runs): a pole, a logarithm of a negative
-    number, an overflow. The error names the formula (``key.q[i]``) of an Expression."""
+    number, an overflow. The error names the formula (``key.q[i]``) of an Expression.
+
+    Parameters
+    ----------
+    trajectory : Trajectory
+        The reference.
+    horizon : float
+        The simulated time (s).
+    step : float
+        The integration step (s).
+    key : str
+        The trajectory's key path, for the message of the ConfigError raised.
+    """
     stages = 2 * max(1, round(horizon / step)) + 1
     times = np.arange(stages) * (step / 2) if stages <= CHECK_POINTS else np.linspace(0.0, horizon, CHECK_POINTS)
     for start in range(0, times.size, _CHUNK):

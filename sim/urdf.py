@@ -372,7 +372,34 @@ def arm_from_model(model: UrdfModel, key: str, name: str | None = None, base_lin
     """The UrdfArm of a parsed URDF: the chain from ``base_link`` (default: the root) to
     ``tip_link`` (default: the end of the only chain of movable joints), ``locked`` joints held
     at 0, the payload mount ``(link, offset)``, gravity in the base frame, and ``friction``
-    replacing the URDF's damping and friction when given."""
+    replacing the URDF's damping and friction when given.
+
+    Parameters
+    ----------
+    model : UrdfModel
+        The parsed URDF.
+    key : str
+        The configuration key that named the file, for the messages.
+    name : str or None
+        The arm's name; None for the URDF's.
+    base_link : str or None
+        The chain's fixed base link.
+    tip_link : str or None
+        The chain's last link.
+    locked : tuple of str
+        Movable joints held at 0 rad.
+    payload : tuple or None
+        The payload mount ``(link, offset)`` (offset in m, in that link's frame), or None.
+    gravity : tuple of float
+        Gravity's acceleration in the base frame (m/s^2).
+    friction : Friction or None
+        The joints' friction; None for the URDF's damping and friction.
+
+    Returns
+    -------
+    UrdfArm
+        The arm.
+    """
     tree = _tree(model, key)
     joints = {item.name: item for item in model.joints}
     for j in locked:
@@ -408,7 +435,20 @@ def _label(model: UrdfModel) -> str:
 
 
 def load_urdf_arm(path: str | Path, **options) -> UrdfArm:
-    """The arm of a URDF file (``options`` as for ``arm_from_model``); errors name ``robot.urdf``."""
+    """The arm of a URDF file (``options`` as for ``arm_from_model``); errors name ``robot.urdf``.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The URDF file.
+    **options
+        Keywords of ``arm_from_model``.
+
+    Returns
+    -------
+    UrdfArm
+        The arm.
+    """
     return arm_from_model(read_urdf(Path(path), "robot.urdf"), "robot.urdf", **options)
 
 
@@ -436,7 +476,13 @@ ROBOTS_FOLDER = "cmeel.prefix/share/example-robot-data/robots"
 
 def robots_folder() -> Path:
     """The robots folder of the installed example-robot-data package (it ships plain files; no
-    loader module and no download are needed)."""
+    loader module and no download are needed).
+
+    Returns
+    -------
+    pathlib.Path
+        The folder; ConfigError if the package is not installed.
+    """
     try:
         dist = metadata.distribution("example-robot-data")
     except metadata.PackageNotFoundError:
@@ -446,7 +492,18 @@ def robots_folder() -> Path:
 
 
 def builtin_arm_path(name: str) -> Path:
-    """The URDF file of a built-in arm."""
+    """The URDF file of a built-in arm.
+
+    Parameters
+    ----------
+    name : str
+        A key of ``URDF_BUILTINS``; another raises ConfigError.
+
+    Returns
+    -------
+    pathlib.Path
+        The URDF file.
+    """
     if name not in URDF_BUILTINS:
         raise ConfigError("robot.builtin", f"one of {sorted(URDF_BUILTINS)}", name)
     path = robots_folder() / URDF_BUILTINS[name].path
@@ -457,7 +514,20 @@ def builtin_arm_path(name: str) -> Path:
 
 
 def builtin_arm(builtin: str, **options) -> UrdfArm:
-    """A built-in URDF arm; ``options`` as for ``arm_from_model`` (its locked joints are added)."""
+    """A built-in URDF arm; ``options`` as for ``arm_from_model`` (its locked joints are added).
+
+    Parameters
+    ----------
+    builtin : str
+        A key of ``URDF_BUILTINS``.
+    **options
+        Keywords of ``arm_from_model``.
+
+    Returns
+    -------
+    UrdfArm
+        The arm.
+    """
     path = builtin_arm_path(builtin)
     locked = tuple(dict.fromkeys(URDF_BUILTINS[builtin].locked + tuple(options.pop("locked", ()))))
     model = read_urdf(path, "robot.builtin")

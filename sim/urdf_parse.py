@@ -33,7 +33,18 @@ NAME_SHOWN = 80  # characters of a link's or joint's name quoted in a message
 
 
 def quoted(name: str) -> str:
-    """A link's or joint's name as messages quote it (a pasted 10 000-character name is cut)."""
+    """A link's or joint's name as messages quote it (a pasted 10 000-character name is cut).
+
+    Parameters
+    ----------
+    name : str
+        The name.
+
+    Returns
+    -------
+    str
+        The name in single quotes, cut to NAME_SHOWN characters.
+    """
     return f"'{shorten(name, NAME_SHOWN)}'"
 
 
@@ -72,6 +83,8 @@ class Inertial:
 
 @dataclass(frozen=True)
 class UrdfLink:
+    """A <link>: its name and its <inertial>, None when it has none."""
+
     name: str
     inertial: Inertial | None
 
@@ -88,6 +101,9 @@ class Limits:
 
 @dataclass(frozen=True)
 class UrdfJoint:
+    """A <joint>: its type, parent and child links, origin, unit axis, limits, and the damping
+    (N m s/rad) and friction (N m) of its <dynamics>."""
+
     name: str
     type: str
     parent: str
@@ -225,7 +241,22 @@ class _Reader:
 
 def parse_urdf(text: str, key: str, source: str) -> UrdfModel:
     """The UrdfModel of URDF text; ``key`` (the configuration key that named it) and ``source``
-    (its file name) go into the messages."""
+    (its file name) go into the messages.
+
+    Parameters
+    ----------
+    text : str
+        The URDF document.
+    key : str
+        The configuration key that named it.
+    source : str
+        Its file name.
+
+    Returns
+    -------
+    UrdfModel
+        The model; ConfigError for a document that is no valid URDF.
+    """
     reader = _Reader(key, source)
     try:
         root = ET.fromstring(text)
@@ -235,7 +266,20 @@ def parse_urdf(text: str, key: str, source: str) -> UrdfModel:
 
 
 def read_urdf(path: Path, key: str) -> UrdfModel:
-    """Read and parse a URDF file (a regular file of at most MAX_URDF_BYTES, UTF-8)."""
+    """Read and parse a URDF file (a regular file of at most MAX_URDF_BYTES, UTF-8).
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        The URDF file.
+    key : str
+        The configuration key that named it, for the messages.
+
+    Returns
+    -------
+    UrdfModel
+        The model.
+    """
     try:
         raw = read_regular_file(path, MAX_URDF_BYTES)
     except UnreadableFile as exc:

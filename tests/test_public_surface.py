@@ -304,7 +304,10 @@ def test_the_public_api_is_listed_and_found():
     assert names, "gainbench/__init__.py has no literal __all__"
     unlisted = [n for n in names if not n.startswith("__") and f"``{n}``" not in doc]
     assert not unlisted, f"the gainbench docstring does not list {unlisted}"
-    for name, target in Bindings(tree).lazy().items():
+    lazy = Bindings(tree).lazy()
+    assert lazy, "gainbench/__init__.py serves no names lazily"
+    assert not set(lazy) - set(names), f"served but not in __all__: {sorted(set(lazy) - set(names))}"
+    for name, target in lazy.items():
         parts = target.split(".")
         assert parts[0] == "gainbench", f"{name} is served from {target}, outside the package"
         path = ROOT.joinpath(*parts[1:]).with_suffix(".py")

@@ -388,7 +388,7 @@ def build_cpp(cache: Path, quiet: bool) -> tuple[Path, float]:
     seconds g++ took (0 when it was cached). The name carries a digest of the source, the command
     line, the compiler's version and pin's, so any change rebuilds; a record of the library's own
     SHA-256 beside it catches a damaged file, which is rebuilt."""
-    from gainbench.sim.compile import checked_cache_dir
+    from gainbench.sim.cache_files import checked_cache_dir
 
     cxx = os.environ.get("CXX") or "g++"
     if not shutil.which(cxx):

@@ -5,7 +5,8 @@ flags, so any process (a worker, a later session) with the same function reuses 
 without compiling. Without a C compiler the function runs on CasADi's virtual machine, with a
 warning, unless a compiler is required.
 
-Loading a shared library runs its code, so the cache trusts nothing it did not write itself:
+Loading a shared library runs its code, so the cache trusts nothing it did not write itself
+(the folder, file and lock checks are ``sim.cache_files``'):
 
 - the folder must belong to the current user and not be writable by group or others (a missing
   one is created 0o700); every file is opened without following links and must be a regular
@@ -21,22 +22,19 @@ Loading a shared library runs its code, so the cache trusts nothing it did not w
 """
 from __future__ import annotations
 
-import fcntl
 import hashlib
 import os
 import shutil
-import stat
 import subprocess
 import tempfile
 import time
 import warnings
-from collections.abc import Iterator
-from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
 import casadi as ca
 
+from .cache_files import checked_cache_dir, file_digest, locked, read_checked, reason
 from .errors import CompileError, EnvironmentFault
 
 # -fvisibility=hidden keeps CasADi's helpers (casadi_sq, casadi_fabs, ...) out of the PLT so they inline;
@@ -51,7 +49,6 @@ RECORD_SUFFIX = ".sha256"
 # follow the umask: 0o775 under umask 002, which the checks refuse.)
 FILE_MODE = 0o444
 _RECORD_MAX = 4096  # bytes: a longer record is garbage, not read
-_CHOOSE = "or choose another folder with --cache-dir or GAINBENCH_CACHE_DIR"
 
 
 def cache_dir(override: str | Path | None = None) -> Path:
@@ -70,33 +67,6 @@ def use_cache_dir(path: str | Path | None = None) -> Path:
     inherit it. Raises ``EnvironmentFault`` for a folder that is unsafe or cannot be created."""
     folder = checked_cache_dir(cache_dir(path))
     os.environ[ENV_VAR] = str(folder)
-    return folder
-
-
-def checked_cache_dir(folder: Path) -> Path:
-    """``folder``, created 0o700 if missing, once it is known to be a folder of the current user
-    that group and others cannot write (else anyone could plant a library in it)."""
-    try:
-        folder.mkdir(mode=0o700, parents=True)
-        os.chmod(folder, 0o700)  # mkdir's mode is masked by the umask
-    except FileExistsError:
-        pass
-    except OSError as exc:
-        raise EnvironmentFault(f"cannot create the compile cache {folder}: {_reason(exc)}; fix it, {_CHOOSE}") from exc
-    try:
-        st = os.stat(folder)
-    except OSError as exc:
-        raise EnvironmentFault(f"cannot use the compile cache {folder}: {_reason(exc)}; fix it, {_CHOOSE}") from exc
-    if not stat.S_ISDIR(st.st_mode):
-        raise EnvironmentFault(f"the compile cache {folder} is not a folder: remove it, {_CHOOSE}")
-    if st.st_uid != os.geteuid():
-        raise EnvironmentFault(f"unsafe compile cache {folder}: owned by uid {st.st_uid}, not by you "
-                               f"(uid {os.geteuid()}), so its libraries cannot be trusted: {_CHOOSE[3:]}")
-    if st.st_mode & 0o022:
-        raise EnvironmentFault(f"unsafe compile cache {folder}: writable by group or others (mode "
-                               f"{stat.S_IMODE(st.st_mode):04o}), so anyone could plant a library in it: "
-                               f"fix it with `chmod go-w {folder}` and delete the files it holds (they are "
-                               f"rebuilt), {_CHOOSE}")
     return folder
 
 
@@ -158,10 +128,10 @@ def load_compiled(fn: ca.Function, flags: tuple[str, ...] = DEFAULT_FLAGS, requi
                       RuntimeWarning, stacklevel=2)
         return CompiledFunction(fn, None, False, 0.0, key)
     entry = _Entry(checked_cache_dir(cache_dir()) / f"{fn.name()}_{key[:24]}.so")
-    with _locked(entry.lock, exclusive=False):
+    with locked(entry.lock, exclusive=False):
         if _is_valid(entry):
             return CompiledFunction(_external(fn.name(), entry.library), entry.library, False, 0.0, key)
-    with _locked(entry.lock, exclusive=True):
+    with locked(entry.lock, exclusive=True):
         if _is_valid(entry):  # another process built it while this one waited for the lock
             return CompiledFunction(_external(fn.name(), entry.library), entry.library, False, 0.0, key)
         start = time.perf_counter()
@@ -177,93 +147,19 @@ def _external(name: str, library: Path) -> ca.Function:
         raise CompileError(f"could not load compiled simulator {library}: {exc}") from exc
 
 
-@contextmanager
-def _locked(path: Path, exclusive: bool) -> Iterator[None]:
-    """Hold a ``flock`` on ``path`` (created 0o600). Where no lock file can be made (a read-only
-    or full folder) none is needed: nobody can replace a library there, and a build fails with
-    its own clear error. Without the lock nothing unsafe is loaded either: the checks and the
-    record still apply; only a concurrent build could then be done twice."""
-    try:
-        fd = os.open(path, os.O_RDONLY | os.O_CREAT | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC, 0o600)
-    except OSError:
-        fd = None
-    try:
-        if fd is not None:
-            try:
-                fcntl.flock(fd, fcntl.LOCK_EX if exclusive else fcntl.LOCK_SH)
-            except OSError:  # a file system without locks (some network mounts)
-                pass
-        yield
-    finally:
-        if fd is not None:
-            os.close(fd)
-
-
 def _is_valid(entry: _Entry) -> bool:
     """Whether the library exists and its record holds the SHA-256 of its bytes. Raises
     ``EnvironmentFault`` for a file that is not the user's own regular, protected file."""
-    library = _digest(entry.library)
+    library = file_digest(entry.library)
     if library is None:
         return False
-    record = _read(entry.record, _RECORD_MAX + 1)
+    record = read_checked(entry.record, _RECORD_MAX + 1)
     return record is not None and record == _record_text(library, entry.library).encode()
 
 
 def _record_text(digest: str, library: Path) -> str:
     """A ``sha256sum`` line: ``cd DIR && sha256sum -c NAME.so.sha256`` checks the library by hand."""
     return f"{digest}  {library.name}\n"
-
-
-def _digest(path: Path) -> str | None:
-    """The SHA-256 of a checked file's bytes, None if it does not exist."""
-    with _opened(path) as f:
-        return None if f is None else hashlib.file_digest(f, "sha256").hexdigest()
-
-
-def _read(path: Path, limit: int) -> bytes | None:
-    """Up to ``limit`` bytes of a checked file, None if it does not exist."""
-    with _opened(path) as f:
-        return None if f is None else f.read(limit)
-
-
-@contextmanager
-def _opened(path: Path) -> Iterator:
-    """``path`` opened for reading (None if missing) once it is known to be a regular file of
-    the current user that group and others cannot write. Never follows a symbolic link and
-    never blocks (a FIFO planted under the name is refused, not waited on)."""
-    try:
-        fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC)
-    except FileNotFoundError:
-        fd = None
-    except OSError as exc:
-        if os.path.islink(path):  # O_NOFOLLOW refused it
-            raise _unsafe(path, "it is a symbolic link") from exc
-        raise EnvironmentFault(f"cannot read the compile cache {path}: {_reason(exc)}; fix it, {_CHOOSE}") from exc
-    if fd is None:
-        yield None
-        return
-    try:
-        _check_file(path, os.fstat(fd))
-    except BaseException:
-        os.close(fd)
-        raise
-    with os.fdopen(fd, "rb") as f:
-        yield f
-
-
-def _check_file(path: Path, st: os.stat_result) -> None:
-    """Refuse what the cache never writes: not a regular file, another user's, writable by others."""
-    if not stat.S_ISREG(st.st_mode):
-        raise _unsafe(path, "it is not a regular file")
-    if st.st_uid != os.geteuid():
-        raise _unsafe(path, f"it is owned by uid {st.st_uid}, not by you (uid {os.geteuid()})")
-    if st.st_mode & 0o022:
-        raise _unsafe(path, f"it is writable by group or others (mode {stat.S_IMODE(st.st_mode):04o})")
-
-
-def _unsafe(path: Path, why: str) -> EnvironmentFault:
-    return EnvironmentFault(f"unsafe file in the compile cache {path}: {why}, so it cannot be trusted: "
-                            f"delete it (it is rebuilt), {_CHOOSE}")
 
 
 def _build(cc: str, flags: tuple[str, ...], source: str, entry: _Entry) -> None:
@@ -324,11 +220,9 @@ def _write(folder: Path, name: str, data: bytes) -> None:
 
 
 def _unwritable(folder: Path, exc: OSError) -> EnvironmentFault:
-    return EnvironmentFault(f"cannot write the compile cache {folder}: {_reason(exc)}; "
+    return EnvironmentFault(f"cannot write the compile cache {folder}: {reason(exc)}; "
                             f"fix it and continue with --resume")
 
 
-def _reason(exc: OSError) -> str:
-    """``exc``'s system message in lower case, e.g. ``permission denied``."""
-    text = exc.strerror or str(exc)
-    return text[:1].lower() + text[1:]
+__all__ = ["CompiledFunction", "DEFAULT_FLAGS", "ENV_VAR", "FILE_MODE", "RECORD_SUFFIX", "cache_dir", "find_compiler",
+           "generate_source", "load_compiled", "use_cache_dir"]

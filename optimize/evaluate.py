@@ -20,6 +20,7 @@ from ..design.bounds import ModelBounds, gain_bounds_population, model_bounds
 from ..design.certificate import (Requirement, damping_condition, hypotheses, model_conditions, potentials_population,
                                   quality_population)
 from ..sim.closed_loop import METRICS
+from ..sim.scenario import initial_error
 from ..sim.simulator import SimResult, Simulator
 
 from .spec import Campaign, FamilySearch, Objective, Study
@@ -151,11 +152,7 @@ class Evaluator:
     @cached_property
     def initial_error(self) -> tuple[np.ndarray, np.ndarray]:
         """(q~(0), q~'(0)): where the errors start (V0 and the confinement ball depend on it)."""
-        sc, n = self.study.scenario, self.study.robot.n
-        qd0, vd0, _ = self.study.trajectory.evaluate([0.0])
-        q0 = np.zeros(n) if sc.q0 is None else np.asarray(sc.q0, float)
-        v0 = np.zeros(n) if sc.v0 is None else np.asarray(sc.v0, float)
-        return qd0[0] - q0, vd0[0] - v0
+        return initial_error(self.study.trajectory, self.study.scenario, self.study.robot.n)
 
     def screen(self, thetas: np.ndarray) -> list[tuple[float, dict, str]]:
         """(violation, margins, status) of the certificate hypotheses, the required certificate

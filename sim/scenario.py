@@ -213,3 +213,48 @@ def with_robot_defaults(scenario: Scenario, robot) -> Scenario:
     if scenario.torque_limits is None and limits is not None:
         return replace(scenario, torque_limits=tuple(limits))
     return scenario
+
+
+def initial_state(scenario: Scenario, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Where a run starts: the scenario's q0 and v0, each at rest at 0 when it leaves them out.
+
+    The one home of this default: the simulator, the numpy reference and every certificate
+    (through ``initial_error``) start from it.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The run.
+    n : int
+        The number of joints.
+
+    Returns
+    -------
+    tuple of numpy.ndarray
+        (q(0), q'(0)), each of length n, in rad and rad/s.
+    """
+    q0 = np.zeros(n) if scenario.q0 is None else np.asarray(scenario.q0, float)
+    v0 = np.zeros(n) if scenario.v0 is None else np.asarray(scenario.v0, float)
+    return q0, v0
+
+
+def initial_error(trajectory, scenario: Scenario, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """The tracking error at t = 0: the reference at 0 minus ``initial_state``.
+
+    Parameters
+    ----------
+    trajectory : sim.trajectory.Trajectory
+        The reference (anything with ``evaluate(times) -> (q_d, q_d', q_d'')``).
+    scenario : Scenario
+        The run.
+    n : int
+        The number of joints.
+
+    Returns
+    -------
+    tuple of numpy.ndarray
+        (q~(0), q~'(0)) = (q_d(0) - q(0), q_d'(0) - q'(0)).
+    """
+    qd0, vd0, _ = trajectory.evaluate([0.0])
+    q0, v0 = initial_state(scenario, n)
+    return qd0[0] - q0, vd0[0] - v0

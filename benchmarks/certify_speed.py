@@ -79,7 +79,7 @@ def sampled_extremes(design, samples: int = 50_000, seed: int = 0) -> dict[str, 
 
 
 def measure(design) -> dict:
-    from gainbench.design import bounds
+    from gainbench.design import model_bounds as bounds
     from gainbench.design.certificate import certify
 
     spec = design.certificate_spec()
@@ -139,7 +139,7 @@ def markdown(results: list[dict]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from gainbench.design.bounds import STORE_ENV
+    from gainbench.design.bounds_store import STORE_ENV
 
     os.environ[STORE_ENV] = "0"  # time the computation, not the bounds store
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])

@@ -1,7 +1,7 @@
 """Theorem 1 as a certificate: its conditions with margins, its constants, and what they guarantee.
 
 For a design (robot, reference, scenario, family, gains), an uncertainty set, an operating
-region and a bounds mode, ``certify`` computes the bounds of ``design.bounds``, checks the
+region and a bounds mode, ``certify`` computes the bounds of ``design.model_bounds`` and ``design.gain_bounds``, checks the
 conditions (K_d > 0 with k_d1 > delta_C, structure (15)-(16), K_p^m > 0 and K_p^M > 0 as SDPs),
 chooses alpha, rho and beta2 to make the ultimate-bound radius r = sqrt(eps / (mu c_lo)) as
 small as the theorem allows, and says whether the set the theorem confines the errors to stays
@@ -15,13 +15,17 @@ import math
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
-from scipy.optimize import minimize
 
-from .bounds import CONSTANTS, GainBounds, ModelBounds, Region, gain_bounds, model_bounds
+from ..sim.scenario import initial_error
+
+from .bound_types import CONSTANTS, GainBounds, ModelBounds, Region
+from .describe import ultimate_notes
+from .enclosures import confinement_radius, k_star, potentials_population
 from .files import CertificateSpec, Design
-from .families import GainFamily
-from .interval import evaluate
+from .gain_bounds import gain_bounds
+from .model_bounds import model_bounds
 from .sdp import psd_margin
+from .theorem import AlphaRhoSearch, TheoremConstants, theorem_constants
 from .ultimate import UltimateBound, ultimate_bound
 
 
@@ -40,35 +44,6 @@ class Condition:
     margin: float
     detail: str = ""
     scale: float = 1.0
-
-
-@dataclass(frozen=True)
-class TheoremConstants:
-    """The constants (27)-(57) at one choice of alpha and rho."""
-
-    alpha: float
-    rho: float
-    beta2: float
-    mu: float
-    epsilon: float
-    r: float
-    c1: float
-    c2: float
-    c3: float
-    c4: float
-    c_lo: float
-    c_hi: float
-    eta1: float
-    eta2: float
-    nu1: float
-    nu2: float
-    gamma1: float
-    gamma2: float
-    gamma21: float
-    omega: float
-    V0: float
-    alpha_max_27: float
-    feasible: bool
 
 
 VERDICTS = ("failed", "conditional", "proved")  # weakest first
@@ -215,117 +190,55 @@ def _json_safe(value):
     return value
 
 
-def _constants(b: ModelBounds, k_p1, k_p2, k_d1, k_d2, potential0, e_norm, ed_norm, alpha, rho) -> dict:
-    """Eqs. (27)-(57) as numpy expressions: every argument may be an array (they broadcast), so
-    one call judges a whole population over a whole grid of (alpha, rho)."""
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        eta2 = b.delta_C
-        eta1 = b.delta_M * b.k_qd2 + (b.delta_C + b.k_fd2) * b.k_qd1 + b.delta_g + b.k_fs + b.k_ud
-        k_star = k_d2 + b.k_C * b.k_qd1 + b.k_fd2 + b.delta_C
-        nu1 = k_d1 + b.k_fd1 - (alpha * b.m2 + eta2) - 0.5 * alpha * rho * k_star
-        nu2 = k_p1 - k_star / (2 * rho)
-        c1, c2 = 0.5 * (k_p1 - alpha * b.m2), 0.5 * (b.m1 - alpha * b.m2)
-        c3, c4 = 0.5 * (alpha * b.m2 + k_p2), 0.5 * (alpha + 1) * b.m2
-        c_lo, c_hi = np.minimum(c1, c2), np.maximum(c3, c4)
-        V0 = potential0 + 0.5 * b.m2 * ed_norm**2 + alpha * b.m2 * e_norm * ed_norm
-        omega = np.where(c1 > 0, np.sqrt(np.abs(V0 / c1)), np.inf)
-        gamma1, gamma2, gamma21 = 0.75 * alpha * nu2, 0.75 * nu1, alpha * b.k_C
-        feasible = (np.minimum(np.minimum(c1, c2), np.minimum(nu1, nu2)) > 0) & (gamma2 > gamma21 * omega)
-        alpha_max_27 = np.minimum(np.minimum(k_p1 / b.m2, b.m1 / b.m2),
-                                  2 * (k_d1 + b.k_fd1 - b.delta_C) / (3 * omega * b.k_C + 2 * b.m2 + rho * k_star))
-        beta2 = (gamma2 - gamma21 * omega) * (1 - 1e-9)
-        mu = np.minimum(gamma1, beta2) / c_hi
-        epsilon = eta1**2 / nu1 + alpha * eta1**2 / nu2
-        r = np.sqrt(epsilon / (mu * c_lo))
-        feasible = feasible & np.isfinite(mu) & np.isfinite(r) & (mu > 0)
-        nan = np.full(np.shape(feasible), np.nan)
-        return dict(alpha=alpha, rho=rho, beta2=np.where(feasible, beta2, nan), mu=np.where(feasible, mu, nan),
-                    epsilon=np.where(feasible, epsilon, nan), r=np.where(feasible, r, np.inf), c1=c1, c2=c2, c3=c3,
-                    c4=c4, c_lo=c_lo, c_hi=c_hi, eta1=eta1, eta2=eta2, nu1=nu1, nu2=nu2, gamma1=gamma1, gamma2=gamma2,
-                    gamma21=gamma21, omega=omega, V0=V0, alpha_max_27=alpha_max_27, feasible=feasible)
-
-
-def potentials_population(family: GainFamily, thetas: np.ndarray, e0: np.ndarray, cells_per_joint: int = 128
-                          ) -> np.ndarray:
-    """Guaranteed upper bounds of int_0^e0 z^T K_p(z) dz for many parameter vectors at once.
-
-    Each joint's integral int_0^e0_i s k_pii(s) ds is bounded by an upper Riemann sum over
-    cells of [0, e0_i]: sup_cell k_pii (interval arithmetic on the family's own gains) times
-    int_cell |s| ds; the constant couplings add 1/2 e0^T K_off e0 exactly.
-    """
-    from .bounds import _gain_enclosure_function
-
-    thetas = np.atleast_2d(np.asarray(thetas, float))
-    n, P = family.n_joints, thetas.shape[0]
-    fn, _ = _gain_enclosure_function(family)
-    total = np.zeros(P)
-    edges = np.linspace(0.0, 1.0, cells_per_joint + 1)
-    for i in range(n):
-        if e0[i] == 0:
-            continue
-        a, b = np.minimum(edges[:-1] * e0[i], edges[1:] * e0[i]), np.maximum(edges[:-1] * e0[i], edges[1:] * e0[i])
-        weight = 0.5 * np.abs(b**2 - a**2)  # int over the cell of |s| ds (a cell never straddles 0)
-        lo = np.zeros((cells_per_joint, 2 * n))
-        hi = np.zeros((cells_per_joint, 2 * n))
-        lo[:, i], hi[:, i] = a, b
-        boxes_lo = np.hstack([np.tile(lo, (P, 1)), np.repeat(thetas, cells_per_joint, axis=0)])
-        boxes_hi = np.hstack([np.tile(hi, (P, 1)), np.repeat(thetas, cells_per_joint, axis=0)])
-        _, out_hi = evaluate(fn, boxes_lo, boxes_hi)
-        k_hi = out_hi[:, i + n * i].reshape(P, cells_per_joint)
-        total += (k_hi * weight[None, :]).sum(axis=1)
-    zeros = np.zeros(n)
-    for index, theta in enumerate(thetas):
-        Kp0 = family.gain_matrices(zeros, zeros, theta)[0]
-        off = np.asarray(Kp0, float) - np.diag(np.diag(Kp0))
-        total[index] += 0.5 * float(e0 @ off @ e0)
-    return total
-
-
-def theorem_constants(b: ModelBounds, g: GainBounds, potential0: float, e0: np.ndarray, ed0: np.ndarray,
-                      alpha: float, rho: float) -> TheoremConstants:
-    """Eqs. (27)-(57) for a given alpha and rho (beta2 taken at the top of its interval)."""
-    c = _constants(b, g.k_p1, g.k_p2, g.k_d1, g.k_d2, potential0, float(np.linalg.norm(e0)),
-                   float(np.linalg.norm(ed0)), alpha, rho)
-    values = {k: (bool(v) if k == "feasible" else float(v)) for k, v in c.items()}
-    return TheoremConstants(**values)
-
-
-_GRID_S = np.linspace(-10, -1e-3, 80)  # alpha = alpha_hi 10^s
-_GRID_W = np.linspace(-4, 4, 33)  # rho = rho_min (1 + 10^w)
-
-
 def quality_population(b: ModelBounds, gains: list[GainBounds], potentials: np.ndarray, e0: np.ndarray,
                        ed0: np.ndarray, requirement: "Requirement | None" = None, region: Region | None = None,
                        refine: int = 24) -> dict[str, np.ndarray]:
     """For every candidate at once: the radius r and rate mu at the best admissible (alpha, rho)
-    and the smallest violation of ``requirement`` there (0: met), searched as ``best_constants``
-    does (the same grid, then ``refine`` rounds of a pattern search that halves its step).
+    and the smallest violation of ``requirement`` there (0: met), searched on the grid
+    ``best_constants`` uses, then by ``refine`` rounds of a pattern search that halves its step
+    (``design.theorem.AlphaRhoSearch``).
 
     Vectorised over the population: one numpy pass per round judges a whole generation (a
     campaign's screening step). Every value is achieved at some admissible alpha, rho, so a
     candidate judged to meet a requirement here meets it; "proved" for a regional certificate
     means a confinement ball sqrt(max(V0, eps/mu) / c_lo) inside ``region``.
+
+    Parameters
+    ----------
+    b : ModelBounds
+        The model bounds.
+    gains : list of GainBounds
+        Each candidate's gain bounds.
+    potentials : numpy.ndarray
+        Each candidate's bound of the potential at the initial error.
+    e0, ed0 : numpy.ndarray
+        The initial error q~(0), q~'(0).
+    requirement : Requirement, optional
+        What a candidate must meet (none by default).
+    region : Region, optional
+        The operating region (for a regional "proved").
+    refine : int
+        Rounds of the pattern search.
+
+    Returns
+    -------
+    dict of str to numpy.ndarray
+        ``r``, ``mu`` and ``violation``, one per candidate.
     """
     req = requirement or Requirement()
     P = len(gains)
-    kp1, kp2, kd1, kd2 = (np.array([getattr(g, k) for g in gains]) for k in ("k_p1", "k_p2", "k_d1", "k_d2"))
+    search = AlphaRhoSearch.of(b, gains, potentials, e0, ed0)
     regional = np.array([g.scope != "global" for g in gains])
-    potentials = np.asarray(potentials, float)
     inside = region is None or bool(np.all(np.abs(e0) <= region.error) and np.all(np.abs(ed0) <= region.velocity_error))
     half = math.inf if region is None else region.smallest_half_width
-    e_norm, ed_norm = float(np.linalg.norm(e0)), float(np.linalg.norm(ed0))
 
     def judge(s, w, index, req):
         """(score, miss, r, mu) at grid coordinates s, w (arrays broadcast against ``index``)."""
-        kp1_, kd2_ = kp1[index], kd2[index]
-        k_star = kd2_ + b.k_C * b.k_qd1 + b.k_fd2 + b.delta_C
         with np.errstate(all="ignore"):
-            alpha = np.minimum(kp1_ / b.m2, b.m1 / b.m2) * 10.0 ** np.minimum(s, -1e-12)
-            rho = k_star / (2 * kp1_) * (1 + 10.0**w)
-            c = _constants(b, kp1_, kp2[index], kd1[index], kd2_, potentials[index], e_norm, ed_norm, alpha, rho)
-            feasible = c["feasible"] & (kp1_ > 0) & (b.m1 > 0)
+            c = search.constants(s, w, index)
+            feasible = c["feasible"] & (search.k_p1[index] > 0) & (b.m1 > 0)
             r, mu = np.where(feasible, c["r"], np.inf), np.where(feasible, c["mu"], 0.0)
-            confinement = np.sqrt(np.maximum(c["V0"], c["epsilon"] / mu) / c["c_lo"])
+            confinement = confinement_radius(c["V0"], c["epsilon"], mu, c["c_lo"])
             misses = [np.zeros(np.shape(r))]
             if req.min_mu > 0:
                 misses.append(np.maximum(0.0, 1.0 - mu / req.min_mu))
@@ -339,34 +252,15 @@ def quality_population(b: ModelBounds, gains: list[GainBounds], potentials: np.n
             score = np.where(feasible, 1e3 * miss + np.log(np.where(np.isfinite(r), r, 1e300)), np.inf)
         return score, miss, r, mu
 
-    def search(req):
+    def search_for(req):
         """Each candidate's (s, w): the best grid point, then the pattern search from it."""
-        S, W = np.meshgrid(_GRID_S, _GRID_W, indexing="ij")
-        index = np.repeat(np.arange(P), S.size)
-        score, *_ = judge(np.tile(S.ravel(), P), np.tile(W.ravel(), P), index, req)
-        best = score.reshape(P, -1).argmin(axis=1)
-        s_best, w_best = S.ravel()[best], W.ravel()[best]
-        step = np.tile([_GRID_S[1] - _GRID_S[0], _GRID_W[1] - _GRID_W[0]], (P, 1))  # each candidate's own step
-        current = judge(s_best, w_best, np.arange(P), req)[0]
-        moves = np.array([(1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (-1, -1), (1, -1), (-1, 1)], float)
-        for _ in range(refine):
-            trial_s = np.minimum(s_best[:, None] + moves[None, :, 0] * step[:, :1], -1e-12)
-            trial_w = w_best[:, None] + moves[None, :, 1] * step[:, 1:]
-            t_score = judge(trial_s, trial_w, np.repeat(np.arange(P)[:, None], len(moves), axis=1), req)[0]
-            pick = t_score.argmin(axis=1)
-            rows = np.arange(P)
-            better = t_score[rows, pick] < current
-            s_best = np.where(better, trial_s[rows, pick], s_best)
-            w_best = np.where(better, trial_w[rows, pick], w_best)
-            current = np.where(better, t_score[rows, pick], current)
-            step = np.where(better[:, None], step, 0.5 * step)
-        return s_best, w_best
+        return search.patterned(lambda s, w, index: judge(s, w, index, req)[0], refine)
 
     # The search for the requirement, and, when it asks for a rate or a radius, the plain one
     # (smallest r) as a second start: a design whose requirement was set from its own plain
     # search (a baseline) then meets it exactly, wherever the requirement's own search ends.
     wants_quality = req.min_mu > 0 or math.isfinite(req.max_r)
-    starts = [search(req)] + ([search(Requirement())] if wants_quality else [])
+    starts = [search_for(req)] + ([search_for(Requirement())] if wants_quality else [])
     judged = [judge(s_best, w_best, np.arange(P), req) for s_best, w_best in starts]
     pick = np.argmin(np.stack([score for score, *_ in judged]), axis=0)
     rows = np.arange(P)
@@ -382,40 +276,49 @@ def best_constants(b: ModelBounds, g: GainBounds, potential0: float, e0, ed0, ha
     confinement ball sqrt(max(V0, eps/mu) / c_lo) fits inside the region come first: a radius
     is worth having only where the regional bounds hold. With ``min_mu``, choices whose rate
     reaches it come first (a campaign's requirement is then met at the reported constants).
+    Searched on the grid of ``quality_population``, then by Nelder-Mead
+    (``design.theorem.AlphaRhoSearch``).
+
+    Parameters
+    ----------
+    b : ModelBounds
+        The model bounds.
+    g : GainBounds
+        The gain bounds.
+    potential0 : float
+        A guaranteed upper bound of the potential at the initial error.
+    e0, ed0 : array_like
+        The initial error q~(0), q~'(0).
+    half : float, optional
+        The region's smallest half-width (regional certificates).
+    min_mu : float
+        A rate to reach, 1/s.
+
+    Returns
+    -------
+    TheoremConstants or None
+        The constants at the best choice; None when no choice is admissible.
     """
-    k_star = g.k_d2 + b.k_C * b.k_qd1 + b.k_fd2 + b.delta_C
     if g.k_p1 <= 0 or b.m1 <= 0:
         return None
-    alpha_hi = min(g.k_p1 / b.m2, b.m1 / b.m2)
-    rho_min = k_star / (2 * g.k_p1)
+    search = AlphaRhoSearch.of(b, [g], [potential0], e0, ed0)
 
-    e_norm, ed_norm = float(np.linalg.norm(e0)), float(np.linalg.norm(ed0))
-
-    def coordinates(s, w):
-        return alpha_hi * 10.0 ** np.minimum(s, -1e-12), rho_min * (1 + 10.0 ** np.asarray(w))
-
-    def scores(s, w) -> np.ndarray:
+    def scores(s, w, index) -> np.ndarray:
         """The objective at grid coordinates (arrays): one numpy pass for the whole grid."""
-        c = _constants(b, g.k_p1, g.k_p2, g.k_d1, g.k_d2, potential0, e_norm, ed_norm, *coordinates(s, w))
+        c = search.constants(s, w, index)
         with np.errstate(all="ignore"):
             value = np.where(c["epsilon"] > 0, np.log(c["r"]), -np.log(c["mu"]))
             if min_mu > 0:
                 value = value + np.where(c["mu"] < min_mu, 1e3 + np.log(min_mu / c["mu"]), 0.0)
             if half is not None:
-                confinement = np.sqrt(np.maximum(c["V0"], c["epsilon"] / c["mu"]) / c["c_lo"])
+                confinement = confinement_radius(c["V0"], c["epsilon"], c["mu"], c["c_lo"])
                 value = value + np.where(confinement > half, 1e3 + np.log(confinement / half), 0.0)
         return np.where(c["feasible"], value, np.inf)
 
-    S, W = np.meshgrid(_GRID_S, _GRID_W, indexing="ij")
-    grid = scores(S.ravel(), W.ravel())
-    best = int(np.argmin(grid))
-    if not math.isfinite(grid[best]):
+    best = search.polished(scores)
+    if best is None:
         return None
-    start = np.array([S.ravel()[best], W.ravel()[best]])
-    result = minimize(lambda x: float(scores(x[0], x[1])), start, method="Nelder-Mead",
-                      options={"xatol": 1e-6, "fatol": 1e-10, "maxiter": 2000})
-    x = result.x if result.fun <= grid[best] else start
-    alpha, rho = coordinates(x[0], x[1])
+    alpha, rho = search.coordinates(*best, 0)
     return theorem_constants(b, g, potential0, e0, ed0, float(alpha), float(rho))
 
 
@@ -440,12 +343,10 @@ def _overflowing_constants(b: ModelBounds, g: GainBounds, potential0: float, e0,
     model bounds so large that the theorem's arithmetic overflows), for a failure's detail."""
     if not (math.isfinite(potential0) and g.k_p1 > 0 and b.m2 > 0):
         return ["V0"] if not math.isfinite(potential0) else []
-    k_star = g.k_d2 + b.k_C * b.k_qd1 + b.k_fd2 + b.delta_C
     with np.errstate(all="ignore"):
         alpha = np.float64(min(g.k_p1 / b.m2, b.m1 / b.m2)) * 1e-5
-        rho = np.float64(k_star) / g.k_p1  # numpy numbers: an overflow is inf, not an exception
-        c = _constants(b, g.k_p1, g.k_p2, g.k_d1, g.k_d2, potential0, float(np.linalg.norm(e0)),
-                       float(np.linalg.norm(ed0)), alpha, rho)
+        rho = np.float64(k_star(b, g.k_d2)) / g.k_p1  # numpy numbers: an overflow is inf, not an exception
+        c = AlphaRhoSearch.of(b, [g], [potential0], e0, ed0).at(alpha, rho, 0)
     raw = ("c1", "c2", "c3", "c4", "eta1", "eta2", "nu1", "nu2", "gamma1", "gamma2", "gamma21", "V0")
     return [key for key in raw if not np.all(np.isfinite(c[key]))]  # beta2, mu, r: NaN whenever infeasible
 
@@ -565,10 +466,7 @@ def certify(design: Design, spec: CertificateSpec | None = None, requirement: Re
     b = model_bounds(robot, trajectory, scenario, spec.uncertainty, spec.mode, spec.tolerance, spec.time_budget)
     g = gain_bounds(family, theta, region)
     n = robot.n
-    qd0, vd0, _ = trajectory.evaluate([0.0])
-    q0 = np.zeros(n) if scenario.q0 is None else np.asarray(scenario.q0, float)
-    v0 = np.zeros(n) if scenario.v0 is None else np.asarray(scenario.v0, float)
-    e0, ed0 = qd0[0] - q0, vd0[0] - v0
+    e0, ed0 = initial_error(trajectory, scenario, n)
 
     conditions = model_conditions(b) + hypotheses(b, g, spec.kd_margin)
     notes: list[str] = []
@@ -599,11 +497,8 @@ def certify(design: Design, spec: CertificateSpec | None = None, requirement: Re
     upgraded = sdp is not None and sdp.invariant_set_in_region
     half = region.smallest_half_width
     outside = [i for i in range(n) if abs(e0[i]) > region.error[i] or abs(ed0[i]) > region.velocity_error[i]]
-    if constants is not None:
-        peak = max(constants.V0, constants.epsilon / constants.mu if constants.mu > 0 else math.inf)
-        confinement = math.sqrt(peak / constants.c_lo)
-    else:
-        confinement = math.inf
+    confinement = math.inf if constants is None else float(
+        confinement_radius(constants.V0, constants.epsilon, constants.mu, constants.c_lo))
     ball_in_region = constants is not None and constants.r <= half
     if g.scope == "global":
         region_invariant = certified
@@ -620,20 +515,6 @@ def certify(design: Design, spec: CertificateSpec | None = None, requirement: Re
         if certified and not ball_in_region:
             notes.append(f"the ultimate-bound ball B(r), r = {constants.r:.4g}, is larger than the region itself")
     if sdp is not None:
-        notes.extend(_ultimate_notes(sdp, certified, g.scope == "global" or region_invariant))
+        notes.extend(ultimate_notes(sdp, certified, g.scope == "global" or region_invariant))
     return Certificate(b, g, tuple(conditions), certified, constants, confinement, region_invariant,
                        ball_in_region, tuple(notes), sdp)
-
-
-def _ultimate_notes(sdp: UltimateBound, certified: bool, invariant: bool) -> list[str]:
-    """What the SDP certificate adds to the notes: its bound, and the verdict it proves."""
-    if not sdp.feasible:
-        return [f"SDP ultimate bound: none ({'; '.join(sdp.notes)})"]
-    bound = ", ".join(f"{v:.3g}" for v in sdp.position_bound)
-    out = [f"SDP ultimate bound: |q~_i| <= ({bound}) rad"
-           + ("" if sdp.contains_initial_error else " for initial errors in its invariant set (which does not hold "
-              "the design's own)")]
-    if certified and not invariant and sdp.invariant_set_in_region:
-        out.append("PROVED by the SDP certificate: its invariant set holds the initial error and lies inside the "
-                   "operating region, so the errors never leave it and the regional bounds hold throughout")
-    return out

@@ -23,7 +23,7 @@ from ..sim.scenario import Scenario
 from ..sim.schema import Label, NonNegative, Positive, Strict, at_most, check_length, json_schema, validate
 from ..sim.trajectory import Trajectory, check_finite
 
-from .bounds import BoundsMode, HalfWidths, Region, UncertaintySet
+from .bound_types import BoundsMode, HalfWidths, Region, UncertaintySet
 from .families import FAMILIES, GainFamily, GainVector, Parameter, domain_schema, get_family
 
 

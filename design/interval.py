@@ -212,3 +212,42 @@ def enclose(fn: ca.Function, lower, upper, per_dim) -> tuple[np.ndarray, np.ndar
     """Enclosures of fn over every cell of a grid on [lower, upper]: (cells, n_out) arrays."""
     lo, hi = cells(lower, upper, per_dim)
     return evaluate(fn, lo, hi)
+
+
+def cells_per_dim(dims: int, budget: int = 200_000, most: int = 512) -> int:
+    """How many cells per dimension a grid over ``dims`` dimensions gets from a cell budget.
+
+    Parameters
+    ----------
+    dims : int
+        The dimensions gridded (0 counts as 1).
+    budget : int
+        The cells of the whole grid, about.
+    most : int
+        The most cells per dimension.
+
+    Returns
+    -------
+    int
+        budget^(1/dims), between 4 and ``most``.
+    """
+    return max(4, min(most, int(budget ** (1.0 / max(dims, 1)))))
+
+
+def upper_abs(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """The largest absolute value of each interval [lo, hi].
+
+    Parameters
+    ----------
+    lo, hi : numpy.ndarray
+        The intervals' ends.
+
+    Returns
+    -------
+    numpy.ndarray
+        max(|lo|, |hi|), elementwise.
+    """
+    return np.maximum(np.abs(lo), np.abs(hi))
+
+
+__all__ = ["TWO_PI", "cells", "cells_per_dim", "enclose", "evaluate", "upper_abs", "widen"]

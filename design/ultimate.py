@@ -18,7 +18,7 @@ inside the box invariant (containing the initial error when it can); later stage
 everything on the box the previous stage's ultimate set lies in, where the nonlinear gains are
 stiffer and the payload mismatch smaller, until the bound stops shrinking.
 
-Every number that enters is guaranteed (``design.bounds``, ``design.refine``, interval
+Every number that enters is guaranteed (``design.model_bounds``, ``design.enclosures``, ``design.refine``, interval
 arithmetic), and every SDP solution is checked afterwards in floating point before it counts:
 an LMI the solver claims but the check refutes is treated as infeasible. The derivation, its
 assumptions and why each LMI implies the claim are in docs/ultimate_bound.md.
@@ -41,10 +41,15 @@ import cvxpy as cp
 import numpy as np
 
 from ..sim.dynamics import build_dynamics
-from ..sim.scenario import plant_friction
-from .bounds import GainBounds, ModelBounds, Region, _gain_groups, _kinks_as_abs, _payload_matrix
+from ..sim.scenario import initial_error, plant_friction, starting_state
+
+from .bound_types import GainBounds, ModelBounds, Region
+from .enclosures import (GainMatrices, diagonal_damping, gain_hulls, kd_coupling_row_sums, kp_structure,
+                         potentials_population)
 from .interval import cells as grid_cells, evaluate
+from .model_bounds import payload_matrix
 from .refine import SymmetricMatrixFunction, extreme_eigenvalue
+from .trajectory_bounds import kinks_as_abs
 
 METHOD = ("SDP: V = kappa (1/2 q~'^T M q~' + U(q~)) + eps q~^T M q~' + 1/2 q~^T S q~, invariant and ultimate "
           "sublevel sets (S-procedure, vertices of the damping box), re-bounded on nested boxes")
@@ -196,7 +201,7 @@ class _Context:
 def _reference(trajectory) -> ca.Function:
     """t -> (q_d, q_d', q_d'') with the position's kinks written with abs (as trajectory_bounds)."""
     t = ca.SX.sym("t")
-    q = _kinks_as_abs(ca.cse(ca.densify(ca.vertcat(trajectory.position(t)))), t)
+    q = kinks_as_abs(ca.cse(ca.densify(ca.vertcat(trajectory.position(t)))), t)
     v = ca.jacobian(q, t)
     return ca.Function("reference", [t], [q, v, ca.jacobian(v, t)])
 
@@ -245,7 +250,7 @@ def _mismatch_function(robot, trajectory, joint: int, relative: bool) -> Symmetr
 
     def build(x):
         q, v_d, a_d = _configuration(trajectory, x, relative)
-        h = _payload_matrix(dyn, q) @ a_d + dyn.h(q, v_d, 1.0) - dyn.h(q, v_d, 0.0) + dyn.g(q, 1.0) - dyn.g(q, 0.0)
+        h = payload_matrix(dyn, q) @ a_d + dyn.h(q, v_d, 1.0) - dyn.h(q, v_d, 0.0) + dyn.g(q, 1.0) - dyn.g(q, 0.0)
         return ca.reshape(h[joint] * h[joint], 1, 1)
     return SymmetricMatrixFunction(build, 1 + robot.n)
 
@@ -275,7 +280,7 @@ def _refined_root(fn: SymmetricMatrixFunction, boxes, ctx: _Context) -> float:
     return math.sqrt(max(_refined(fn, boxes, "max", ctx), 0.0))
 
 
-def _refinable(ctx: _Context, relative: bool) -> bool:
+def _refinable(ctx: _Context) -> bool:
     """Whether a refinement over (t, q~) or (t, q) is affordable (1 + n dimensions)."""
     return 1 + ctx.n <= MAX_REFINED_DIMS
 
@@ -290,7 +295,7 @@ def _mismatch_bounds(ctx: _Context, box: Box) -> tuple[np.ndarray, str]:
     if ctx.deviation == 0 or not ctx.robot.payload:
         return rest, "no payload mismatch: friction and disturbance only"
     boxes, relative = _time_error_box(ctx, box)
-    if not _refinable(ctx, relative):
+    if not _refinable(ctx):
         b = ctx.model
         bound = b.delta_M * b.k_qd2 + b.k_C_delta * b.k_qd1**2 + b.delta_g  # Theorem 1's eta1 terms
         return np.full(n, bound) + rest, "model bounds: delta_M k_qd2 + k_C_delta k_qd1^2 + delta_g on every joint"
@@ -305,7 +310,7 @@ def _coriolis_bounds(ctx: _Context, box: Box) -> tuple[float, float, str]:
     b, n = ctx.model, ctx.n
     ref, payload = b.k_C * b.k_qd1, b.delta_C
     boxes, relative = _time_error_box(ctx, box)
-    if not _refinable(ctx, relative):
+    if not _refinable(ctx):
         return ref, payload, "model bounds: k_C k_qd1 and delta_C"
     def operator(mass):
         return _coriolis_function(ctx.robot, ctx.trajectory, mass, relative)
@@ -343,32 +348,28 @@ def _inertia_sandwich(ctx: _Context, box: Box) -> tuple[np.ndarray, np.ndarray, 
     return alpha * M_c, beta * M_c, "alpha M_c <= M <= beta M_c, extreme eigenvalues refined on the box"
 
 
-def _gain_hulls(ctx: _Context, box: Box, budget: int = 256) -> tuple[np.ndarray, np.ndarray]:
-    """Guaranteed hulls over the (finite) box of [vec K_p; vec K_d; vec(K_d - K_d^T)], each
-    output gridded over the errors it depends on (as gain_bounds_population)."""
-    from .bounds import _gain_enclosure_function, _cells_per_dim
+@dataclass(frozen=True)
+class _BoxGains:
+    """K_p^m, K_p^M, the damping's hulls (friction included) and K_d's coupling radius on a box."""
 
-    n = ctx.n
-    half = np.concatenate([box.error, box.velocity])
-    size = _gain_enclosure_function(ctx.family)[0].numel_out(0)
-    hull_lo, hull_hi = np.full(size, np.inf), np.full(size, -np.inf)
-    for dims, fn, index in _gain_groups(ctx.family):
-        per = _cells_per_dim(len(dims), budget, most=256) if dims else 1
-        lo, hi = grid_cells(-half, half, [per if d in dims else 1 for d in range(2 * n)])
-        theta = np.tile(ctx.theta, (lo.shape[0], 1))
-        out_lo, out_hi = evaluate(fn, np.hstack([lo, theta]), np.hstack([hi, theta]))
-        hull_lo[index], hull_hi[index] = out_lo.min(axis=0), out_hi.max(axis=0)
-    return hull_lo, hull_hi
+    Kp_m: np.ndarray
+    Kp_M: np.ndarray
+    kd_lo: np.ndarray
+    kd_hi: np.ndarray
+    coupling: float
+    how: str
 
 
-def _gain_box_bounds(ctx: _Context, box: Box) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float, str]:
-    """(K_p^m, K_p^M, damping lo, damping hi, K_d coupling radius, how) on the box, friction
-    included: interval hulls of the family's gains on a finite box, intersected with the
-    family's global bounds when it has them (an unbounded box has only those)."""
+def _gain_box_bounds(ctx: _Context, box: Box) -> _BoxGains:
+    """The gains on the box, friction included: interval hulls of the family's gains on a finite
+    box, intersected with the family's global bounds when it has them (an unbounded box has only
+    those)."""
     n, g = ctx.n, ctx.gains
     if box.finite:
         with np.errstate(over="ignore", invalid="ignore"):  # overflowing gains stay non-finite: refused later
-            Kp_m, Kp_M, kd_lo, kd_hi, coupling, how = _finite_box_gains(ctx, box)
+            found = _finite_box_gains(ctx, box)
+        Kp_m, Kp_M, kd_lo, kd_hi, coupling, how = (found.Kp_m, found.Kp_M, found.kd_lo, found.kd_hi, found.coupling,
+                                                   found.how)
     else:
         inf = np.full(n, np.inf)
         Kp_m, Kp_M, kd_lo, kd_hi = g.couplings - np.diag(inf), g.couplings + np.diag(inf), -inf, inf
@@ -380,56 +381,43 @@ def _gain_box_bounds(ctx: _Context, box: Box) -> tuple[np.ndarray, np.ndarray, n
         Kp_M[diag, diag] = np.minimum(Kp_M[diag, diag], bounds[1])
         kd_lo, kd_hi = np.maximum(kd_lo, bounds[2] + ctx.viscous), np.minimum(kd_hi, bounds[3] + ctx.viscous)
         how += ", within the family's global bounds" if box.finite else ""
-    return Kp_m, Kp_M, kd_lo, kd_hi, coupling, how
+    return _BoxGains(Kp_m, Kp_M, kd_lo, kd_hi, coupling, how)
 
 
-@lru_cache(maxsize=64)
-def _diagonal_damping(family) -> bool:
-    """Whether K_d's off-diagonal entries are structurally zero (CasADi sparsity, exact)."""
-    from .families import CASADI_OPS
-
-    n = family.n_joints
-    e, ed, th = ca.SX.sym("e", n), ca.SX.sym("ed", n), ca.SX.sym("theta", family.n_params)
-    _, Kd = family.gains(e, ed, family.split(th), CASADI_OPS)
-    Kd = ca.SX(Kd)
-    return all(Kd[i, j].is_zero() for i in range(n) for j in range(n) if i != j)
-
-
-def _finite_box_gains(ctx: _Context, box: Box):
-    """``_gain_box_bounds`` on a finite box: from the gains' interval hulls."""
+def _finite_box_gains(ctx: _Context, box: Box) -> _BoxGains:
+    """``_gain_box_bounds`` on a finite box: from the gains' interval hulls (``design.enclosures``)."""
     n = ctx.n
-    lo, hi = _gain_hulls(ctx, box)
-    nn = n * n
-    kp_lo, kp_hi = lo[:nn].reshape(n, n, order="F"), hi[:nn].reshape(n, n, order="F")
-    kd_lo, kd_hi = lo[nn:2 * nn].reshape(n, n, order="F"), hi[nn:2 * nn].reshape(n, n, order="F")
-    diag = np.arange(n)
-    off = ~np.eye(n, dtype=bool)
-    couplings = np.where(off, 0.5 * (kp_lo + kp_hi), 0.0)
-    if np.any(np.where(off, kp_hi - kp_lo, 0.0) > 1e-9 * (1 + np.abs(couplings))) or \
-            np.any(np.abs(couplings - couplings.T) > 1e-12):
+    lo, hi = gain_hulls(ctx.family, ctx.theta[None, :], np.concatenate([box.error, box.velocity]))
+    hulls = GainMatrices.of(lo, hi, n)
+    structure = kp_structure(hulls.kp_lo, hulls.kp_hi)
+    if not structure.holds[0]:
         nan = np.full((n, n), np.nan)  # not structure (15) on this box: no potential U, no bound
-        return nan, nan, np.full(n, np.nan), np.full(n, np.nan), math.nan, "K_p is not of structure (15) on the box"
+        return _BoxGains(nan, nan, np.full(n, np.nan), np.full(n, np.nan), math.nan,
+                         "K_p is not of structure (15) on the box")
+    diag = np.arange(n)
+    couplings = structure.couplings[0]
+    kp_lo, kp_hi, kd_lo, kd_hi = hulls.kp_lo[0], hulls.kp_hi[0], hulls.kd_lo[0], hulls.kd_hi[0]
     Kp_m, Kp_M = couplings + np.diag(kp_lo[diag, diag]), couplings + np.diag(kp_hi[diag, diag])
     how = "interval enclosures of the family's gains on the box"
-    if _diagonal_damping(ctx.family):
-        return Kp_m, Kp_M, kd_lo[diag, diag] + ctx.viscous, kd_hi[diag, diag] + ctx.viscous, 0.0, how
+    damping_lo, damping_hi = kd_lo[diag, diag] + ctx.viscous, kd_hi[diag, diag] + ctx.viscous
+    if diagonal_damping(ctx.family):
+        return _BoxGains(Kp_m, Kp_M, damping_lo, damping_hi, 0.0, how)
     # coupled: K_d = D + O with D between its diagonal hulls and ||O|| <= the largest row sum of |O|
-    off_abs = np.where(off, np.maximum(np.abs(kd_lo), np.abs(kd_hi)), 0.0)
-    return (Kp_m, Kp_M, kd_lo[diag, diag] + ctx.viscous, kd_hi[diag, diag] + ctx.viscous,
-            float(off_abs.sum(axis=1).max()), how + " (K_d coupled: its off-diagonal part norm-bounded)")
+    return _BoxGains(Kp_m, Kp_M, damping_lo, damping_hi, float(kd_coupling_row_sums(kd_lo, kd_hi).max()),
+                     how + " (K_d coupled: its off-diagonal part norm-bounded)")
 
 
 def stage_bounds(ctx: _Context, box: Box, e_norm: float) -> StageBounds:
     """Every bound a stage's LMIs use, guaranteed on ``box`` (where ||q~|| <= ``e_norm`` too)."""
-    Kp_m, Kp_M, kd_lo, kd_hi, kd_radius, gains_how = _gain_box_bounds(ctx, box)
+    gains = _gain_box_bounds(ctx, box)
     M_lo, M_hi, inertia_how = _inertia_sandwich(ctx, box)
     omega, omega_how = _mismatch_bounds(ctx, box)
     ref, payload, coriolis_how = _coriolis_bounds(ctx, box)
     e_norm = min(e_norm, float(np.linalg.norm(box.error)))
-    methods = {"gains": gains_how, "inertia": inertia_how, "mismatch": omega_how, "coriolis": coriolis_how,
+    methods = {"gains": gains.how, "inertia": inertia_how, "mismatch": omega_how, "coriolis": coriolis_how,
                "k_C": f"model bound ({ctx.model.mode} mode)"}
-    return StageBounds(box, e_norm, M_lo, M_hi, Kp_m, Kp_M, kd_lo, kd_hi, kd_radius, ctx.model.k_C, ref, payload,
-                       omega, methods)
+    return StageBounds(box, e_norm, M_lo, M_hi, gains.Kp_m, gains.Kp_M, gains.kd_lo, gains.kd_hi, gains.coupling,
+                       ctx.model.k_C, ref, payload, omega, methods)
 
 
 # -- the LMIs -----------------------------------------------------------------------------------
@@ -894,18 +882,14 @@ def _context(design, spec, b: ModelBounds, g: GainBounds, potential0: float | No
     if not b.finite or not b.m1 > 0:
         return "not applicable: the model bounds are not finite or m1 is not positive"
     gains = (g.k_p1, g.k_p2, g.k_d1, g.k_d2) + tuple(g.kp_min) + tuple(g.kp_max)
-    # structure (15) includes each k_pii depending on q~_i alone (bounds.kp_separable): K_p(q~) q~
+    # structure (15) includes each k_pii depending on q~_i alone (enclosures.kp_separable): K_p(q~) q~
     # is then the gradient of the potential U that V uses
     if not g.structure_ok or not all(math.isfinite(v) for v in gains) or min(g.kp_min) <= 0:
         return "not applicable: the gains are not of structure (15) with finite, positive k_pii^m on the region"
     n = robot.n
-    qd0, vd0, _ = design.trajectory.evaluate([0.0])
-    q0 = np.zeros(n) if sc.q0 is None else np.asarray(sc.q0, float)
-    v0 = np.zeros(n) if sc.v0 is None else np.asarray(sc.v0, float)
-    e0, ed0 = qd0[0] - q0, vd0[0] - v0
+    e0, ed0 = initial_error(design.trajectory, sc, n)
+    q0, _ = starting_state(sc, n)
     if potential0 is None:
-        from .certificate import potentials_population
-
         potential0 = float(potentials_population(design.family, np.asarray(design.theta, float)[None, :], e0,
                                                  cells_per_joint=2048)[0])
     f = plant_friction(robot, sc)
@@ -975,8 +959,6 @@ def _first_stage(ctx: _Context, initial: _Initial, deadline: float) -> tuple[Sta
 
 
 def _with_norm(bounds: StageBounds, e_norm: float) -> StageBounds:
-    from dataclasses import replace
-
     return replace(bounds, e_norm=e_norm)
 
 
@@ -992,8 +974,6 @@ def _start_level(previous: Stage, solution: Solution, margin: float) -> float:
 def _chain(stages: list[Stage], level0: float, margin: float = SETTLE_MARGIN) -> list[Stage]:
     """The stages with their start times and levels for trajectories whose first V is at most
     ``level0`` at t = 0: each stage starts when the previous one's settled set is reached."""
-    from dataclasses import replace
-
     out = [replace(stages[0], start=0.0, start_level=level0)]
     for stage in stages[1:]:
         prev = out[-1]

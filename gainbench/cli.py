@@ -98,6 +98,8 @@ CERTIFY_EXIT = {"proved": 0, "conditional": 3, "failed": 1}
 
 
 def _certificate_text(name: str, family: str, cert) -> str:
+    from .design.describe import ultimate_lines
+
     b, g, c = cert.bounds, cert.gains, cert.constants
     lines = [f"design {name} ({family}): {cert.verdict.upper()} (Theorem 1, {g.scope} scope, bounds mode {b.mode})",
              f"  model: m1 {b.m1:.4g}  m2 {b.m2:.4g}  k_C {b.k_C:.4g}  k_C_delta {b.k_C_delta:.4g}  "
@@ -111,7 +113,7 @@ def _certificate_text(name: str, family: str, cert) -> str:
     if c is not None:
         lines.append(f"  alpha {c.alpha:.4g}  rho {c.rho:.4g}  beta2 {c.beta2:.4g}  rate mu {c.mu:.4g} 1/s  "
                      f"epsilon {c.epsilon:.4g}  radius r {c.r:.4g}")
-    lines += _ultimate_lines(cert.ultimate, c.r if c is not None else None)
+    lines += ultimate_lines(cert.ultimate, c.r if c is not None else None)
     if g.scope == "global":
         lines.append("  region: not needed (global bounds)")
     else:
@@ -124,22 +126,6 @@ def _certificate_text(name: str, family: str, cert) -> str:
     lines += [f"  note: {note}" for note in cert.notes]
     lines.append(f"  verdict: {VERDICT_MEANING[cert.verdict]}")
     return "\n".join(lines)
-
-
-def _ultimate_lines(u, r) -> list[str]:
-    """The SDP ultimate bound beside Theorem 1's radius r (design.ultimate)."""
-    if u is None:
-        return []
-    if not u.feasible:
-        return [f"  SDP ultimate bound: none ({'; '.join(u.notes)})"]
-    beside = f" (Theorem 1: ||(q~, q~')|| <= r = {r:.4g})" if r is not None else ""
-    holds = "holds" if u.contains_initial_error else "does NOT hold"
-    return [f"  SDP ultimate bound: |q~_i| <= {_fmt(u.position_bound)} rad, ||(q~, q~')|| <= {u.state_bound:.4g}"
-            + beside,
-            f"    invariant set |q~_i| <= {_fmt(u.invariant_position_bound)} rad, |q~'_i| <= "
-            f"{_fmt(u.invariant_velocity_bound)} rad/s {holds} the initial error and "
-            f"{'lies' if u.invariant_set_inside else 'does NOT lie'} inside the region; settled by t = "
-            f"{u.settling_time:.3g} s; {len(u.stages)} stages in {u.solve_time:.2f} s"]
 
 
 VERDICT_MEANING = {

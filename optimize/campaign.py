@@ -338,8 +338,9 @@ def _as_strong_as_baseline(campaign: Campaign, search: FamilySearch) -> Requirem
     """The baseline's verdict, and its rate and radius as the screening computes them (the same
     grid and pattern search every candidate is judged by), so the baseline meets its own
     requirement exactly and a candidate passes only by being at least as good."""
-    from ..design.bounds import gain_bounds_population
-    from ..design.certificate import potentials_population, quality_population
+    from ..design.certificate import quality_population
+    from ..design.enclosures import potentials_population
+    from ..design.gain_bounds import gain_bounds_population
 
     study, theta = campaign.study, np.asarray(search.baseline.theta, float)[None, :]
     # Theorem 1 alone: the screening judges candidates by it (an SDP-proved baseline would ask

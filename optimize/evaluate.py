@@ -16,9 +16,11 @@ from functools import cached_property
 
 import numpy as np
 
-from ..design.bounds import ModelBounds, gain_bounds_population, model_bounds
-from ..design.certificate import (Requirement, damping_condition, hypotheses, model_conditions, potentials_population,
-                                  quality_population)
+from ..design.bound_types import ModelBounds
+from ..design.certificate import Requirement, damping_condition, hypotheses, model_conditions, quality_population
+from ..design.enclosures import potentials_population
+from ..design.gain_bounds import gain_bounds_population
+from ..design.model_bounds import model_bounds
 from ..sim.closed_loop import METRICS
 from ..sim.scenario import initial_error
 from ..sim.simulator import SimResult, Simulator

@@ -7,6 +7,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from ..design.certificate import Certificate, certify
+from ..design.describe import ultimate_cells
 from ..design.families import GainFamily
 from ..design.files import CertificateSpec, Design
 from ..sim.closed_loop import ClosedLoop
@@ -95,18 +96,6 @@ class Views:
                  "tail": np.array([max(r.tail_max_error) for r in runs]),
                  "peak": np.array([r.peak_torque for r in runs])}
         return DesignView(label, family, theta, ts, ts.result, settle_time(ts), certificates, sweep, primary)
-
-
-def ultimate_cells(sdp: dict | None) -> tuple[str, str]:
-    """The SDP ultimate bound of a certificate record as two cells: its per-joint bound and what
-    its invariant set holds ('-' when it was not computed, 'not proved' when its LMIs failed)."""
-    if sdp is None:
-        return "-", "-"
-    if not sdp.get("feasible") or sdp.get("position_bound") is None:
-        return "not proved", "-"
-    bound = ", ".join(fmt(b, 3) for b in sdp["position_bound"])
-    held = "holds q~(0)" if sdp.get("contains_initial_error") else "not q~(0)"
-    return bound, held + (", in region" if sdp.get("invariant_set_in_region") else "")
 
 
 def _ultimate_cell(sdp: dict | None) -> str:

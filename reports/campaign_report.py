@@ -18,7 +18,8 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from .analysis import DesignView, Views, comparison_cells, comparison_rows, finite, fmt, ultimate_cells
+from ..design.describe import ultimate_cells
+from .analysis import DesignView, Views, comparison_cells, comparison_rows, finite, fmt
 from .figures import (convergence_figure, design_colours, figure1, pareto_figure, rate_sweep_figure,
                       robustness_figure)
 from .layout import Flow, Page, plot_page, table_pages, text_pages

@@ -28,7 +28,7 @@ from .dynamics import Dynamics, build_dynamics
 from .errors import ConfigError
 from .linalg import spd_solve
 from .robot import Robot
-from .scenario import Scenario, initial_state, plant_friction, with_robot_defaults
+from .scenario import Scenario, plant_friction, starting_state, with_robot_defaults
 from .trajectory import Trajectory
 
 CHUNK_STEPS = 10_000
@@ -665,4 +665,4 @@ class ClosedLoop:
         return np.concatenate([theta, [payload, payload_nominal, self.scenario.tail_time], limits])
 
     def initial_state(self) -> np.ndarray:
-        return np.concatenate(initial_state(self.scenario, self.n))
+        return np.concatenate(starting_state(self.scenario, self.n))

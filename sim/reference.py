@@ -15,7 +15,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from .robot import RobotSpec
-from .scenario import Scenario, initial_state
+from .scenario import Scenario, starting_state
 
 
 def _jacobians(robot: RobotSpec, q: np.ndarray, link: int, dist: float):
@@ -100,7 +100,7 @@ def simulate(robot: RobotSpec, trajectory: Callable, feedback: Callable, scenari
              atol: float = 1e-12, max_step: float = np.inf):
     """Integrate the reference closed loop with solve_ivp; returns (final y, solve_ivp result)."""
     n = robot.n
-    q0, v0 = initial_state(scenario, n)
+    q0, v0 = starting_state(scenario, n)
     y0 = np.concatenate([q0, v0, np.zeros(3 * n)])
     rhs = closed_loop_rhs(robot, trajectory, feedback, scenario, payload, payload_nominal)
     horizon = scenario.steps * scenario.dt

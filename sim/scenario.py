@@ -215,7 +215,7 @@ def with_robot_defaults(scenario: Scenario, robot) -> Scenario:
     return scenario
 
 
-def initial_state(scenario: Scenario, n: int) -> tuple[np.ndarray, np.ndarray]:
+def starting_state(scenario: Scenario, n: int) -> tuple[np.ndarray, np.ndarray]:
     """Where a run starts: the scenario's q0 and v0, each at rest at 0 when it leaves them out.
 
     The one home of this default: the simulator, the numpy reference and every certificate
@@ -239,7 +239,7 @@ def initial_state(scenario: Scenario, n: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def initial_error(trajectory, scenario: Scenario, n: int) -> tuple[np.ndarray, np.ndarray]:
-    """The tracking error at t = 0: the reference at 0 minus ``initial_state``.
+    """The tracking error at t = 0: the reference at 0 minus ``starting_state``.
 
     Parameters
     ----------
@@ -256,5 +256,5 @@ def initial_error(trajectory, scenario: Scenario, n: int) -> tuple[np.ndarray, n
         (q~(0), q~'(0)) = (q_d(0) - q(0), q_d'(0) - q'(0)).
     """
     qd0, vd0, _ = trajectory.evaluate([0.0])
-    q0, v0 = initial_state(scenario, n)
+    q0, v0 = starting_state(scenario, n)
     return qd0[0] - q0, vd0[0] - v0

@@ -4,7 +4,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gainbench.design.bounds import Region, UncertaintySet, gain_bounds, model_bounds, trajectory_bounds
+from gainbench.design.bound_types import Region, UncertaintySet
+from gainbench.design.gain_bounds import gain_bounds
+from gainbench.design.model_bounds import model_bounds
+from gainbench.design.trajectory_bounds import trajectory_bounds
 from gainbench.design.families import get_family
 from gainbench.sim.dynamics import build_dynamics
 from gainbench.sim.errors import ConfigError
@@ -145,7 +148,7 @@ def test_waypoint_bounds_in_closed_form_are_the_attained_sups():
     above dense sampling and within 0.1 % of it, and never above the generic enclosure."""
     import casadi as ca
 
-    from gainbench.design.bounds import _enclosed_trajectory_bounds, trajectory_bounds
+    from gainbench.design.trajectory_bounds import _enclosed_trajectory_bounds, trajectory_bounds
     from gainbench.sim.trajectory import Waypoints
 
     rng = np.random.default_rng(3)

@@ -6,8 +6,9 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from gainbench.design.bounds import Region, UncertaintySet
-from gainbench.design.certificate import certify, potentials_population
+from gainbench.design.bound_types import Region, UncertaintySet
+from gainbench.design.certificate import certify
+from gainbench.design.enclosures import potentials_population
 from gainbench.design.files import CertificateSpec, Design
 from gainbench.design.families import get_family, linear_pd
 from gainbench.design.sdp import psd_margin
@@ -240,7 +241,7 @@ def test_a_solver_failure_is_no_margin(paper_nonlinear, monkeypatch):
 def test_population_quality_matches_the_single_certificate(paper_linear):
     """The vectorised screening (grid over alpha, rho) finds r no smaller than the final certificate's
     optimised one, and not much larger."""
-    from gainbench.design.bounds import gain_bounds_population
+    from gainbench.design.gain_bounds import gain_bounds_population
     from gainbench.design.certificate import Requirement, quality_population
 
     spec = paper_linear.certificate_spec()
@@ -267,7 +268,7 @@ def test_a_design_meets_the_requirement_set_from_its_own_screening(design, theta
     """A baseline's requirement (its own rate and radius, as the screening finds them) is met
     by the baseline itself: the requirement's search also starts where the plain search ended
     (before, the robust campaign's search judged its own baseline uncertified by 2 %)."""
-    from gainbench.design.bounds import gain_bounds_population
+    from gainbench.design.gain_bounds import gain_bounds_population
     from gainbench.design.certificate import Requirement, quality_population
 
     d = request.getfixturevalue(design)

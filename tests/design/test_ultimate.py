@@ -257,7 +257,7 @@ def test_a_pendulum_whose_steady_error_is_known_exactly():
     """One link, no gravity or Coriolis, a constant worst-case disturbance d = 2 N m and k_p = 5:
     the steady error is d / k_p = 0.4 rad exactly, and the bound must lie between it and 1 % above
     (a bound below it would be wrong, one far above it loose)."""
-    from gainbench.design.bounds import Region, UncertaintySet
+    from gainbench.design.bound_types import Region, UncertaintySet
     from gainbench.design.files import CertificateSpec, Design
     from gainbench.design.families import linear_pd
     from gainbench.sim.robot import Link, PayloadMount, RobotSpec

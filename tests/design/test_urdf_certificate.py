@@ -14,9 +14,12 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from gainbench.design import bounds
+from gainbench.design import bounding_models, bounds_store
+from gainbench.design import model_bounds as bounds
 from gainbench.design.affine import affine_enclose
-from gainbench.design.bounds import UncertaintySet, Region
+from gainbench.design.bound_types import UncertaintySet, Region
+from gainbench.design.gain_bounds import gain_bounds_population
+from gainbench.design.trajectory_bounds import trajectory_bounds
 from gainbench.design.families import paper_nonlinear
 from gainbench.design.refine import SymmetricMatrixFunction, extreme_eigenvalue
 from gainbench.sim.dynamics import build_dynamics
@@ -40,7 +43,7 @@ def ur5():
 @pytest.fixture
 def fresh(monkeypatch, tmp_path):
     """Bounds computed here, not read from the disk store or this process's caches."""
-    monkeypatch.setenv(bounds.STORE_ENV, "0")
+    monkeypatch.setenv(bounds_store.STORE_ENV, "0")
     bounds.clear_caches()
     yield
     bounds.clear_caches()
@@ -74,7 +77,7 @@ def test_affine_enclosures_hold_and_beat_intervals_on_a_six_joint_inertia_matrix
 
 def test_an_uncertain_sign_used_twice_cancels():
     """A clamped quintic's velocity at the kink: an interval enclosure is 8 times its maximum."""
-    result = bounds.trajectory_bounds(Quintic((0.0,), (1.0,), 0.8), 1.0)
+    result = trajectory_bounds(Quintic((0.0,), (1.0,), 0.8), 1.0)
     assert result["velocity_norm"] == pytest.approx(1.875 / 0.8, rel=1e-6)
     assert 5.7735 / 0.64 <= result["acceleration_norm"] < 2 * 5.7735 / 0.64
 
@@ -110,7 +113,7 @@ def test_no_time_still_gives_a_guaranteed_bound():
 @pytest.mark.parametrize("side", [-1, 1])
 def test_bounding_models_bound_m_and_do_not_depend_on_the_last_joint(ur5, side):
     robot = ur5.robot
-    model = bounds._bounding_model(robot, side)
+    model = bounding_models.bounding_model(robot, side)
     assert model.pinned == (5,) and model.eps_per_kg < 1e-10  # the payload was 2.4e-13 m off the axis
     rng = np.random.default_rng(side + 5)
     q = rng.uniform(-math.pi, math.pi, (200, 6))
@@ -142,11 +145,11 @@ def test_the_ur5_upper_bounds_converge_over_four_angles(ur5, fresh):
     """m2 and delta_M of the UR5 converge to 5 % in about 2 s each over 4 angles (the last joint
     dropped), and are never below a sample; delta_g through B is within 6 % of its sample."""
     robot = ur5.robot
-    high, payload = bounds._bounding_model(robot, 1), bounds._bounding_model(robot, 0)
+    high, payload = bounding_models.bounding_model(robot, 1), bounding_models.bounding_model(robot, 0)
     refinement: dict = {}
     refined = bounds._refiner(0.05, 15.0, refinement)
     m2 = refined("m2", lambda q: high.dynamics.M(high.q(q), 3.0), bounds._over_q(6), "max", 6, shift=high.eps(3.0))
-    per_kg = refined("delta_M", lambda q: bounds._payload_matrix(payload.dynamics, payload.q(q)), bounds._over_q(6),
+    per_kg = refined("delta_M", lambda q: bounds.payload_matrix(payload.dynamics, payload.q(q)), bounds._over_q(6),
                      "max", 6, shift=payload.eps_per_kg)
     assert refinement["m2"].converged and refinement["delta_M"].converged
     dyn = build_dynamics(robot)
@@ -172,7 +175,7 @@ def test_gains_of_six_joints_are_bounded_per_joint_quickly():
                           "kd_off": [0.1] * 6, "kd_vel": [0.3] * 6})
     region = Region((0.05,) * 6, (0.5,) * 6)
     start = time.perf_counter()
-    (g,) = bounds.gain_bounds_population(family, theta[None, :], region)
+    (g,) = gain_bounds_population(family, theta[None, :], region)
     assert time.perf_counter() - start < 5.0
     assert g.kp_min == pytest.approx((100 / 0.25,) * 6, rel=1e-9)
     assert g.k_d1 == pytest.approx(10 / (0.15 * 1.15), rel=1e-6)
@@ -188,7 +191,7 @@ def _small_robot():
 
 def test_stored_bounds_are_reused_and_damaged_ones_recomputed(monkeypatch, tmp_path):
     monkeypatch.setenv("GAINBENCH_CACHE_DIR", str(tmp_path))
-    monkeypatch.delenv(bounds.STORE_ENV, raising=False)
+    monkeypatch.delenv(bounds_store.STORE_ENV, raising=False)
     bounds.clear_caches()
     robot, uncertainty = _small_robot(), UncertaintySet(0.0, 1.0, 0.5)
     first = bounds._inertia_part(robot, uncertainty, 0.01, 3.0)
@@ -207,7 +210,7 @@ def test_stored_bounds_are_reused_and_damaged_ones_recomputed(monkeypatch, tmp_p
 
 def test_a_planted_link_in_the_store_is_refused(monkeypatch, tmp_path):
     monkeypatch.setenv("GAINBENCH_CACHE_DIR", str(tmp_path))
-    monkeypatch.delenv(bounds.STORE_ENV, raising=False)
+    monkeypatch.delenv(bounds_store.STORE_ENV, raising=False)
     bounds.clear_caches()
     robot, uncertainty = _small_robot(), UncertaintySet(0.0, 1.0, 0.5)
     bounds._inertia_part(robot, uncertainty, 0.01, 3.0)

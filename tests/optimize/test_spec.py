@@ -33,7 +33,7 @@ def test_the_small_campaign_loads(small_campaign_file):
 
 
 def test_paper_campaign_caps_admit_the_paper_gains():
-    from gainbench.design.bounds import gain_bounds
+    from gainbench.design.gain_bounds import gain_bounds
     c = load_campaign("examples/paper_campaign.toml")
     for search in c.families:
         g = gain_bounds(search.family, search.baseline.theta, c.study.certificate.region)

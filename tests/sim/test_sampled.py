@@ -7,7 +7,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from gainbench.design.bounds import model_bounds, UncertaintySet
+from gainbench.design.bound_types import UncertaintySet
+from gainbench.design.model_bounds import model_bounds
 from gainbench.sim.robot import Friction
 from gainbench.sim.errors import ConfigError
 from gainbench.sim.scenario import Noise, Sampling

@@ -1,0 +1,151 @@
+"""The model bounds of a robot, kept on disk beside the compiled simulators.
+
+A 6-joint arm's bounds take a minute, and a campaign needs them in every worker and again for the
+final certificates and the report, so each part of them (``BoundsPart``) is kept in the compile
+cache folder as JSON (numbers and text only) under the SHA-256 of its inputs and of the code it
+comes from (``code_digest``). The files are checked as the compile cache checks its own, by the
+same functions (``sim.cache_files``): the user's own, not writable by others, no link.
+"""
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import os
+import tempfile
+from collections.abc import Callable
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+
+from ..sim.cache_files import checked_cache_dir, locked, read_checked
+from ..sim.compile import cache_dir
+from ..sim.errors import EnvironmentFault
+
+from .refine import RefinedBound
+
+STORE_FORMAT = 1
+STORE_ENV = "GAINBENCH_BOUNDS_STORE"
+"""Set to 0 to compute every bound afresh (the store is on by default)."""
+STORE_MAX_BYTES = 1 << 20
+SOURCES = ("design/affine.py", "design/interval.py", "design/refine.py", "design/model_bounds.py",
+           "design/bounding_models.py", "design/bounds_store.py", "sim/chain.py", "sim/dynamics.py", "sim/robot.py",
+           "sim/urdf.py")
+"""The code the stored bounds come from, relative to the package's root (``code_digest``)."""
+
+
+@dataclass(frozen=True)
+class BoundsPart:
+    """Some of the model bounds: values, how each was obtained, and their refinement records."""
+
+    values: dict
+    methods: dict
+    refinement: dict
+
+    def to_json(self) -> dict:
+        """The part as JSON data (numbers and text only).
+
+        Returns
+        -------
+        dict
+            ``values``, ``methods`` and ``refinement`` (each record as a list).
+        """
+        return {"values": self.values, "methods": self.methods,
+                "refinement": {k: [r.bound, r.sampled, r.cells, r.seconds, r.converged] for k, r in self.refinement.items()}}
+
+    @classmethod
+    def from_json(cls, data: dict) -> "BoundsPart":
+        """A part read back from ``to_json``'s data.
+
+        Parameters
+        ----------
+        data : dict
+            What ``to_json`` wrote.
+
+        Returns
+        -------
+        BoundsPart
+            The part.
+        """
+        values = {str(k): float(v) for k, v in data["values"].items()}
+        methods = {str(k): str(v) for k, v in data["methods"].items()}
+        refinement = {str(k): RefinedBound(float(b), float(s), int(c), float(t), bool(ok))
+                      for k, (b, s, c, t, ok) in data["refinement"].items()}
+        return cls(values, methods, refinement)
+
+
+@lru_cache(maxsize=1)
+def code_digest() -> str:
+    """The SHA-256 of the code the bounds come from: a stored bound is never reused by other code.
+
+    Returns
+    -------
+    str
+        The hex digest of the files of ``SOURCES``.
+    """
+    root = Path(__file__).resolve().parents[1]
+    digest = hashlib.sha256()
+    for name in SOURCES:
+        path = root / name
+        digest.update(name.encode() + b"\0" + (path.read_bytes() if path.exists() else b"") + b"\0")
+    return digest.hexdigest()
+
+
+def stored(kind: str, key: tuple, compute: Callable[[], BoundsPart]) -> BoundsPart:
+    """``compute()``, kept in the compile cache folder under the SHA-256 of its inputs and of the code.
+
+    One process computes while the others wait on a lock, then read. A file that fails the
+    checks is a fault of the machine (EnvironmentFault); a folder that cannot be written only
+    means the bounds are computed again next time; a damaged file is computed again and replaced.
+
+    Parameters
+    ----------
+    kind : str
+        Which part (``inertia``, ``coriolis-paper``, ...).
+    key : tuple
+        Its inputs (their ``repr`` is hashed).
+    compute : callable
+        Computes the part.
+
+    Returns
+    -------
+    BoundsPart
+        The stored part, or the computed one.
+    """
+    if os.environ.get(STORE_ENV, "1") == "0":
+        return compute()
+    text = repr((kind, STORE_FORMAT, code_digest(), key))
+    name = f"bounds-{hashlib.sha256(text.encode()).hexdigest()[:40]}"
+    try:
+        folder = checked_cache_dir(cache_dir())
+    except EnvironmentFault:
+        return compute()  # no usable folder: nothing to reuse, nothing unsafe read
+    path = folder / f"{name}.json"
+    with locked(folder / f"{name}.lock", exclusive=True):
+        raw = read_checked(path, STORE_MAX_BYTES + 1)
+        if raw is not None and len(raw) <= STORE_MAX_BYTES:
+            try:
+                data = json.loads(raw)
+                if data.get("key") == text:
+                    return BoundsPart.from_json(data["part"])
+            except (ValueError, KeyError, TypeError, AttributeError):
+                pass  # a damaged file: computed again and replaced
+        part = compute()
+        tmp = None
+        try:
+            fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".json", dir=folder)
+            with os.fdopen(fd, "w") as f:
+                json.dump({"key": text, "part": part.to_json()}, f)
+            os.chmod(tmp, 0o444)
+            os.replace(tmp, path)
+            tmp = None
+        except OSError:
+            pass  # a read-only or full folder: the bounds are right, only not kept
+        finally:
+            if tmp is not None:
+                with contextlib.suppress(OSError):
+                    os.unlink(tmp)
+        return part
+
+
+__all__ = ["BoundsPart", "SOURCES", "STORE_ENV", "STORE_FORMAT", "STORE_MAX_BYTES", "code_digest", "stored"]

@@ -1,0 +1,121 @@
+"""The SDP ultimate bound in words: one renderer for the command line, the certificate's notes and the reports.
+
+``ultimate_lines`` is what ``gainbench certify`` prints beside Theorem 1's radius r,
+``ultimate_notes`` what a certificate's notes say of it (and the verdict it proves),
+``ultimate_cells`` the two table cells of a stored certificate record (``UltimateBound.to_dict``).
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+
+from .ultimate import UltimateBound
+
+HEADLINE = "SDP ultimate bound"
+"""How every rendering of the bound begins."""
+
+
+def _none(notes) -> str:
+    return f"{HEADLINE}: none ({'; '.join(notes)})"
+
+
+def _vector(values, digits: int) -> str:
+    return ", ".join(f"{v:.{digits}g}" for v in values)
+
+
+def ultimate_lines(u: UltimateBound | None, r: float | None = None, indent: str = "  ") -> list[str]:
+    """The SDP ultimate bound beside Theorem 1's radius r, as the command line shows it.
+
+    Parameters
+    ----------
+    u : UltimateBound or None
+        The SDP certificate (None: not computed, nothing to show).
+    r : float, optional
+        Theorem 1's radius, shown beside it.
+    indent : str
+        The first line's indentation; the second line's is twice it.
+
+    Returns
+    -------
+    list of str
+        No line, one (no bound proved) or two: the bound, then its invariant set.
+    """
+    if u is None:
+        return []
+    if not u.feasible:
+        return [indent + _none(u.notes)]
+    beside = f" (Theorem 1: ||(q~, q~')|| <= r = {r:.4g})" if r is not None else ""
+    holds = "holds" if u.contains_initial_error else "does NOT hold"
+    return [f"{indent}{HEADLINE}: |q~_i| <= [{_vector(u.position_bound, 4)}] rad, ||(q~, q~')|| <= "
+            f"{u.state_bound:.4g}" + beside,
+            f"{indent * 2}invariant set |q~_i| <= [{_vector(u.invariant_position_bound, 4)}] rad, |q~'_i| <= "
+            f"[{_vector(u.invariant_velocity_bound, 4)}] rad/s {holds} the initial error and "
+            f"{'lies' if u.invariant_set_inside else 'does NOT lie'} inside the region; settled by t = "
+            f"{u.settling_time:.3g} s; {len(u.stages)} stages in {u.solve_time:.2f} s"]
+
+
+def ultimate_notes(u: UltimateBound, certified: bool, invariant: bool) -> list[str]:
+    """What the SDP certificate adds to a certificate's notes: its bound, and the verdict it proves.
+
+    Parameters
+    ----------
+    u : UltimateBound
+        The SDP certificate.
+    certified : bool
+        Whether Theorem 1's conditions hold.
+    invariant : bool
+        Whether Theorem 1 already shows the errors stay where its bounds hold (global, or the
+        region invariant).
+
+    Returns
+    -------
+    list of str
+        The bound (or why there is none), and "PROVED by the SDP certificate" when it upgrades
+        the verdict.
+    """
+    if not u.feasible:
+        return [_none(u.notes)]
+    out = [f"{HEADLINE}: |q~_i| <= ({_vector(u.position_bound, 3)}) rad"
+           + ("" if u.contains_initial_error else " for initial errors in its invariant set (which does not hold "
+              "the design's own)")]
+    if certified and not invariant and u.invariant_set_in_region:
+        out.append("PROVED by the SDP certificate: its invariant set holds the initial error and lies inside the "
+                   "operating region, so the errors never leave it and the regional bounds hold throughout")
+    return out
+
+
+def _cell(value) -> str:
+    """A number of a stored record for a table cell: 3 significant digits, '-' for None."""
+    if value is None:
+        return "-"
+    if isinstance(value, float) and not math.isfinite(value):
+        return "nan" if math.isnan(value) else ("inf" if value > 0 else "-inf")
+    return f"{value:.3g}" if isinstance(value, float) else str(value)
+
+
+def ultimate_cells(record: UltimateBound | Mapping | None) -> tuple[str, str]:
+    """The SDP ultimate bound as two table cells: its per-joint bound and what its invariant set holds.
+
+    Parameters
+    ----------
+    record : UltimateBound, mapping or None
+        The SDP certificate, or its stored record (``UltimateBound.to_dict``); None when it was
+        not computed.
+
+    Returns
+    -------
+    tuple of str
+        ('-', '-') when not computed, ('not proved', '-') when its LMIs failed, else the bound
+        and "holds q~(0)" or "not q~(0)", with ", in region" when its set lies in the region.
+    """
+    sdp = record.to_dict() if isinstance(record, UltimateBound) else record
+    if sdp is None:
+        return "-", "-"
+    if not sdp.get("feasible") or sdp.get("position_bound") is None:
+        return "not proved", "-"
+    bound = ", ".join(_cell(b) for b in sdp["position_bound"])
+    held = "holds q~(0)" if sdp.get("contains_initial_error") else "not q~(0)"
+    return bound, held + (", in region" if sdp.get("invariant_set_in_region") else "")
+
+
+__all__ = ["HEADLINE", "ultimate_cells", "ultimate_lines", "ultimate_notes"]

@@ -1,11 +1,13 @@
 """The packages depend one way: sim <- design <- optimize <- reports, the CLI on top.
 
 Every import between them is relative or ``gainbench.``-qualified; the test resolves both to
-the sub-package they name.
+the sub-package they name. Module by module, no import (function-level ones included) closes a
+cycle, and no module imports another's private ``_name``.
 """
 from __future__ import annotations
 
 import ast
+import collections
 import sys
 from pathlib import Path
 
@@ -78,3 +80,162 @@ def test_sim_needs_only_numpy_casadi_and_scipy():
         _, third_party = _imports(path, "sim")
         third_party -= allowed
         assert third_party <= {"numpy", "casadi", "scipy"}, f"{path.name}: {third_party}"
+
+
+# -- the module graph: no cycles, no private names taken from another module ---------------------
+
+FOLDERS = {"gainbench": "gainbench", "sim": "gainbench.sim", "design": "gainbench.design",
+           "optimize": "gainbench.optimize", "reports": "gainbench.reports"}
+
+
+def _modules() -> dict[str, Path]:
+    """Every module of the project by its dotted name (a package by its ``__init__``)."""
+    out = {}
+    for folder, package in FOLDERS.items():
+        for path in sorted((ROOT / folder).glob("*.py")):
+            out[package if path.stem == "__init__" else f"{package}.{path.stem}"] = path
+    return out
+
+
+MODULES = _modules()
+
+
+def _package_of(module: str) -> str:
+    """The package a module's relative imports start from."""
+    return module if MODULES[module].stem == "__init__" else module.rsplit(".", 1)[0]
+
+
+def _project_imports(module: str) -> list[tuple[str, list[str], int]]:
+    """Every import of a project module by ``module``, at any depth of the file (function-level
+    imports included): (the module imported from, the names imported, the line)."""
+    tree = ast.parse(MODULES[module].read_text())
+    found = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            for alias in node.names:
+                if alias.name.split(".")[0] == "gainbench":
+                    found.append((alias.name, [], node.lineno))
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = _package_of(module).split(".")
+                base = base[:len(base) - (node.level - 1)]
+                source = ".".join(base + ([node.module] if node.module else []))
+            else:
+                source = node.module or ""
+            if source.split(".")[0] == "gainbench":
+                found.append((source, [a.name for a in node.names], node.lineno))
+    return found
+
+
+def _resolve(name: str) -> str | None:
+    """The project module ``name`` is, or the deepest one it lies in (None: not ours)."""
+    parts = name.split(".")
+    while parts:
+        candidate = ".".join(parts)
+        if candidate in MODULES:
+            return candidate
+        parts.pop()
+    return None
+
+
+def _graph() -> dict[str, dict[str, int]]:
+    """module -> {module it imports: the first line importing it}."""
+    graph: dict[str, dict[str, int]] = {}
+    for module in MODULES:
+        edges = graph.setdefault(module, {})
+        for source, names, line in _project_imports(module):
+            targets = [_resolve(source)]
+            targets += [f"{source}.{n}" for n in names if f"{source}.{n}" in MODULES]  # from pkg import module
+            for target in targets:
+                if target is not None and target != module:
+                    edges.setdefault(target, line)
+    return graph
+
+
+def _cycles(graph: dict[str, dict[str, int]]) -> list[list[str]]:
+    """One cycle through each strongly connected component of more than one module (Tarjan)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on_stack: set[str] = set()
+    components: list[list[str]] = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on_stack.add(v)
+        for w in graph.get(v, {}):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on_stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            component = []
+            while True:
+                w = stack.pop()
+                on_stack.discard(w)
+                component.append(w)
+                if w == v:
+                    break
+            if len(component) > 1:
+                components.append(component)
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return [_cycle_through(graph, component) for component in components]
+
+
+def _cycle_through(graph: dict[str, dict[str, int]], component: list[str]) -> list[str]:
+    """A shortest cycle from the first module of a strongly connected component back to it."""
+    inside, start = set(component), min(component)
+    parent: dict[str, str] = {}
+    queue = collections.deque([start])
+    while queue:
+        v = queue.popleft()
+        for w in sorted(graph[v]):
+            if w == start:
+                path = [v]
+                while path[-1] != start:
+                    path.append(parent[path[-1]])
+                return path[::-1] + [start]
+            if w in inside and w not in parent:
+                parent[w] = v
+                queue.append(w)
+    raise AssertionError(f"no cycle through {component}")  # a strongly connected component always has one
+
+
+def test_the_graph_sees_relative_function_level_and_package_imports():
+    """The graph the cycle test walks: a relative import, a function-level one and a package's
+    submodule are all edges (else a cycle through them would pass unseen)."""
+    graph = _graph()
+    assert "gainbench.sim.errors" in graph["gainbench.sim.compile"]  # from .errors import ...
+    assert "gainbench.design.certificate" in graph["gainbench.cli"]  # inside a function
+    assert not _cycles({"a": {"b": 1}, "b": {"c": 1}, "c": {}})
+    assert _cycles({"a": {"b": 1}, "b": {"c": 1}, "c": {"a": 1}}) == [["a", "b", "c", "a"]]
+    assert _cycles({"a": {"b": 1, "d": 1}, "b": {"a": 1}, "d": {"e": 1}, "e": {"d": 1}}) == [["d", "e", "d"],
+                                                                                          ["a", "b", "a"]]
+
+
+def test_no_import_cycles():
+    """No module imports, at any depth, one that imports it back (function-level imports count:
+    a late import that dodges a cycle is still one)."""
+    graph = _graph()
+    found = _cycles(graph)
+    described = [" -> ".join(f"{a} (line {graph[a][b]})" for a, b in zip(cycle, cycle[1:])) + f" -> {cycle[-1]}"
+                 for cycle in found]
+    assert not found, "import cycles:\n" + "\n".join(described)
+
+
+def test_no_module_takes_another_modules_private_names():
+    """``from x import _name`` of a project module x: a private name is its module's own."""
+    bad = []
+    for module, path in MODULES.items():
+        for source, names, line in _project_imports(module):
+            if _resolve(source) is None:
+                continue
+            private = [n for n in names if n.startswith("_") and not (n.startswith("__") and n.endswith("__"))]
+            if private:
+                bad.append(f"{path.relative_to(ROOT)}:{line} imports {', '.join(private)} from {source}")
+    assert not bad, "\n".join(bad)

@@ -365,7 +365,18 @@ def _sdp_margin(K: np.ndarray) -> tuple[float, str]:
 def model_conditions(b: ModelBounds) -> list[Condition]:
     """What the model bounds must satisfy before the theorem can be applied: finite numbers,
     and a positive guaranteed m1 (Property 3). When m1 is not positive only because its
-    guaranteed bound is looser than the truth, the detail says so and how to refine it."""
+    guaranteed bound is looser than the truth, the detail says so and how to refine it.
+
+    Parameters
+    ----------
+    b : ModelBounds
+        The model bounds.
+
+    Returns
+    -------
+    list of Condition
+        ``bounds_finite`` and ``m1_positive``.
+    """
     finite = b.finite
     out = [Condition("bounds_finite", "every model bound is a finite number", finite, 0.0 if finite else -1.0,
                      "non-finite: " + ", ".join(k for k in CONSTANTS if not math.isfinite(getattr(b, k)))
@@ -385,14 +396,42 @@ def model_conditions(b: ModelBounds) -> list[Condition]:
 
 def damping_condition(b: ModelBounds, g: GainBounds, margin: float) -> Condition:
     """k_d1 >= (1 + margin) delta_C: a relative damping margin that keeps a design off the
-    boundary k_d1 = delta_C of Theorem 1, where the rate mu tends to 0 and r to infinity."""
+    boundary k_d1 = delta_C of Theorem 1, where the rate mu tends to 0 and r to infinity.
+
+    Parameters
+    ----------
+    b : ModelBounds
+        The model bounds.
+    g : GainBounds
+        The gain bounds.
+    margin : float
+        The relative margin m.
+
+    Returns
+    -------
+    Condition
+        ``damping_margin``.
+    """
     need = (1.0 + margin) * b.delta_C
     return Condition("damping_margin", f"k_d1 >= (1 + {margin:g}) delta_C", g.k_d1 >= need, g.k_d1 - need,
                      f"k_d1 = {g.k_d1:.6g}, (1 + {margin:g}) delta_C = {need:.6g}", scale=1.0 + abs(b.delta_C))
 
 
 def meets(cert: "Certificate", requirement: Requirement) -> tuple[bool, list[str]]:
-    """Whether a certificate has the quality a requirement asks for, and what it misses."""
+    """Whether a certificate has the quality a requirement asks for, and what it misses.
+
+    Parameters
+    ----------
+    cert : Certificate
+        The certificate.
+    requirement : Requirement
+        What it must meet.
+
+    Returns
+    -------
+    tuple of (bool, list of str)
+        Whether it meets it, and each miss in words.
+    """
     misses = []
     if not requirement.at_least(cert.verdict):
         misses.append(f"verdict {cert.verdict}, not {requirement.verdict} or better")
@@ -426,6 +465,20 @@ def hypotheses(b: ModelBounds, g: GainBounds, kd_margin: float = 0.0) -> list[Co
 
     The matrix conditions are SDPs (cvxpy); for a diagonal K_p^m the SDP margin is its
     smallest diagonal entry, which is used directly (the optimiser calls this per candidate).
+
+    Parameters
+    ----------
+    b : ModelBounds
+        The model bounds.
+    g : GainBounds
+        The gain bounds.
+    kd_margin : float
+        The required margin of k_d1 over delta_C.
+
+    Returns
+    -------
+    list of Condition
+        Finite gains, structure (15), (16), K_d > 0, k_d1 > delta_C, K_p^m > 0, K_p^M > 0.
     """
     non_finite = _non_finite_gains(g)
     if g.has_couplings:
@@ -459,7 +512,24 @@ def certify(design: Design, spec: CertificateSpec | None = None, requirement: Re
     certify through it, so every option of the spec counts everywhere alike. With a campaign's
     ``requirement``, alpha and rho are chosen to meet its rate where they can. With
     ``ultimate`` the SDP certificate of ``design.ultimate`` is computed beside it (about 2 s for
-    the paper's arm): its bound, and a regional verdict it can upgrade to proved."""
+    the paper's arm): its bound, and a regional verdict it can upgrade to proved.
+
+    Parameters
+    ----------
+    design : Design
+        The design.
+    spec : CertificateSpec, optional
+        The uncertainty set, region, bounds mode and refinement (default: the design's own).
+    requirement : Requirement, optional
+        A campaign's requirement (its rate steers alpha and rho).
+    ultimate : bool
+        Compute the SDP certificate beside Theorem 1's.
+
+    Returns
+    -------
+    Certificate
+        The conditions, constants, notes and verdict.
+    """
     spec = design.certificate_spec() if spec is None else spec
     robot, trajectory, scenario = design.robot, design.trajectory, design.scenario
     family, theta, region = design.family, np.asarray(design.theta, float), spec.region
@@ -518,3 +588,7 @@ def certify(design: Design, spec: CertificateSpec | None = None, requirement: Re
         notes.extend(ultimate_notes(sdp, certified, g.scope == "global" or region_invariant))
     return Certificate(b, g, tuple(conditions), certified, constants, confinement, region_invariant,
                        ball_in_region, tuple(notes), sdp)
+
+
+__all__ = ["Certificate", "Condition", "LOOSE_HINTS", "Requirement", "VERDICTS", "best_constants", "certify",
+           "damping_condition", "hypotheses", "meets", "model_conditions", "quality_population"]

@@ -408,7 +408,22 @@ def _finite_box_gains(ctx: _Context, box: Box) -> _BoxGains:
 
 
 def stage_bounds(ctx: _Context, box: Box, e_norm: float) -> StageBounds:
-    """Every bound a stage's LMIs use, guaranteed on ``box`` (where ||q~|| <= ``e_norm`` too)."""
+    """Every bound a stage's LMIs use, guaranteed on ``box`` (where ||q~|| <= ``e_norm`` too).
+
+    Parameters
+    ----------
+    ctx : _Context
+        The design data (``_context``).
+    box : Box
+        Where the errors are.
+    e_norm : float
+        A bound on ||q~|| there (inf: the box's own).
+
+    Returns
+    -------
+    StageBounds
+        The bounds, with how each was obtained.
+    """
     gains = _gain_box_bounds(ctx, box)
     M_lo, M_hi, inertia_how = _inertia_sandwich(ctx, box)
     omega, omega_how = _mismatch_bounds(ctx, box)
@@ -1004,7 +1019,12 @@ def _inputs_digest(design, spec, bounds, gains, potential0, budget) -> str | Non
 
 
 def forget_solved() -> None:
-    """Forget the SDP certificates solved in this process (e.g. to time a fresh solve)."""
+    """Forget the SDP certificates solved in this process (e.g. to time a fresh solve).
+
+    Returns
+    -------
+    None
+    """
     with _SOLVED_LOCK:
         _SOLVED.clear()
 
@@ -1017,7 +1037,28 @@ def ultimate_bound(design, spec, bounds: ModelBounds, gains: GainBounds, potenti
     LMIs: ``feasible`` is then False and ``notes`` says why. ``budget``: seconds at most
     (TIME_BUDGET). A process remembers the last certificates it solved by their inputs, so a
     design certified by certify, compare and a report within one process is solved once (and
-    the three cannot disagree when the time budget runs out at different points)."""
+    the three cannot disagree when the time budget runs out at different points).
+
+    Parameters
+    ----------
+    design : Design
+        The design.
+    spec : CertificateSpec
+        Its uncertainty set and operating region.
+    bounds : ModelBounds
+        The model bounds.
+    gains : GainBounds
+        The gain bounds on the region.
+    potential0 : float, optional
+        A guaranteed upper bound of U at the initial error.
+    budget : float
+        Seconds at most.
+
+    Returns
+    -------
+    UltimateBound
+        The bound, its invariant set and stages, or why there is none.
+    """
     key = _inputs_digest(design, spec, bounds, gains, potential0, budget)
     with _SOLVED_LOCK:
         if key is not None and key in _SOLVED:
@@ -1093,3 +1134,7 @@ def _solve_ultimate(design, spec, bounds: ModelBounds, gains: GainBounds, potent
     return UltimateBound(METHOD, True, tuple(ultimate[:n].tolist()), tuple(ultimate[n:].tolist()), state,
                          tuple(inv[:n].tolist()), tuple(inv[n:].tolist()), contains, x0_level, contains and inside,
                          inside, settle, time.perf_counter() - started, tuple(general), tuple(notes))
+
+
+__all__ = ["Box", "MAX_STAGES", "METHOD", "SETTLE_MARGIN", "Solution", "Stage", "StageBounds", "TIME_BUDGET",
+           "UltimateBound", "forget_solved", "stage_bounds", "ultimate_bound"]

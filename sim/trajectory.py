@@ -115,7 +115,7 @@ class Quintic(Trajectory):
 
 MAX_WAYPOINTS = 50
 """The most waypoints a trajectory may have. Theorem 1's bounds on q_d' and q_d'' are in closed
-form for waypoints (design.bounds), but the SDP ultimate bound refines over (t, q~) through the
+form for waypoints (design.trajectory_bounds), but the SDP ultimate bound refines over (t, q~) through the
 whole reference, whose size grows with the number of moves: 49 moves of a 2-joint arm spend its
 20 s budget and 3 GB (10 moves of the UR5: 13 s). A longer programme is several designs."""
 

@@ -266,4 +266,4 @@ class SampledLoop:
         return repeat(self._step_function(True), count, "gainbench_sampled_series")
 
 
-__all__ = ["NoiseStream", "SampledLoop", "SERIES_FIELDS", "np"]
+__all__ = ["NoiseStream", "SampledLoop", "SERIES_FIELDS"]

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from functools import lru_cache
 
 import casadi as ca
@@ -218,9 +218,19 @@ def _record_operator_norms(robot, dyn, refinement: dict, k_C: float, k_C_delta: 
                                                time.perf_counter() - start, False)
 
 
+@dataclass(frozen=True)
+class _Coriolis:
+    """k_C and k_C_delta, and how each was obtained."""
+
+    k_C: float
+    k_C_delta: float
+    k_C_method: str
+    k_C_delta_method: str
+
+
 def _tight_coriolis_bounds(robot, dyn, lo_m: float, hi_m: float, dev: float, refined, refinement: dict,
-                           how: str):
-    """(k_C, k_C_delta, and how each was obtained) in tight mode.
+                           how: str) -> _Coriolis:
+    """k_C and k_C_delta in tight mode.
 
     Few dimensions: sup over q and unit y of ||C(q, y) y|| itself (``_coriolis_square``) at
     each payload extreme. More: C is linear in M, M(q, m) = M_sym(q) + M_delta(q) + m B(q), so
@@ -236,7 +246,7 @@ def _tight_coriolis_bounds(robot, dyn, lo_m: float, hi_m: float, dev: float, ref
                             faces, "max", 2 * n, True, dev) if robot.payload else 0.0
         note = ("tight: sup over q and unit y of ||C(q, y)||_2 (the operator norm of the Christoffel form), "
                 f"y on a cube-face cover of the sphere: {how}")
-        return k_C, k_C_delta, note, note
+        return _Coriolis(k_C, k_C_delta, note, note)
     split = split_last_body(robot)
     if split is None:
         k_arm = refined("k_C (no payload)", _gram(lambda q: dyn.M(q, 0.0), n), _over_q(n), "max", n, True)
@@ -258,8 +268,8 @@ def _tight_coriolis_bounds(robot, dyn, lo_m: float, hi_m: float, dev: float, ref
     k_C = k_arm + k_delta + max(lo_m, hi_m) * k_B
     _record_operator_norms(robot, dyn, refinement, k_C, dev * k_B, max(lo_m, hi_m), dev)
     gram = "sup_q sqrt(lambda_max(W W^T)), W the Christoffel matrices flattened (>= ||C(q, y) z|| for unit y, z)"
-    return (k_C, dev * k_B, f"tight (Gram bound): {parts} + m_max k(B), each {gram}: {how}",
-            f"tight (Gram bound): max|m - m_n| k(B), B = dM/dm, {gram}: {how}")
+    return _Coriolis(k_C, dev * k_B, f"tight (Gram bound): {parts} + m_max k(B), each {gram}: {how}",
+                     f"tight (Gram bound): max|m - m_n| k(B), B = dM/dm, {gram}: {how}")
 
 
 
@@ -342,8 +352,10 @@ def _coriolis_bounds(robot, uncertainty: UncertaintySet, mode: str, tolerance: f
         k_C, k_C_delta = _christoffel_paper_bounds(dyn, n, lo_m, hi_m, dev, bool(robot.payload))
         methods["k_C"] = methods["k_C_delta"] = "paper: eq. (3), n^2 max |c_ijk| (interval), payload extremes"
     else:
-        k_C, k_C_delta, methods["k_C"], methods["k_C_delta"] = _tight_coriolis_bounds(
-            robot, dyn, lo_m, hi_m, dev, _refiner(tolerance, budget, refinement), refinement, HOW)
+        tight = _tight_coriolis_bounds(robot, dyn, lo_m, hi_m, dev, _refiner(tolerance, budget, refinement),
+                                       refinement, HOW)
+        k_C, k_C_delta, methods["k_C"], methods["k_C_delta"] = (tight.k_C, tight.k_C_delta, tight.k_C_method,
+                                                                tight.k_C_delta_method)
     return BoundsPart({"k_C": k_C, "k_C_delta": k_C_delta}, methods, refinement)
 
 

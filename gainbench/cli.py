@@ -1,14 +1,26 @@
-"""The command line: parses arguments and calls the packages' public functions."""
+"""The command line: parses arguments, calls the packages' public functions, prints.
+
+The rules (what "converged" means, when a campaign has nothing to do, which backend arguments
+are valid, which compile cache is used) live in the library; this module only words them.
+Each command imports the sub-packages it uses when it runs: they load CasADi, cvxpy or
+matplotlib (seconds), which ``gainbench --help`` and the other commands should not wait for.
+"""
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 import time
+from dataclasses import replace
+from pathlib import Path
 from typing import Sequence
 
-from .sim.errors import GainbenchError
+from . import __version__
+from .sim.errors import ConfigError, EnvironmentFault, GainbenchError
+
+__all__ = ["CERTIFY_EXIT", "VERDICT_MEANING", "build_parser", "main"]
 
 
 def _say(text: str) -> None:
@@ -22,16 +34,10 @@ def _say(text: str) -> None:
 
 
 def _simulate(args: argparse.Namespace) -> int:
-    import math
-    from dataclasses import replace
-
     from .design.files import check_output_file, load_design
-    from .sim.errors import ConfigError, EnvironmentFault
     from .sim.robot import Mass
     from .sim.schema import require
-    from .sim.simulator import Simulator
-
-    TAIL_TOLERANCE = 0.25  # rad: "converged" means not diverged and a tail error at most this
+    from .sim.simulator import TAIL_TOLERANCE, Simulator, converged
 
     if args.plot:
         check_output_file(args.plot, "--plot", "PNG")
@@ -58,10 +64,9 @@ def _simulate(args: argparse.Namespace) -> int:
             raise EnvironmentFault(f"cannot write {args.plot}: {exc.strerror or exc}") from None
     if args.json:
         # a peak after a non-finite torque is unknown (null), and JSON never holds NaN or Infinity
-        tail = max(result.tail_max_error)
         peaks = [p if math.isfinite(u0) else None for p, u0 in zip(result.peak_torque, result.initial_torque)]
         out = {"design": design.name, "family": design.family.name, **result.to_dict(), "peak_torque": peaks,
-               "converged": bool(not result.diverged and tail <= TAIL_TOLERANCE), "tail_tolerance": TAIL_TOLERANCE,
+               "converged": converged(result, TAIL_TOLERANCE), "tail_tolerance": TAIL_TOLERANCE,
                "wall_ms": wall * 1e3, "compiled": simulator.compiled}
         _say(json.dumps(out, indent=2, allow_nan=False))
     else:
@@ -72,11 +77,8 @@ def _simulate(args: argparse.Namespace) -> int:
 
 
 def _certify(args: argparse.Namespace) -> int:
-    from dataclasses import replace
-
     from .design.certificate import certify
     from .design.files import load_design
-    from .sim.errors import ConfigError
 
     design = load_design(args.file)
     try:
@@ -151,33 +153,17 @@ VERDICT_MEANING = {
 
 
 def _run(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
-    from .optimize.campaign import is_finished, run_campaign
-    from .optimize.results import load_results, summary_table
+    from .optimize.campaign import run_campaign
+    from .optimize.results import summary_table
     from .optimize.spec import load_campaign
     from .progress import campaign_progress
-    from .sim.errors import ConfigError
 
     campaign = load_campaign(args.file)
-    if campaign.cache_dir is not None and not args.cache_dir and not os.environ.get("GAINBENCH_CACHE_DIR"):
-        from .sim.compile import use_cache_dir
-        use_cache_dir(campaign.cache_dir)  # the campaign's cache_dir, below --cache-dir and $GAINBENCH_CACHE_DIR
-    if args.workers is not None and args.workers < 1:
-        raise ConfigError("--workers", "a positive number of worker processes", args.workers)
-    if args.scheduler and args.backend != "dask":
-        raise ConfigError("--scheduler", "--backend dask (a scheduler address is a dask.distributed one)", args.scheduler)
     budget = _budget(args.budget)
     out = Path(args.out or campaign.output)
     if args.resume and not (out / "campaign.sqlite").exists():
         raise ConfigError("--resume", f"an output folder holding a campaign to continue; nothing to resume in {out}",
                           str(out))
-    if args.resume and is_finished(out):
-        result = load_results(out)
-        if result.config_hash == campaign.config_hash:
-            _say(f"campaign {campaign.name} in {out} is already finished; nothing to do "
-                  f"(`gainbench report {out}` rebuilds its report)")
-            return 0
     start = time.perf_counter()
     progress = campaign_progress(args.quiet)
     try:
@@ -187,10 +173,14 @@ def _run(args: argparse.Namespace) -> int:
         print(f"gainbench: interrupted; whole generations are stored in {out}: continue with --resume",
               file=sys.stderr)
         return 130
+    if result.nothing_to_do:
+        _say(f"campaign {campaign.name} in {out} is already finished; nothing to do "
+             f"(`gainbench report {out}` rebuilds its report)")
+        return 0
     _say(summary_table(result))
     _say(f"campaign {campaign.name}: {time.perf_counter() - start:.1f} s, results in {out}")
     if not args.no_report:
-        from .reports.campaign_report import write_campaign_report
+        from .reports.campaign_report import write_campaign_report  # matplotlib: only when a report is written
 
         if not args.quiet:
             print("[report] writing the PDF report", file=sys.stderr)
@@ -201,10 +191,6 @@ def _run(args: argparse.Namespace) -> int:
 
 def _budget(value: int | None) -> int | None:
     """--budget, else $GAINBENCH_BUDGET, else None (the campaign's own budgets)."""
-    import os
-
-    from .sim.errors import ConfigError
-
     if value is None:
         text = os.environ.get("GAINBENCH_BUDGET", "").strip()
         if not text:
@@ -259,20 +245,21 @@ def _fmt(values) -> str:
     return "[" + ", ".join(f"{v:.4g}" for v in values) + "]"
 
 
-def _summary(name: str, family: str, r, wall: float, tail_tolerance: float = 0.25) -> str:
-    """The run in words that follow from its numbers: "converged" only when the run did not
-    diverge and its tail error is at most ``tail_tolerance`` rad; a peak torque after a
+def _summary(name: str, family: str, r, wall: float, tail_tolerance: float | None = None) -> str:
+    """The run in words that follow from its numbers: "converged" as ``sim.simulator.converged``
+    decides it with ``tail_tolerance`` rad (default ``TAIL_TOLERANCE``); a peak torque after a
     non-finite one is unknown (nan), never the 0 a NaN-blind maximum gives."""
-    import math
+    from .sim.simulator import TAIL_TOLERANCE, converged  # loaded already: ``r`` is its result
 
+    tolerance = TAIL_TOLERANCE if tail_tolerance is None else tail_tolerance
     tail = max(r.tail_max_error)
     peaks = [p if math.isfinite(u0) else math.nan for p, u0 in zip(r.peak_torque, r.initial_torque)]
     if r.diverged:
         state = "DIVERGED (the error passed the scenario's divergence_limit or became non-finite)"
-    elif tail <= tail_tolerance:
-        state = f"converged (tail error {tail:.4g} rad <= {tail_tolerance:g} rad)"
+    elif converged(r, tolerance):
+        state = f"converged (tail error {tail:.4g} rad <= {tolerance:g} rad)"
     else:
-        state = f"did not converge (tail error {tail:.4g} rad > {tail_tolerance:g} rad)"
+        state = f"did not converge (tail error {tail:.4g} rad > {tolerance:g} rad)"
     lines = [
         f"design {name} ({family}), payload {r.payload} kg (nominal {r.payload_nominal} kg), "
         f"horizon {r.horizon} s, dt {r.dt} s",
@@ -287,8 +274,13 @@ def _summary(name: str, family: str, r, wall: float, tail_tolerance: float = 0.2
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from . import __version__
+    """The ``gainbench`` argument parser, one sub-command per job.
 
+    Returns
+    -------
+    argparse.ArgumentParser
+        Each sub-command's namespace holds ``run``, the function that carries it out.
+    """
     parser = argparse.ArgumentParser(prog="gainbench", description="Gain design workbench for PD+ robot controllers.")
     parser.add_argument("--version", action="version", version=f"gainbench {__version__}")
     cache = argparse.ArgumentParser(add_help=False)
@@ -338,12 +330,26 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command ``argv`` names and say what happened.
+
+    Parameters
+    ----------
+    argv : sequence of str or None
+        The arguments after ``gainbench``; default ``sys.argv[1:]``.
+
+    Returns
+    -------
+    int
+        The exit status: 0 done, 1 the machine failed (or a certificate failed), 2 bad input,
+        3 a conditional certificate, 130 interrupted.
+    """
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
         if getattr(args, "cache_dir", None):
-            from .sim.compile import use_cache_dir
-            use_cache_dir(args.cache_dir)  # checked now; worker processes inherit it
+            from .sim.compile import use_cache_dir  # CasADi: only for the commands given --cache-dir
+
+            use_cache_dir(args.cache_dir)  # checked now, before any work; worker processes inherit it
         code = args.run(args)
         sys.stdout.flush()
         return code

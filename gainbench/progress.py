@@ -3,21 +3,24 @@ from __future__ import annotations
 
 import sys
 
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress as Bars, TextColumn, TimeElapsedColumn
+
 from .optimize.progress import Lines, Progress, Silent
+
+__all__ = ["RichProgress", "campaign_progress"]
 
 
 class RichProgress:
     """One labelled bar per phase (search, Pareto sweep, baselines, final certificates, re-checks,
-    report), finished phases kept on screen, events printed above the bars."""
+    report), finished phases kept on screen, events printed above the bars. The display starts
+    with the first phase: a campaign that has nothing to do shows none."""
 
     def __init__(self):
-        from rich.console import Console
-        from rich.progress import BarColumn, MofNCompleteColumn, Progress as Bars, TextColumn, TimeElapsedColumn
-
         self.console = Console(stderr=True)
         self.bars = Bars(TextColumn("[bold]{task.description:<18}"), BarColumn(), MofNCompleteColumn(),
                          TextColumn("{task.fields[unit]}"), TimeElapsedColumn(), console=self.console, transient=False)
-        self.bars.start()
+        self.started = False
         self.task = None
 
     def _end(self) -> None:
@@ -31,6 +34,9 @@ class RichProgress:
 
     def phase(self, name: str, total: int | None = None, unit: str = "evaluations") -> None:
         self._end()
+        if not self.started:
+            self.bars.start()
+            self.started = True
         self.task = self.bars.add_task(name, total=total, unit=unit)
 
     def advance(self, amount: int = 1) -> None:
@@ -42,16 +48,26 @@ class RichProgress:
 
     def close(self) -> None:
         self._end()
-        self.bars.stop()
+        if self.started:
+            self.bars.stop()
 
 
 def campaign_progress(quiet: bool) -> Progress:
-    """Silent with --quiet; live bars when stderr is a terminal; else plain lines (logs, pipes, CI)."""
+    """The display of a campaign run from the command line.
+
+    Parameters
+    ----------
+    quiet : bool
+        ``--quiet``: no display at all.
+
+    Returns
+    -------
+    Progress
+        Silent with ``quiet``; live bars when stderr is a terminal; else plain lines (logs,
+        pipes, CI).
+    """
     if quiet:
         return Silent()
     if sys.stderr.isatty():
-        try:
-            return RichProgress()
-        except ImportError:  # pragma: no cover - rich is a dependency, but a display must never stop a run
-            pass
+        return RichProgress()
     return Lines(sys.stderr)

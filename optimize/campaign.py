@@ -7,26 +7,34 @@ evaluated again and the result is the one an uninterrupted run gives.
 """
 from __future__ import annotations
 
+import json
 import math
 import platform
 import time
+from dataclasses import asdict, replace
+from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import Callable
 
+import casadi
+import cma
+import cvxpy
 import numpy as np
+import scipy
 
 from ..design.certificate import Certificate, Requirement, certify, meets
+from ..sim.compile import use_cache_dir
 from ..sim.errors import EnvironmentFault, GainbenchError
 
 from .evaluate import Evaluation, Evaluator, evaluate_chunk
 from .interrupt import Interrupts, deferred_interrupts
 from .lock import FolderLock
 from .optimizers import make_optimizer
-from .parallel import InProcess, make_backend
+from .parallel import InProcess, check_backend, make_backend
 from .progress import Lines, Progress, Silent
 from .results import CampaignResult, capped, load_results
 from .spec import Campaign, FamilySearch
-from .store import Store
+from .store import Store, open_existing
 
 
 class ReplayMismatch(GainbenchError, RuntimeError):
@@ -34,13 +42,13 @@ class ReplayMismatch(GainbenchError, RuntimeError):
 
 
 def versions() -> dict:
-    from importlib.metadata import PackageNotFoundError, version
+    """The versions a campaign's numbers depend on, stored with it.
 
-    import casadi
-    import cma
-    import cvxpy
-    import scipy
-
+    Returns
+    -------
+    dict
+        Package name (gainbench, python, numpy, scipy, casadi, cma, cvxpy, platform) to version.
+    """
     try:
         own = version("gainbench")
     except PackageNotFoundError:  # running from a source tree that is not installed
@@ -247,8 +255,6 @@ def is_finished(folder: str | Path) -> bool:
     path = Path(folder) / Store.FILE
     if not path.is_file():
         return False
-    from .store import open_existing
-
     with open_existing(Path(folder)) as store:
         return store.meta("finished_at") is not None
 
@@ -259,11 +265,45 @@ def run_campaign(campaign: Campaign, out: str | Path | None = None, workers: int
                  budget: int | None = None) -> CampaignResult:
     """Run (or resume) every (family, seed) pair, then certify and export the best designs.
 
-    ``progress``: a ``Progress`` to report to, True for plain lines on stderr, False for none.
-    ``budget`` caps every run's evaluations (a quick try; recorded in the store).
+    Parameters
+    ----------
+    campaign : Campaign
+        The campaign (``load_campaign``). Its ``cache_dir``, if any, becomes the compile cache
+        unless ``$GAINBENCH_CACHE_DIR`` (or ``--cache-dir``) names one (``sim.compile.cache_dir``).
+    out : str, Path or None
+        The output folder; default the campaign's ``output``.
+    workers : int or None
+        Worker processes (at least 1; default all local cores; 1 means in this process).
+    backend : str
+        "loky" or "dask" (``parallel.make_backend``).
+    scheduler : str or None
+        A dask scheduler address (``backend="dask"`` only).
+    resume : bool
+        Continue the campaign stored in ``out``. A campaign stored there that ran to its end
+        with the same configuration hash is not touched: nothing is evaluated or written, and
+        its stored result comes back with ``nothing_to_do`` set.
+    progress : bool or Progress
+        A ``Progress`` to report to, True for plain lines on stderr, False for none.
+    evaluate_fn : callable
+        The worker entry point that judges a chunk of candidates (``evaluate.evaluate_chunk``).
+    budget : int or None
+        Caps every run's evaluations (a quick try; recorded in the store).
+
+    Returns
+    -------
+    CampaignResult
+        The campaign as stored in ``out`` (``results.load_results``).
     """
+    check_backend(backend, workers, scheduler)
+    if campaign.cache_dir is not None:
+        use_cache_dir(configured=campaign.cache_dir)
     sink: Progress = progress if not isinstance(progress, bool) else (Lines() if progress else Silent())
     folder = Path(out) if out is not None else campaign.output
+    if resume and is_finished(folder):
+        stored = load_results(folder)
+        if stored.config_hash == campaign.config_hash:
+            sink.close()
+            return replace(stored, nothing_to_do=True)
     with deferred_interrupts() as interrupts:
         return _run_locked(campaign, folder, workers, backend, scheduler, resume, sink, evaluate_fn, budget,
                            interrupts)
@@ -359,9 +399,6 @@ def _requirements(store: Store, campaign: Campaign) -> dict[str, Requirement]:
     """Each family's certificate requirement, resolved once and stored: the explicit
     [family.require] values, and with ``at_least = "baseline"`` the baseline's own certificate
     (verdict or better, mu no smaller, r no larger) on top."""
-    import json
-    from dataclasses import asdict
-
     stored = store.meta("requirements")
     if stored is not None:
         return {name: Requirement(**{k: (math.inf if v is None and k == "max_r" else v) for k, v in values.items()})
@@ -390,8 +427,6 @@ def _baselines(store: Store, campaign: Campaign, progress: Progress) -> None:
 
 def _run_checks(store: Store, campaign: Campaign, progress: Progress) -> None:
     """Re-evaluate the best designs and the baselines on every [[check]] / [sweep] scenario."""
-    from dataclasses import replace
-
     if not campaign.checks:
         return
     for search in campaign.families:

@@ -9,20 +9,21 @@ miss, and no arbitrary penalty constant is involved.
 from __future__ import annotations
 
 import math
-import os
 import time
+import tomllib
 from dataclasses import dataclass, field
 from functools import cached_property
+from pathlib import Path
 
 import numpy as np
 
 from ..design.bounds import ModelBounds, gain_bounds_population, model_bounds
 from ..design.certificate import (Requirement, damping_condition, hypotheses, model_conditions, potentials_population,
                                   quality_population)
-from ..sim.closed_loop import METRICS
+from ..sim.closed_loop import METRICS, ClosedLoop
+from ..sim.compile import use_cache_dir
 from ..sim.simulator import SimResult, Simulator
-
-from .spec import Campaign, FamilySearch, Objective, Study
+from .spec import Campaign, FamilySearch, Objective, Study, parse_campaign
 
 STATUSES = ("ok", "diverged", "uncertified", "over_cap", "error")  # "error": stores written before 0.3 only
 NON_FINITE_VIOLATION = 1e6  # the violation of a candidate whose numbers are not finite: worse than any measured miss
@@ -144,7 +145,6 @@ class Evaluator:
 
     @cached_property
     def simulator(self) -> Simulator:
-        from ..sim.closed_loop import ClosedLoop
         loop = ClosedLoop(self.study.robot, self.study.trajectory, self.search.family, self.study.scenario)
         return Simulator(loop, threads=self.threads, metrics=self.metrics)
 
@@ -252,15 +252,10 @@ def evaluate_chunk(campaign_text: str, campaign_file: str, family: str, thetas, 
     baseline-relative one needs the baseline's certificate, which workers do not compute)."""
     key = (hash(campaign_text), campaign_file, family, threads, torque_scale, requirement)
     if key not in _EVALUATORS:
-        import tomllib
-        from pathlib import Path
-
-        from .spec import parse_campaign
         campaign: Campaign = parse_campaign(tomllib.loads(campaign_text), campaign_text, Path(campaign_file),
                                             load_baselines=False)
-        if campaign.cache_dir is not None and not os.environ.get("GAINBENCH_CACHE_DIR"):
-            from ..sim.compile import use_cache_dir
-            use_cache_dir(campaign.cache_dir)  # a remote worker: the coordinator's environment is not here
+        if campaign.cache_dir is not None:
+            use_cache_dir(configured=campaign.cache_dir)  # a remote worker: the coordinator's environment is not here
         study_key = (hash(campaign_text), campaign_file)
         evaluator = Evaluator(campaign.study_for(torque_scale), campaign.family(family), campaign.objective, threads=threads,
                               bounds=_BOUNDS.get(study_key), requirement=requirement)  # limits do not enter the bounds

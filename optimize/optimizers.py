@@ -8,7 +8,8 @@
   ``tell``; nothing of the algorithm is rewritten here.
 
 Both are deterministic for a given seed and sequence of fitness values, which is what makes a
-stopped campaign resumable by replaying its stored generations.
+stopped campaign resumable by replaying its stored generations. ``tell(X, fitness)`` takes the
+fitness of the population ``ask`` returned last, and refuses any other ``X`` (as pycma does).
 """
 from __future__ import annotations
 
@@ -17,17 +18,42 @@ import threading
 import warnings
 from typing import Protocol
 
+import cma
 import numpy as np
+from scipy.optimize import differential_evolution
 
 from .spec import OptimizerSpec
 
+__all__ = ["AskTell", "CMAES", "DifferentialEvolution", "NotAsked", "make_optimizer"]
+
+
+class NotAsked(ValueError):
+    """``tell`` got a population that is not the one ``ask`` returned last."""
+
+
+def _told(asked: np.ndarray | None, X: np.ndarray, fitness: np.ndarray) -> np.ndarray:
+    """``fitness`` as floats, once ``X`` is known to be exactly the population ``asked``."""
+    if asked is None:
+        raise NotAsked("tell() without a population to answer: call ask() first, then tell() its fitness once")
+    X = np.asarray(X, float)
+    if X.shape != asked.shape or not np.array_equal(X, asked, equal_nan=True):
+        raise NotAsked(f"tell() got a population of shape {X.shape} that is not the one ask() returned (shape "
+                       f"{asked.shape}): tell the fitness of the asked population, rows in the asked order")
+    fitness = np.asarray(fitness, float)
+    if fitness.shape != (len(asked),):
+        raise NotAsked(f"tell() got {fitness.shape} fitness values for a population of {len(asked)}: one per row")
+    return fitness
+
 
 class AskTell(Protocol):
+    """What a campaign's run needs of an optimiser."""
+
     def ask(self) -> np.ndarray:
         """The next population, rows in the unit cube."""
 
     def tell(self, X: np.ndarray, fitness: np.ndarray) -> None:
-        """Fitness of the population that ``ask`` returned (lower is better)."""
+        """Fitness of the population ``X`` that ``ask`` returned (lower is better); raises
+        ``NotAsked`` for any other ``X``."""
 
     def stop(self) -> bool:
         """True when the optimiser has nothing more to try."""
@@ -44,12 +70,11 @@ class CMAES:
         self.x0 = np.full(dim, 0.5) if x0 is None else np.clip(np.asarray(x0, float), 0.0, 1.0)
         self.restarts_done = 0
         self.popsize = spec.popsize
+        self._population: np.ndarray | None = None  # the last one asked, until it is told
         self._start()
         self._first = None if x0 is None else self.x0.copy()  # a given start is the first candidate itself
 
     def _start(self) -> None:
-        import cma
-
         # pycma draws from numpy's global generator unless given its own: runs that advance side
         # by side in one process would then disturb each other's samples.
         rng = np.random.default_rng([self.seed, self.restarts_done])
@@ -73,9 +98,12 @@ class CMAES:
         if self._first is not None:
             # the start is evaluated exactly (pycma takes a told point that it did not sample)
             self._asked[0], self._first = self._first, None
-        return np.array(self._asked)
+        self._population = np.array(self._asked)
+        return self._population.copy()
 
     def tell(self, X: np.ndarray, fitness: np.ndarray) -> None:
+        fitness = _told(self._population, X, fitness)
+        self._population = None
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             self.es.tell(self._asked, list(map(float, fitness)))
@@ -99,6 +127,7 @@ class DifferentialEvolution:
         self._tells: queue.Queue = queue.Queue()
         self._finished = threading.Event()
         self.dim, self.seed, self.spec = dim, seed, spec
+        self._population: np.ndarray | None = None  # the last one asked, until it is told
         multiplier = max(1, int(np.ceil(spec.popsize / dim)))
         self._thread = threading.Thread(target=self._run, args=(multiplier, x0), daemon=True)
         self._thread.start()
@@ -111,8 +140,6 @@ class DifferentialEvolution:
         return answer
 
     def _run(self, multiplier: int, x0) -> None:
-        from scipy.optimize import differential_evolution
-
         try:
             differential_evolution(
                 self._objective, [(0.0, 1.0)] * self.dim, popsize=multiplier, maxiter=10**6, tol=1e-10, atol=0,
@@ -129,11 +156,15 @@ class DifferentialEvolution:
         X = self._asks.get()
         if X is None:
             self._finished.set()
+            self._population = None
             return np.zeros((0, self.dim))
-        return X
+        self._population = X
+        return X.copy()
 
     def tell(self, X: np.ndarray, fitness: np.ndarray) -> None:
-        self._tells.put(np.asarray(fitness, float))
+        fitness = _told(self._population, X, fitness)
+        self._population = None
+        self._tells.put(fitness)
 
     def stop(self) -> bool:
         return self._finished.is_set() and self._asks.empty()
@@ -145,6 +176,24 @@ class DifferentialEvolution:
 
 
 def make_optimizer(spec: OptimizerSpec, dim: int, seed: int, x0: np.ndarray | None = None) -> AskTell:
+    """The optimiser a campaign names, in the unit cube of ``dim`` parameters.
+
+    Parameters
+    ----------
+    spec : OptimizerSpec
+        The campaign's [optimizer] table: "cmaes" or "de", population size and settings.
+    dim : int
+        The number of parameters.
+    seed : int
+        The run's seed: the same seed and fitness values give the same populations.
+    x0 : ndarray or None
+        Where to start (a point of the unit cube), or None for the optimiser's default.
+
+    Returns
+    -------
+    AskTell
+        A ``CMAES`` or a ``DifferentialEvolution``.
+    """
     if spec.name == "cmaes":
         return CMAES(dim, seed, spec, x0)
     return DifferentialEvolution(dim, seed, spec, x0)

@@ -7,17 +7,29 @@ it (never raises for one task), so the coordinator decides what a failure means.
 processes end within about a second when their coordinator dies (a watchdog thread in each), so
 a SIGKILLed campaign leaves nothing behind. A dask scheduler that cannot be reached is an
 ``EnvironmentFault`` within ``CONNECT_TIMEOUT`` seconds.
+
+joblib's loky and dask.distributed are imported where a pool or a client is made, not at the
+top: they take about a second each to import; a campaign needs at most one of them, and a run
+in this process neither.
 """
 from __future__ import annotations
 
+import asyncio
 import os
+import platform
 import re
 import signal
+import socket
 import threading
 import time
+from concurrent.futures import CancelledError, ThreadPoolExecutor
+from importlib.metadata import PackageNotFoundError, version
 from typing import Callable, Sequence
 
 from ..sim.errors import ConfigError, EnvironmentFault, shorten
+
+__all__ = ["CONNECT_TIMEOUT", "NO_WORKERS_TIMEOUT", "IDLE_TIMEOUT", "WATCH_PERIOD", "ORPHANED", "InProcess", "Loky",
+           "Dask", "check_backend", "make_backend"]
 
 CONNECT_TIMEOUT = 10.0  # s to reach a dask scheduler and hear it answer as one
 NO_WORKERS_TIMEOUT = 60.0  # s a dask scheduler may have no worker before the waiting tasks fail
@@ -227,8 +239,6 @@ class Dask:
 
     def _lost(self, result):
         """A task cancelled because the client lost its scheduler, said so in one line."""
-        from concurrent.futures import CancelledError
-
         if isinstance(result, CancelledError) and self.address:
             return EnvironmentFault(f"lost the dask scheduler {self.address} (its tasks were cancelled): restart "
                                     "it and the workers, then continue with --resume")
@@ -237,8 +247,6 @@ class Dask:
     def _wait(self, futures: list) -> list:
         """Wait for ``futures``; those still waiting after the cluster had no worker for
         ``no_workers_timeout`` seconds are returned (a LocalCluster always has its workers)."""
-        from concurrent.futures import CancelledError
-
         from dask.distributed import wait
 
         idle_since = None
@@ -272,8 +280,6 @@ def _on_worker(expected: dict[str, str] | None, fn: Callable, task: tuple):
     """The task on a dask worker, once its installation is known to match the coordinator's
     (another gainbench, NumPy or CasADi could give other numbers for the same campaign)."""
     if expected is not None and _versions() != expected:
-        import socket
-
         mine = _versions()
         diff = ", ".join(f"{k} {mine.get(k)} (coordinator {v})" for k, v in expected.items() if mine.get(k) != v)
         return EnvironmentFault(f"the dask worker on {socket.gethostname()} runs {diff}: install the same "
@@ -285,9 +291,6 @@ def _versions() -> dict[str, str]:
     """What decides the numbers a worker computes: gainbench, NumPy, CasADi, Python (major.minor)."""
     global _VERSIONS
     if _VERSIONS is None:
-        import platform
-        from importlib.metadata import PackageNotFoundError, version
-
         def of(package: str) -> str:
             try:
                 return version(package)
@@ -340,9 +343,6 @@ def _connect(address: str, timeout: float):
 def _identity(address: str, timeout: float) -> dict:
     """The scheduler's answer to ``identity``, asked in a private event loop (in a thread, so a
     caller's running loop, e.g. Jupyter's, is not in the way), under one deadline."""
-    import asyncio
-    from concurrent.futures import ThreadPoolExecutor
-
     from distributed.comm import connect
     from distributed.security import Security
 
@@ -397,8 +397,6 @@ def _reason(exc: BaseException) -> str:
 
 def _root(exc: BaseException) -> BaseException:
     """The innermost cause (a timeout's cancellation is not one)."""
-    import asyncio
-
     while exc.__cause__ is not None and not isinstance(exc.__cause__, asyncio.CancelledError):
         exc = exc.__cause__
     return exc
@@ -424,13 +422,53 @@ def _local_cpus() -> int:
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
 
 
-def make_backend(kind: str, workers: int | None, scheduler: str | None):
-    """The backend ``kind`` ("loky" or "dask") with ``workers`` processes (default: the local
-    cores; with a dask ``scheduler``, the cluster's threads). One local worker means in-process."""
+def check_backend(kind: str, workers: int | None, scheduler: str | None) -> None:
+    """Refuse backend arguments that ``make_backend`` could only misread.
+
+    Parameters
+    ----------
+    kind : str
+        "loky" or "dask".
+    workers : int or None
+        Worker processes: None for the default, else a positive whole number (0 would
+        otherwise silently mean every core).
+    scheduler : str or None
+        A dask.distributed scheduler address: only with ``kind`` "dask" (loky would ignore it).
+
+    Returns
+    -------
+    None
+        Raises ``ConfigError`` (keys ``--workers``, ``--scheduler``, ``--backend``) otherwise.
+    """
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
+        raise ConfigError("--workers", "a positive number of worker processes", workers)
+    if scheduler and kind != "dask":
+        raise ConfigError("--scheduler", "--backend dask (a scheduler address is a dask.distributed one)", scheduler)
+    if kind not in ("loky", "dask"):
+        raise ConfigError("--backend", "loky or dask", kind)
+
+
+def make_backend(kind: str, workers: int | None, scheduler: str | None) -> InProcess | Loky | Dask:
+    """The backend that runs a campaign's evaluations, once its arguments pass ``check_backend``.
+
+    Parameters
+    ----------
+    kind : str
+        "loky" (local worker processes) or "dask" (a dask.distributed cluster).
+    workers : int or None
+        Worker processes, at least 1; default: the local cores, or with a dask ``scheduler``
+        the cluster's threads. One local loky worker means in this process.
+    scheduler : str or None
+        The address of a dask scheduler to connect to (dask only); None starts a local cluster.
+
+    Returns
+    -------
+    InProcess, Loky or Dask
+        An object with ``name``, ``workers``, ``map(fn, tasks)`` and ``close()``.
+    """
+    check_backend(kind, workers, scheduler)
     if kind == "dask":
         return Dask(workers, scheduler) if scheduler else Dask(workers or _local_cpus())
-    if kind != "loky":
-        raise ConfigError("--backend", "loky or dask", kind)
     workers = workers or _local_cpus()
     if workers <= 1:
         return InProcess()

@@ -92,6 +92,7 @@ class CampaignResult:
     checks: tuple = ()  # (family, design, check name, Evaluation), in the file's order
     pareto: dict = field(default_factory=dict)  # family -> [(torque-limit factor, best Evaluation or None)]
     damage: tuple[Damage, ...] = ()  # what a damaged store's reading left out (load_results(partial=True))
+    nothing_to_do: bool = False  # run_campaign(resume=True) found it finished: it ran nothing, wrote nothing
 
     @property
     def config_hash(self) -> str:

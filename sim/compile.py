@@ -54,21 +54,48 @@ _RECORD_MAX = 4096  # bytes: a longer record is garbage, not read
 _CHOOSE = "or choose another folder with --cache-dir or GAINBENCH_CACHE_DIR"
 
 
-def cache_dir(override: str | Path | None = None) -> Path:
-    """The compile cache folder: ``override``, else ``$GAINBENCH_CACHE_DIR``, else
-    ``~/.cache/gainbench`` (an empty value counts as unset), as an absolute path.
+def cache_dir(override: str | Path | None = None, configured: str | Path | None = None) -> Path:
+    """The compile cache folder, by the one precedence every caller uses.
 
-    Only resolves the name; ``use_cache_dir`` (and every build) creates and checks the folder.
+    Parameters
+    ----------
+    override : str, Path or None
+        The folder asked for explicitly (``--cache-dir``): it wins.
+    configured : str, Path or None
+        The folder a campaign names (its ``cache_dir`` key): used when neither ``override`` nor
+        ``$GAINBENCH_CACHE_DIR`` names one. (``--cache-dir`` sets that variable for the rest of
+        the process and its workers, so it stays first there too.)
+
+    Returns
+    -------
+    Path
+        ``override``, else ``$GAINBENCH_CACHE_DIR``, else ``configured``, else
+        ``~/.cache/gainbench`` (an empty value counts as unset), as an absolute path. Only the
+        name is resolved; ``use_cache_dir`` (and every build) creates and checks the folder.
     """
-    chosen = override if override not in (None, "") else os.environ.get(ENV_VAR) or Path.home() / ".cache" / "gainbench"
+    chosen = next((c for c in (override, os.environ.get(ENV_VAR), configured) if c not in (None, "")),
+                  Path.home() / ".cache" / "gainbench")
     return Path(os.path.abspath(Path(chosen).expanduser()))
 
 
-def use_cache_dir(path: str | Path | None = None) -> Path:
-    """Check (creating it 0o700 if missing) the folder ``cache_dir(path)`` names and make it
-    this process's cache: ``$GAINBENCH_CACHE_DIR`` is set, so workers started afterwards
-    inherit it. Raises ``EnvironmentFault`` for a folder that is unsafe or cannot be created."""
-    folder = checked_cache_dir(cache_dir(path))
+def use_cache_dir(path: str | Path | None = None, configured: str | Path | None = None) -> Path:
+    """Make the folder ``cache_dir(path, configured)`` names this process's compile cache.
+
+    Parameters
+    ----------
+    path : str, Path or None
+        The folder asked for explicitly (``--cache-dir``).
+    configured : str, Path or None
+        A campaign's ``cache_dir``, below ``path`` and ``$GAINBENCH_CACHE_DIR``.
+
+    Returns
+    -------
+    Path
+        The folder, checked (created 0o700 if missing) and set as ``$GAINBENCH_CACHE_DIR``, so
+        workers started afterwards inherit it. Raises ``EnvironmentFault`` for a folder that is
+        unsafe or cannot be created.
+    """
+    folder = checked_cache_dir(cache_dir(path, configured))
     os.environ[ENV_VAR] = str(folder)
     return folder
 

@@ -68,6 +68,31 @@ class SimResult:
         return {k: clean(v) for k, v in self.__dict__.items()}
 
 
+TAIL_TOLERANCE = 0.25
+"""rad: the tail error (max |q~_i| over [tail_start, horizon], every joint) up to which a run
+that did not diverge counts as converged (``converged``); the command line's default."""
+
+
+def converged(result: SimResult, tolerance: float = TAIL_TOLERANCE) -> bool:
+    """Whether a run converged: it did not diverge and its tail error is at most ``tolerance``.
+
+    Parameters
+    ----------
+    result : SimResult
+        One run's metrics.
+    tolerance : float
+        The largest tail error (rad, the maximum over joints of ``result.tail_max_error``)
+        that counts as converged; default ``TAIL_TOLERANCE``.
+
+    Returns
+    -------
+    bool
+        False for a diverged run and for a tail error that is above ``tolerance`` or unknown
+        (NaN: the tail was not computed).
+    """
+    return bool(not result.diverged and max(result.tail_max_error) <= tolerance)
+
+
 @dataclass(frozen=True)
 class TimeSeries:
     """Sampled signals at the start of every step (or every ``every``-th, see

@@ -109,16 +109,26 @@ def test_a_folder_holding_another_campaign_is_refused(reference, tmp_path):
     assert (tmp_path / "junk" / "notes.txt").read_text() == "mine"
 
 
+def _files(folder: Path) -> dict[str, tuple[bytes, int]]:
+    """Every file of an output folder: its bytes and modification time."""
+    return {str(p.relative_to(folder)): (p.read_bytes(), p.stat().st_mtime_ns)
+            for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
 def test_resume_of_a_finished_campaign_evaluates_nothing(reference):
+    """From Python as from the command line: a finished campaign with the same configuration
+    is returned as stored; no search, baseline, export or check runs, and nothing is written."""
     campaign, expected = reference
-    calls = []
 
-    def counting(*task):
-        calls.append(len(task[3]))
-        return evaluate_chunk(*task)
+    def refusing(*task):
+        raise AssertionError("a finished campaign evaluated a candidate")
 
-    again = run_campaign(campaign, out=expected.folder, workers=1, progress=False, resume=True, evaluate_fn=counting)
-    assert calls == [] and _bests(again) == _bests(expected)
+    before = _files(expected.folder)
+    again = run_campaign(campaign, out=expected.folder, workers=1, progress=False, resume=True,
+                         evaluate_fn=refusing)
+    assert again.nothing_to_do and not expected.nothing_to_do
+    assert _bests(again) == _bests(expected) and again.config_hash == expected.config_hash
+    assert _files(expected.folder) == before
 
 
 def _stored_generations(db: Path) -> int:

@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gainbench.optimize.optimizers import make_optimizer
+from gainbench.optimize.optimizers import NotAsked, make_optimizer
 from gainbench.optimize.spec import OptimizerSpec
 
 
@@ -57,3 +57,38 @@ def test_cma_restarts_double_the_population():
         sizes.append(len(X))
         opt.tell(X, np.zeros(len(X)))  # flat fitness: every start stops at once
     assert sorted(set(sizes)) == [6, 12, 24]
+
+
+@pytest.mark.parametrize("name", ["cmaes", "de"])
+def test_tell_takes_only_the_population_ask_returned(name):
+    """As pycma's tell: the fitness of another population (a changed, reordered or shorter one,
+    or none asked at all) is refused, never credited to the asked points."""
+    opt = make_optimizer(OptimizerSpec(name=name, popsize=12, restarts=1), 3, 7)
+    try:
+        with pytest.raises(NotAsked, match="call ask"):
+            opt.tell(np.full((12, 3), 0.5), np.zeros(12))
+        X = opt.ask()
+        f = ((X - 0.3) ** 2).sum(axis=1)
+        moved = X.copy()
+        moved[0, 0] += 1e-9
+        for wrong in (moved, X[::-1], X[1:], np.zeros((0, 3))):
+            with pytest.raises(NotAsked, match="not the one ask"):
+                opt.tell(wrong, f[: len(wrong)])
+        with pytest.raises(NotAsked, match="fitness values"):
+            opt.tell(X, f[1:])
+        X[:] = 0.0  # the caller's copy: changing it changes nothing asked
+        opt.tell(opt_asked := _asked_again(name, 3, 7), f)
+        with pytest.raises(NotAsked, match="call ask"):
+            opt.tell(opt_asked, f)  # told once
+        assert len(opt.ask()) == 12
+    finally:
+        opt.close()
+
+
+def _asked_again(name: str, dim: int, seed: int) -> np.ndarray:
+    """The first population a fresh optimiser of the same seed asks (they are deterministic)."""
+    twin = make_optimizer(OptimizerSpec(name=name, popsize=12, restarts=1), dim, seed)
+    try:
+        return twin.ask()
+    finally:
+        twin.close()

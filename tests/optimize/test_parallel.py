@@ -13,7 +13,8 @@ from pathlib import Path
 import psutil
 import pytest
 
-from gainbench.optimize.parallel import Dask, InProcess, Loky, make_backend, _on_worker, _versions
+from gainbench.cli import main
+from gainbench.optimize.parallel import Dask, InProcess, Loky, check_backend, make_backend, _on_worker, _versions
 from gainbench.sim.errors import ConfigError, EnvironmentFault
 
 from support.campaign_files import ROOT, small_campaign_text
@@ -207,6 +208,38 @@ def test_a_silent_server_at_the_address_does_not_hang():
 def test_a_malformed_scheduler_address_is_a_config_error(address):
     with pytest.raises(ConfigError, match="--scheduler: expected a dask scheduler address"):
         Dask(None, address, connect_timeout=1.0)
+
+
+@pytest.mark.parametrize("kind", ["loky", "dask"])
+@pytest.mark.parametrize("workers", [0, -1, -8, 1.5, True])
+def test_make_backend_refuses_a_worker_count_that_is_not_positive(kind, workers):
+    """0 would silently mean every core: refused, as ``gainbench run --workers 0`` says."""
+    with pytest.raises(ConfigError) as caught:
+        make_backend(kind, workers, None)
+    assert str(caught.value).startswith(f"--workers: expected a positive number of worker processes, got {workers!r}")
+
+
+def test_make_backend_refuses_a_scheduler_without_dask():
+    """loky would ignore the address: refused before anything starts, naming the option."""
+    with pytest.raises(ConfigError) as caught:
+        make_backend("loky", 2, "tcp://127.0.0.1:8786")
+    assert str(caught.value).startswith("--scheduler: expected --backend dask (a scheduler address is a "
+                                        "dask.distributed one), got 'tcp://127.0.0.1:8786'")
+    with pytest.raises(ConfigError, match="--backend: expected loky or dask"):
+        make_backend("threads", 2, None)
+    check_backend("loky", None, None)  # the defaults are fine
+    check_backend("dask", 3, "tcp://127.0.0.1:8786")
+    assert isinstance(make_backend("loky", 1, None), InProcess)
+
+
+def test_the_cli_gives_the_backend_errors_of_the_library(tmp_path, capsys):
+    path = tmp_path / "small.toml"
+    path.write_text(small_campaign_text())
+    for extra, words in ((["--workers", "0"], "--workers: expected a positive number of worker processes, got 0"),
+                         (["--scheduler", "tcp://127.0.0.1:1"], "--scheduler: expected --backend dask")):
+        assert main(["run", str(path), "--out", str(tmp_path / "out"), "--quiet", "--no-report", *extra]) == 2
+        assert capsys.readouterr().err.startswith(f"gainbench: error: {words}")
+    assert not (tmp_path / "out").exists()
 
 
 def test_a_worker_with_other_versions_refuses_the_task():

@@ -12,7 +12,7 @@ from gainbench.sim import reference
 from gainbench.sim.closed_loop import ClosedLoop
 from gainbench.sim.robot import Friction, Link, PayloadMount, RobotSpec
 from gainbench.sim.scenario import Disturbance, Scenario
-from gainbench.sim.simulator import Simulator
+from gainbench.sim.simulator import TAIL_TOLERANCE, Simulator, converged
 from gainbench.sim.trajectory import Quintic
 
 
@@ -147,7 +147,7 @@ def test_a_structurally_zero_reference_keeps_the_series_aligned():
     from gainbench.sim.closed_loop import ClosedLoop
     from gainbench.sim.robot import Link, PayloadMount, RobotSpec
     from gainbench.sim.scenario import Disturbance, Scenario
-    from gainbench.sim.simulator import Simulator
+    from gainbench.sim.simulator import TAIL_TOLERANCE, Simulator, converged
     from gainbench.sim.trajectory import Sinusoids
 
     robot = RobotSpec("pendulum", (Link(1.0, 1.0, 0.5, 1.0),), payload=PayloadMount(0, 1.0), gravity=0.0)
@@ -162,3 +162,14 @@ def test_a_structurally_zero_reference_keeps_the_series_aligned():
     assert np.all(series.q_d == 0.0)
     assert abs(series.error[-1, 0]) == pytest.approx(result.final_error[0], rel=1e-12)
     assert np.all(np.diff(series.error[:, 0]) >= -1e-12)  # overdamped, pushed from rest: the error only grows
+
+
+def test_converged_means_not_diverged_and_a_tail_error_within_the_tolerance(paper_linear, linear_sim):
+    result = linear_sim.run(paper_linear.theta)
+    tail = max(result.tail_max_error)
+    assert TAIL_TOLERANCE == 0.25 and tail < TAIL_TOLERANCE and converged(result) is True
+    assert converged(result, tolerance=tail) and not converged(result, tolerance=tail * 0.999)
+    assert not converged(replace(result, diverged=True))  # however small its tail
+    assert not converged(replace(result, tail_max_error=(TAIL_TOLERANCE * 1.01, 0.0)))
+    assert converged(replace(result, tail_max_error=(TAIL_TOLERANCE, 0.0)))  # at most: the bound itself counts
+    assert not converged(replace(result, tail_max_error=(math.nan, math.nan)))  # a tail not computed

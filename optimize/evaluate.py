@@ -25,6 +25,8 @@ from ..sim.compile import use_cache_dir
 from ..sim.simulator import SimResult, Simulator
 from .spec import Campaign, FamilySearch, Objective, Study, parse_campaign
 
+__all__ = ["STATUSES", "NON_FINITE_VIOLATION", "Evaluation", "Evaluator", "judged", "objective_value", "evaluate_chunk"]
+
 STATUSES = ("ok", "diverged", "uncertified", "over_cap", "error")  # "error": stores written before 0.3 only
 NON_FINITE_VIOLATION = 1e6  # the violation of a candidate whose numbers are not finite: worse than any measured miss
 
@@ -74,7 +76,30 @@ def judged(theta, objective: float, violation: float, status: str, margins: dict
     A non-finite violation (a NaN margin, an overflowing gain bound) makes the candidate
     infeasible with the finite violation NON_FINITE_VIOLATION, so it ranks below every candidate
     whose miss was measured; a non-finite objective is never feasible. Margins and metrics keep
-    their finite values; the others are stored as null."""
+    their finite values; the others are stored as null.
+
+    Parameters
+    ----------
+    theta : sequence of float
+        The candidate's parameters.
+    objective : float
+        The campaign's objective (inf when it was not simulated).
+    violation : float
+        The total constraint violation (0: every constraint holds).
+    status : str
+        One of ``STATUSES``.
+    margins : dict
+        Every constraint's margin (> 0: satisfied).
+    metrics : dict
+        The simulated metrics.
+    wall_ms : float
+        The evaluation's wall time per candidate.
+
+    Returns
+    -------
+    Evaluation
+        The immutable record.
+    """
     violation = float(violation)
     if not math.isfinite(violation):
         violation = NON_FINITE_VIOLATION
@@ -88,7 +113,20 @@ def judged(theta, objective: float, violation: float, status: str, margins: dict
 
 
 def objective_value(objective: Objective, results: list[SimResult]) -> float:
-    """The campaign's objective for one candidate's runs (one per payload)."""
+    """The campaign's objective for one candidate's runs.
+
+    Parameters
+    ----------
+    objective : Objective
+        The campaign's [objective]: the metric (or weighted sum) and how runs combine.
+    results : list of SimResult
+        One run per payload (and noise seed).
+
+    Returns
+    -------
+    float
+        The mean or the worst of the runs' scores, as ``objective.robust`` says.
+    """
     def single(r: SimResult) -> float:
         values = {"ise": r.ise, "iae": r.iae, "itae": r.itae, "tail": max(r.tail_max_error)}
         if objective.kind == "weighted":
@@ -248,8 +286,29 @@ def evaluate_chunk(campaign_text: str, campaign_file: str, family: str, thetas, 
                    torque_scale: float = 1.0, requirement: Requirement | None = None) -> list[Evaluation]:
     """Worker entry point: rebuild (once per process) the evaluator from the campaign text.
 
-    ``requirement`` is the family's certificate requirement as the coordinator resolved it (a
-    baseline-relative one needs the baseline's certificate, which workers do not compute)."""
+    Parameters
+    ----------
+    campaign_text : str
+        The campaign file's text (workers receive a spec, never compiled objects).
+    campaign_file : str
+        Its path, against which the file's relative paths resolve.
+    family : str
+        The family whose candidates ``thetas`` are.
+    thetas : array_like
+        The candidates, one per row.
+    threads : int or None
+        Simulator threads (1 in a worker process).
+    torque_scale : float
+        The factor on the torque limits (a Pareto run's), 1 for the main runs.
+    requirement : Requirement or None
+        The family's certificate requirement as the coordinator resolved it (a
+        baseline-relative one needs the baseline's certificate, which workers do not compute).
+
+    Returns
+    -------
+    list of Evaluation
+        One record per row of ``thetas``, in order.
+    """
     key = (hash(campaign_text), campaign_file, family, threads, torque_scale, requirement)
     if key not in _EVALUATORS:
         campaign: Campaign = parse_campaign(tomllib.loads(campaign_text), campaign_text, Path(campaign_file),

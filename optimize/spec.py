@@ -179,7 +179,6 @@ class Campaign:
         scale = float(torque_scale)
         if scale == 1.0:
             return self.study
-        from dataclasses import replace
         sc = self.study.scenario
         return replace(self.study, scenario=replace(sc, torque_limits=tuple(l * scale for l in sc.torque_limits)))
 

@@ -578,7 +578,7 @@ NAMED_CAMPAIGNS = [
     _set("small", ("robot",), {"name": "two_link", "gravity": 1e308, "links": DESIGNS["custom"]["robot"]["links"]}),
 ]
 
-FOUND_DESIGNS = [  # crashes and hangs the generated cases found (see /work/briefs/fuzz_findings.md)
+FOUND_DESIGNS = [  # generated cases that once crashed or hung the CLI, kept as fixed regression cases
     _set("quintic", ("controller", "gains", "kp_off"), [-0.0, -0.0]),
     _set("paper_nonlinear", ("controller", "gains", "kp_num", 1), 1e308),
     _set("three_link", ("controller", "gains", "kp", 1), -1e308),
@@ -587,7 +587,7 @@ FOUND_DESIGNS = [  # crashes and hangs the generated cases found (see /work/brie
     _set("paper_nonlinear", ("scenario", "dt"), 1e-300),
     _set("paper_linear", ("scenario", "horizon"), 1e7),
 ]
-URDF_DESIGNS = [  # the re-audit's cases (/work/briefs/audit10.md): URDF arms and waypoints
+URDF_DESIGNS = [  # hostile inputs of the URDF arms and the waypoints trajectory, kept as regression cases
     Case("urdf_arm", (Mutation("set", ("robot", "urdf"), "a\x00b.urdf"),)),
     Case("urdf_arm", (Mutation("set", ("robot", "locked_joints"), ["tip_mount"]),)),
     Case("urdf_arm", (Mutation("urdf", (), ("overwrite", 0, b"\xff\xfe")),)),

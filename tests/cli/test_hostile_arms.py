@@ -10,12 +10,12 @@ import os
 import re
 import shutil
 import signal
-import time
 from pathlib import Path
 
 import pytest
 
 from gainbench.cli import main
+from gainbench.design import certificate
 
 from support.campaign_files import small_campaign_text
 
@@ -46,7 +46,7 @@ kp = {kp}
 kd = [70.11, 14.6]
 """
 PAPER = '[trajectory]\nkind = "paper"\n'
-SECONDS = 60  # the brief's bound on any certify
+SECONDS = 60  # a hang guard: every certify here ends in seconds; one that runs past this is stuck
 
 
 def _design(tmp_path: Path, urdf: str = "planar_two_link.urdf", trajectory: str = PAPER,
@@ -57,17 +57,22 @@ def _design(tmp_path: Path, urdf: str = "planar_two_link.urdf", trajectory: str 
     return file
 
 
-def _refused(capsys, argv: list[str], key: str) -> str:
-    """exit 2 and one line ``gainbench: error: FILE: KEY: expected ...``, within SECONDS."""
+def _guarded(argv: list[str]) -> int:
+    """``main(argv)``, stopped with a TimeoutError if it runs past SECONDS (a hang, not a speed)."""
     def expire(signum, frame):
         raise TimeoutError(f"{argv[0]} ran past {SECONDS} s")
     previous = signal.signal(signal.SIGALRM, expire)
     signal.alarm(SECONDS)
     try:
-        code = main(argv)
+        return main(argv)
     finally:
         signal.alarm(0)
         signal.signal(signal.SIGALRM, previous)
+
+
+def _refused(capsys, argv: list[str], key: str) -> str:
+    """exit 2 and one line ``gainbench: error: FILE: KEY: expected ...``, within SECONDS."""
+    code = _guarded(argv)
     err = capsys.readouterr().err
     assert code == 2, err
     lines = err.splitlines()
@@ -98,10 +103,13 @@ def _waypoints(count: int) -> str:
     return f'[trajectory]\nkind = "waypoints"\npoints = [{points}]\ntimes = [{times}]\n'
 
 
-def test_too_many_waypoints_are_refused_before_the_certificate_runs_for_minutes(tmp_path, capsys):
-    start = time.perf_counter()
+def test_too_many_waypoints_are_refused_before_the_certificate_runs_for_minutes(tmp_path, capsys, monkeypatch):
+    def never(*args, **kwargs):
+        raise AssertionError("the certificate ran on a refused trajectory")
+
+    monkeypatch.setattr(certificate, "certify", never)  # the refusal comes from reading the file
     line = _refused(capsys, ["certify", str(_design(tmp_path, trajectory=_waypoints(1000)))], "trajectory.points")
-    assert "2 to 50 waypoints" in line and time.perf_counter() - start < 10
+    assert "2 to 50 waypoints" in line
 
 
 @pytest.mark.parametrize("width", ["1e-200", "5e-324"])
@@ -127,10 +135,9 @@ def test_absurd_certificate_data_ends_in_a_verdict_with_finite_numbers(case, tmp
             "payload up to 1e5": lambda: _design(tmp_path, extra="")}[case]()
     if case == "payload up to 1e5":
         file.write_text(file.read_text().replace("payload_max = 1.0", "payload_max = 1e5"))
-    start = time.perf_counter()
-    code = main(["certify", str(file), "--json"])
+    code = _guarded(["certify", str(file), "--json"])
     out = json.loads(capsys.readouterr().out)
-    assert code in (0, 1, 3) and time.perf_counter() - start < SECONDS
+    assert code in (0, 1, 3)
     if out["verdict"] == "proved":
         assert _finite({k: v for k, v in out.items() if k != "ultimate_bound"}) and out["r"] is not None
     bound = out["ultimate_bound"]

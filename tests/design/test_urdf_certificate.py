@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 import os
+import tracemalloc
 from dataclasses import replace
 from pathlib import Path
 
@@ -162,18 +163,21 @@ def test_the_ur5_upper_bounds_converge_over_four_angles(ur5, fresh):
     assert sampled_g <= via_B <= 1.06 * sampled_g
 
 
-def test_gains_of_six_joints_are_bounded_per_joint_quickly():
+def test_gains_of_six_joints_are_bounded_per_joint_in_small_grids():
     """The paper's nonlinear gains on 6 joints: each k_pii depends on e_i, each k_dii on (e_i,
-    e'_i), so 12 small grids, not one of 4^12 cells (37.5 GiB for a population of 10)."""
-    import time
-
+    e'_i), so 12 small grids, not one of 4^12 cells (37.5 GiB for a population of 10): the
+    bounding allocates well under what one array over 4^12 cells would take (128 MiB)."""
     family = paper_nonlinear(6)
     theta = family.theta({"kp_num": [100.0] * 6, "kp_off": [0.2] * 6, "kd_num": [10.0] * 6,
                           "kd_off": [0.1] * 6, "kd_vel": [0.3] * 6})
     region = Region((0.05,) * 6, (0.5,) * 6)
-    start = time.perf_counter()
-    (g,) = bounds.gain_bounds_population(family, theta[None, :], region)
-    assert time.perf_counter() - start < 5.0
+    tracemalloc.start()
+    try:
+        (g,) = bounds.gain_bounds_population(family, theta[None, :], region)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < 16 * 2**20
     assert g.kp_min == pytest.approx((100 / 0.25,) * 6, rel=1e-9)
     assert g.k_d1 == pytest.approx(10 / (0.15 * 1.15), rel=1e-6)
 

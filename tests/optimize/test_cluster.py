@@ -80,11 +80,9 @@ def _run(path: Path, out: Path, *extra: str) -> subprocess.Popen:
 
 
 def test_a_scheduler_without_workers_is_an_environment_fault(scheduler):
-    start = time.monotonic()
     with pytest.raises(EnvironmentFault, match=rf"the dask scheduler {scheduler} has no workers after 1 s: "
                                                rf"start some with `dask worker {scheduler}`"):
         Dask(None, scheduler, no_workers_timeout=1.0)
-    assert time.monotonic() - start < 10
 
 
 def test_losing_every_worker_then_the_scheduler_fails_the_waiting_tasks_in_one_line_each(scheduler, tmp_path):
@@ -96,9 +94,7 @@ def test_losing_every_worker_then_the_scheduler_fails_the_waiting_tasks_in_one_l
         assert backend.map(max, [(1, 2)]) == [2] and backend.workers == 1
         backend.no_workers_timeout = 2.0
         threading.Timer(0.5, _stop, (worker,)).start()
-        start = time.monotonic()
-        out = backend.map(time.sleep, [(30,), (30,)])
-        assert time.monotonic() - start < 15  # not the 30 s the tasks would take, nor forever
+        out = backend.map(time.sleep, [(30,), (30,)])  # the tasks fail, not run to their end (None)
         assert [str(e) for e in out] == [f"the dask scheduler {scheduler} has had no workers for 2 s: start some "
                                          f"with `dask worker {scheduler}`"] * 2
         worker = _worker(scheduler, "again", tmp_path)

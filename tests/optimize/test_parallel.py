@@ -14,7 +14,7 @@ import psutil
 import pytest
 
 from gainbench.cli import main
-from gainbench.optimize.parallel import Dask, InProcess, Loky, check_backend, make_backend, _on_worker, _versions
+from gainbench.optimize.parallel import IDLE_TIMEOUT, Dask, InProcess, Loky, check_backend, make_backend, _on_worker, _versions
 from gainbench.sim.errors import ConfigError, EnvironmentFault
 
 from support.campaign_files import ROOT, small_campaign_text
@@ -109,11 +109,11 @@ def test_loky_workers_leave_ctrl_c_to_the_coordinator(by_value):
 
 
 def test_close_ends_the_loky_workers_at_once(tmp_path, by_value):
+    """close() ends them itself: they are gone long before an idle worker would exit by itself."""
     backend = Loky(2)
     pids = {r[1] for r in backend.map(_task, [(str(tmp_path), name) for name in "abcd"])}
-    start = time.monotonic()
     backend.close()
-    assert _gone(pids, 5.0) and time.monotonic() - start < 5.0
+    assert _gone(pids, GUARD)
 
 
 def _alive(pid: int) -> bool:
@@ -121,6 +121,12 @@ def _alive(pid: int) -> bool:
         return psutil.Process(pid).status() != psutil.STATUS_ZOMBIE
     except psutil.NoSuchProcess:
         return False
+
+
+GUARD = IDLE_TIMEOUT / 2
+"""s: how long a test waits for workers to end; a hang guard, not a speed. An idle loky worker
+exits by itself only after IDLE_TIMEOUT, so one gone within GUARD was ended by what the test
+checks (close(), its watchdog); the wait returns as soon as they are gone."""
 
 
 def _gone(pids, within: float) -> bool:
@@ -143,9 +149,9 @@ if __name__ == "__main__":
 """
 
 
-def _orphans_after_sigkill(kind: str, tmp_path: Path) -> tuple[set[int], float]:
-    """Start a coordinator with a ``kind`` pool of 2, SIGKILL it: its descendants and the
-    seconds until the last one was gone (inf if some outlive 10 s; they are then killed)."""
+def _orphans_after_sigkill(kind: str, tmp_path: Path) -> tuple[set[int], bool]:
+    """Start a coordinator with a ``kind`` pool of 2, SIGKILL it: its descendants and whether
+    they all ended by themselves (within GUARD; those left are then killed)."""
     script = tmp_path / "coordinator.py"
     script.write_text(COORDINATOR)
     coordinator = subprocess.Popen([PYTHON, str(script), kind], stdout=subprocess.PIPE, text=True,
@@ -153,11 +159,9 @@ def _orphans_after_sigkill(kind: str, tmp_path: Path) -> tuple[set[int], float]:
     try:
         assert coordinator.stdout.readline().strip() == "ready"
         children = {p.pid for p in psutil.Process(coordinator.pid).children(recursive=True)}
-        killed = time.monotonic()
         coordinator.send_signal(signal.SIGKILL)
         coordinator.wait()
-        gone = _gone(children, 10.0)
-        return children, (time.monotonic() - killed) if gone else float("inf")
+        return children, _gone(children, GUARD)
     finally:
         coordinator.kill()
         for pid in children if "children" in locals() else ():
@@ -166,16 +170,16 @@ def _orphans_after_sigkill(kind: str, tmp_path: Path) -> tuple[set[int], float]:
 
 
 def test_loky_workers_exit_soon_after_their_coordinator_is_sigkilled(tmp_path):
-    children, seconds = _orphans_after_sigkill("loky", tmp_path)
+    children, gone = _orphans_after_sigkill("loky", tmp_path)
     assert len(children) >= 2  # the two workers (and loky's resource trackers)
-    assert seconds < 5.0
+    assert gone  # their watchdogs ended them: nothing waits for them any more
 
 
 @pytest.mark.slow
 def test_local_cluster_workers_exit_soon_after_their_coordinator_is_sigkilled(tmp_path):
-    children, seconds = _orphans_after_sigkill("dask", tmp_path)
+    children, gone = _orphans_after_sigkill("dask", tmp_path)
     assert len(children) >= 2
-    assert seconds < 5.0
+    assert gone
 
 
 def test_an_unreachable_scheduler_is_an_environment_fault_within_the_timeout():

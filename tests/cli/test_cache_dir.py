@@ -45,3 +45,22 @@ def test_a_campaign_may_name_its_cache_and_the_hash_ignores_it(tmp_path, monkeyp
     code = main(["run", str(keyed), "--out", str(tmp_path / "out"), "--workers", "1", "--quiet", "--no-report"])
     assert code == 0, capsys.readouterr().err
     assert list((tmp_path / "my-cache").glob("*.so"))
+
+
+def test_one_precedence_decides_the_cache(tmp_path, monkeypatch):
+    """--cache-dir, then $GAINBENCH_CACHE_DIR, then the campaign's cache_dir, then the default:
+    sim.compile.cache_dir decides it for the command line, run_campaign and the workers alike."""
+    from gainbench.sim.compile import cache_dir, use_cache_dir
+
+    monkeypatch.setenv("HOME", str(tmp_path / "home"))
+    monkeypatch.delenv("GAINBENCH_CACHE_DIR", raising=False)
+    assert cache_dir() == tmp_path / "home" / ".cache" / "gainbench"
+    assert cache_dir(configured=tmp_path / "campaign") == tmp_path / "campaign"
+    assert cache_dir(tmp_path / "option", tmp_path / "campaign") == tmp_path / "option"
+    monkeypatch.setenv("GAINBENCH_CACHE_DIR", str(tmp_path / "env"))
+    assert cache_dir(configured=tmp_path / "campaign") == tmp_path / "env"
+    assert cache_dir(tmp_path / "option", tmp_path / "campaign") == tmp_path / "option"
+    monkeypatch.setenv("GAINBENCH_CACHE_DIR", "")  # empty counts as unset
+    assert cache_dir(configured=tmp_path / "campaign") == tmp_path / "campaign"
+    assert use_cache_dir(None, tmp_path / "campaign") == tmp_path / "campaign"
+    assert os.environ["GAINBENCH_CACHE_DIR"] == str(tmp_path / "campaign")

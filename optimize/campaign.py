@@ -251,7 +251,18 @@ def _with_budget(campaign: Campaign, budget: int | None) -> Campaign:
 
 
 def is_finished(folder: str | Path) -> bool:
-    """Whether the output folder holds a campaign that ran to its end (search, checks, exports)."""
+    """Whether an output folder holds a campaign that ran to its end (search, checks, exports).
+
+    Parameters
+    ----------
+    folder : str or Path
+        A campaign's output folder.
+
+    Returns
+    -------
+    bool
+        True when its store records the campaign's end; False without a store.
+    """
     path = Path(folder) / Store.FILE
     if not path.is_file():
         return False

@@ -21,15 +21,6 @@ NUMERIC_ALIASES = {"np", "ca", "sp", "scipy", "numpy", "casadi"}
 # Modules being restructured on other branches of issue 18 while this test was written: their cases
 # xfail (not strict) until those branches are merged, then this set must be emptied.
 PENDING = {
-    "design/affine.py",
-    "design/bounds.py",
-    "design/certificate.py",
-    "design/families.py",
-    "design/files.py",
-    "design/interval.py",
-    "design/refine.py",
-    "design/sdp.py",
-    "design/ultimate.py",
     "optimize/store.py",
     "optimize/results.py",
     "optimize/parallel.py",

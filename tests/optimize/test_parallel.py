@@ -13,7 +13,8 @@ from pathlib import Path
 import psutil
 import pytest
 
-from gainbench.optimize.parallel import Dask, InProcess, Loky, make_backend, _on_worker, _versions
+from gainbench.cli import main
+from gainbench.optimize.parallel import IDLE_TIMEOUT, Dask, InProcess, Loky, check_backend, make_backend, _on_worker, _versions
 from gainbench.sim.errors import ConfigError, EnvironmentFault
 
 from support.campaign_files import ROOT, small_campaign_text
@@ -108,11 +109,11 @@ def test_loky_workers_leave_ctrl_c_to_the_coordinator(by_value):
 
 
 def test_close_ends_the_loky_workers_at_once(tmp_path, by_value):
+    """close() ends them itself: they are gone long before an idle worker would exit by itself."""
     backend = Loky(2)
     pids = {r[1] for r in backend.map(_task, [(str(tmp_path), name) for name in "abcd"])}
-    start = time.monotonic()
     backend.close()
-    assert _gone(pids, 5.0) and time.monotonic() - start < 5.0
+    assert _gone(pids, GUARD)
 
 
 def _alive(pid: int) -> bool:
@@ -120,6 +121,12 @@ def _alive(pid: int) -> bool:
         return psutil.Process(pid).status() != psutil.STATUS_ZOMBIE
     except psutil.NoSuchProcess:
         return False
+
+
+GUARD = IDLE_TIMEOUT / 2
+"""s: how long a test waits for workers to end; a hang guard, not a speed. An idle loky worker
+exits by itself only after IDLE_TIMEOUT, so one gone within GUARD was ended by what the test
+checks (close(), its watchdog); the wait returns as soon as they are gone."""
 
 
 def _gone(pids, within: float) -> bool:
@@ -142,9 +149,9 @@ if __name__ == "__main__":
 """
 
 
-def _orphans_after_sigkill(kind: str, tmp_path: Path) -> tuple[set[int], float]:
-    """Start a coordinator with a ``kind`` pool of 2, SIGKILL it: its descendants and the
-    seconds until the last one was gone (inf if some outlive 10 s; they are then killed)."""
+def _orphans_after_sigkill(kind: str, tmp_path: Path) -> tuple[set[int], bool]:
+    """Start a coordinator with a ``kind`` pool of 2, SIGKILL it: its descendants and whether
+    they all ended by themselves (within GUARD; those left are then killed)."""
     script = tmp_path / "coordinator.py"
     script.write_text(COORDINATOR)
     coordinator = subprocess.Popen([PYTHON, str(script), kind], stdout=subprocess.PIPE, text=True,
@@ -152,11 +159,9 @@ def _orphans_after_sigkill(kind: str, tmp_path: Path) -> tuple[set[int], float]:
     try:
         assert coordinator.stdout.readline().strip() == "ready"
         children = {p.pid for p in psutil.Process(coordinator.pid).children(recursive=True)}
-        killed = time.monotonic()
         coordinator.send_signal(signal.SIGKILL)
         coordinator.wait()
-        gone = _gone(children, 10.0)
-        return children, (time.monotonic() - killed) if gone else float("inf")
+        return children, _gone(children, GUARD)
     finally:
         coordinator.kill()
         for pid in children if "children" in locals() else ():
@@ -165,16 +170,16 @@ def _orphans_after_sigkill(kind: str, tmp_path: Path) -> tuple[set[int], float]:
 
 
 def test_loky_workers_exit_soon_after_their_coordinator_is_sigkilled(tmp_path):
-    children, seconds = _orphans_after_sigkill("loky", tmp_path)
+    children, gone = _orphans_after_sigkill("loky", tmp_path)
     assert len(children) >= 2  # the two workers (and loky's resource trackers)
-    assert seconds < 5.0
+    assert gone  # their watchdogs ended them: nothing waits for them any more
 
 
 @pytest.mark.slow
 def test_local_cluster_workers_exit_soon_after_their_coordinator_is_sigkilled(tmp_path):
-    children, seconds = _orphans_after_sigkill("dask", tmp_path)
+    children, gone = _orphans_after_sigkill("dask", tmp_path)
     assert len(children) >= 2
-    assert seconds < 5.0
+    assert gone
 
 
 def test_an_unreachable_scheduler_is_an_environment_fault_within_the_timeout():
@@ -207,6 +212,38 @@ def test_a_silent_server_at_the_address_does_not_hang():
 def test_a_malformed_scheduler_address_is_a_config_error(address):
     with pytest.raises(ConfigError, match="--scheduler: expected a dask scheduler address"):
         Dask(None, address, connect_timeout=1.0)
+
+
+@pytest.mark.parametrize("kind", ["loky", "dask"])
+@pytest.mark.parametrize("workers", [0, -1, -8, 1.5, True])
+def test_make_backend_refuses_a_worker_count_that_is_not_positive(kind, workers):
+    """0 would silently mean every core: refused, as ``gainbench run --workers 0`` says."""
+    with pytest.raises(ConfigError) as caught:
+        make_backend(kind, workers, None)
+    assert str(caught.value).startswith(f"--workers: expected a positive number of worker processes, got {workers!r}")
+
+
+def test_make_backend_refuses_a_scheduler_without_dask():
+    """loky would ignore the address: refused before anything starts, naming the option."""
+    with pytest.raises(ConfigError) as caught:
+        make_backend("loky", 2, "tcp://127.0.0.1:8786")
+    assert str(caught.value).startswith("--scheduler: expected --backend dask (a scheduler address is a "
+                                        "dask.distributed one), got 'tcp://127.0.0.1:8786'")
+    with pytest.raises(ConfigError, match="--backend: expected loky or dask"):
+        make_backend("threads", 2, None)
+    check_backend("loky", None, None)  # the defaults are fine
+    check_backend("dask", 3, "tcp://127.0.0.1:8786")
+    assert isinstance(make_backend("loky", 1, None), InProcess)
+
+
+def test_the_cli_gives_the_backend_errors_of_the_library(tmp_path, capsys):
+    path = tmp_path / "small.toml"
+    path.write_text(small_campaign_text())
+    for extra, words in ((["--workers", "0"], "--workers: expected a positive number of worker processes, got 0"),
+                         (["--scheduler", "tcp://127.0.0.1:1"], "--scheduler: expected --backend dask")):
+        assert main(["run", str(path), "--out", str(tmp_path / "out"), "--quiet", "--no-report", *extra]) == 2
+        assert capsys.readouterr().err.startswith(f"gainbench: error: {words}")
+    assert not (tmp_path / "out").exists()
 
 
 def test_a_worker_with_other_versions_refuses_the_task():

@@ -197,7 +197,26 @@ def affine_enclose(fn: ca.Function, lo: np.ndarray, hi: np.ndarray) -> AffineEnc
     """Affine enclosures of ``fn``'s outputs over boxes [lo, hi] (shape (boxes, n_in)).
 
     ``fn`` is an SX function of one dense vector; its outputs are stacked as ``interval.evaluate``
-    stacks them. Overflow gives an infinite radius, never a finite wrong enclosure."""
+    stacks them. Overflow gives an infinite radius, never a finite wrong enclosure.
+
+    Parameters
+    ----------
+    fn : casadi.Function
+        An SX function of one dense vector of n_in inputs.
+    lo, hi : numpy.ndarray
+        The boxes' lower and upper corners, (boxes, n_in) (one box may be given as a vector).
+
+    Returns
+    -------
+    AffineEnclosure
+        Centre and radius (boxes, n_out) and coefficients (boxes, n_in, n_out) on each box, the
+        outputs' rounding margin included in the radius.
+
+    Raises
+    ------
+    TypeError
+        If ``fn`` is not an SX function.
+    """
     if not fn.is_a("SXFunction"):
         raise TypeError("affine evaluation needs an SX function")
     lo, hi = np.atleast_2d(np.asarray(lo, float)), np.atleast_2d(np.asarray(hi, float))

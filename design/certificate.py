@@ -112,6 +112,18 @@ class Requirement:
 
 @dataclass(frozen=True)
 class Certificate:
+    """The outcome of checking Theorem 1 (and optionally the SDP bound) for one design.
+
+    ``bounds`` and ``gains`` are the model and gain bounds the conditions were checked with,
+    ``conditions`` each condition with its margin, ``certified`` whether all of them hold, and
+    ``constants`` the chosen (alpha, rho) with mu (1/s), epsilon and r (None when no admissible
+    pair exists). ``confinement_radius`` is the radius of the ball ||(q~, q~')|| the theorem
+    confines the errors to (inf without constants); ``region_invariant`` whether that ball, and
+    the initial error, lie in the operating region (always, for a global certificate);
+    ``ball_in_region`` whether the ultimate-bound ball B(r) does. ``notes`` explain the verdict;
+    ``ultimate`` is the SDP certificate (``design.ultimate``), None when not computed.
+    """
+
     bounds: ModelBounds
     gains: GainBounds
     conditions: tuple[Condition, ...]

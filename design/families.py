@@ -17,6 +17,12 @@ import numpy as np
 from ..sim.errors import ConfigError
 from ..sim.schema import Finite, Pair, require, short_key
 
+__all__ = [
+    "GainVector", "CASADI_OPS", "NUMPY_OPS", "Domain", "POSITIVE_FLOOR", "in_domain", "domain_schema",
+    "Parameter", "GainsFn", "GlobalBoundsFn", "GainFamily", "couplings", "linear_pd", "paper_nonlinear",
+    "paper_coupled", "floored_nonlinear", "FAMILIES", "register_family", "get_family",
+]
+
 GainVector = list[Finite]
 """One parameter of a family in a file: a list of finite numbers (one per joint or pair)."""
 
@@ -36,12 +42,37 @@ _DOMAIN_WORDS = {"any": "of any sign", "non-negative": ">= 0", "positive": f">= 
 
 
 def in_domain(domain: str, value: float) -> bool:
-    """Whether ``value`` lies in a parameter's ``domain``."""
+    """Whether ``value`` lies in a parameter's ``domain``.
+
+    Parameters
+    ----------
+    domain : str
+        ``"any"``, ``"non-negative"`` or ``"positive"`` (see ``Domain``).
+    value : float
+        One value of the parameter, in its unit.
+
+    Returns
+    -------
+    bool
+        True for any value when ``domain`` is ``"any"``; for ``"positive"`` when
+        ``value >= POSITIVE_FLOOR``; otherwise when ``value >= 0``.
+    """
     return domain == "any" or (value >= POSITIVE_FLOOR if domain == "positive" else value >= 0)
 
 
 def domain_schema(domain: str) -> dict:
-    """The JSON Schema keywords of a parameter's domain (for one number)."""
+    """The JSON Schema keywords of a parameter's domain (for one number).
+
+    Parameters
+    ----------
+    domain : str
+        ``"any"``, ``"non-negative"`` or ``"positive"`` (see ``Domain``).
+
+    Returns
+    -------
+    dict
+        ``{"minimum": POSITIVE_FLOOR}``, ``{"minimum": 0}``, or ``{}`` for a domain of any sign.
+    """
     return {"positive": {"minimum": POSITIVE_FLOOR}, "non-negative": {"minimum": 0}}.get(domain, {})
 
 
@@ -168,7 +199,24 @@ class GainFamily:
 
 
 def couplings(values, n: int, ops=NUMPY_OPS):
-    """The symmetric matrix with zero diagonal whose upper triangle is ``values`` (pairs i < j)."""
+    """The symmetric matrix with zero diagonal whose upper triangle is ``values`` (pairs i < j).
+
+    Parameters
+    ----------
+    values : sequence
+        n(n-1)/2 couplings k_pij (N m/rad) in the order (1,2), (1,3), ..., (2,3), ...: numbers,
+        or CasADi symbols when ``ops`` is ``CASADI_OPS``.
+    n : int
+        Number of joints.
+    ops : SimpleNamespace
+        ``NUMPY_OPS`` or ``CASADI_OPS``: which backend builds the matrix.
+
+    Returns
+    -------
+    numpy.ndarray or casadi.SX
+        The n x n coupling matrix (a float array when ``values`` is an array, an object array for
+        other sequences, a CasADi ``SX`` with ``CASADI_OPS``).
+    """
     pairs = [(i, j) for i in range(n) for j in range(i + 1, n)]
     if ops is CASADI_OPS:
         K = ca.SX.zeros(n, n)
@@ -225,7 +273,18 @@ _PAPER_PARAMETERS = (
 
 
 def linear_pd(n: int) -> GainFamily:
-    """Constant diagonal K_p, K_d: the paper's linear PD+."""
+    """Constant diagonal K_p, K_d: the paper's linear PD+.
+
+    Parameters
+    ----------
+    n : int
+        Number of joints.
+
+    Returns
+    -------
+    GainFamily
+        Parameters ``kp`` (N m/rad) and ``kd`` (N m s/rad), one per joint; (16) holds for all errors.
+    """
     return GainFamily("linear_pd", n, (
         Parameter("kp", 1.0, 2000.0, True, "N m/rad", "proportional gain k_pii", domain="non-negative"),
         Parameter("kd", 0.1, 500.0, True, "N m s/rad", "derivative gain k_dii", domain="non-negative"),
@@ -236,6 +295,17 @@ def paper_nonlinear(n: int) -> GainFamily:
     """Section V: k_pii = kp_num/(kp_off + |q~_i|), k_dii = kd_num/((kd_off + |q~_i|)(1 + kd_vel |q~'_i|)).
 
     k_pii tends to 0 as |q~_i| grows: (16) holds on a bounded region only (regional scope).
+
+    Parameters
+    ----------
+    n : int
+        Number of joints.
+
+    Returns
+    -------
+    GainFamily
+        Parameters ``kp_num`` (N m), ``kp_off`` (rad), ``kd_num`` (N m s), ``kd_off`` (rad) and
+        ``kd_vel`` (s/rad), one per joint.
     """
     return GainFamily("paper_nonlinear", n, _PAPER_PARAMETERS, _paper_nonlinear,
                       "k_pii = kp_num/(kp_off+|e_i|), k_dii = kd_num/((kd_off+|e_i|)(1+kd_vel|ed_i|))")
@@ -245,6 +315,16 @@ def paper_coupled(n: int) -> GainFamily:
     """The Section V gains plus constant symmetric couplings k_pij (structure (15)).
 
     With couplings K_p^m is no longer diagonal, so K_p^m > 0 is a real matrix condition.
+
+    Parameters
+    ----------
+    n : int
+        Number of joints.
+
+    Returns
+    -------
+    GainFamily
+        The ``paper_nonlinear`` parameters plus ``kp_cpl`` (N m/rad), one per pair i < j.
     """
     return GainFamily("paper_coupled", n, _PAPER_PARAMETERS + (
         Parameter("kp_cpl", -200.0, 200.0, False, "N m/rad", "coupling k_pij, i < j", per="pair"),
@@ -257,6 +337,17 @@ def floored_nonlinear(n: int) -> GainFamily:
     k_pii = kp_lo + kp_hi / (1 + |q~_i|/kp_w) lies in [kp_lo, kp_lo + kp_hi] on all of R, and
     k_dii = kd_lo + kd_hi / ((1 + |q~_i|/kd_w)(1 + kd_vel |q~'_i|)) in [kd_lo, kd_lo + kd_hi],
     so its certificate can be global.
+
+    Parameters
+    ----------
+    n : int
+        Number of joints.
+
+    Returns
+    -------
+    GainFamily
+        Parameters ``kp_lo``, ``kp_hi`` (N m/rad), ``kp_w`` (rad), ``kd_lo``, ``kd_hi`` (N m s/rad),
+        ``kd_w`` (rad) and ``kd_vel`` (s/rad), one per joint, with global bounds.
     """
     return GainFamily("floored_nonlinear", n, (
         Parameter("kp_lo", 1.0, 1000.0, True, "N m/rad", "floor of k_pii (large errors)", domain="non-negative"),
@@ -278,12 +369,41 @@ FAMILIES: dict[str, Callable[[int], GainFamily]] = {
 
 
 def register_family(name: str, factory: Callable[[int], GainFamily]) -> None:
-    """Make a user family available by name (to design files and campaigns)."""
+    """Make a user family available by name (to design files and campaigns).
+
+    Parameters
+    ----------
+    name : str
+        The name design files and campaigns give as ``controller.family``; an existing name is
+        replaced.
+    factory : callable
+        ``factory(n_joints) -> GainFamily``.
+    """
     FAMILIES[name] = factory
 
 
 def get_family(name: str, n_joints: int, key: str = "controller.family") -> GainFamily:
-    """The family registered under ``name``; ``key`` names where the name came from in errors."""
+    """The family registered under ``name``, built for ``n_joints`` joints.
+
+    Parameters
+    ----------
+    name : str
+        A name in ``FAMILIES``.
+    n_joints : int
+        Number of joints of the robot.
+    key : str
+        Where the name came from, for the error message.
+
+    Returns
+    -------
+    GainFamily
+        ``FAMILIES[name](n_joints)``.
+
+    Raises
+    ------
+    ConfigError
+        If no family is registered under ``name``.
+    """
     try:
         factory = FAMILIES[name]
     except KeyError:

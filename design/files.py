@@ -26,6 +26,12 @@ from ..sim.trajectory import Trajectory, check_finite
 from .bound_types import BoundsMode, HalfWidths, Region, UncertaintySet
 from .families import FAMILIES, GainFamily, GainVector, Parameter, domain_schema, get_family
 
+__all__ = [
+    "MIN_HALF_WIDTH", "CertificateSpec", "CertificateTable", "parse_certificate", "family_parameters",
+    "family_rules", "ControllerTable", "DesignFile", "design_schema", "Design", "MAX_FILE_BYTES", "read_text",
+    "check_output_file", "parse_toml", "read_toml", "parse_design", "check_reference", "content", "read_design",
+    "load_design",
+]
 
 MIN_HALF_WIDTH = 1e-12
 """The narrowest operating region taken, rad or rad/s per joint: far below any sensor's
@@ -81,7 +87,22 @@ class CertificateTable(Strict):
 
 
 def parse_certificate(data: Mapping[str, Any] | None, scenario: Scenario, n: int) -> CertificateSpec:
-    """Read a [certificate] table (as parsed from TOML) for a scenario of an n-joint robot."""
+    """Read a [certificate] table (as parsed from TOML) for a scenario of an n-joint robot.
+
+    Parameters
+    ----------
+    data : mapping or None
+        The [certificate] table; None (no table) is a ConfigError.
+    scenario : Scenario
+        The design's scenario: its payloads (kg) are the default payload interval.
+    n : int
+        Number of joints.
+
+    Returns
+    -------
+    CertificateSpec
+        The validated uncertainty set, operating region (rad, rad/s) and bounds mode.
+    """
     if data is None:
         raise ConfigError("certificate", "a [certificate] table with error_bound and velocity_error_bound "
                           "(the operating region) to certify against")
@@ -90,7 +111,13 @@ def parse_certificate(data: Mapping[str, Any] | None, scenario: Scenario, n: int
 
 def family_parameters() -> dict[str, tuple[Parameter, ...]]:
     """The parameters of every registered family, for the JSON Schema's per-family hints (keys
-    do not depend on the number of joints; a family that cannot be built for two is left out)."""
+    do not depend on the number of joints; a family that cannot be built for two is left out).
+
+    Returns
+    -------
+    dict
+        Family name -> its ``Parameter`` records, in name order.
+    """
     out = {}
     for name, factory in sorted(FAMILIES.items()):
         try:
@@ -111,7 +138,24 @@ def _parameter_schema(p: Parameter, value: dict) -> dict:
 def family_rules(name_key: str, table_key: str, value: Any, required: bool) -> list[dict]:
     """JSON Schema ``if``/``then`` rules: when ``name_key`` names a registered family, the table
     ``table_key`` takes exactly that family's parameter keys, each a ``value`` schema whose
-    numbers lie in the parameter's domain."""
+    numbers lie in the parameter's domain.
+
+    Parameters
+    ----------
+    name_key : str
+        The property holding the family name (``"family"``).
+    table_key : str
+        The property holding the parameters (``"gains"``).
+    value : dict
+        The schema of one parameter's value (an array schema with ``items``).
+    required : bool
+        Whether every parameter of the family must be given.
+
+    Returns
+    -------
+    list of dict
+        One ``{"if": ..., "then": ...}`` rule per registered family.
+    """
     rules = []
     for name, parameters in family_parameters().items():
         table = {"type": "object", "additionalProperties": False,
@@ -152,7 +196,13 @@ class DesignFile(Strict):
 
 
 def design_schema() -> dict[str, Any]:
-    """The JSON Schema of design files (``gainbench schema design``)."""
+    """The JSON Schema of design files (``gainbench schema design``).
+
+    Returns
+    -------
+    dict
+        The JSON Schema of ``DesignFile``, with per-family rules for the gains.
+    """
     return json_schema(DesignFile)
 
 
@@ -183,7 +233,18 @@ device or a wrong file named by mistake must not be read without end."""
 
 def read_text(path: str | Path) -> str:
     """The text of a TOML file: readable, at most MAX_FILE_BYTES, UTF-8 (a byte-order mark is
-    allowed); anything else is a ConfigError naming the file."""
+    allowed); anything else is a ConfigError naming the file.
+
+    Parameters
+    ----------
+    path : str or Path
+        The file to read.
+
+    Returns
+    -------
+    str
+        The decoded text.
+    """
     path = Path(path)
     try:
         raw = read_regular_file(path, MAX_FILE_BYTES)
@@ -202,7 +263,22 @@ def read_text(path: str | Path) -> str:
 
 def check_output_file(path: str | Path, option: str, kind: str) -> Path:
     """Refuse an output file path (``option`` names where it came from, ``kind`` what is written:
-    PDF, PNG) that names a directory or lies in a folder that does not exist, before any work."""
+    PDF, PNG) that names a directory or lies in a folder that does not exist, before any work.
+
+    Parameters
+    ----------
+    path : str or Path
+        The file to be written.
+    option : str
+        Where the path came from (a command-line option), for the error message.
+    kind : str
+        What is written (``"PDF"``, ``"PNG"``), for the error message.
+
+    Returns
+    -------
+    Path
+        ``path`` as a Path, unchanged.
+    """
     path = Path(path)
     if path.is_dir():
         raise ConfigError(option, f"a {kind} file to write, not a directory", str(path))
@@ -212,7 +288,20 @@ def check_output_file(path: str | Path, option: str, kind: str) -> Path:
 
 
 def parse_toml(text: str, path: str | Path) -> dict:
-    """Parse TOML text read from ``path``; malformed (or absurdly nested) TOML is a ConfigError."""
+    """Parse TOML text read from ``path``; malformed (or absurdly nested) TOML is a ConfigError.
+
+    Parameters
+    ----------
+    text : str
+        The TOML text.
+    path : str or Path
+        The file it was read from, named in errors.
+
+    Returns
+    -------
+    dict
+        The parsed tables.
+    """
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
@@ -223,13 +312,37 @@ def parse_toml(text: str, path: str | Path) -> dict:
 
 
 def read_toml(path: str | Path) -> dict:
-    """Parse a TOML file; a missing, unreadable, non-UTF-8 or malformed file is a ConfigError naming it."""
+    """Parse a TOML file; a missing, unreadable, non-UTF-8 or malformed file is a ConfigError naming it.
+
+    Parameters
+    ----------
+    path : str or Path
+        The file to read.
+
+    Returns
+    -------
+    dict
+        The parsed tables.
+    """
     return parse_toml(read_text(path), path)
 
 
 def parse_design(data: Mapping[str, Any], folder: Path | None = None) -> Design:
     """Build a Design from parsed TOML; errors name the key path. ``folder``: where a relative
-    ``robot.urdf`` lies (the design file's folder)."""
+    ``robot.urdf`` lies (the design file's folder).
+
+    Parameters
+    ----------
+    data : mapping
+        The parsed design file.
+    folder : Path or None
+        Where a relative ``robot.urdf`` lies (the design file's folder); None for the working folder.
+
+    Returns
+    -------
+    Design
+        The validated design (its [certificate] table, if any, validated too).
+    """
     return _build_design(validate(DesignFile, data), data, folder)
 
 
@@ -250,19 +363,51 @@ def _build_design(spec: DesignFile, data: Mapping[str, Any], folder: Path | None
 
 def check_reference(trajectory: Trajectory, scenario: Scenario, where: str = "trajectory") -> None:
     """Refuse a reference that is not finite (or beyond MAGNITUDE) on the grid the scenario
-    simulates: a pole, a log of a negative number, an overflow anywhere in [0, horizon]."""
+    simulates: a pole, a log of a negative number, an overflow anywhere in [0, horizon].
+
+    Parameters
+    ----------
+    trajectory : Trajectory
+        The reference q_d(t) (rad).
+    scenario : Scenario
+        Gives the horizon (steps x plant_dt, s) and the grid step plant_dt (s).
+    where : str
+        The key path named in the error.
+    """
     check_finite(trajectory, scenario.steps * scenario.plant_dt, scenario.plant_dt, where)
 
 
 def content(model: Strict) -> dict[str, Any]:
     """A validated file as plain data, every default filled in and the editor-only ``$schema``
-    left out: what the file means, not how it is written (comments, order, spelling of numbers)."""
+    left out: what the file means, not how it is written (comments, order, spelling of numbers).
+
+    Parameters
+    ----------
+    model : Strict
+        A validated file model (``DesignFile`` or a campaign file's model).
+
+    Returns
+    -------
+    dict
+        Its JSON-compatible data, by alias, without ``$schema``.
+    """
     return model.model_dump(mode="json", by_alias=True, exclude={"schema_"})
 
 
 def read_design(path: str | Path) -> tuple[Design, dict[str, Any]]:
     """Read and validate a design file: the Design and its ``content`` (for hashing a campaign
-    by what its baseline files mean)."""
+    by what its baseline files mean).
+
+    Parameters
+    ----------
+    path : str or Path
+        The design file.
+
+    Returns
+    -------
+    tuple of (Design, dict)
+        The design and the file's ``content``.
+    """
     data = read_toml(path)
     try:
         spec = validate(DesignFile, data)
@@ -272,5 +417,16 @@ def read_design(path: str | Path) -> tuple[Design, dict[str, Any]]:
 
 
 def load_design(path: str | Path) -> Design:
-    """Read and validate a design file."""
+    """Read and validate a design file.
+
+    Parameters
+    ----------
+    path : str or Path
+        The design file (TOML).
+
+    Returns
+    -------
+    Design
+        The validated design; errors are ConfigErrors naming the file and key.
+    """
     return read_design(path)[0]

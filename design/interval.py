@@ -98,6 +98,23 @@ def evaluate(fn: ca.Function, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarra
     Overflow is not an error: an operation that overflows gives an infinite end, and one whose
     result is undefined (inf - inf) the whole line [-inf, inf], so an enclosure stays an
     enclosure and a bound built on it is not finite (which no certificate accepts).
+
+    Parameters
+    ----------
+    fn : casadi.Function
+        An SX function of one dense vector of n_in inputs.
+    lo, hi : numpy.ndarray
+        The boxes' lower and upper corners, (boxes, n_in) (one box may be given as a vector).
+
+    Returns
+    -------
+    tuple of numpy.ndarray
+        (lo, hi) of the outputs over each box, (boxes, n_out), padded by ``widen``.
+
+    Raises
+    ------
+    TypeError
+        If ``fn`` is not an SX function.
     """
     if not fn.is_a("SXFunction"):
         raise TypeError("interval evaluation needs an SX function")
@@ -192,13 +209,42 @@ def _walk(fn: ca.Function, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, 
 
 
 def widen(lo: np.ndarray, hi: np.ndarray, rel: float = 1e-12, absolute: float = 1e-14):
-    """Pad an enclosure outward to cover floating-point rounding of the interval operations."""
+    """Pad an enclosure outward to cover floating-point rounding of the interval operations.
+
+    Parameters
+    ----------
+    lo, hi : numpy.ndarray
+        The enclosure's ends.
+    rel : float
+        The pad relative to the larger magnitude of the two ends.
+    absolute : float
+        The pad added regardless of magnitude.
+
+    Returns
+    -------
+    tuple of numpy.ndarray
+        (lo - pad, hi + pad) with pad = rel * max(|lo|, |hi|) + absolute.
+    """
     pad = rel * np.maximum(np.abs(lo), np.abs(hi)) + absolute
     return lo - pad, hi + pad
 
 
 def cells(lower, upper, per_dim) -> tuple[np.ndarray, np.ndarray]:
-    """Split the box [lower, upper] into a grid of cells; ``per_dim`` is an int or one per dimension."""
+    """Split the box [lower, upper] into a grid of equal cells.
+
+    Parameters
+    ----------
+    lower, upper : array_like
+        The box's corners, one number per dimension.
+    per_dim : int or array_like of int
+        The cells per dimension: one count for all, or one per dimension.
+
+    Returns
+    -------
+    tuple of numpy.ndarray
+        (lo, hi), the cells' corners, (cells, dims), the last dimension varying fastest; a box of
+        no dimensions is one cell of shape (1, 0).
+    """
     lower, upper = np.asarray(lower, float), np.asarray(upper, float)
     counts = np.broadcast_to(np.asarray(per_dim, int), lower.shape)
     edges = [np.linspace(a, b, c + 1) for a, b, c in zip(lower, upper, counts)]
@@ -209,7 +255,22 @@ def cells(lower, upper, per_dim) -> tuple[np.ndarray, np.ndarray]:
 
 
 def enclose(fn: ca.Function, lower, upper, per_dim) -> tuple[np.ndarray, np.ndarray]:
-    """Enclosures of fn over every cell of a grid on [lower, upper]: (cells, n_out) arrays."""
+    """Enclosures of fn over every cell of a grid on [lower, upper].
+
+    Parameters
+    ----------
+    fn : casadi.Function
+        An SX function of one dense vector (``evaluate``).
+    lower, upper : array_like
+        The box's corners, one number per input.
+    per_dim : int or array_like of int
+        The cells per dimension (``cells``).
+
+    Returns
+    -------
+    tuple of numpy.ndarray
+        (lo, hi) of the outputs over each cell, (cells, n_out), in the order ``cells`` gives.
+    """
     lo, hi = cells(lower, upper, per_dim)
     return evaluate(fn, lo, hi)
 

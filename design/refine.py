@@ -211,6 +211,38 @@ def extreme_eigenvalue(fn: SymmetricMatrixFunction, boxes: list[tuple[np.ndarray
     module's docstring). ``initial`` cells per dimension that S depends on to start. With
     ``by_cells`` the budget that loosens mu is ``max_cells``, not seconds: the bound is then the
     same on every machine, however loaded (``budget`` stays as a safety stop).
+
+    Parameters
+    ----------
+    fn : SymmetricMatrixFunction
+        x -> S(x).
+    boxes : list of (numpy.ndarray, numpy.ndarray)
+        (lower, upper) corners of the boxes of x whose union is searched.
+    which : str
+        ``"min"`` for a lower bound on the smallest eigenvalue, anything else for an upper bound
+        on the largest.
+    tolerance : float
+        The relative distance from the sampled extreme at which the bound counts as converged.
+    budget : float
+        Seconds of refinement (loosens mu past half of it unless ``by_cells``; a stop always).
+    initial : int
+        Cells per dimension that S depends on, to start.
+    batch : int
+        Cells tested at a time.
+    max_cells : int
+        The most cells evaluated.
+    samples : int
+        Seeded random points of the boxes sampled for the first estimate of the extreme.
+    seed : int
+        Seed of those points.
+    by_cells : bool
+        Loosen mu by the cells spent rather than the seconds (the same bound on any machine).
+
+    Returns
+    -------
+    RefinedBound
+        The guaranteed bound, the sampled extreme, the cells evaluated, the seconds taken and
+        whether it converged; a bound of -inf (min) or inf (max) when S overflows at a sample.
     """
     sign = 1.0 if which == "min" else -1.0
     target = fn if which == "min" else _Negated(fn)

@@ -10,6 +10,8 @@ from functools import lru_cache
 import cvxpy as cp
 import numpy as np
 
+__all__ = ["psd_margin"]
+
 
 def _solve(problem: cp.Problem) -> None:
     try:
@@ -29,7 +31,23 @@ def _margin_problem(n: int) -> tuple[cp.Problem, cp.Parameter, cp.Variable]:
 
 
 def psd_margin(K: np.ndarray) -> float:
-    """max t such that sym(K) - t I is positive semidefinite (= lambda_min, solved as an SDP)."""
+    """max t such that sym(K) - t I is positive semidefinite (= lambda_min, solved as an SDP).
+
+    Parameters
+    ----------
+    K : numpy.ndarray
+        A square matrix; only its symmetric part (K + K^T)/2 counts.
+
+    Returns
+    -------
+    float
+        The margin t, in K's units: positive when sym(K) > 0, by how much it holds or fails.
+
+    Raises
+    ------
+    RuntimeError
+        If neither Clarabel nor SCS reaches an optimal status.
+    """
     K = np.asarray(K, float)
     problem, parameter, t = _margin_problem(K.shape[0])
     parameter.value = 0.5 * (K + K.T)

@@ -36,6 +36,8 @@ from .results import CampaignResult, capped, load_results
 from .spec import Campaign, FamilySearch
 from .store import Store, open_existing
 
+__all__ = ["ReplayMismatch", "versions", "run_seed", "is_finished", "run_campaign"]
+
 
 class ReplayMismatch(GainbenchError, RuntimeError):
     """The optimiser did not ask for the stored points: the store does not belong to this run."""
@@ -59,11 +61,24 @@ def versions() -> dict:
 
 
 def run_seed(seed: int, family_index: int) -> int:
-    """The optimiser seed of one run: a child of the campaign seed, distinct per family."""
+    """The optimiser seed of one run: a child of the campaign seed, distinct per family.
+
+    Parameters
+    ----------
+    seed : int
+        One of the campaign's seeds.
+    family_index : int
+        The family's position in the campaign's list of searches.
+
+    Returns
+    -------
+    int
+        A seed in [0, 2^31 - 1), drawn from ``numpy.random.SeedSequence([seed, family_index])``.
+    """
     return int(np.random.SeedSequence([seed, family_index]).generate_state(1)[0] % (2**31 - 1))
 
 
-def environment_fault(cause: BaseException) -> EnvironmentFault:
+def _environment_fault(cause: BaseException) -> EnvironmentFault:
     """The fault that stops a campaign when a chunk failed twice, naming its cause. The
     exception a worker raised is the machine's (the simulator could not be built or loaded, the
     worker died, a disk or permission error): a design that fails is a result, never an exception."""
@@ -236,7 +251,7 @@ def _run_all(store: Store, campaign: Campaign, population: _Population, lanes: i
                         run.absorb(records, progress)  # the generations that did come back are kept
                 failed = [records for records in results if isinstance(records, BaseException)]
                 if failed:
-                    raise environment_fault(failed[0])
+                    raise _environment_fault(failed[0])
             for run in [r for r in active if r.finished]:
                 active.remove(run)
                 progress.event(run.describe())

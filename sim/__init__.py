@@ -18,6 +18,7 @@ of which lists its public names in its own ``__all__``:
 - ``scenario``: horizon, step, initial state, payloads, limits, disturbance, sampling, noise;
 - ``closed_loop``: model, feedforward and feedback law as CasADi functions, RK4 and the metrics;
 - ``sampled``: the sampled-data closed loop (zero-order hold, delay, noise);
+- ``cache_files``: the safety checks of the cache folder's files (owner, mode, no links, locks);
 - ``compile``: C code generation, compilation and the on-disk cache;
 - ``simulator``: the compiled simulator (a run, a batch, a time series) and its results;
 - ``reference``: a plain numpy reference of the closed loop, for tests.

@@ -98,7 +98,14 @@ def use_cache_dir(path: str | Path | None = None, configured: str | Path | None 
 
 
 def find_compiler() -> str | None:
-    """``$CC`` if set (an empty or missing one means: no compiler), else gcc or cc on PATH."""
+    """``$CC`` if set (an empty or missing one means: no compiler), else gcc or cc on PATH.
+
+    Returns
+    -------
+    str or None
+        The compiler's full path, or None when there is none (the simulator then runs on
+        CasADi's virtual machine).
+    """
     if "CC" in os.environ:
         cc = os.environ["CC"]
         return shutil.which(cc) if cc else None
@@ -132,7 +139,18 @@ class _Entry:
 
 
 def generate_source(fn: ca.Function) -> str:
-    """The C source CasADi generates for ``fn`` (deterministic for the same graph)."""
+    """The C source CasADi generates for ``fn`` (deterministic for the same graph).
+
+    Parameters
+    ----------
+    fn : casadi.Function
+        The function to generate code for.
+
+    Returns
+    -------
+    str
+        The C source; it is part of the cache key.
+    """
     with tempfile.TemporaryDirectory() as tmp:
         name = f"{fn.name()}.c"
         cg = ca.CodeGenerator(name, {"with_header": False, "casadi_real": "double"})
@@ -143,7 +161,25 @@ def generate_source(fn: ca.Function) -> str:
 
 def load_compiled(fn: ca.Function, flags: tuple[str, ...] = DEFAULT_FLAGS, require_compiler: bool = False) -> CompiledFunction:
     """Load ``fn``'s library from the cache when its record vouches for it, else compile it
-    into the cache first; load it with ``casadi.external``."""
+    into the cache first; load it with ``casadi.external``.
+
+    Parameters
+    ----------
+    fn : casadi.Function
+        The function to compile.
+    flags : tuple of str
+        The compiler flags (part of the cache key).
+    require_compiler : bool
+        Raise ``CompileError`` when there is no C compiler, instead of warning and running ``fn``
+        on CasADi's virtual machine.
+
+    Returns
+    -------
+    CompiledFunction
+        The loaded function, its library (None on the virtual machine), whether this call
+        compiled it and in how many seconds, and its cache key (SHA-256 of the CasADi version,
+        compiler, flags and source).
+    """
     source = generate_source(fn)
     cc = find_compiler()
     ident = "\n".join([ca.__version__, str(cc), " ".join(flags), source])

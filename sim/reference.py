@@ -17,6 +17,8 @@ from scipy.integrate import solve_ivp
 from .robot import RobotSpec
 from .scenario import Scenario, starting_state
 
+__all__ = ["model", "christoffel", "coriolis", "closed_loop_rhs", "simulate"]
+
 
 def _jacobians(robot: RobotSpec, q: np.ndarray, link: int, dist: float):
     """Position p, Jacobian J (2 x n) and dJ/dq_m (n x 2 x n) of a point on ``link``."""
@@ -38,7 +40,23 @@ def _jacobians(robot: RobotSpec, q: np.ndarray, link: int, dist: float):
 
 
 def model(robot: RobotSpec, q: np.ndarray, payload: float):
-    """(M, dM/dq as n x n x n with dM[m] = dM/dq_m, g) at configuration q."""
+    """(M, dM/dq as n x n x n with dM[m] = dM/dq_m, g) at configuration q.
+
+    Parameters
+    ----------
+    robot : RobotSpec
+        A planar chain.
+    q : numpy.ndarray
+        Joint angles, rad (length n).
+    payload : float
+        Payload mass at the tip, kg.
+
+    Returns
+    -------
+    tuple of numpy.ndarray
+        The inertia matrix M (n x n, kg m^2), its partial derivatives dM (n x n x n, dM[m] =
+        dM/dq_m, kg m^2/rad) and the gravity torque g (n, N m).
+    """
     n = robot.n
     M = np.zeros((n, n))
     dM = np.zeros((n, n, n))
@@ -56,19 +74,64 @@ def model(robot: RobotSpec, q: np.ndarray, payload: float):
 
 
 def christoffel(dM: np.ndarray) -> np.ndarray:
-    """c[i, j, k] = 1/2 (dM_kj/dq_i + dM_ki/dq_j - dM_ij/dq_k)."""
+    """c[i, j, k] = 1/2 (dM_kj/dq_i + dM_ki/dq_j - dM_ij/dq_k).
+
+    Parameters
+    ----------
+    dM : numpy.ndarray
+        The partial derivatives of M, n x n x n with dM[m] = dM/dq_m (``model``).
+
+    Returns
+    -------
+    numpy.ndarray
+        The Christoffel symbols of the first kind, n x n x n.
+    """
     return 0.5 * (np.einsum("ikj->ijk", dM) + np.einsum("jki->ijk", dM) - np.einsum("kij->ijk", dM))
 
 
 def coriolis(dM: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """C(q, v) with C_kj = sum_i c_ijk v_i."""
+    """C(q, v) with C_kj = sum_i c_ijk v_i.
+
+    Parameters
+    ----------
+    dM : numpy.ndarray
+        The partial derivatives of M at q, n x n x n (``model``).
+    v : numpy.ndarray
+        Joint velocities, rad/s (length n).
+
+    Returns
+    -------
+    numpy.ndarray
+        The Coriolis/centrifugal matrix C (n x n), so that C v is a torque in N m.
+    """
     return np.einsum("ijk,i->kj", christoffel(dM), v)
 
 
 def closed_loop_rhs(robot: RobotSpec, trajectory: Callable, feedback: Callable, scenario: Scenario,
                     payload: float, payload_nominal: float) -> Callable:
     """f(t, y) for y = [q, v, ISE_i, IAE_i, ITAE_i]; ``trajectory(t) -> (q_d, v_d, a_d)``,
-    ``feedback(e, ed) -> u_fb`` in numpy."""
+    ``feedback(e, ed) -> u_fb`` in numpy.
+
+    Parameters
+    ----------
+    robot : RobotSpec
+        The planar chain (its friction, if any, acts on the plant).
+    trajectory : callable
+        ``trajectory(t) -> (q_d, v_d, a_d)`` in rad, rad/s, rad/s^2.
+    feedback : callable
+        ``feedback(e, ed) -> u_fb`` (N m) from the errors q_d - q (rad) and v_d - v (rad/s).
+    scenario : Scenario
+        Torque limits and saturation, the disturbance.
+    payload : float
+        The plant's actual payload, kg.
+    payload_nominal : float
+        The payload the controller's feed-forward model assumes, kg.
+
+    Returns
+    -------
+    callable
+        ``rhs(t, y)`` for ``solve_ivp``: dy/dt of y = [q, v, ISE_i, IAE_i, ITAE_i] (length 5n).
+    """
     n = robot.n
     fr = robot.friction
     dist = scenario.disturbance
@@ -98,7 +161,34 @@ def closed_loop_rhs(robot: RobotSpec, trajectory: Callable, feedback: Callable, 
 def simulate(robot: RobotSpec, trajectory: Callable, feedback: Callable, scenario: Scenario,
              payload: float, payload_nominal: float, method: str = "DOP853", rtol: float = 1e-10,
              atol: float = 1e-12, max_step: float = np.inf):
-    """Integrate the reference closed loop with solve_ivp; returns (final y, solve_ivp result)."""
+    """Integrate the reference closed loop with solve_ivp from the scenario's starting state.
+
+    Parameters
+    ----------
+    robot : RobotSpec
+        The planar chain.
+    trajectory : callable
+        ``trajectory(t) -> (q_d, v_d, a_d)`` in rad, rad/s, rad/s^2.
+    feedback : callable
+        ``feedback(e, ed) -> u_fb`` (N m), in numpy.
+    scenario : Scenario
+        Starting state, horizon (steps x dt, s), limits and disturbance.
+    payload : float
+        The plant's actual payload, kg.
+    payload_nominal : float
+        The payload the controller's model assumes, kg.
+    method : str
+        The ``solve_ivp`` method.
+    rtol, atol : float
+        The ``solve_ivp`` tolerances.
+    max_step : float
+        The largest integration step, s.
+
+    Returns
+    -------
+    tuple
+        (final y = [q, v, ISE_i, IAE_i, ITAE_i], the ``solve_ivp`` result).
+    """
     n = robot.n
     q0, v0 = starting_state(scenario, n)
     y0 = np.concatenate([q0, v0, np.zeros(3 * n)])

@@ -469,4 +469,4 @@ class Simulator:
         slack = 1.0 + sc.torque_tolerance
         return all(pk <= lim * slack for pk, lim in zip(peak, limits))
 
-__all__ = ["SimResult", "TimeSeries", "direct_call", "ChunkInputs", "Simulator"]
+__all__ = ["SimResult", "TAIL_TOLERANCE", "converged", "TimeSeries", "direct_call", "ChunkInputs", "Simulator"]

@@ -23,13 +23,6 @@ NUMERIC_ALIASES = {"np", "ca", "sp", "scipy", "numpy", "casadi"}
 PENDING = {
     "optimize/store.py",
     "optimize/results.py",
-    "optimize/parallel.py",
-    "optimize/optimizers.py",
-    "optimize/evaluate.py",
-    "optimize/campaign.py",
-    "gainbench/cli.py",
-    "sim/compile.py",
-    "sim/reference.py",
     "reports/campaign_report.py",
     "reports/analysis.py",
     "reports/compare.py",

@@ -19,14 +19,15 @@ from ..design.certificate import Certificate, Requirement, certify, meets
 from ..sim.errors import EnvironmentFault, GainbenchError
 
 from .evaluate import Evaluation, Evaluator, evaluate_chunk
+from .certificates import mode_certificates
 from .interrupt import Interrupts, deferred_interrupts
 from .lock import FolderLock
 from .optimizers import make_optimizer
 from .parallel import InProcess, make_backend
 from .progress import Lines, Progress, Silent
-from .results import CampaignResult, capped, load_results
+from .results import CampaignResult, capped, family_sizes, load_results
 from .spec import Campaign, FamilySearch
-from .store import Store
+from .store import FINISHED, Store
 
 
 class ReplayMismatch(GainbenchError, RuntimeError):
@@ -113,8 +114,6 @@ class _Population:
 class _Run:
     """One (family, seed) run as a state machine: ask, absorb, until its budget is used."""
 
-    FINISHED = ("done", "no_certified_design", "converged")
-
     def __init__(self, store: Store, campaign: Campaign, search: FamilySearch, index: int, seed: int,
                  variant: str = "", budget: int | None = None, x0: np.ndarray | None = None,
                  torque_scale: float = 1.0):
@@ -122,7 +121,7 @@ class _Run:
         self.variant, self.torque_scale = variant, torque_scale
         self.budget = campaign.budget if budget is None else budget
         self.run_id = store.run_id(search.name, seed, variant, torque_scale)
-        self.finished = store.run(self.run_id)["status"] in self.FINISHED
+        self.finished = store.run(self.run_id)["status"] in FINISHED
         self.stored = store.generations(self.run_id) if not self.finished else {}
         self.optimizer = None if self.finished else make_optimizer(campaign.optimizer, search.dim,
                                                                    run_seed(seed, index), x0)
@@ -279,7 +278,8 @@ def _run_locked(campaign: Campaign, folder: Path, workers: int | None, backend: 
         sink.phase("start-up", None)
         try:
             pool = make_backend(backend, workers, scheduler)  # before the store: an unreachable cluster leaves nothing
-            store = Store.open_for(folder, campaign.text, campaign.config_hash, versions(), campaign.seeds, resume)
+            store = Store.open_for(folder, campaign.text, campaign.config_hash, versions(), campaign.seeds, resume,
+                                   sizes=family_sizes(campaign))
         except BaseException:
             lock.discard()
             raise
@@ -383,6 +383,9 @@ def _baselines(store: Store, campaign: Campaign, progress: Progress) -> None:
             judge = Evaluator(campaign.study, search, campaign.objective, requirement=Requirement(), baseline=True)
             record = judge.evaluate([search.baseline.theta])[0]
             store.set_baseline(search.name, search.baseline.name, record)
+            theta = np.asarray(search.baseline.theta, float)
+            store.set_design_certificates(search.name, "baseline", theta, mode_certificates(
+                campaign.study.design(search.family, theta), campaign.study.certificate))
             progress.advance(1)
             progress.event(f"{search.name}: the baseline {search.baseline.name} scores {record.objective:.5g}"
                            f" ({record.status}{'' if record.feasible else ', infeasible'})")
@@ -428,6 +431,10 @@ def _export(store: Store, campaign: Campaign, folder: Path, progress: Progress,
                   "requirement_misses": misses, "damping_margin": _damping(cert), "eval_id": best.eval_id,
                   "finalists_tried": tried}
         store.set_certificate(search.name, best.eval_id, record)
+        # the report's certificates of the design, in every bounds mode: the final one serves
+        # for the spec's own mode when no rate was asked of it (then it is certify(design, spec))
+        store.set_design_certificates(search.name, "best", theta, mode_certificates(
+            study.design(search.family, theta), study.certificate, primary=cert if requirement.min_mu == 0 else None))
         write_design(folder / f"best_{search.name}.toml", campaign, search, theta, best, cert.certified)
         progress.advance(1)
         progress.event(f"{search.name}: best design {cert.verdict} ({cert.scope}), mu {cert.mu:.3g}, r {cert.r:.3g}"

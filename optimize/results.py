@@ -1,9 +1,10 @@
-"""The one reader of a campaign's results: runs, best designs, baselines, histories, checks and
-Pareto fronts, read from the output folder without running anything.
+"""The one reader of a campaign's results: runs, best designs, baselines, their stored
+certificates, histories, checks and Pareto fronts, read from the output folder without running
+anything.
 
 The command line's summary, the reports and Python users all read a campaign through
 ``load_results``, so "which design is best" and "which runs are finished" are decided here
-once.
+once; ``exported_certificates`` reads the stored certificates of one exported design file.
 """
 from __future__ import annotations
 
@@ -12,17 +13,20 @@ import math
 import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Any, Mapping
 
 import numpy as np
 
 from ..design.families import GainFamily
-from ..sim.errors import ConfigError, shorten
+from ..design.files import Design
+from ..sim.errors import ConfigError, GainbenchError, shorten
 from .evaluate import Evaluation
 from .spec import Campaign, parse_campaign, pareto_envelope
-from .store import (NO_RESUME, READS_NOTHING, Contents, Damage, Store, StoreDamaged, StoredEvaluation, damaged,
-                    open_existing)
+from .store import (FINISHED, NO_RESUME, READS_NOTHING, Contents, Damage, DesignCertificates, Store, StoreDamaged,
+                    StoredEvaluation, damaged, open_existing)
 
-FINISHED = ("done", "no_certified_design", "converged")
+__all__ = ["BestDesign", "CampaignResult", "FamilyOutcome", "RunSummary", "capped", "certificate_summary",
+           "exported_certificates", "family_sizes", "load_results", "pareto_fronts", "summary_table"]
 
 
 @dataclass(frozen=True)
@@ -44,18 +48,22 @@ class RunSummary:
 
     @property
     def finished(self) -> bool:
+        """Whether the run ended (one of the store's ``FINISHED`` statuses)."""
         return self.status in FINISHED
 
 
 @dataclass(frozen=True)
 class BestDesign:
-    """The best feasible design of a family over its main runs, with its stored certificate."""
+    """The best feasible design of a family over its main runs, with its stored certificates:
+    ``certificate`` the final one (with the requirement it was held to), ``certificates`` the
+    report's, one per bounds mode (empty when the store holds none for this design)."""
 
     family: str
     seed: int
     stored: StoredEvaluation
     design_file: Path
     certificate: dict
+    certificates: Mapping[str, dict] = field(default_factory=dict)
 
     @property
     def record(self) -> Evaluation:
@@ -72,14 +80,18 @@ class FamilyOutcome:
     baseline: Evaluation | None
     baseline_name: str | None
     runs: tuple[RunSummary, ...]  # the main runs, in seed order
+    baseline_certificates: Mapping[str, dict] = field(default_factory=dict)  # bounds mode -> stored record
 
     @property
     def certificate(self) -> dict:
+        """The best design's final certificate record ({} without a best design)."""
         return self.best.certificate if self.best else {}
 
 
 @dataclass(frozen=True)
 class CampaignResult:
+    """Everything a campaign's output folder holds, read and checked (see ``load_results``)."""
+
     name: str
     folder: Path
     campaign: Campaign
@@ -95,22 +107,66 @@ class CampaignResult:
 
     @property
     def config_hash(self) -> str:
+        """The hash of the campaign's parsed configuration ("" when the store has none)."""
         return self.meta.get("config_hash") or ""
 
     @property
     def best(self) -> dict[str, BestDesign]:
+        """family -> its best design, for the families that have one."""
         return {f.name: f.best for f in self.families if f.best is not None}
 
     @property
     def baselines(self) -> dict[str, Evaluation]:
+        """family -> its baseline's evaluation, for the families that have one."""
         return {f.name: f.baseline for f in self.families if f.baseline is not None}
 
     def outcome(self, name: str) -> FamilyOutcome:
+        """What the campaign found for one family.
+
+        Parameters
+        ----------
+        name : str
+            The family's name.
+
+        Returns
+        -------
+        FamilyOutcome
+            Its outcome (StopIteration for a family the campaign does not search).
+        """
         return next(f for f in self.families if f.name == name)
 
 
+def family_sizes(campaign: Campaign) -> dict[str, int]:
+    """How many parameters each family of a campaign has (what its store's rows must hold).
+
+    Parameters
+    ----------
+    campaign : Campaign
+        The campaign.
+
+    Returns
+    -------
+    dict
+        family name -> parameter count.
+    """
+    return {f.name: f.family.n_params for f in campaign.families}
+
+
 def capped(campaign: Campaign, budget: int) -> Campaign:
-    """The campaign as it was run with every run's budget capped (``gainbench run --budget``)."""
+    """The campaign as it was run with every run's budget capped (``gainbench run --budget``).
+
+    Parameters
+    ----------
+    campaign : Campaign
+        The campaign as its file reads.
+    budget : int
+        The cap on every run's evaluations (the Pareto runs' too).
+
+    Returns
+    -------
+    Campaign
+        The campaign with the budgets capped.
+    """
     pareto = campaign.pareto and replace(campaign.pareto, budget=min(campaign.pareto.budget, budget))
     return replace(campaign, budget=min(campaign.budget, budget), pareto=pareto)
 
@@ -131,13 +187,26 @@ def load_results(folder: str | Path, partial: bool = False) -> CampaignResult:
 
     A damaged store is a ``StoreDamaged`` error naming the table, field and rows; with
     ``partial`` (reports), its intact parts are read instead, the damage listed in ``damage``
-    and first among the notes. Nothing in the store is changed either way.
+    and first among the notes. Nothing in the store is changed either way (an older store is
+    read through an upgraded copy in memory).
+
+    Parameters
+    ----------
+    folder : str or Path
+        The campaign's output folder (the one holding campaign.sqlite).
+    partial : bool
+        Read the intact parts of a damaged store instead of refusing it.
+
+    Returns
+    -------
+    CampaignResult
+        The campaign as stored.
     """
     folder = _run_folder(folder)
     with open_existing(folder) as store:
         path = store.path
         campaign = _stored_campaign(store, folder)
-        contents = store.contents({f.name: f.family.n_params for f in campaign.families})
+        contents = store.contents(family_sizes(campaign))
     if contents.damage and not partial:
         raise damaged(path, contents.damage, NO_RESUME.format(folder=folder))
     return _result(folder, campaign, contents)
@@ -192,13 +261,15 @@ def _result(folder: Path, campaign: Campaign, contents: Contents) -> CampaignRes
             seed = next(r.seed for r in main.values() if r.family == search.name and r.best is not None
                         and r.best.run_id == stored.run_id)
             best = BestDesign(search.name, seed, stored, folder / f"best_{search.name}.toml",
-                              contents.certificates.get(search.name, {}))
+                              contents.certificates.get(search.name, {}),
+                              _certificates_of(contents, search.name, "best", stored.record.theta))
         else:
             notes.append(f"{search.name}: no feasible design was found" + (" among the intact evaluations" if lost else ""))
         base = contents.baselines.get(search.name)
         family_runs = tuple(main[(search.name, s)] for s in campaign.seeds if (search.name, s) in main)
         families.append(FamilyOutcome(search.name, search.family, best, base[1] if base else None,
-                                      base[0] if base else None, family_runs))
+                                      base[0] if base else None, family_runs,
+                                      _certificates_of(contents, search.name, "baseline", base[1].theta) if base else {}))
     expected = [(f.name, s) for f in campaign.families for s in campaign.seeds]
     missing = [pair for pair in expected if pair not in main or not main[pair].finished]
     if missing:
@@ -210,9 +281,70 @@ def _result(folder: Path, campaign: Campaign, contents: Contents) -> CampaignRes
                           contents.damage)
 
 
+def _certificates_of(contents: Contents, family: str, design: str, theta) -> dict[str, dict]:
+    """The stored certificates of a family's design (bounds mode -> record), when they are
+    those of these parameters; else none."""
+    return _matching(contents.design_certificates, family, design, theta)
+
+
+def _matching(stored: tuple[DesignCertificates, ...], family: str, design: str, theta) -> dict[str, dict]:
+    found = next((d for d in stored if (d.family, d.design) == (family, design)), None)
+    return dict(found.records) if found is not None and found.theta == tuple(float(x) for x in theta) else {}
+
+
+def exported_certificates(design_file: str | Path, design: Design, tables: Mapping[str, Any]) -> dict[str, dict]:
+    """The certificates a campaign stored for one of its exported design files
+    (FOLDER/best_<family>.toml beside FOLDER/campaign.sqlite), when they hold for the study
+    the caller certifies on: the store still holds them for the design's parameters, and the
+    campaign's robot, trajectory, scenario and [certificate] tables are ``tables``. Else none
+    (no such store, one that cannot be read, another study): the caller certifies itself.
+
+    Parameters
+    ----------
+    design_file : str or Path
+        The design file.
+    design : Design
+        The design it holds, as loaded.
+    tables : mapping
+        The robot, trajectory, scenario and certificate tables of the file whose study the
+        design is certified on.
+
+    Returns
+    -------
+    dict
+        bounds mode -> certificate record (``Certificate.to_dict``), the spec's own first; {}
+        when none applies.
+    """
+    path, family = Path(design_file), design.family.name
+    if path.name != f"best_{family}.toml" or not (path.parent / Store.FILE).is_file():
+        return {}
+    try:
+        with open_existing(path.parent) as store:
+            campaign = _stored_campaign(store, path.parent)
+            stored = store.design_certificates()
+    except GainbenchError:
+        return {}
+    if dict(campaign.study.tables) != dict(tables) or campaign.study.robot != design.robot:
+        return {}
+    return _matching(stored, family, "best", design.theta)
+
+
 def pareto_fronts(runs: list[RunSummary], main_best: dict[str, Evaluation]) -> dict:
     """family -> [(torque-limit factor, best record or None)], the campaign's own best at factor 1,
-    as the non-dominated envelope (see ``pareto_envelope``)."""
+    as the non-dominated envelope (see ``pareto_envelope``).
+
+    Parameters
+    ----------
+    runs : list of RunSummary
+        Every run; those with a variant are the Pareto runs.
+    main_best : dict
+        family -> the best record of its main runs (the point at factor 1).
+
+    Returns
+    -------
+    dict
+        family -> [(torque-limit factor, best Evaluation or None)], the envelope.
+    """
     fronts: dict = {}
     for run in runs:
         if run.variant:

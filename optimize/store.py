@@ -2,13 +2,23 @@
 
 It holds the campaign's config text and hash, package versions and seeds, the runs, every
 evaluation (written a generation at a time, in one transaction, so a killed campaign leaves
-whole generations only), the baselines and the certificates of the best designs.
+whole generations only), the baselines, the certificates of the best designs and, in every
+bounds mode a report shows, the certificates of the exported and baseline designs.
 
 Reading a store never writes to it: ``open_existing`` opens it read-only after checking that it
 is a whole SQLite file with the campaign's tables and config (else ``StoreDamaged``, exit 2), and
 ``Store.contents`` reads every row, checking each field, so a damaged row is named (table, field,
 row) and left out instead of breaking whoever reads it. ``Store.open_for`` opens a store for
 writing only once all of that holds.
+
+The schema is versioned (``PRAGMA user_version``, ``SCHEMA_VERSION``): ``MIGRATIONS[k]`` takes a
+store of version k to k + 1. Version 0 is every layout written before the schema had a version
+(today's layout, and the older ones the code still reads); a new store is created at the latest
+version. A store opened for writing (a new campaign, a resume) is upgraded in place, in one
+transaction. A store opened read-only (the summary, the report, ``Store(path, readonly=True)``)
+is never changed: an older one is copied into memory and the copy upgraded, so every reader sees
+the latest layout and the file stays byte for byte as it was. A store of a version newer than
+this code knows is refused (``StoreError``, exit 2), read or written.
 """
 from __future__ import annotations
 
@@ -21,35 +31,100 @@ import time
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
-from typing import Any, Callable, Iterable, Mapping
+from typing import Any, Callable, Iterable, Mapping, Sequence
 from urllib.request import pathname2url
 
 import numpy as np
 
+from ..design.certificate import VERDICTS
 from ..sim.errors import ConfigError, EnvironmentFault, GainbenchError, shorten
 
 from .evaluate import Evaluation
 from .lock import LOCK_FILE
 
-SCHEMA = """
-CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
-CREATE TABLE IF NOT EXISTS runs (
+__all__ = [
+    "CERTIFIED_DESIGNS", "Contents", "Damage", "DesignCertificates", "FINISHED", "MIGRATIONS", "NO_RESUME",
+    "PARTIAL_REPORT", "RANKING", "READS_NOTHING", "RunRow", "SCHEMA", "SCHEMA_VERSION", "Store", "StoreDamaged",
+    "StoreError", "StoredEvaluation", "damaged", "open_checked", "open_existing",
+]
+
+FINISHED = ("done", "no_certified_design", "converged")
+"""The statuses of a run that ended (the others: pending, running)."""
+
+CERTIFIED_DESIGNS = ("best", "baseline")
+"""The designs of a family whose certificates a campaign stores: the exported best, the baseline."""
+
+_TABLES_V1 = """
+CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
+CREATE TABLE runs (
     run_id INTEGER PRIMARY KEY, family TEXT NOT NULL, seed INTEGER NOT NULL, variant TEXT NOT NULL DEFAULT '',
     torque_scale REAL NOT NULL DEFAULT 1.0,
     status TEXT NOT NULL DEFAULT 'pending', evaluations INTEGER NOT NULL DEFAULT 0,
     generations INTEGER NOT NULL DEFAULT 0, best_eval INTEGER, message TEXT DEFAULT '',
     wall_s REAL DEFAULT 0, UNIQUE (family, seed, variant));
-CREATE TABLE IF NOT EXISTS evaluations (
+CREATE TABLE evaluations (
     eval_id INTEGER PRIMARY KEY, run_id INTEGER NOT NULL REFERENCES runs(run_id),
     generation INTEGER NOT NULL, member INTEGER NOT NULL, unit TEXT NOT NULL, params TEXT NOT NULL,
     objective REAL, fitness REAL NOT NULL, violation REAL NOT NULL, feasible INTEGER NOT NULL,
     status TEXT NOT NULL, constraints TEXT NOT NULL, metrics TEXT NOT NULL, wall_ms REAL NOT NULL,
     written_at REAL NOT NULL, UNIQUE (run_id, generation, member));
-CREATE TABLE IF NOT EXISTS baselines (family TEXT PRIMARY KEY, source TEXT NOT NULL, record TEXT NOT NULL);
-CREATE TABLE IF NOT EXISTS certificates (family TEXT PRIMARY KEY, eval_id INTEGER, certificate TEXT NOT NULL);
-CREATE TABLE IF NOT EXISTS checks (family TEXT NOT NULL, design TEXT NOT NULL, check_name TEXT NOT NULL,
-    position INTEGER NOT NULL, record TEXT NOT NULL, PRIMARY KEY (family, design, check_name));
+CREATE TABLE baselines (family TEXT PRIMARY KEY, source TEXT NOT NULL, record TEXT NOT NULL);
+CREATE TABLE certificates (family TEXT PRIMARY KEY, eval_id INTEGER, certificate TEXT NOT NULL);
 """
+_CHECKS_TABLE = """CREATE TABLE checks (family TEXT NOT NULL, design TEXT NOT NULL, check_name TEXT NOT NULL,
+    position INTEGER NOT NULL, record TEXT NOT NULL, PRIMARY KEY (family, design, check_name))"""
+_DESIGN_CERTIFICATES_TABLE = """CREATE TABLE design_certificates (family TEXT NOT NULL, design TEXT NOT NULL,
+    mode TEXT NOT NULL, position INTEGER NOT NULL, theta TEXT NOT NULL, certificate TEXT NOT NULL,
+    PRIMARY KEY (family, design, mode))"""
+
+
+def _table_names(db: sqlite3.Connection) -> set[str]:
+    return {r[0] for r in db.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+
+
+def _to_version_1(db: sqlite3.Connection) -> None:
+    """Every layout written before the schema had a version -> today's (version 1). Each step
+    fills in what an older layout lacks, and does nothing to a store that has it:
+
+    - the checks table (stores written before [[check]] existed);
+    - evaluations.written_at (stores written before it was recorded: NULL, read as 0);
+    - meta.config_text_sha256 (stores written before 0.3, whose config_hash is the SHA-256 of
+      the config text itself): that hash, which the text is checked against.
+
+    A table the campaign's readers need is never created here: a store without one is damaged,
+    and its readers say so."""
+    tables = _table_names(db)
+    if "checks" not in tables:
+        db.execute(_CHECKS_TABLE)
+    if "evaluations" in tables and "written_at" not in {r[1] for r in db.execute("PRAGMA table_info(evaluations)")}:
+        db.execute("ALTER TABLE evaluations ADD COLUMN written_at REAL")
+    if "meta" in tables:
+        db.execute("INSERT INTO meta (key, value) SELECT 'config_text_sha256', value FROM meta WHERE key = "
+                   "'config_hash' AND NOT EXISTS (SELECT 1 FROM meta WHERE key = 'config_text_sha256')")
+
+
+def _to_version_2(db: sqlite3.Connection) -> None:
+    """Version 1 -> 2: the certificates of the exported and baseline designs in every bounds
+    mode a report shows (none stored in an upgraded store: its readers certify, as before)."""
+    db.execute(_DESIGN_CERTIFICATES_TABLE)
+
+
+MIGRATIONS: tuple[Callable[[sqlite3.Connection], None], ...] = (_to_version_1, _to_version_2)
+"""``MIGRATIONS[k]`` upgrades a store of schema version k to k + 1, inside the caller's transaction."""
+
+SCHEMA_VERSION = len(MIGRATIONS)
+"""The schema version this code writes (``PRAGMA user_version`` of a store it creates or upgrades)."""
+
+SCHEMA = ";\n".join([_TABLES_V1.strip().rstrip(";"), _CHECKS_TABLE, _DESIGN_CERTIFICATES_TABLE]) + ";\n"
+"""The tables of a new store, at ``SCHEMA_VERSION``."""
+
+
+def _migrate(db: sqlite3.Connection, version: int) -> None:
+    """Apply every migration from ``version`` on and stamp the latest version (in the caller's
+    transaction)."""
+    for step in MIGRATIONS[version:]:
+        step(db)
+    db.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
 
 
 class StoreError(GainbenchError, RuntimeError):
@@ -228,7 +303,6 @@ def _constraints_table(value: Any) -> bool:
     return isinstance(value, dict) and all(_number_or_none(v) or isinstance(v, str) for v in value.values())
 
 
-VERDICTS = ("proved", "conditional", "failed")
 _CERTIFICATE_FIELDS: dict[str, Callable[[Any], bool]] = {
     "verdict": lambda v: v in VERDICTS, "scope": lambda v: v is None or isinstance(v, str),
     "mu": _number_or_none, "r": _number_or_none, "damping_margin": _number_or_none,
@@ -272,6 +346,8 @@ EVALUATION_FIELDS = {"eval_id": _integer, "run_id": _integer, "generation": _int
 BASELINE_FIELDS = {"family": _text, "source": _text, "record": _record_json}
 CERTIFICATE_FIELDS = {"family": _text, "certificate": _certificate_json}
 CHECK_FIELDS = {"family": _text, "design": _text, "check_name": _text, "position": _integer, "record": _record_json}
+DESIGN_CERTIFICATE_FIELDS = {"family": _text, "design": _text, "mode": _text, "position": _integer,
+                             "theta": _params, "certificate": _certificate_json}
 
 
 def _positive_integer_text(value: Any) -> bool:
@@ -367,72 +443,146 @@ class RunRow:
 
 
 @dataclass(frozen=True)
-class Contents:
-    """Everything a store holds, read once and checked; ``damage`` names what was left out."""
-
-    meta: Mapping[str, str]
-    runs: tuple[RunRow, ...]
-    evaluations: tuple["StoredEvaluation", ...]  # in eval_id order
-    baselines: Mapping[str, tuple[str, Evaluation]]
-    certificates: Mapping[str, dict]
-    checks: tuple[tuple[str, str, str, Evaluation], ...]  # in (family, design, position) order
-    damage: tuple[Damage, ...] = ()
-
-    @cached_property
-    def _by_run(self) -> dict[int, tuple["StoredEvaluation", ...]]:
-        out: dict[int, list[StoredEvaluation]] = {}
-        for e in self.evaluations:
-            out.setdefault(e.run_id, []).append(e)
-        return {k: tuple(v) for k, v in out.items()}
-
-    def of_run(self, run_id: int) -> tuple["StoredEvaluation", ...]:
-        return self._by_run.get(run_id, ())
-
-    def generations(self, run_id: int) -> dict[int, list["StoredEvaluation"]]:
-        out: dict[int, list[StoredEvaluation]] = {}
-        for item in sorted(self.of_run(run_id), key=lambda e: (e.generation, e.member)):
-            out.setdefault(item.generation, []).append(item)
-        return out
-
-    def best(self, run_id: int | None = None, family: str | None = None, variant: str = "") -> "StoredEvaluation | None":
-        """As ``Store.best``: the feasible evaluation with the lowest objective (ties: the earliest)."""
-        if run_id is not None:
-            items = self.of_run(run_id)
-        else:
-            runs = [r.run_id for r in self.runs if r.variant == variant and (family is None or r.family == family)]
-            items = [e for r in runs for e in self.of_run(r)]
-        feasible = [e for e in items if e.record.feasible]
-        return min(feasible, key=_rank, default=None)
-
-    def status_counts(self) -> dict[str, int]:
-        counts: dict[str, int] = {}
-        for e in self.evaluations:
-            counts[e.record.status] = counts.get(e.record.status, 0) + 1
-        return counts
-
-
-def _rank(e: "StoredEvaluation") -> tuple:
-    """SQLite's order of ``ORDER BY objective, eval_id``: a NULL (infinite) objective first."""
-    return (math.isfinite(e.record.objective), e.record.objective, e.eval_id)
-
-
-@dataclass(frozen=True)
 class StoredEvaluation:
+    """One row of the evaluations table: where it was asked (run, generation, member, the
+    optimiser's unit point) and what it scored (``record``)."""
+
     eval_id: int
     run_id: int
     generation: int
     member: int
     unit: tuple[float, ...]
     record: Evaluation
-    written_at: float = 0.0  # epoch seconds when its generation was stored
+    written_at: float = 0.0  # epoch seconds when its generation was stored (0: a store from before)
+
+
+@dataclass(frozen=True)
+class DesignCertificates:
+    """The stored certificates of one design of a family (``design``: "best", the exported one,
+    or "baseline"), one record (``Certificate.to_dict``) per bounds mode, the spec's own first."""
+
+    family: str
+    design: str
+    theta: tuple[float, ...]
+    records: Mapping[str, dict]  # bounds mode -> certificate record, in the order stored
+
+
+def _objective(value: float) -> float | None:
+    """The objective column's value: NULL for an infinite (or NaN) objective."""
+    return value if math.isfinite(value) else None
+
+
+_RANK_COLUMNS: dict[str, Callable[[StoredEvaluation], Any]] = {
+    "objective": lambda e: _objective(e.record.objective),
+    "eval_id": lambda e: e.eval_id,
+}
+RANKING = tuple(_RANK_COLUMNS)
+"""The order of a family's feasible designs, best first: the evaluations table's columns, sorted
+ascending (the lowest objective; ties: the earliest). SQL ranks by ``ORDER BY`` these columns
+(``Store.best``, ``Store.ranked``), a checked read by the same columns' values (``Contents.best``)."""
+
+_ORDER_BY = "ORDER BY " + ", ".join(f"e.{column}" for column in RANKING)
+
+
+def _rank(e: StoredEvaluation) -> tuple:
+    """The sort key of ``RANKING`` in SQLite's order: each column as stored, a NULL (an infinite
+    objective) before every number."""
+    return tuple((value is not None, value) for value in (column(e) for column in _RANK_COLUMNS.values()))
+
+
+@dataclass(frozen=True)
+class Contents:
+    """Everything a store holds, read once and checked; ``damage`` names what was left out."""
+
+    meta: Mapping[str, str]
+    runs: tuple[RunRow, ...]
+    evaluations: tuple[StoredEvaluation, ...]  # in eval_id order
+    baselines: Mapping[str, tuple[str, Evaluation]]
+    certificates: Mapping[str, dict]
+    checks: tuple[tuple[str, str, str, Evaluation], ...]  # in (family, design, position) order
+    design_certificates: tuple[DesignCertificates, ...] = ()  # in (family, design) order
+    damage: tuple[Damage, ...] = ()
+
+    @cached_property
+    def _by_run(self) -> dict[int, tuple[StoredEvaluation, ...]]:
+        out: dict[int, list[StoredEvaluation]] = {}
+        for e in self.evaluations:
+            out.setdefault(e.run_id, []).append(e)
+        return {k: tuple(v) for k, v in out.items()}
+
+    def of_run(self, run_id: int) -> tuple[StoredEvaluation, ...]:
+        """The intact evaluations of one run.
+
+        Parameters
+        ----------
+        run_id : int
+            The run.
+
+        Returns
+        -------
+        tuple of StoredEvaluation
+            In eval_id order.
+        """
+        return self._by_run.get(run_id, ())
+
+    def generations(self, run_id: int) -> dict[int, list[StoredEvaluation]]:
+        """The intact evaluations of one run by generation.
+
+        Parameters
+        ----------
+        run_id : int
+            The run.
+
+        Returns
+        -------
+        dict
+            generation -> its evaluations in member order.
+        """
+        out: dict[int, list[StoredEvaluation]] = {}
+        for item in sorted(self.of_run(run_id), key=lambda e: (e.generation, e.member)):
+            out.setdefault(item.generation, []).append(item)
+        return out
+
+    def best(self, run_id: int | None = None, family: str | None = None, variant: str = "") -> StoredEvaluation | None:
+        """As ``Store.best``, over the intact evaluations: the first feasible one in ``RANKING``.
+
+        Parameters
+        ----------
+        run_id : int, optional
+            One run; else every run of ``family`` (all families when None) of ``variant``.
+        family : str, optional
+            The family, when ``run_id`` is not given.
+        variant : str
+            The variant of the runs ("" the main runs).
+
+        Returns
+        -------
+        StoredEvaluation or None
+            The best, or None when none is feasible.
+        """
+        if run_id is not None:
+            items = self.of_run(run_id)
+        else:
+            runs = [r.run_id for r in self.runs if r.variant == variant and (family is None or r.family == family)]
+            items = [e for r in runs for e in self.of_run(r)]
+        return min((e for e in items if e.record.feasible), key=_rank, default=None)
+
+    def status_counts(self) -> dict[str, int]:
+        """How many intact evaluations have each status.
+
+        Returns
+        -------
+        dict
+            status -> count.
+        """
+        counts: dict[str, int] = {}
+        for e in self.evaluations:
+            counts[e.record.status] = counts.get(e.record.status, 0) + 1
+        return counts
 
 
 def _dumps(value) -> str:
     return json.dumps(value, allow_nan=True)
-
-
-def _objective(value: float) -> float | None:
-    return value if math.isfinite(value) else None
 
 
 class Store:
@@ -441,9 +591,12 @@ class Store:
     FILE = "campaign.sqlite"
 
     def __init__(self, path: Path, readonly: bool = False, untouched: bool = False):
-        """Connect; ``readonly`` opens with SQLite's mode=ro and keeps TEXT that is not UTF-8 as
-        bytes, for the checks to name; ``untouched`` (read-only too) also leaves the folder as
-        it is (see ``_untouched``)."""
+        """Connect. Writable: create a new store at ``SCHEMA_VERSION``, or upgrade an older one
+        in place. ``readonly`` opens with SQLite's mode=ro, keeps TEXT that is not UTF-8 as
+        bytes, for the checks to name, and reads an older store through an upgraded copy in
+        memory (see the module's notes); ``untouched`` (read-only too) also leaves the folder as
+        it is (see ``_untouched``) and leaves the upgrade to the caller (``open_checked``, which
+        checks the file first). A store newer than this code is a ``StoreError``."""
         self.path = Path(path)
         readonly = readonly or untouched
         query = self._untouched() if untouched else "?mode=ro" if readonly else ""
@@ -452,10 +605,10 @@ class Store:
         self.db.row_factory = sqlite3.Row
         if readonly:
             self.db.text_factory = _decode
+            if not untouched:
+                self._read_as_latest()
         else:
-            self.db.execute("PRAGMA journal_mode=WAL")
-            self.db.execute("PRAGMA synchronous=NORMAL")
-            self.db.executescript(SCHEMA)
+            self._upgrade_in_place()
 
     def _untouched(self) -> str:
         """mode=ro, and immutable=1 when no write-ahead log holds anything (no -wal file, or an
@@ -466,11 +619,77 @@ class Store:
         quiet = not wal.exists() or wal.stat().st_size == 0
         return "?mode=ro&immutable=1" if quiet else "?mode=ro"
 
+    @property
+    def version(self) -> int:
+        """The schema version of the store as opened (``PRAGMA user_version``).
+
+        Returns
+        -------
+        int
+            ``SCHEMA_VERSION`` once opened (read through an upgraded copy, or upgraded).
+        """
+        return int(self.db.execute("PRAGMA user_version").fetchone()[0])
+
+    def _known_version(self) -> int:
+        version = self.version
+        if version > SCHEMA_VERSION:
+            raise StoreError(f"{self.path}: the campaign store has schema version {version}, newer than this "
+                             f"gainbench reads (up to {SCHEMA_VERSION}); read it with the gainbench that wrote it")
+        return version
+
+    def _upgrade_in_place(self) -> None:
+        """A new (empty) file gets the latest tables; an older store is upgraded, in one transaction."""
+        version = self._known_version()
+        self.db.execute("PRAGMA journal_mode=WAL")
+        self.db.execute("PRAGMA synchronous=NORMAL")
+        if not _table_names(self.db):
+            self.db.executescript(f"BEGIN IMMEDIATE;\n{SCHEMA}PRAGMA user_version = {SCHEMA_VERSION};\nCOMMIT;")
+        elif version < SCHEMA_VERSION:
+            with self.transaction():
+                _migrate(self.db, version)
+
+    def _read_as_latest(self) -> None:
+        """Read an older store through a copy in memory upgraded to the latest version; the file
+        is left as it is."""
+        version = self._known_version()
+        if version == SCHEMA_VERSION:
+            return
+        memory = sqlite3.connect(":memory:", isolation_level=None)
+        self.db.backup(memory)
+        self.db.close()
+        memory.row_factory, memory.text_factory = sqlite3.Row, _decode
+        self.db = memory
+        with self.transaction():
+            _migrate(self.db, version)
+
     @classmethod
-    def open_for(cls, folder: Path, config_text: str, config_hash: str, versions: dict, seeds, resume: bool) -> "Store":
+    def open_for(cls, folder: Path, config_text: str, config_hash: str, versions: dict, seeds, resume: bool, *,
+                 sizes: Mapping[str, int]) -> "Store":
         """Open (or create) the store of a campaign, refusing to mix campaigns. An existing store
-        is checked read-only first, every row of it before a resume, and opened for writing only
-        when it is whole: a damaged store is never written to."""
+        is checked read-only first, every row of it before a resume, and opened for writing (and
+        upgraded to the latest schema) only when it is whole: a damaged store is never written to.
+
+        Parameters
+        ----------
+        folder : Path
+            The campaign's output folder.
+        config_text, config_hash : str
+            The campaign file's text and the hash of its parsed configuration.
+        versions : dict
+            The package versions to record in a new store.
+        seeds : sequence of int
+            The campaign's seeds, recorded in a new store.
+        resume : bool
+            Whether an existing store of this campaign may be continued.
+        sizes : mapping
+            family -> parameter count, of the campaign: a stored run of another family, or a
+            design with another parameter count, is damage.
+
+        Returns
+        -------
+        Store
+            Open for writing.
+        """
         folder = Path(folder)
         path = folder / cls.FILE
         if path.exists() or path.is_symlink():
@@ -482,7 +701,7 @@ class Store:
                 if not resume:
                     raise StoreError(f"{folder}: already holds this campaign; continue it with --resume or use "
                                      "another --out")
-                damage = store.contents(_sizes(config_text)).damage
+                damage = store.contents(sizes).damage
             if damage:
                 raise damaged(path, damage, NO_RESUME.format(folder=folder))
             return cls(path)
@@ -506,25 +725,69 @@ class Store:
         self.close()
 
     def close(self) -> None:
+        """Close the connection."""
         self.db.close()
 
-    def transaction(self):
+    def transaction(self) -> "_Transaction":
+        """A context manager holding one write transaction (BEGIN IMMEDIATE ... COMMIT, or
+        ROLLBACK on an exception).
+
+        Returns
+        -------
+        _Transaction
+            Enter it to write.
+        """
         return _Transaction(self.db)
 
     def _set_meta(self, key: str, value: str) -> None:
         self.db.execute("INSERT OR REPLACE INTO meta (key, value) VALUES (?, ?)", (key, value))
 
     def set_meta(self, key: str, value: str) -> None:
+        """Store one meta value.
+
+        Parameters
+        ----------
+        key, value : str
+            The key and its text.
+        """
         with self.transaction():
             self._set_meta(key, value)
 
     def meta(self, key: str) -> str | None:
+        """One meta value.
+
+        Parameters
+        ----------
+        key : str
+            The key.
+
+        Returns
+        -------
+        str or None
+            Its text, None when the store has none.
+        """
         row = self.db.execute("SELECT value FROM meta WHERE key = ?", (key,)).fetchone()
         return None if row is None else row["value"]
 
     def run_id(self, family: str, seed: int, variant: str = "", torque_scale: float = 1.0) -> int:
-        """The run of (family, seed); ``variant`` names an extra run (a Pareto point, whose
-        torque-limit factor is ``torque_scale``)."""
+        """The run of (family, seed, variant), made when missing.
+
+        Parameters
+        ----------
+        family : str
+            The family searched.
+        seed : int
+            The campaign seed of the run.
+        variant : str
+            "" for a main run, else the name of an extra run (a Pareto point).
+        torque_scale : float
+            The torque-limit factor of a Pareto run (1 for the main runs).
+
+        Returns
+        -------
+        int
+            Its run_id.
+        """
         with self.transaction():
             self.db.execute("INSERT OR IGNORE INTO runs (family, seed, variant, torque_scale) VALUES (?, ?, ?, ?)",
                             (family, seed, variant, torque_scale))
@@ -532,16 +795,49 @@ class Store:
                                (family, seed, variant)).fetchone()[0]
 
     def runs(self, variant: str | None = "") -> list[sqlite3.Row]:
-        """The main runs (``variant=""``), the runs of one variant, or all (``None``)."""
+        """The runs table's rows.
+
+        Parameters
+        ----------
+        variant : str or None
+            "" the main runs, a name the runs of that variant, None every run.
+
+        Returns
+        -------
+        list of sqlite3.Row
+            In run_id order.
+        """
         if variant is None:
             return self.db.execute("SELECT * FROM runs ORDER BY run_id").fetchall()
         return self.db.execute("SELECT * FROM runs WHERE variant = ? ORDER BY run_id", (variant,)).fetchall()
 
     def run(self, run_id: int) -> sqlite3.Row:
+        """One row of the runs table.
+
+        Parameters
+        ----------
+        run_id : int
+            The run.
+
+        Returns
+        -------
+        sqlite3.Row
+            Its row.
+        """
         return self.db.execute("SELECT * FROM runs WHERE run_id = ?", (run_id,)).fetchone()
 
     def write_generation(self, run_id: int, generation: int, units: np.ndarray, records: Iterable[Evaluation]) -> None:
-        """All evaluations of one generation, and the run's counters, in one transaction."""
+        """All evaluations of one generation, and the run's counters, in one transaction.
+
+        Parameters
+        ----------
+        run_id, generation : int
+            The run and the generation's number.
+        units : ndarray
+            The optimiser's points (one row per member).
+        records : iterable of Evaluation
+            What each member scored, in member order.
+        """
         records = list(records)
         now = time.time()
         with self.transaction():
@@ -556,85 +852,205 @@ class Store:
                             " WHERE run_id = ?", (len(records), generation + 1, run_id))
 
     def finish_run(self, run_id: int, status: str, message: str, wall_s: float) -> None:
+        """Record how a run ended, and its best evaluation.
+
+        Parameters
+        ----------
+        run_id : int
+            The run.
+        status, message : str
+            One of ``FINISHED`` and the reason.
+        wall_s : float
+            Seconds this session spent on it (added to what is stored).
+        """
         best = self.best(run_id)
         with self.transaction():
             self.db.execute("UPDATE runs SET status = ?, message = ?, best_eval = ?, wall_s = wall_s + ? WHERE run_id = ?",
                             (status, message, best.eval_id if best else None, wall_s, run_id))
 
     def generations(self, run_id: int) -> dict[int, list[StoredEvaluation]]:
+        """One run's evaluations by generation (what a resume replays).
+
+        Parameters
+        ----------
+        run_id : int
+            The run.
+
+        Returns
+        -------
+        dict
+            generation -> its evaluations in member order.
+        """
         rows = self.db.execute("SELECT * FROM evaluations WHERE run_id = ? ORDER BY generation, member", (run_id,))
         out: dict[int, list[StoredEvaluation]] = {}
         for row in rows:
-            out.setdefault(row["generation"], []).append(self._stored(row))
+            out.setdefault(row["generation"], []).append(self._decoded(row))
         return out
 
     def evaluations(self, run_id: int | None = None) -> list[StoredEvaluation]:
+        """Every evaluation (of one run), as frozen records.
+
+        Parameters
+        ----------
+        run_id : int, optional
+            One run; every run when None.
+
+        Returns
+        -------
+        list of StoredEvaluation
+            In eval_id order.
+        """
         query = "SELECT * FROM evaluations" + (" WHERE run_id = ?" if run_id is not None else "") + " ORDER BY eval_id"
-        return [self._stored(r) for r in self.db.execute(query, () if run_id is None else (run_id,))]
+        return [self._decoded(r) for r in self.db.execute(query, () if run_id is None else (run_id,))]
 
     def best(self, run_id: int | None = None, family: str | None = None, variant: str = "") -> StoredEvaluation | None:
-        """The feasible evaluation with the lowest objective (ties: the earliest), of one run or
-        of a family's runs of one variant (the main runs by default)."""
+        """The first feasible evaluation in ``RANKING`` (the lowest objective; ties: the earliest).
+
+        Parameters
+        ----------
+        run_id : int, optional
+            One run; else the runs of ``variant`` (of ``family`` when given).
+        family : str, optional
+            The family, when ``run_id`` is not given.
+        variant : str
+            The variant of the runs ("" the main runs).
+
+        Returns
+        -------
+        StoredEvaluation or None
+            The best, None when none is feasible.
+        """
         query = ("SELECT e.* FROM evaluations e JOIN runs r ON e.run_id = r.run_id WHERE e.feasible = 1"
                  + (" AND e.run_id = ?" if run_id is not None else " AND r.variant = ?")
-                 + (" AND r.family = ?" if family else "") + " ORDER BY e.objective, e.eval_id LIMIT 1")
+                 + (" AND r.family = ?" if family else "") + f" {_ORDER_BY} LIMIT 1")
         args = tuple(a for a in ((run_id if run_id is not None else variant), family) if a is not None)
         row = self.db.execute(query, args).fetchone()
-        return None if row is None else self._stored(row)
+        return None if row is None else self._decoded(row)
 
     def exported(self, family: str) -> StoredEvaluation | None:
         """The design exported as a family's best: the finalist its certificate record names
-        (the best that meets the requirement), else the best feasible one."""
+        (the best that meets the requirement), else the best feasible one.
+
+        Parameters
+        ----------
+        family : str
+            The family.
+
+        Returns
+        -------
+        StoredEvaluation or None
+            None when the family has no feasible design.
+        """
         row = self.db.execute("SELECT eval_id FROM certificates WHERE family = ?", (family,)).fetchone()
         if row is not None and row["eval_id"] is not None:
             found = self.db.execute("SELECT * FROM evaluations WHERE eval_id = ?", (row["eval_id"],)).fetchone()
             if found is not None:
-                return self._stored(found)
+                return self._decoded(found)
         return self.best(family=family)
 
     def ranked(self, family: str, limit: int, variant: str = "") -> list[StoredEvaluation]:
-        """A family's ``limit`` best feasible evaluations of one variant, best first (the order
-        of ``best``): the finalists a requirement checked only at the end is tried on."""
+        """A family's ``limit`` best feasible evaluations of one variant, in ``RANKING``: the
+        finalists a requirement checked only at the end is tried on.
+
+        Parameters
+        ----------
+        family : str
+            The family.
+        limit : int
+            How many.
+        variant : str
+            The variant of the runs ("" the main runs).
+
+        Returns
+        -------
+        list of StoredEvaluation
+            Best first.
+        """
         rows = self.db.execute(
             "SELECT e.* FROM evaluations e JOIN runs r ON e.run_id = r.run_id WHERE e.feasible = 1 AND r.variant = ? "
-            "AND r.family = ? ORDER BY e.objective, e.eval_id LIMIT ?", (variant, family, limit)).fetchall()
-        return [self._stored(row) for row in rows]
-
-    def status_counts(self) -> dict[str, int]:
-        return {r["status"]: r["n"] for r in self.db.execute("SELECT status, COUNT(*) AS n FROM evaluations GROUP BY status")}
+            f"AND r.family = ? {_ORDER_BY} LIMIT ?", (variant, family, limit)).fetchall()
+        return [self._decoded(row) for row in rows]
 
     def set_baseline(self, family: str, source: str, record: Evaluation) -> None:
+        """Store a family's baseline and what it scored.
+
+        Parameters
+        ----------
+        family, source : str
+            The family and the baseline's name.
+        record : Evaluation
+            Its evaluation.
+        """
         with self.transaction():
             self.db.execute("INSERT OR REPLACE INTO baselines VALUES (?, ?, ?)", (family, source, _dumps(_record_dict(record))))
 
-    def baselines(self) -> dict[str, tuple[str, Evaluation]]:
-        return {r["family"]: (r["source"], _record(json.loads(r["record"]))) for r in self.db.execute("SELECT * FROM baselines")}
-
     def set_certificate(self, family: str, eval_id: int | None, certificate: dict) -> None:
+        """Store the final certificate record of a family's exported design.
+
+        Parameters
+        ----------
+        family : str
+            The family.
+        eval_id : int or None
+            The evaluation exported.
+        certificate : dict
+            The record (verdict, scope, mu, r, requirement, ...).
+        """
         with self.transaction():
             self.db.execute("INSERT OR REPLACE INTO certificates VALUES (?, ?, ?)", (family, eval_id, _dumps(certificate)))
 
-    def certificates(self) -> dict[str, dict]:
-        return {r["family"]: json.loads(r["certificate"]) for r in self.db.execute("SELECT * FROM certificates")}
+    def set_design_certificates(self, family: str, design: str, theta: Sequence[float],
+                                records: Sequence[tuple[str, dict]]) -> None:
+        """Store the certificates of one design of a family, replacing those stored before.
+
+        Parameters
+        ----------
+        family : str
+            The family.
+        design : str
+            One of ``CERTIFIED_DESIGNS``.
+        theta : sequence of float
+            The design's parameters (a reader uses the records only for these).
+        records : sequence of (str, dict)
+            (bounds mode, ``Certificate.to_dict()``), the spec's own mode first.
+        """
+        with self.transaction():
+            self.db.execute("DELETE FROM design_certificates WHERE family = ? AND design = ?", (family, design))
+            for position, (mode, record) in enumerate(records):
+                self.db.execute("INSERT INTO design_certificates VALUES (?, ?, ?, ?, ?, ?)",
+                                (family, design, mode, position, _dumps([float(x) for x in theta]), _dumps(record)))
 
     def set_check(self, family: str, design: str, check: str, position: int, record: Evaluation) -> None:
+        """Store one re-check of a design on a [[check]] scenario.
+
+        Parameters
+        ----------
+        family, design, check : str
+            The family, "best" or "baseline", and the check's name.
+        position : int
+            The check's place in the campaign file.
+        record : Evaluation
+            What the design scored there.
+        """
         with self.transaction():
             self.db.execute("INSERT OR REPLACE INTO checks VALUES (?, ?, ?, ?, ?)",
                             (family, design, check, position, _dumps(_record_dict(record))))
 
-    def checks(self) -> list[tuple[str, str, str, Evaluation]]:
-        """(family, design, check name, record), in the campaign file's order of checks."""
-        try:
-            rows = self.db.execute("SELECT * FROM checks ORDER BY family, design, position").fetchall()
-        except sqlite3.OperationalError:  # a store written before checks existed
-            return []
-        return [(r["family"], r["design"], r["check_name"], _record(json.loads(r["record"]))) for r in rows]
-
     def contents(self, sizes: Mapping[str, int] | None = None) -> Contents:
         """Every row, each field checked (best on a read-only store): a damaged row is left out
-        and named in ``Contents.damage``, so a reader can use what is intact. With ``sizes``
-        (family -> parameter count, from the campaign), a run of another family and a design
-        with another parameter count are damage too."""
+        and named in ``Contents.damage``, so a reader can use what is intact.
+
+        Parameters
+        ----------
+        sizes : mapping, optional
+            family -> parameter count, of the campaign: then a run of another family and a
+            design with another parameter count are damage too.
+
+        Returns
+        -------
+        Contents
+            The intact rows and the damage found.
+        """
         problems = _Problems()
         meta = self._checked_meta(problems)
         runs = tuple(r for r in map(lambda v: RunRow(**v), self._read("runs", problems))
@@ -647,20 +1063,25 @@ class Store:
         certificates = {v["family"]: v["certificate"] for v in self._read("certificates", problems)}
         checks = tuple((v["family"], v["design"], v["check_name"], _record(v["record"]))
                        for v in self._read("checks", problems))
-        return Contents(meta, runs, evaluations, baselines, certificates, checks, problems.damage())
+        designs = _design_certificates(self._read("design_certificates", problems))
+        return Contents(meta, runs, evaluations, baselines, certificates, checks, designs, problems.damage())
+
+    def design_certificates(self) -> tuple[DesignCertificates, ...]:
+        """The stored certificates of the exported and baseline designs, each row checked (a
+        damaged one left out), without reading the rest of the store.
+
+        Returns
+        -------
+        tuple of DesignCertificates
+            In (family, design) order.
+        """
+        return _design_certificates(self._read("design_certificates", _Problems()))
 
     def _read(self, table: str, problems: _Problems) -> list[dict]:
         """The intact rows of ``table`` as {field: value read} (see ``READ``)."""
         order, fields, label = READ[table]
-        return _checked_rows(self._rows(table, order), fields, table, label, problems)
-
-    def _rows(self, table: str, order: str) -> list[sqlite3.Row]:
-        try:
-            return self.db.execute(f"SELECT * FROM {table} ORDER BY {order}").fetchall()
-        except sqlite3.OperationalError:  # the checks table of a store written before checks existed
-            if table == "checks":
-                return []
-            raise
+        rows = self.db.execute(f"SELECT * FROM {table} ORDER BY {order}").fetchall()
+        return _checked_rows(rows, fields, table, label, problems)
 
     def _checked_meta(self, problems: _Problems) -> dict[str, str]:
         rows = self.db.execute("SELECT key, value FROM meta").fetchall()
@@ -678,16 +1099,14 @@ class Store:
                 problems.add("meta", key, f"key {key!r}", expected, value)
         return meta
 
-    @staticmethod
-    def _stored(row: sqlite3.Row) -> StoredEvaluation:
-        objective = row["objective"]
-        record = Evaluation(
-            theta=tuple(json.loads(row["params"])), objective=math.inf if objective is None else objective,
-            violation=row["violation"], feasible=bool(row["feasible"]), status=row["status"],
-            constraints=json.loads(row["constraints"]), metrics=json.loads(row["metrics"]), wall_ms=row["wall_ms"])
-        return StoredEvaluation(row["eval_id"], row["run_id"], row["generation"], row["member"],
-                                tuple(json.loads(row["unit"])), record,
-                                row["written_at"] if "written_at" in row.keys() else 0.0)
+    def _decoded(self, row: sqlite3.Row) -> StoredEvaluation:
+        """One evaluations row read by SQL (the store was checked whole when opened), through
+        the checks and the decoder ``contents`` reads every row with."""
+        problems = _Problems()
+        intact = _checked_rows([row], EVALUATION_FIELDS, "evaluations", _label("eval_id"), problems)
+        if not intact:
+            raise damaged(self.path, problems.damage(), NO_RESUME.format(folder=self.path.parent))
+        return _evaluation(intact[0])
 
 
 def _record_dict(r: Evaluation) -> dict:
@@ -720,6 +1139,8 @@ READ = {  # table -> (row order, field checks, how a row is named in a message)
     "certificates": ("family", CERTIFICATE_FIELDS, _label("family")),
     "checks": ("family, design, position", CHECK_FIELDS,
                lambda r: f"{_shown(r['family'])}/{_shown(r['design'])}/{_shown(r['check_name'])}"),
+    "design_certificates": ("family, design, position", DESIGN_CERTIFICATE_FIELDS,
+                            lambda r: f"{_shown(r['family'])}/{_shown(r['design'])}/{_shown(r['mode'])}"),
 }
 
 
@@ -729,16 +1150,6 @@ def _known_family(run: RunRow, sizes: Mapping[str, int] | None, problems: _Probl
     problems.add("runs", "family", f"run_id {run.run_id}", f"a family of the campaign ({', '.join(sizes)})",
                  run.family)
     return False
-
-
-def _sizes(config_text: str) -> dict[str, int]:
-    """family -> parameter count, of the campaign whose text is ``config_text``."""
-    import tomllib
-
-    from .spec import parse_campaign
-
-    campaign = parse_campaign(tomllib.loads(config_text), config_text, Path("campaign.toml"), load_baselines=False)
-    return {f.name: f.family.n_params for f in campaign.families}
 
 
 def _fits(e: StoredEvaluation, family_of: Mapping[int, str], sizes: Mapping[str, int] | None,
@@ -774,13 +1185,21 @@ def _evaluation(v: dict) -> StoredEvaluation:
                             v["written_at"] or 0.0)
 
 
-TABLES = {  # the columns every reader relies on (checks may be missing: stores from before checks)
-    "meta": ("key", "value"),
-    "runs": tuple(RUN_FIELDS),
-    "evaluations": tuple(f for f in EVALUATION_FIELDS if f != "written_at"),  # older stores lack written_at
-    "baselines": tuple(BASELINE_FIELDS),
-    "certificates": tuple(CERTIFICATE_FIELDS),
-}
+def _design_certificates(rows: list[dict]) -> tuple[DesignCertificates, ...]:
+    """The checked design_certificates rows (in family, design, position order) by design; a
+    design whose rows disagree on its parameters keeps those of the first."""
+    out: dict[tuple[str, str], DesignCertificates] = {}
+    for v in rows:
+        key = (v["family"], v["design"])
+        if key not in out:
+            out[key] = DesignCertificates(v["family"], v["design"], tuple(v["theta"]), {})
+        if tuple(v["theta"]) == out[key].theta:
+            out[key].records[v["mode"]] = v["certificate"]
+    return tuple(out.values())
+
+
+TABLES = {"meta": ("key", "value"), **{table: tuple(fields) for table, (_, fields, _) in READ.items()}}
+"""The tables and columns every reader relies on (of a store read as the latest version)."""
 
 
 def open_checked(path: Path) -> Store:
@@ -803,6 +1222,10 @@ def open_checked(path: Path) -> Store:
         raise _unreadable(path, exc) from None
     try:
         _check_file(store)
+        try:
+            store._read_as_latest()
+        except sqlite3.Error as exc:
+            raise _unreadable(path, exc) from None
         _check_tables(store)
         _check_config(store)
     except BaseException:
@@ -853,8 +1276,8 @@ def _check_config(store: Store) -> None:
     if not isinstance(text, str) or not isinstance(stored, str):
         raise StoreDamaged(store.path, "meta.config_text", "the campaign's config text", _shown(text), then)
     # config_hash is that of the parsed configuration (a comment edit keeps it); the text has its
-    # own SHA-256 (stores written before 0.3 have only config_hash, then the text's)
-    key = "config_text_sha256" if store.meta("config_text_sha256") is not None else "config_hash"
+    # own SHA-256 (copied from config_hash by the upgrade of a store written before 0.3)
+    key = "config_text_sha256"
     expected = store.meta(key)
     if hashlib.sha256(text.encode()).hexdigest() != expected:
         raise StoreDamaged(store.path, "meta.config_text", f"the text whose SHA-256 is meta.{key} "

@@ -2,13 +2,14 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
+from typing import Mapping
 
 import numpy as np
 
-from ..design.certificate import Certificate, certify
 from ..design.families import GainFamily
 from ..design.files import CertificateSpec, Design
+from ..optimize.certificates import REPORT_MODES, mode_certificates, report_modes
 from ..sim.closed_loop import ClosedLoop
 from ..sim.robot import RobotSpec
 from ..sim.scenario import Scenario
@@ -26,18 +27,19 @@ class DesignView:
     series: TimeSeries
     result: SimResult
     settle_time: tuple  # per joint: when |q~_i| enters the band for good (None: never)
-    certificates: dict = field(default_factory=dict)  # mode -> Certificate, the spec's own mode first
+    certificates: dict = field(default_factory=dict)  # mode -> certificate record (to_dict), the spec's first
     sweep: dict = field(default_factory=dict)  # payloads, ise, tail, peak (payloads x joints)
     primary_mode: str | None = None  # the bounds mode of the [certificate] table: the verdict that counts
 
     @property
-    def certificate(self) -> Certificate | None:
+    def certificate(self) -> dict | None:
+        """The certificate record (``Certificate.to_dict``) in the spec's own bounds mode."""
         return self.certificates.get(self.primary_mode) if self.primary_mode else None
 
     @property
     def verdict(self) -> str | None:
         """proved / conditional / failed in the spec's own bounds mode (None: no [certificate])."""
-        return None if self.certificate is None else self.certificate.verdict
+        return None if self.certificate is None else self.certificate["verdict"]
 
 
 def settle_time(ts: TimeSeries, band: float = BAND) -> tuple:
@@ -63,7 +65,7 @@ class Views:
     """Builds DesignViews, compiling one simulator per family (and reusing it)."""
 
     def __init__(self, robot: RobotSpec, trajectory: Trajectory, scenario: Scenario,
-                 certificate: CertificateSpec | None = None, modes: tuple[str, ...] = ("paper", "tight")):
+                 certificate: CertificateSpec | None = None, modes: tuple[str, ...] = REPORT_MODES):
         self.robot, self.trajectory, self.scenario = robot, trajectory, scenario
         self.certificate, self.modes = certificate, modes
         self._simulators: dict[str, Simulator] = {}
@@ -73,19 +75,26 @@ class Views:
             self._simulators[family.name] = Simulator(ClosedLoop(self.robot, self.trajectory, family, self.scenario))
         return self._simulators[family.name]
 
-    def view(self, label: str, family: GainFamily, theta, sweep_points: int = 11) -> DesignView:
+    def view(self, label: str, family: GainFamily, theta, sweep_points: int = 11,
+             stored: Mapping[str, dict] | None = None) -> DesignView:
+        """The design simulated on the scenario and across the payload interval, and certified
+        in every bounds mode of ``modes`` (the spec's own first, the SDP bound in it only):
+        ``stored`` certificate records (bounds mode -> record, as a campaign stores them) are
+        used when they cover every mode, else the design is certified here."""
         theta = np.asarray(theta, float)
         sim = self.simulator(family)
         ts = sim.series(theta)
-        certificates: dict[str, Certificate] = {}
-        sweep: dict = {}
+        certificates: dict[str, dict] = {}
         primary = None
         if self.certificate is not None:
             spec = self.certificate
-            design = Design(label, self.robot, self.trajectory, self.scenario, family, theta)
             primary = spec.mode
-            for mode in dict.fromkeys((spec.mode, *self.modes)):  # the SDP bound in the spec's own mode only
-                certificates[mode] = certify(design, replace(spec, mode=mode), ultimate=mode == primary)
+            modes = report_modes(spec, self.modes)
+            if stored and all(mode in stored for mode in modes):
+                certificates = {mode: stored[mode] for mode in modes}
+            else:
+                design = Design(label, self.robot, self.trajectory, self.scenario, family, theta)
+                certificates = dict(mode_certificates(design, spec, self.modes))
             low, high = spec.uncertainty.payload_min, spec.uncertainty.payload_max
         else:
             low = high = self.scenario.payload
@@ -125,10 +134,20 @@ def comparison_rows(views: list[DesignView]) -> list[dict]:
             "peak_torque": list(r.peak_torque), "tail_max_error": list(r.tail_max_error),
             "time_into_band": list(v.settle_time), "band": BAND, "torque_limits_ok": r.torque_limits_ok,
             "verdict": v.verdict, "diverged": r.diverged,
-            "mu": v.certificate.mu if v.certificate else None, "r": v.certificate.r if v.certificate else None,
-            "ultimate_bound": v.certificate.ultimate.to_dict() if v.certificate and v.certificate.ultimate else None,
+            "mu": _rate(v.certificate), "r": _radius(v.certificate),
+            "ultimate_bound": v.certificate.get("ultimate_bound") if v.certificate else None,
         })
     return rows
+
+
+def _rate(record: dict | None) -> float | None:
+    """A certificate record's rate mu, as ``Certificate.mu`` gives it (0 without the theorem's constants)."""
+    return None if record is None else record["mu"] if record.get("theorem") else 0.0
+
+
+def _radius(record: dict | None) -> float | None:
+    """A certificate record's radius r, as ``Certificate.r`` gives it (inf without the theorem's constants)."""
+    return None if record is None else record["r"] if record.get("theorem") else math.inf
 
 
 def json_ready(value):

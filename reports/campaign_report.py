@@ -39,16 +39,17 @@ def report_date() -> str:
 # -- the designs shown and their colours ----------------------------------------------------
 
 def design_views(data: CampaignResult) -> list[DesignView]:
-    """The best design and the paper's gains of every family, simulated and certified on the
-    study's scenario."""
+    """The best design and the paper's gains of every family, simulated on the study's scenario
+    (what the figures plot), with the certificates the campaign stored for them (a store from
+    before they were stored: certified here)."""
     study = data.campaign.study
     builder = Views(study.robot, study.trajectory, study.scenario, study.certificate)
     views = []
     for f in data.families:
         if f.best is not None:
-            views.append(builder.view(best_label(f.name), f.family, f.best.record.theta))
+            views.append(builder.view(best_label(f.name), f.family, f.best.record.theta, stored=f.best.certificates))
         if f.baseline is not None:
-            views.append(builder.view(paper_label(f.name), f.family, f.baseline.theta))
+            views.append(builder.view(paper_label(f.name), f.family, f.baseline.theta, stored=f.baseline_certificates))
     return views
 
 
@@ -254,12 +255,11 @@ def certificates_page(views: Sequence[DesignView]) -> list[Page]:
 def _certificate_rows(views: Sequence[DesignView]) -> list[list[str]]:
     rows = []
     for v in views:
-        for mode, cert in v.certificates.items():
-            d = cert.to_dict()
-            kpm = next((c for c in cert.conditions if c.key == "kp_m_pd"), None)
+        for mode, d in v.certificates.items():
+            kpm = next((c for c in d["conditions"] if c["key"] == "kp_m_pd"), None)
             margin = d["k_d1"] - d["delta_C"] if finite(d["k_d1"]) and finite(d["delta_C"]) else None
             rows.append([v.label, mode, fmt(d["delta_C"]), fmt(d["k_d1"]), fmt(margin),
-                         fmt(kpm.margin if kpm else None), d["scope"], fmt(d["mu"]), fmt(d["r"]),
+                         fmt(kpm["margin"] if kpm else None), d["scope"], fmt(d["mu"]), fmt(d["r"]),
                          *ultimate_cells(d.get("ultimate_bound")), fmt(d["region_invariant"]), d["verdict"]])
     return rows
 

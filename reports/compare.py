@@ -1,10 +1,12 @@
 """`gainbench compare`: any designs side by side on the first design's scenario."""
 from __future__ import annotations
 
+import tomllib
 from pathlib import Path
 from typing import TYPE_CHECKING, Sequence
 
 from ..design.files import Design, check_output_file, load_design
+from ..optimize.results import exported_certificates
 from ..sim.errors import ConfigError, EnvironmentFault
 
 from .analysis import DesignView, Views, comparison_cells, comparison_rows
@@ -13,9 +15,14 @@ if TYPE_CHECKING:  # the PDF's modules (matplotlib) load only when a PDF is aske
     from .layout import Page
 
 
+STUDY_TABLES = ("robot", "trajectory", "scenario", "certificate")
+"""The tables of a design file that make its study (what a campaign's exported file repeats)."""
+
+
 def compare_designs(paths: Sequence[str | Path], output: str | Path | None = None) -> tuple[list[dict], Path | None]:
     """Simulate (and certify, where the first file has a [certificate] table) every design on the
-    scenario of the first; returns the comparison rows and the PDF written (if asked for). A PDF
+    scenario of the first, a campaign's exported design reading the certificate its campaign
+    stored when the study is the same (else certified here); returns the comparison rows and the PDF written (if asked for). A PDF
     path that cannot be a file is refused before any work."""
     if output is not None:
         check_output_file(output, "-o", "PDF")
@@ -40,7 +47,16 @@ def compare_views(paths: Sequence[str | Path]) -> tuple[list[DesignView], Design
     spec = first.certificate_spec() if (first.extra or {}).get("certificate") is not None else None
     views_builder = Views(first.robot, first.trajectory, first.scenario, spec, modes=(spec.mode,) if spec else ())
     labels = _labels(designs, paths)
-    return [views_builder.view(label, d.family, d.theta) for label, d in zip(labels, designs)], first
+    tables = _study_tables(paths[0]) if spec is not None else {}
+    return [views_builder.view(label, d.family, d.theta, stored=exported_certificates(p, d, tables) if spec else None)
+            for label, d, p in zip(labels, designs, paths)], first
+
+
+def _study_tables(path: str | Path) -> dict:
+    """The robot, trajectory, scenario and certificate tables of a design file (already read
+    once by ``load_design``): the study a campaign's stored certificates must be of to be used."""
+    data = tomllib.loads(Path(path).read_text())
+    return {key: data[key] for key in STUDY_TABLES if key in data}
 
 
 def _labels(designs, paths) -> list[str]:

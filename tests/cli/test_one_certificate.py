@@ -56,6 +56,6 @@ def test_certify_compare_and_report_agree(tmp_path, name, changes):
     spec = design.certificate_spec()
     view = Views(design.robot, design.trajectory, design.scenario, spec).view(design.name, design.family, design.theta)
     assert compared["designs"][0]["verdict"] == cert["verdict"] == view.verdict
-    assert view.certificate.to_dict()["r"] == pytest.approx(cert["r"]) if cert["r"] is not None else True
+    assert view.certificate["r"] == pytest.approx(cert["r"]) if cert["r"] is not None else True
     if "kd_margin" in changes and name == "paper_linear":
         assert cert["verdict"] == "failed"  # the option is not dropped on any path

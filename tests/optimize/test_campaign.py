@@ -269,9 +269,8 @@ def test_checks_sweeps_and_the_pareto_front(tmp_path, capsys):
     assert [c.name for c in campaign.checks] == ["digital", "1000 Hz", "250 Hz"]
     assert campaign.checks[0].scenario.sampling.rate == 250.0 and campaign.checks[0].scenario.noise.active
     result = run_campaign(campaign, out=tmp_path / "out", workers=1, progress=False)
+    assert {(f, d, c) for f, d, c, _ in result.checks} >= {("linear_pd", "best", "digital"), ("linear_pd", "baseline", "250 Hz")}
     with Store(result.folder / Store.FILE, readonly=True) as store:
-        checks = store.checks()
-        assert {(f, d, c) for f, d, c, _ in checks} >= {("linear_pd", "best", "digital"), ("linear_pd", "baseline", "250 Hz")}
         assert len(store.runs(variant=None)) == 4 + 2 * 2
     for family, front in result.pareto.items():
         assert [s for s, _ in front] == [0.6, 0.8, 1.0]

@@ -38,7 +38,7 @@ def build(campaign, folder: Path, finished: bool = True) -> Path:
     generations of four per run, one baseline, certificate and check per family."""
     rng = np.random.default_rng(0)
     with Store.open_for(folder, campaign.text, campaign.config_hash, {"gainbench": "test"}, campaign.seeds,
-                        False) as store:
+                        False, sizes=SIZES) as store:
         for family, size in SIZES.items():
             for seed in campaign.seeds:
                 run = store.run_id(family, seed)
@@ -80,8 +80,10 @@ def test_a_whole_store_reads_back_as_sql_ranks_it(campaign, tmp_path):
             assert contents.best(run_id=run.run_id) == store.best(run_id=run.run_id)
         for family in SIZES:
             assert contents.best(family=family) == store.best(family=family)
-        assert contents.status_counts() == store.status_counts() == {"ok": 16, "uncertified": 16}
-        assert contents.checks == tuple(store.checks()) and contents.baselines == store.baselines()
+        assert contents.status_counts() == {"ok": 16, "uncertified": 16}
+        assert [(f, d, c) for f, d, c, _ in contents.checks] == [(f, "best", "1 kHz") for f in SIZES]
+        assert {f: source for f, (source, _) in contents.baselines.items()} == {f: f"paper_{f}" for f in SIZES}
+        assert contents.certificates["linear_pd"]["verdict"] == "proved"
     result = load_results(path.parent)
     assert result.damage == () and result.complete and not any("DAMAGED" in n for n in result.notes)
     assert result.best["linear_pd"].certificate["verdict"] == "proved"
@@ -91,7 +93,7 @@ def test_a_folder_with_uri_characters_in_its_name_is_read_and_written(campaign, 
     folder = tmp_path / "run #1 ?x=%20"
     build(campaign, folder, finished=False)
     assert load_results(folder).folder == folder
-    with Store.open_for(folder, campaign.text, campaign.config_hash, {}, campaign.seeds, True) as store:
+    with Store.open_for(folder, campaign.text, campaign.config_hash, {}, campaign.seeds, True, sizes=SIZES) as store:
         store.set_meta("finished_at", "1.0")
     assert not (tmp_path / "run ").exists()
 
@@ -147,7 +149,7 @@ def test_a_damaged_field_is_named_left_out_and_never_written(campaign, tmp_path,
         assert sum(r.evaluations for r in partial.runs) == 32 and len(partial.status_counts) == 2
         assert sum(partial.status_counts.values()) == 31
     with pytest.raises(StoreDamaged, match="cannot be resumed"):
-        Store.open_for(path.parent, campaign.text, campaign.config_hash, {}, campaign.seeds, True)
+        Store.open_for(path.parent, campaign.text, campaign.config_hash, {}, campaign.seeds, True, sizes=SIZES)
     assert files(path.parent) == before
 
 
@@ -209,7 +211,8 @@ def test_a_damaged_file_is_refused_by_every_reader_and_left_as_it_is(campaign, t
     damage(path)
     before = files(path.parent)
     readers = [lambda: load_results(path.parent), lambda: load_results(path.parent, partial=True)]
-    writers = [lambda: Store.open_for(path.parent, campaign.text, campaign.config_hash, {}, campaign.seeds, resume)
+    writers = [lambda: Store.open_for(path.parent, campaign.text, campaign.config_hash, {}, campaign.seeds, resume,
+                                      sizes=SIZES)
                for resume in (True, False)]
     for read in readers + writers:
         if how == "config not a campaign" and read in writers:  # its hash is another text's
@@ -226,7 +229,8 @@ def test_a_damaged_file_is_refused_by_every_reader_and_left_as_it_is(campaign, t
 def test_a_directory_in_place_of_the_store_is_named_as_such(campaign, tmp_path):
     (tmp_path / "out" / Store.FILE).mkdir(parents=True)
     for read in (lambda: load_results(tmp_path / "out"), lambda: open_existing(tmp_path / "out"),
-                 lambda: Store.open_for(tmp_path / "out", campaign.text, campaign.config_hash, {}, campaign.seeds, True)):
+                 lambda: Store.open_for(tmp_path / "out", campaign.text, campaign.config_hash, {}, campaign.seeds, True,
+                                          sizes=SIZES)):
         with pytest.raises(StoreDamaged, match="expected the campaign store file, got a directory"):
             read()
     assert list((tmp_path / "out" / Store.FILE).iterdir()) == []
@@ -236,11 +240,11 @@ def test_a_whole_store_of_another_campaign_or_not_resumed_is_refused_unchanged(c
     path = build(campaign, tmp_path / "out", finished=False)
     before = files(path.parent)
     with pytest.raises(StoreError, match="different campaign"):
-        Store.open_for(path.parent, campaign.text + "#", "0" * 64, {}, campaign.seeds, True)
+        Store.open_for(path.parent, campaign.text + "#", "0" * 64, {}, campaign.seeds, True, sizes=SIZES)
     with pytest.raises(StoreError, match="--resume"):
-        Store.open_for(path.parent, campaign.text, campaign.config_hash, {}, campaign.seeds, False)
+        Store.open_for(path.parent, campaign.text, campaign.config_hash, {}, campaign.seeds, False, sizes=SIZES)
     assert files(path.parent) == before
-    with Store.open_for(path.parent, campaign.text, campaign.config_hash, {}, campaign.seeds, True) as store:
+    with Store.open_for(path.parent, campaign.text, campaign.config_hash, {}, campaign.seeds, True, sizes=SIZES) as store:
         assert len(store.runs()) == 4  # a whole store resumes
 
 

@@ -11,6 +11,7 @@ import pytest
 from gainbench.cli import main
 from gainbench.optimize.campaign import run_campaign
 from gainbench.optimize.evaluate import evaluate_chunk
+from gainbench.optimize.results import family_sizes
 from gainbench.optimize.spec import load_campaign
 from gainbench.optimize.store import Store
 from gainbench.reports.analysis import fmt
@@ -90,7 +91,8 @@ def test_a_campaign_stopped_by_the_machine_reports_what_is_there(tmp_path):
 
 def test_an_empty_or_half_written_campaign_reports_what_is_there(tmp_path, finished):
     campaign = _campaign(tmp_path)
-    Store.open_for(tmp_path / "empty", campaign.text, campaign.config_hash, {}, campaign.seeds, False).close()
+    Store.open_for(tmp_path / "empty", campaign.text, campaign.config_hash, {}, campaign.seeds, False,
+                   sizes=family_sizes(campaign)).close()
     _, text = _text(write_campaign_report(tmp_path / "empty", tmp_path / "e.pdf"))
     assert "INCOMPLETE" in text and "no run has started" in text
     half = tmp_path / "half"

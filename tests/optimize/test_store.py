@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import hashlib
+import math
+import shutil
 import sqlite3
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -12,7 +15,8 @@ import pytest
 from gainbench.optimize.evaluate import Evaluation
 from gainbench.optimize.results import load_results
 from gainbench.optimize.spec import load_campaign
-from gainbench.optimize.store import Store, StoreDamaged, StoreError, open_existing
+from gainbench.cli import main
+from gainbench.optimize.store import MIGRATIONS, SCHEMA_VERSION, Store, StoreDamaged, StoreError, open_existing
 from gainbench.sim.errors import ConfigError
 
 from support.campaign_files import small_campaign_text
@@ -256,3 +260,165 @@ def test_a_folder_or_file_that_is_no_campaign_is_a_clear_error(tmp_path):
         load_results(tmp_path / Store.FILE)
     with pytest.raises(ConfigError, match="RUN_DIR: expected a campaign output folder"):
         load_results(tmp_path / "missing")
+
+
+# -- schema versions: every older layout read the same, upgraded only when written ----------
+
+FIXTURES = Path(__file__).resolve().parent / "fixtures"
+sys.path.insert(0, str(FIXTURES))
+import make_fixtures  # noqa: E402
+
+LAYOUTS = sorted(make_fixtures.LAYOUTS)
+
+
+def _fixture(tmp_path: Path, name: str) -> Path:
+    """A copy of one committed fixture as a run folder's store."""
+    folder = tmp_path / name
+    folder.mkdir()
+    shutil.copyfile(FIXTURES / f"{name}.sqlite", folder / Store.FILE)
+    return folder
+
+
+def _read(folder: Path) -> tuple:
+    """What a reader gets from a store: runs, evaluations, best, baseline, certificate, checks."""
+    result = load_results(folder)
+    run = result.runs[0]
+    evaluations = [(e.eval_id, e.generation, e.member, e.unit, e.record, e.written_at) for e in _evaluations(folder)]
+    return ((run.family, run.seed, run.status, run.evaluations, run.generations, run.best.eval_id),
+            evaluations, result.best["linear_pd"].stored.eval_id, result.best["linear_pd"].certificate,
+            result.baselines["linear_pd"], result.checks, result.damage, result.complete)
+
+
+def _evaluations(folder: Path) -> list:
+    with open_existing(folder) as store:
+        return list(store.contents().evaluations)
+
+
+def _dump(path: Path) -> list[str]:
+    with sqlite3.connect(path) as con:
+        lines = list(con.iterdump()) + [f"user_version {con.execute('PRAGMA user_version').fetchone()[0]}"]
+    con.close()
+    return lines
+
+
+@pytest.mark.parametrize("name", LAYOUTS)
+def test_the_committed_fixtures_are_what_the_script_writes(tmp_path, name):
+    assert _dump(make_fixtures.build(name, tmp_path)) == _dump(FIXTURES / f"{name}.sqlite")
+
+
+@pytest.mark.parametrize("name", LAYOUTS)
+def test_an_older_store_is_read_as_written_and_left_byte_for_byte(tmp_path, name):
+    folder = _fixture(tmp_path, name)
+    before = files(folder)
+    with Store(folder / Store.FILE, readonly=True) as store:
+        assert store.version == SCHEMA_VERSION  # read through the upgraded copy
+        assert store.best(family="linear_pd").eval_id == 3  # 0.0098 twice: the earlier one
+    run, evaluations, best, certificate, baseline, checks, damage, complete = _read(folder)
+    assert files(folder) == before  # nothing written, no -wal or -shm file made
+    assert run == ("linear_pd", 1, "done", 4, 2, 3) and best == 3 and damage == () and complete
+    assert certificate == make_fixtures.CERTIFICATE and baseline.theta == tuple(make_fixtures.BASELINE["theta"])
+    rows = make_fixtures.EVALUATION_ROWS
+    assert [(e[1], e[2], list(e[3]), list(e[4].theta)) for e in evaluations] == [r[:4] for r in rows]
+    assert [e[4].objective for e in evaluations] == [0.0123, math.inf, 0.0098, 0.0098]
+    written_at = make_fixtures.LAYOUTS[name][2]
+    assert [e[5] for e in evaluations] == ([1765706400.0, 1765706400.0, 1765706410.0, 1765706410.0] if written_at
+                                           else [0.0] * 4)
+    has_checks = make_fixtures.LAYOUTS[name][1]
+    assert [(f, d, c, r.objective) for f, d, c, r in checks] == ([("linear_pd", "best", "1 kHz", 0.0131)]
+                                                                  if has_checks else [])
+    with sqlite3.connect(folder / Store.FILE) as con:
+        assert con.execute("PRAGMA user_version").fetchone()[0] == make_fixtures.LAYOUTS[name][0]
+    con.close()
+
+
+@pytest.mark.parametrize("name", LAYOUTS)
+def test_an_older_store_is_upgraded_in_place_when_opened_for_writing(tmp_path, name):
+    folder = _fixture(tmp_path, name)
+    read_before = _read(folder)
+    config_hash = make_fixtures.CONFIG_HASH if make_fixtures.LAYOUTS[name][3] else make_fixtures.TEXT_SHA256
+    with Store.open_for(folder, make_fixtures.CONFIG_TEXT, config_hash, {}, [1], True,
+                        sizes={"linear_pd": 4}) as store:
+        assert store.version == SCHEMA_VERSION
+        columns = {r[1] for r in store.db.execute("PRAGMA table_info(evaluations)")}
+        assert "written_at" in columns and {"checks", "design_certificates"} <= _tables(store)
+        assert store.meta("config_text_sha256") == make_fixtures.TEXT_SHA256
+        store.set_design_certificates("linear_pd", "baseline", make_fixtures.BASELINE["theta"],
+                                      [("paper", {"verdict": "proved", "scope": "global"})])
+    with sqlite3.connect(folder / Store.FILE) as con:
+        assert con.execute("PRAGMA user_version").fetchone()[0] == SCHEMA_VERSION
+    con.close()
+    assert _read(folder) == read_before  # the same contents, now read without a copy
+    assert load_results(folder).outcome("linear_pd").baseline_certificates == {
+        "paper": {"verdict": "proved", "scope": "global"}}
+    before = files(folder)
+    Store(folder / Store.FILE).close()  # the latest version: a writable open changes nothing
+    assert files(folder).keys() >= before.keys()
+    assert _dump(folder / Store.FILE) == _dump_of(before[Store.FILE], tmp_path)
+
+
+def _dump_of(data: bytes, tmp_path: Path) -> list[str]:
+    path = tmp_path / "copy.sqlite"
+    path.write_bytes(data)
+    return _dump(path)
+
+
+def _tables(store: Store) -> set[str]:
+    return {r[0] for r in store.db.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+
+
+def test_the_migrations_take_a_store_one_version_at_a_time():
+    assert SCHEMA_VERSION == len(MIGRATIONS) == 2
+    db = sqlite3.connect(":memory:", isolation_level=None)
+    db.executescript(make_fixtures.RUNS + make_fixtures.EVALUATIONS.format(written_at="") + make_fixtures.OTHERS)
+    MIGRATIONS[0](db)
+    assert "checks" in {r[0] for r in db.execute("SELECT name FROM sqlite_master")}
+    MIGRATIONS[0](db)  # a store that already has what version 1 adds is left as it is
+    MIGRATIONS[1](db)
+    assert "design_certificates" in {r[0] for r in db.execute("SELECT name FROM sqlite_master")}
+
+
+def test_a_new_store_is_written_at_the_latest_version(campaign, tmp_path):
+    path = build(campaign, tmp_path / "out")
+    with sqlite3.connect(path) as con:
+        assert con.execute("PRAGMA user_version").fetchone()[0] == SCHEMA_VERSION
+    con.close()
+
+
+def test_a_store_newer_than_the_code_is_refused_and_left_as_it_is(campaign, tmp_path, capsys):
+    folder = _fixture(tmp_path, "v1")
+    sql(folder / Store.FILE, f"PRAGMA user_version = {SCHEMA_VERSION + 1}")
+    before = files(folder)
+    expected = f"{folder / Store.FILE}: the campaign store has schema version {SCHEMA_VERSION + 1}, newer than"
+    readers = [lambda: load_results(folder), lambda: load_results(folder, partial=True),
+               lambda: Store(folder / Store.FILE, readonly=True),
+               lambda: Store.open_for(folder, make_fixtures.CONFIG_TEXT, make_fixtures.CONFIG_HASH, {}, [1], True,
+                                      sizes={"linear_pd": 4})]
+    for read in readers:
+        with pytest.raises(StoreError) as err:
+            read()
+        assert str(err.value).startswith(expected) and "\n" not in str(err.value), str(err.value)
+    assert main(["report", str(folder), "-o", str(tmp_path / "r.pdf")]) == 2
+    err = capsys.readouterr().err
+    assert len(err.splitlines()) == 1 and expected in err
+    assert files(folder) == before and not (tmp_path / "r.pdf").exists()
+
+
+def test_contents_ranks_as_sql_does_with_ties_and_infinite_objectives(campaign, tmp_path):
+    """One order: ``Contents.best`` and ``Store.best`` / ``ranked`` agree on ties (the earliest)
+    and put an infinite objective (stored NULL) first, as SQLite sorts it."""
+    path = build(campaign, tmp_path / "out")
+    sql(path, "UPDATE evaluations SET objective = 2.0 WHERE feasible = 1")  # every feasible design ties
+    with open_existing(path.parent) as store:
+        contents = store.contents()
+        for family in SIZES:
+            assert contents.best(family=family) == store.best(family=family) == store.ranked(family, 1)[0]
+            assert store.best(family=family).eval_id == min(e.eval_id for e in contents.evaluations
+                                                             if e.record.feasible and e.run_id in
+                                                             {r.run_id for r in contents.runs if r.family == family})
+    sql(path, "UPDATE evaluations SET objective = NULL WHERE eval_id = (SELECT MAX(eval_id) FROM evaluations "
+              "WHERE feasible = 1)")
+    with open_existing(path.parent) as store:
+        contents = store.contents()
+        assert [contents.best(run_id=r.run_id) for r in contents.runs] == [store.best(run_id=r.run_id)
+                                                                           for r in contents.runs]
+        assert math.isinf(store.best(family="paper_nonlinear").record.objective)

@@ -353,7 +353,18 @@ def pareto_fronts(runs: list[RunSummary], main_best: dict[str, Evaluation]) -> d
 
 
 def certificate_summary(cert: dict) -> str:
-    """One line on a stored certificate: verdict, scope, rate, radius, damping margin, requirement."""
+    """One line on a stored certificate: verdict, scope, rate, radius, damping margin, requirement.
+
+    Parameters
+    ----------
+    cert : dict
+        A stored final certificate record ({} when none is stored).
+
+    Returns
+    -------
+    str
+        The line.
+    """
     if not cert:
         return "no certificate stored"
     def g(value, fmt=".3g"):
@@ -367,7 +378,19 @@ def certificate_summary(cert: dict) -> str:
 
 
 def summary_table(result: CampaignResult) -> str:
-    """A plain-text table of every main run and the best design of each family."""
+    """A plain-text table of every main run and the best design of each family, with the
+    certificates stored (nothing is certified again).
+
+    Parameters
+    ----------
+    result : CampaignResult
+        The campaign read by ``load_results``.
+
+    Returns
+    -------
+    str
+        The table and the lines under it.
+    """
     lines = [f"{'family':<18} {'seed':>5} {'status':<20} {'evals':>6} {'best ISE':>10} {'objective':>10} "
              f"{'tail':>8} {'peak torque':>18} {'wall s':>7}"]
     for r in result.runs:

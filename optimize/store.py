@@ -166,16 +166,38 @@ class Damage:
 
     @property
     def key(self) -> str:
+        """``table.field``."""
         return f"{self.table}.{self.field}"
 
     def describe(self) -> str:
-        """``evaluations.params of 2 of 64 rows (eval_id 7, eval_id 9): expected ..., got ...``."""
+        """``evaluations.params of 2 of 64 rows (eval_id 7, eval_id 9): expected ..., got ...``.
+
+        Returns
+        -------
+        str
+            One line.
+        """
         shown = ", ".join(self.rows[:3]) + (f", ... ({len(self.rows) - 3} more)" if len(self.rows) > 3 else "")
         return f"{self.key} of {len(self.rows)} of {self.total} rows ({shown}): expected {self.expected}, got {self.got}"
 
 
 def damaged(file: str | Path, damage: tuple[Damage, ...], then: str) -> StoreDamaged:
-    """The error naming the first damaged field (and how many others there are)."""
+    """The error naming the first damaged field (and how many others there are).
+
+    Parameters
+    ----------
+    file : str or Path
+        The store.
+    damage : tuple of Damage
+        What a checked read found (at least one).
+    then : str
+        What the user can still do (``NO_RESUME``, ``PARTIAL_REPORT``, ...).
+
+    Returns
+    -------
+    StoreDamaged
+        The error to raise.
+    """
     first = damage[0]
     others = sorted({d.key for d in damage[1:]} - {first.key})
     rows = ", ".join(first.rows[:3]) + (", ..." if len(first.rows) > 3 else "")
@@ -1205,8 +1227,20 @@ TABLES = {"meta": ("key", "value"), **{table: tuple(fields) for table, (_, field
 def open_checked(path: Path) -> Store:
     """``path`` opened read-only once it is shown to be a whole campaign store: a readable
     SQLite file that passes SQLite's own check, with the campaign's tables and columns and a
-    config text that matches its hash. Anything else is ``StoreDamaged``; a file the machine
-    will not let us read is an ``EnvironmentFault``."""
+    config text that matches its hash, read as the latest schema (an older store through an
+    upgraded copy in memory). Anything else is ``StoreDamaged`` (a newer schema: ``StoreError``);
+    a file the machine will not let us read is an ``EnvironmentFault``.
+
+    Parameters
+    ----------
+    path : Path
+        The store file.
+
+    Returns
+    -------
+    Store
+        Open read-only; the file is never changed.
+    """
     path = Path(path)
     if path.is_dir():
         raise StoreDamaged(path, "(file)", "the campaign store file", "a directory", READS_NOTHING)
@@ -1286,7 +1320,18 @@ def _check_config(store: Store) -> None:
 
 def open_existing(folder: Path) -> Store:
     """Open a run folder's store read-only (reports), checked (see ``open_checked``); a folder
-    without one is a clear error."""
+    without one is a clear error.
+
+    Parameters
+    ----------
+    folder : Path
+        The campaign's output folder.
+
+    Returns
+    -------
+    Store
+        Open read-only.
+    """
     path = Path(folder) / Store.FILE
     if not path.exists() and not path.is_symlink():
         raise ConfigError("RUN_DIR", f"a campaign output folder (one holding {Store.FILE})", str(folder))

@@ -143,3 +143,59 @@ def test_compare_refuses_another_robot(tmp_path, capsys):
     assert main(["compare", str(ROOT / "examples" / "paper_linear.toml"), str(other)]) == 2
     err = capsys.readouterr().err
     assert str(other) in err and "robot" in err and "same robot" in err
+
+
+def _no_certifying(*args, **kwargs):
+    raise AssertionError("certified again")
+
+
+def test_the_report_reads_the_certificates_the_campaign_stored(finished, tmp_path, monkeypatch):
+    """The campaign certified its best designs and baselines in every mode the report shows; the
+    report renders those (certifying nothing) exactly as it renders a store without them, whose
+    designs it certifies itself."""
+    import gainbench.optimize.certificates as certificates
+    from gainbench.optimize.results import load_results
+
+    monkeypatch.setenv("SOURCE_DATE_EPOCH", "1700000000")
+    result = load_results(finished.folder)
+    assert result.best  # linear_pd finds a design
+    for f in result.families:
+        assert list(f.baseline_certificates) == ["paper", "tight"]
+        assert f.baseline_certificates["paper"]["ultimate_bound"] is not None  # the SDP bound in the spec's mode
+        assert f.baseline_certificates["tight"]["ultimate_bound"] is None
+        if f.best is not None:
+            assert list(f.best.certificates) == ["paper", "tight"]
+            assert f.best.certificates["paper"]["verdict"] == f.best.certificate["verdict"]
+    older = tmp_path / "older"
+    older.mkdir()
+    (older / Store.FILE).write_bytes((finished.folder / Store.FILE).read_bytes())
+    with sqlite3.connect(older / Store.FILE) as con:
+        con.execute("DELETE FROM design_certificates")  # a store from before they were stored
+    con.close()
+    assert all(not f.baseline_certificates and not (f.best and f.best.certificates)
+               for f in load_results(older).families)
+    with monkeypatch.context() as patch:
+        patch.setattr(certificates, "certify", _no_certifying)
+        _, stored = _text(write_campaign_report(finished.folder, tmp_path / "stored.pdf"))
+        with pytest.raises(AssertionError, match="certified again"):
+            write_campaign_report(older, tmp_path / "never.pdf")
+    _, certified = _text(write_campaign_report(older, tmp_path / "certified.pdf"))
+    assert stored.replace(str(finished.folder), "RUN") == certified.replace(str(older), "RUN")
+
+
+def test_compare_reads_an_exported_design_s_stored_certificate(finished, tmp_path, monkeypatch):
+    """`gainbench compare` of a campaign's exported file reads the certificate stored beside it;
+    the same file elsewhere (no store) is certified, to the same row."""
+    import gainbench.optimize.certificates as certificates
+    from gainbench.reports.compare import compare_designs
+
+    exported = finished.best["linear_pd"].design_file
+    alone = tmp_path / exported.name
+    alone.write_text(exported.read_text())
+    with monkeypatch.context() as patch:
+        patch.setattr(certificates, "certify", _no_certifying)
+        rows, _ = compare_designs([exported])
+        with pytest.raises(AssertionError, match="certified again"):
+            compare_designs([alone])
+    assert rows == compare_designs([alone])[0]
+    assert rows[0]["verdict"] == finished.best["linear_pd"].certificates["paper"]["verdict"]

@@ -57,6 +57,8 @@ def build(campaign, folder: Path, finished: bool = True) -> Path:
             store.set_certificate(family, best.eval_id, {"verdict": "proved", "scope": "global", "mu": 0.1, "r": 2.0,
                                                          "damping_margin": 0.5, "requirement": "none"})
             store.set_check(family, "best", "1 kHz", 0, _record(best.record.theta, 1.5))
+            store.set_design_certificates(family, "best", best.record.theta,
+                                          [(mode, {"verdict": "proved", "scope": "global"}) for mode in ("paper", "tight")])
         if finished:
             store.set_meta("finished_at", "1700000000.0")
     return folder / Store.FILE
@@ -91,6 +93,7 @@ def test_a_whole_store_reads_back_as_sql_ranks_it(campaign, tmp_path):
     result = load_results(path.parent)
     assert result.damage == () and result.complete and not any("DAMAGED" in n for n in result.notes)
     assert result.best["linear_pd"].certificate["verdict"] == "proved"
+    assert {f: list(b.certificates) for f, b in result.best.items()} == {f: ["paper", "tight"] for f in SIZES}
 
 
 def test_a_folder_with_uri_characters_in_its_name_is_read_and_written(campaign, tmp_path):
@@ -128,6 +131,10 @@ FIELD_DAMAGE = [  # (table, field, SQL that damages it, the row named)
     ("certificates", "certificate", "UPDATE certificates SET certificate = '{\"mu\": \"fast\"}' WHERE family = 'linear_pd'",
      "family 'linear_pd'"),
     ("checks", "record", "UPDATE checks SET record = 'null' WHERE family = 'paper_nonlinear'", "paper_nonlinear"),
+    ("design_certificates", "certificate", "UPDATE design_certificates SET certificate = '{\"verdict\": 1}' "
+     "WHERE family = 'linear_pd' AND mode = 'tight'", "'linear_pd'/'best'/'tight'"),
+    ("design_certificates", "theta", "UPDATE design_certificates SET theta = '[1.0,' WHERE family = 'linear_pd' "
+     "AND mode = 'paper'", "'linear_pd'/'best'/'paper'"),
     ("meta", "versions", "UPDATE meta SET value = '{oops' WHERE key = 'versions'", "versions"),
     ("meta", "budget_cap", "INSERT INTO meta VALUES ('budget_cap', '-3')", "budget_cap"),
     ("meta", "requirements", "INSERT INTO meta VALUES ('requirements', '[')", "requirements"),

@@ -20,13 +20,7 @@ NUMERIC_ALIASES = {"np", "ca", "sp", "scipy", "numpy", "casadi"}
 
 # Modules being restructured on other branches of issue 18 while this test was written: their cases
 # xfail (not strict) until those branches are merged, then this set must be emptied.
-PENDING = {
-    "optimize/store.py",
-    "optimize/results.py",
-    "reports/campaign_report.py",
-    "reports/analysis.py",
-    "reports/compare.py",
-}
+PENDING: set[str] = set()
 
 MODULES = sorted(path.relative_to(ROOT).as_posix() for package in PACKAGES for path in (ROOT / package).glob("*.py"))
 

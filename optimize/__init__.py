@@ -9,7 +9,8 @@ names in its own ``__all__``:
 - ``evaluate``: certifying and simulating candidates, and ranking them;
 - ``optimizers``: CMA-ES and differential evolution behind one ask/tell interface;
 - ``parallel``: where evaluations run (this process, loky workers, a dask cluster);
-- ``store``: the campaign's SQLite store;
+- ``store``: the campaign's SQLite store, its versioned schema and migrations;
+- ``certificates``: the certificates of a design in every bounds mode a report shows, stored with the campaign;
 - ``lock``: one coordinator per output folder;
 - ``interrupt``: Ctrl-C handled between generations;
 - ``progress``: how a campaign reports what it is doing;

@@ -17,11 +17,17 @@ from ..sim.scenario import Scenario
 from ..sim.simulator import SimResult, Simulator, TimeSeries
 from ..sim.trajectory import Trajectory
 
+__all__ = ["BAND", "COMPARISON_COLUMNS", "DesignView", "Views", "comparison_rows", "comparison_cells", "json_ready",
+           "format_table", "finite", "fmt"]
+
 BAND = 0.01  # rad: the band whose entry time the comparison reports
 
 
 @dataclass(frozen=True)
 class DesignView:
+    """One design as a report shows it: its run on the scenario (error in rad, torque in N m),
+    the time each joint enters the band (s), its certificates and its payload sweep (kg)."""
+
     label: str
     family: GainFamily
     theta: np.ndarray
@@ -43,7 +49,7 @@ class DesignView:
         return None if self.certificate is None else self.certificate["verdict"]
 
 
-def settle_time(ts: TimeSeries, band: float = BAND) -> tuple:
+def _settle_time(ts: TimeSeries, band: float = BAND) -> tuple:
     """Per joint, the time after which |q~_i| stays within the band (None if it never does; a
     non-finite error, as after a divergence, is outside every band)."""
     times = []
@@ -58,7 +64,7 @@ def settle_time(ts: TimeSeries, band: float = BAND) -> tuple:
     return tuple(times)
 
 
-def band_text(times) -> str:
+def _band_text(times) -> str:
     return ", ".join("never" if t is None else f"{t:.2f} s" for t in times)
 
 
@@ -104,7 +110,7 @@ class Views:
         sweep = {"payloads": payloads, "ise": np.array([r.ise for r in runs]),
                  "tail": np.array([max(r.tail_max_error) for r in runs]),
                  "peak": np.array([r.peak_torque for r in runs])}
-        return DesignView(label, family, theta, ts, ts.result, settle_time(ts), certificates, sweep, primary)
+        return DesignView(label, family, theta, ts, ts.result, _settle_time(ts), certificates, sweep, primary)
 
 
 def _ultimate_cell(sdp: dict | None) -> str:
@@ -114,7 +120,18 @@ def _ultimate_cell(sdp: dict | None) -> str:
 
 def comparison_rows(views: list[DesignView]) -> list[dict]:
     """ISE, IAE, peak torque per joint, tail error, time into the band, the certificate's verdict,
-    rate and radius: one dict per design."""
+    rate and radius: one dict per design.
+
+    Parameters
+    ----------
+    views : list of DesignView
+        The designs, in the order of the rows.
+
+    Returns
+    -------
+    list of dict
+        One row per design: torques in N m, errors in rad, times in s, ``None`` where never.
+    """
     rows = []
     for v in views:
         r = v.result
@@ -141,7 +158,18 @@ def _radius(record: dict | None) -> float | None:
 
 def json_ready(value):
     """``value`` (comparison rows, nested lists and dicts) with every non-finite number replaced
-    by None: JSON has no NaN or Infinity, and a diverged design's ISE is not a number to print."""
+    by None: JSON has no NaN or Infinity, and a diverged design's ISE is not a number to print.
+
+    Parameters
+    ----------
+    value : object
+        A number, or dicts, lists and tuples of them (numpy scalars included).
+
+    Returns
+    -------
+    object
+        The same structure of plain Python values (tuples become lists).
+    """
     if isinstance(value, dict):
         return {key: json_ready(item) for key, item in value.items()}
     if isinstance(value, (list, tuple)):
@@ -157,12 +185,23 @@ def json_ready(value):
 
 def format_table(rows: list[dict]) -> str:
     """The comparison as a plain-text table for the terminal, each column as wide as its widest
-    cell (a 7-joint arm's per-joint lists fit, headers stay over their columns)."""
+    cell (a 7-joint arm's per-joint lists fit, headers stay over their columns).
+
+    Parameters
+    ----------
+    rows : list of dict
+        Comparison rows, as ``comparison_rows`` gives them.
+
+    Returns
+    -------
+    str
+        The table, one line per design below a header line.
+    """
     header = ("design", "ISE", "IAE", "peak torque, N m", "tail error, rad", "into 0.01 rad", "limits", "verdict",
               "SDP bound, rad")
     cells = [[row["design"], f"{row['ise']:.4g}", f"{row['iae']:.4g}",
               ", ".join(f"{p:.1f}" for p in row["peak_torque"]),
-              ", ".join(f"{t:.4f}" for t in row["tail_max_error"]), band_text(row["time_into_band"]),
+              ", ".join(f"{t:.4f}" for t in row["tail_max_error"]), _band_text(row["time_into_band"]),
               "held" if row["torque_limits_ok"] else "EXCEED", row["verdict"] or "-",
               ultimate_cells(row.get("ultimate_bound"))[0]] for row in rows]
     widths = [max(len(line[i]) for line in [header, *cells]) for i in range(len(header))]
@@ -172,11 +211,36 @@ def format_table(rows: list[dict]) -> str:
 
 
 def finite(value) -> bool:
+    """Whether ``value`` is a finite int or float (None, NaN, inf and non-numbers are not).
+
+    Parameters
+    ----------
+    value : object
+        Anything, e.g. a metric read from the store.
+
+    Returns
+    -------
+    bool
+        True for a finite int or float.
+    """
     return isinstance(value, (int, float)) and math.isfinite(value)
 
 
 def fmt(value, digits: int = 4) -> str:
-    """A number for a table cell: 4 significant digits, yes/no for booleans, '-' for None."""
+    """A number for a table cell: 4 significant digits, yes/no for booleans, '-' for None.
+
+    Parameters
+    ----------
+    value : object
+        A number, a bool or None (anything else is shown with ``str``).
+    digits : int
+        Significant digits of a float.
+
+    Returns
+    -------
+    str
+        The cell text ('nan', 'inf' or '-inf' for a non-finite float).
+    """
     if value is None:
         return "-"
     if isinstance(value, bool):
@@ -191,14 +255,29 @@ COMPARISON_COLUMNS = ("design", "ISE", "IAE", "peak torque [N m]", "tail max |er
 
 
 def comparison_cells(rows: list[dict], family: bool = False) -> tuple[list[str], list[list[str]]]:
-    """The comparison rows as table columns and cells, every joint in the per-joint columns."""
+    """The comparison rows as table columns and cells, every joint in the per-joint columns.
+
+    Parameters
+    ----------
+    rows : list of dict
+        Comparison rows, as ``comparison_rows`` gives them.
+    family : bool
+        Add a "family" column after the design's name.
+
+    Returns
+    -------
+    columns : list of str
+        The column headers.
+    cells : list of list of str
+        One list of cell texts per row.
+    """
     columns = list(COMPARISON_COLUMNS)
     if family:
         columns.insert(1, "family")
     cells = []
     for r in rows:
         cell = [r["design"], fmt(r["ise"]), fmt(r["iae"]), ", ".join(f"{p:.1f}" for p in r["peak_torque"]),
-                ", ".join(f"{t:.4f}" for t in r["tail_max_error"]), band_text(r["time_into_band"]),
+                ", ".join(f"{t:.4f}" for t in r["tail_max_error"]), _band_text(r["time_into_band"]),
                 "held" if r["torque_limits_ok"] else "EXCEEDED", r["verdict"] or "-",
                 _ultimate_cell(r.get("ultimate_bound"))]
         if family:

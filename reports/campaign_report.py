@@ -27,10 +27,13 @@ from ..optimize.results import CampaignResult, RunSummary, certificate_summary, 
 from ..optimize.store import Damage, Store
 from ..sim.errors import ConfigError, EnvironmentFault
 
+__all__ = ["FIGURES", "FORMULA_SHOWN", "PER_JOINT_ROWS", "report_colours", "gains_rows", "robustness_page",
+           "report_pages", "write_report", "write_campaign_report", "write_pdf"]
+
 FIGURES = ("figure1", "convergence", "robustness")  # the pages --figures writes as PNG files
 
 
-def report_date() -> str:
+def _report_date() -> str:
     """SOURCE_DATE_EPOCH when set (reproducible builds), else now; UTC."""
     epoch = os.environ.get("SOURCE_DATE_EPOCH")
     seconds = int(epoch) if epoch and epoch.isdigit() else time.time()
@@ -39,7 +42,7 @@ def report_date() -> str:
 
 # -- the designs shown and their colours ----------------------------------------------------
 
-def design_views(data: CampaignResult) -> list[DesignView]:
+def _design_views(data: CampaignResult) -> list[DesignView]:
     """The best design and the paper's gains of every family, simulated on the study's scenario
     (what the figures plot), with the certificates the campaign stored for them (a store from
     before they were stored: certified here)."""
@@ -48,40 +51,51 @@ def design_views(data: CampaignResult) -> list[DesignView]:
     views = []
     for f in data.families:
         if f.best is not None:
-            views.append(builder.view(best_label(f.name), f.family, f.best.record.theta, stored=f.best.certificates))
+            views.append(builder.view(_best_label(f.name), f.family, f.best.record.theta, stored=f.best.certificates))
         if f.baseline is not None:
-            views.append(builder.view(paper_label(f.name), f.family, f.baseline.theta, stored=f.baseline_certificates))
+            views.append(builder.view(_paper_label(f.name), f.family, f.baseline.theta, stored=f.baseline_certificates))
     return views
 
 
-def best_label(family: str) -> str:
+def _best_label(family: str) -> str:
     return f"best {family}"
 
 
-def paper_label(family: str) -> str:
+def _paper_label(family: str) -> str:
     return f"paper's {family}"
 
 
 def report_colours(data: CampaignResult) -> dict[str, str]:
-    """One colour per design of the report, fixed before any page is drawn."""
+    """One colour per design of the report, fixed before any page is drawn.
+
+    Parameters
+    ----------
+    data : CampaignResult
+        The stored campaign.
+
+    Returns
+    -------
+    dict of str to str
+        Design label ("best <family>", "paper's <family>") to colour.
+    """
     labels = []
     for f in data.families:
-        labels.append(best_label(f.name))
+        labels.append(_best_label(f.name))
         if f.baseline is not None:
-            labels.append(paper_label(f.name))
+            labels.append(_paper_label(f.name))
     return design_colours(labels)
 
 
 # -- pages ----------------------------------------------------------------------------------
 
-def title_page(data: CampaignResult) -> list[Page]:
+def _title_page(data: CampaignResult) -> list[Page]:
     """Title, what was optimised, when and by what, the verdict and the campaign's notes."""
     versions = data.meta["versions"]
     return text_pages("title", f"gainbench report: {data.campaign.name}", [
         ("What was optimised", [f"{data.campaign.description or data.campaign.name}",
                                 f"families {[f.name for f in data.families]}, seeds {list(data.campaign.seeds)}, "
                                 f"budget {data.campaign.budget} evaluations per run"]),
-        ("When, and by what", [f"campaign started {data.meta['created']}; report {report_date()}",
+        ("When, and by what", [f"campaign started {data.meta['created']}; report {_report_date()}",
                                f"gainbench {versions.get('gainbench', '?')}, config hash {data.meta['config_hash']}"]),
         ("Verdict", _verdict(data) or ["nothing to report yet"]),
         ("Notes", _notes(data) or ["campaign complete; every run finished"]),
@@ -122,7 +136,7 @@ def _notes(data: CampaignResult) -> list[str]:
     return notes
 
 
-def setup_page(data: CampaignResult) -> list[Page]:
+def _setup_page(data: CampaignResult) -> list[Page]:
     """Robot data, payloads, uncertainty set, trajectory, limits, region, objective, optimiser."""
     return text_pages("setup", "Set-up", _setup_blocks(data))
 
@@ -205,7 +219,7 @@ PER_JOINT_ROWS = 3
 per parameter with every joint's value in it (a 6-joint arm's two families: 17 rows, not 102)."""
 
 
-def gains_page(data: CampaignResult) -> list[Page]:
+def _gains_page(data: CampaignResult) -> list[Page]:
     """The best gains of every family beside the paper's."""
     wide = any(f.family.n_joints > PER_JOINT_ROWS for f in data.families)
     best, paper = ("best found (joint 1, 2, ...)", "paper (joint 1, 2, ...)") if wide else ("best found", "paper")
@@ -215,7 +229,18 @@ def gains_page(data: CampaignResult) -> list[Page]:
 
 def gains_rows(families) -> list[list[str]]:
     """family, parameter, unit, best, paper: per parameter and joint, or per parameter with every
-    joint's value in one cell for arms of more than PER_JOINT_ROWS joints."""
+    joint's value in one cell for arms of more than PER_JOINT_ROWS joints.
+
+    Parameters
+    ----------
+    families : sequence
+        The campaign's family results (``CampaignResult.families``).
+
+    Returns
+    -------
+    list of list of str
+        One row of cells per table line; "-" where a family has no best design or no paper gains.
+    """
     rows = []
     for f in families:
         best = f.family.as_dict(np.array(f.best.record.theta)) if f.best else {}
@@ -232,7 +257,7 @@ def gains_rows(families) -> list[list[str]]:
     return rows
 
 
-def certificates_page(views: Sequence[DesignView]) -> list[Page]:
+def _certificates_page(views: Sequence[DesignView]) -> list[Page]:
     """Theorem 1 for every design shown, in every bounds mode (the spec's own mode first)."""
     if not views:
         return []
@@ -266,19 +291,19 @@ def _certificate_rows(views: Sequence[DesignView]) -> list[list[str]]:
 
 
 
-def figure1_page(views: Sequence[DesignView], limits: Sequence[float] | None, colours: Mapping[str, str]) -> list[Page]:
+def _figure1_page(views: Sequence[DesignView], limits: Sequence[float] | None, colours: Mapping[str, str]) -> list[Page]:
     """The paper's Figure 1 for every design shown: error norm, every joint's error and torque."""
     if not views:
         return []
     return plot_page("figure1", figure1([(v.label, v.series) for v in views], limits, colours))
 
 
-def convergence_page(data: CampaignResult, colours: Mapping[str, str]) -> list[Page]:
+def _convergence_page(data: CampaignResult, colours: Mapping[str, str]) -> list[Page]:
     """The best objective of every seed against evaluations, and the spread across seeds."""
     baselines = {f.name: (f.baseline.objective if f.baseline is not None and f.baseline.feasible else None)
                  for f in data.families}
-    seeds = {f.name: colours.get(best_label(f.name)) for f in data.families}
-    paper = {f.name: colours.get(paper_label(f.name)) for f in data.families}
+    seeds = {f.name: colours.get(_best_label(f.name)) for f in data.families}
+    paper = {f.name: colours.get(_paper_label(f.name)) for f in data.families}
     fig = convergence_figure({f.name: f.runs for f in data.families}, baselines,
                              {k: v for k, v in seeds.items() if v}, {k: v for k, v in paper.items() if v})
     return plot_page("convergence", fig)
@@ -286,13 +311,28 @@ def convergence_page(data: CampaignResult, colours: Mapping[str, str]) -> list[P
 
 def robustness_page(views: Sequence[DesignView], limits: Sequence[float] | None,
                     colours: Mapping[str, str]) -> list[Page]:
-    """ISE, tail error and every joint's peak torque across the payload interval."""
+    """ISE, tail error and every joint's peak torque across the payload interval.
+
+    Parameters
+    ----------
+    views : sequence of DesignView
+        The designs shown, with their payload sweeps.
+    limits : sequence of float or None
+        The torque limits (N m) drawn on the peak-torque plots, or None.
+    colours : mapping of str to str
+        Design label to colour.
+
+    Returns
+    -------
+    list of Page
+        The robustness page (none when there is no design).
+    """
     if not views:
         return []
     return plot_page("robustness", robustness_figure(views, limits, colours))
 
 
-def comparison_page(views: Sequence[DesignView]) -> list[Page]:
+def _comparison_page(views: Sequence[DesignView]) -> list[Page]:
     """ISE, IAE, per-joint peak torque, tail error and time into the band, limits, the certificate's verdict."""
     if not views:
         return []
@@ -300,7 +340,7 @@ def comparison_page(views: Sequence[DesignView]) -> list[Page]:
     return table_pages("comparison", "Comparison on the study's scenario", columns, cells)
 
 
-def checks_page(data: CampaignResult) -> list[Page]:
+def _checks_page(data: CampaignResult) -> list[Page]:
     """The best designs and the paper's gains re-run on every [[check]] scenario, with a note
     on what each scenario changes."""
     named = [c for c in data.campaign.checks if c.swept_rate is None]
@@ -309,7 +349,7 @@ def checks_page(data: CampaignResult) -> list[Page]:
     return _checks_table("checks", "Re-checks on other scenarios (realism)", data, named)
 
 
-def sweep_table_page(data: CampaignResult) -> list[Page]:
+def _sweep_table_page(data: CampaignResult) -> list[Page]:
     """The same designs on the study's scenario sampled at every [sweep] rate."""
     swept = [c for c in data.campaign.checks if c.swept_rate is not None]
     if not swept:
@@ -338,8 +378,8 @@ def _checks_table(name: str, title: str, data: CampaignResult, checks: Sequence)
 def _check_label(family: str, design: str) -> str:
     """The label of a stored check's design ("best" or "baseline"), as on every other page."""
     if design == "best":
-        return best_label(family)
-    return paper_label(family) if design == "baseline" else f"{design} {family}"
+        return _best_label(family)
+    return _paper_label(family) if design == "baseline" else f"{design} {family}"
 
 
 def _scenario_text(sc) -> str:
@@ -355,7 +395,7 @@ def _scenario_text(sc) -> str:
     return "; ".join(parts)
 
 
-def rate_sweep_page(data: CampaignResult, colours: Mapping[str, str]) -> list[Page]:
+def _rate_sweep_page(data: CampaignResult, colours: Mapping[str, str]) -> list[Page]:
     """ISE and tail error of every design against the [sweep] control rates."""
     swept = {c.name: c.swept_rate for c in data.campaign.checks if c.swept_rate is not None}
     sweep: dict[str, list] = {}
@@ -367,22 +407,22 @@ def rate_sweep_page(data: CampaignResult, colours: Mapping[str, str]) -> list[Pa
         return []
     reference = {}
     for f in data.families:
-        for label, record in ((best_label(f.name), f.best.record if f.best else None), (paper_label(f.name), f.baseline)):
+        for label, record in ((_best_label(f.name), f.best.record if f.best else None), (_paper_label(f.name), f.baseline)):
             if record is not None and finite(record.metrics.get("ise")):
                 reference[label] = (record.metrics["ise"], record.metrics.get("tail"))
     return plot_page("rate_sweep", rate_sweep_figure(sweep, {k: v for k, v in reference.items() if k in sweep}, colours))
 
 
-def pareto_page(data: CampaignResult, colours: Mapping[str, str]) -> list[Page]:
+def _pareto_page(data: CampaignResult, colours: Mapping[str, str]) -> list[Page]:
     """The best objective and tail error against the (scaled) torque limits, per family."""
     limits = data.campaign.study.scenario.torque_limits
     if not data.pareto or not limits:
         return []
-    family_colours = {f: colours.get(best_label(f)) for f in data.pareto if best_label(f) in colours}
+    family_colours = {f: colours.get(_best_label(f)) for f in data.pareto if _best_label(f) in colours}
     return plot_page("pareto", pareto_figure(data.pareto, limits, family_colours))
 
 
-def provenance_page(data: CampaignResult) -> list[Page]:
+def _provenance_page(data: CampaignResult) -> list[Page]:
     """Versions, store, evaluation counts by status, every main run and every Pareto run."""
     versions, counts = data.meta["versions"], data.status_counts
     flow = Flow("provenance", "Provenance")
@@ -431,29 +471,40 @@ def _best_objective(r: RunSummary) -> str:
 # -- the report -----------------------------------------------------------------------------
 
 def report_pages(data: CampaignResult) -> list[Page]:
-    """Every page of the report, in order."""
-    views = design_views(data)
+    """Every page of the report, in order.
+
+    Parameters
+    ----------
+    data : CampaignResult
+        The stored campaign.
+
+    Returns
+    -------
+    list of Page
+        The pages, title first and provenance last.
+    """
+    views = _design_views(data)
     colours = report_colours(data)
     limits = data.campaign.study.scenario.torque_limits
     return [
-        *title_page(data),
-        *setup_page(data),
-        *gains_page(data),
-        *certificates_page(views),
-        *figure1_page(views, limits, colours),
-        *convergence_page(data, colours),
+        *_title_page(data),
+        *_setup_page(data),
+        *_gains_page(data),
+        *_certificates_page(views),
+        *_figure1_page(views, limits, colours),
+        *_convergence_page(data, colours),
         *robustness_page(views, limits, colours),
-        *comparison_page(views),
-        *checks_page(data),
-        *sweep_table_page(data),
-        *rate_sweep_page(data, colours),
-        *pareto_page(data, colours),
-        *provenance_page(data),
+        *_comparison_page(views),
+        *_checks_page(data),
+        *_sweep_table_page(data),
+        *_rate_sweep_page(data, colours),
+        *_pareto_page(data, colours),
+        *_provenance_page(data),
     ]
 
 
 @dataclass(frozen=True)
-class Written:
+class _Written:
     """What ``write_report`` wrote, and what it left out of a damaged store (``damage``)."""
 
     pdf: Path
@@ -462,28 +513,58 @@ class Written:
     damage: tuple[Damage, ...] = ()
 
 
-def write_report(folder: str | Path, output: str | Path | None = None, figures: str | Path | None = None) -> Written:
+def write_report(folder: str | Path, output: str | Path | None = None, figures: str | Path | None = None) -> _Written:
     """Build the report of the campaign stored in ``folder``. With ``figures``, also write the
     pages named in FIGURES there as PNG files. A damaged store's intact parts are reported, the
     damage listed first among the title page's notes. The output paths are checked before any
-    page is drawn (ConfigError); a failure while writing is the machine's (EnvironmentFault)."""
+    page is drawn (ConfigError); a failure while writing is the machine's (EnvironmentFault).
+
+    Parameters
+    ----------
+    folder : str or Path
+        The campaign's run folder.
+    output : str or Path or None
+        The PDF to write (default FOLDER/report.pdf).
+    figures : str or Path or None
+        A folder for the PNG files, or None for none.
+
+    Returns
+    -------
+    _Written
+        The PDF, the PNG folder (or None), the store read and the damage left out.
+    """
     data = load_results(folder, partial=True)
-    pdf = pdf_path(output, data.folder)
-    png_folder = figures_folder(figures) if figures else None
+    pdf = _pdf_path(output, data.folder)
+    png_folder = _figures_folder(figures) if figures else None
     pages = report_pages(data)
     write_pdf(pages, pdf, {"Title": f"gainbench report: {data.campaign.name}", "Author": "gainbench",
                            "Subject": f"campaign {data.meta['config_hash']}"})
     if png_folder is not None:
-        write_pngs(pages, png_folder, FIGURES)
-    return Written(pdf, png_folder, data.folder / Store.FILE, data.damage)
+        _write_pngs(pages, png_folder, FIGURES)
+    return _Written(pdf, png_folder, data.folder / Store.FILE, data.damage)
 
 
 def write_campaign_report(folder: str | Path, output: str | Path | None = None, figures: str | Path | None = None) -> Path:
-    """``write_report``, returning the PDF's path."""
+    """``write_report``, returning the PDF's path.
+
+    Parameters
+    ----------
+    folder : str or Path
+        The campaign's run folder.
+    output : str or Path or None
+        The PDF to write (default FOLDER/report.pdf).
+    figures : str or Path or None
+        A folder for the PNG files, or None for none.
+
+    Returns
+    -------
+    Path
+        The PDF written.
+    """
     return write_report(folder, output, figures).pdf
 
 
-def pdf_path(output: str | Path | None, folder: Path) -> Path:
+def _pdf_path(output: str | Path | None, folder: Path) -> Path:
     """The PDF to write (default FOLDER/report.pdf): a file, not a folder, never the campaign
     store, in a folder that exists or can be made and that this user can write to."""
     if output is None or str(output) == "":
@@ -497,7 +578,7 @@ def pdf_path(output: str | Path | None, folder: Path) -> Path:
     return _writable_file(path, "--output")
 
 
-def figures_folder(figures: str | Path) -> Path:
+def _figures_folder(figures: str | Path) -> Path:
     """The folder the PNG files go to: a folder (made when missing) this user can write to,
     where no page's PNG name is taken by a folder."""
     path = Path(figures)
@@ -554,7 +635,22 @@ def _writing(path: Path):
 
 
 def write_pdf(pages: Sequence[Page], output: Path, metadata: dict) -> Path:
-    """All pages into one PDF, written to a temporary file first so a reader never sees half of it."""
+    """All pages into one PDF, written to a temporary file first so a reader never sees half of it.
+
+    Parameters
+    ----------
+    pages : sequence of Page
+        The pages, in order.
+    output : Path
+        The PDF file (its folder is made when missing).
+    metadata : dict
+        The PDF's metadata (Title, Author, ...).
+
+    Returns
+    -------
+    Path
+        ``output``.
+    """
     from matplotlib.backends.backend_pdf import PdfPages
 
     tmp = output.with_name(output.name + ".tmp")
@@ -570,7 +666,7 @@ def write_pdf(pages: Sequence[Page], output: Path, metadata: dict) -> Path:
     return output
 
 
-def write_pngs(pages: Sequence[Page], folder: Path, names: Sequence[str]) -> None:
+def _write_pngs(pages: Sequence[Page], folder: Path, names: Sequence[str]) -> None:
     """The pages with the given names as <name>.png (the first page of each name)."""
     written = set()
     with _writing(folder):

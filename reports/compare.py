@@ -11,6 +11,8 @@ from ..sim.errors import ConfigError, EnvironmentFault
 
 from .analysis import DesignView, Views, comparison_cells, comparison_rows
 
+__all__ = ["STUDY_TABLES", "compare_designs", "compare_views", "comparison_pages"]
+
 if TYPE_CHECKING:  # the PDF's modules (matplotlib) load only when a PDF is asked for
     from .layout import Page
 
@@ -23,7 +25,22 @@ def compare_designs(paths: Sequence[str | Path], output: str | Path | None = Non
     """Simulate (and certify, where the first file has a [certificate] table) every design on the
     scenario of the first, a campaign's exported design reading the certificate its campaign
     stored when the study is the same (else certified here); returns the comparison rows and the PDF written (if asked for). A PDF
-    path that cannot be a file is refused before any work."""
+    path that cannot be a file is refused before any work.
+
+    Parameters
+    ----------
+    paths : sequence of str or Path
+        The design files; the first one's robot, trajectory, scenario and certificate are used.
+    output : str or Path or None
+        The PDF to write, or None for none.
+
+    Returns
+    -------
+    rows : list of dict
+        The comparison rows, one per design (see ``analysis.comparison_rows``).
+    pdf : Path or None
+        The PDF written, or None.
+    """
     if output is not None:
         check_output_file(output, "-o", "PDF")
     views, first = compare_views(paths)
@@ -35,7 +52,20 @@ def compare_designs(paths: Sequence[str | Path], output: str | Path | None = Non
 
 
 def compare_views(paths: Sequence[str | Path]) -> tuple[list[DesignView], Design]:
-    """The DesignViews of the files on the first file's scenario, and the first design."""
+    """The DesignViews of the files on the first file's scenario, and the first design.
+
+    Parameters
+    ----------
+    paths : sequence of str or Path
+        The design files (at least one, all of the same robot).
+
+    Returns
+    -------
+    views : list of DesignView
+        One view per file, labelled by the design's name (the file's stem if the name repeats).
+    first : Design
+        The first file's design.
+    """
     if len(paths) < 1:
         raise ConfigError("FILES", "at least one design file")
     designs = [load_design(p) for p in paths]
@@ -79,7 +109,24 @@ def _write_pdf(views: list[DesignView], rows: list[dict], first: Design, output:
 
 
 def comparison_pages(views: list[DesignView], rows: list[dict], first: Design, paths: Sequence[str]) -> list[Page]:
-    """The comparison table, Figure 1 overlaid and the payload sweep, one colour per design."""
+    """The comparison table, Figure 1 overlaid and the payload sweep, one colour per design.
+
+    Parameters
+    ----------
+    views : list of DesignView
+        The designs compared.
+    rows : list of dict
+        Their comparison rows.
+    first : Design
+        The design whose scenario they were simulated on (its torque limits, N m, are drawn).
+    paths : sequence of str
+        The design files, named in the table's notes.
+
+    Returns
+    -------
+    list of Page
+        The table's pages, then Figure 1 and the robustness page.
+    """
     from .figures import design_colours, figure1, robustness_figure
     from .layout import plot_page, table_pages
 

@@ -28,7 +28,7 @@ from ..optimize.store import Damage, Store
 from ..sim.errors import ConfigError, EnvironmentFault
 
 __all__ = ["FIGURES", "FORMULA_SHOWN", "PER_JOINT_ROWS", "report_colours", "gains_rows", "robustness_page",
-           "report_pages", "write_report", "write_campaign_report", "write_pdf"]
+           "report_pages", "Written", "write_report", "write_campaign_report", "write_pdf"]
 
 FIGURES = ("figure1", "convergence", "robustness")  # the pages --figures writes as PNG files
 
@@ -504,7 +504,7 @@ def report_pages(data: CampaignResult) -> list[Page]:
 
 
 @dataclass(frozen=True)
-class _Written:
+class Written:
     """What ``write_report`` wrote, and what it left out of a damaged store (``damage``)."""
 
     pdf: Path
@@ -513,7 +513,7 @@ class _Written:
     damage: tuple[Damage, ...] = ()
 
 
-def write_report(folder: str | Path, output: str | Path | None = None, figures: str | Path | None = None) -> _Written:
+def write_report(folder: str | Path, output: str | Path | None = None, figures: str | Path | None = None) -> Written:
     """Build the report of the campaign stored in ``folder``. With ``figures``, also write the
     pages named in FIGURES there as PNG files. A damaged store's intact parts are reported, the
     damage listed first among the title page's notes. The output paths are checked before any
@@ -530,7 +530,7 @@ def write_report(folder: str | Path, output: str | Path | None = None, figures: 
 
     Returns
     -------
-    _Written
+    Written
         The PDF, the PNG folder (or None), the store read and the damage left out.
     """
     data = load_results(folder, partial=True)
@@ -541,7 +541,7 @@ def write_report(folder: str | Path, output: str | Path | None = None, figures: 
                            "Subject": f"campaign {data.meta['config_hash']}"})
     if png_folder is not None:
         _write_pngs(pages, png_folder, FIGURES)
-    return _Written(pdf, png_folder, data.folder / Store.FILE, data.damage)
+    return Written(pdf, png_folder, data.folder / Store.FILE, data.damage)
 
 
 def write_campaign_report(folder: str | Path, output: str | Path | None = None, figures: str | Path | None = None) -> Path:

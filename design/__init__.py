@@ -6,6 +6,7 @@ The modules, each with one job (import from them; this package re-exports nothin
 - ``files``: design files (``load_design``, ``Design``, ``CertificateSpec``);
 - ``interval``, ``affine``, ``refine``: interval and affine enclosures of CasADi functions, and
   the branch and bound that refines an extreme eigenvalue;
+- ``affine_compiled``: ``affine``'s rules in one compiled C kernel, bit for bit, for the branch and bound;
 - ``bound_types``: ``UncertaintySet``, ``Region``, ``ModelBounds``, ``GainBounds``;
 - ``trajectory_bounds``: bounds of the reference's velocity and acceleration;
 - ``model_bounds``: the model's constants in the paper and tight modes (``model_bounds``);

@@ -9,7 +9,8 @@ the same order, with the same rounding margins and the same interval fallbacks i
 looping over blocks of boxes in C. The instruction list is data: the kernel is compiled once
 (``gcc -O2 -ffp-contract=off``, never ``-ffast-math``: no contraction into FMAs, no
 reassociation), cached in the project's compile cache folder under the SHA-256 of its source,
-compiler and flags, and serves every function. Sums of |G| follow numpy's pairwise summation,
+compiler and flags (``sim.compile.load_library``: the simulator's checks and locks), and serves
+every function. Sums of |G| follow numpy's pairwise summation,
 so the enclosures equal numpy's bit for bit (the tests check it on the certificate's
 functions); soundness is therefore exactly ``design.affine``'s.
 
@@ -20,12 +21,7 @@ interval arithmetic on a new noise symbol), or a machine without a C compiler, i
 from __future__ import annotations
 
 import ctypes
-import hashlib
-import os
 import platform
-import stat
-import subprocess
-import tempfile
 from collections import OrderedDict
 from dataclasses import dataclass
 from functools import lru_cache
@@ -34,7 +30,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from ..sim.compile import FILE_MODE, RECORD_SUFFIX, cache_dir, checked_cache_dir, find_compiler
+from ..sim.compile import find_compiler, load_library
 
 from .affine import UNIT_ROUNDOFF, AffineEnclosure, affine_enclose
 
@@ -595,14 +591,27 @@ def _program_of(fn: ca.Function) -> Program | None:
     return prog
 
 
+def kernel_library() -> ctypes.CDLL | None:
+    """The kernel's library from the compile cache, built there first when no library its record
+    vouches for is there (``sim.compile.load_library``).
+
+    Returns
+    -------
+    ctypes.CDLL or None
+        The loaded library, compiled with ``FLAGS`` and ``isa_flags()``; None without a C
+        compiler.
+    """
+    if find_compiler() is None:
+        return None
+    return load_library(_LIBRARY, KERNEL_SOURCE, FLAGS + isa_flags())
+
+
 @lru_cache(maxsize=1)
 def _kernel():
-    """The kernel's two entry points (walk, finish), from the compile cache (built there first if needed); None
-    without a C compiler."""
-    cc = find_compiler()
-    if cc is None:
+    """The kernel's two entry points (walk, finish), typed; None without a C compiler."""
+    lib = kernel_library()
+    if lib is None:
         return None
-    lib = _load(cc)
     walk = lib[_ENTRY]
     ints, doubles = np.ctypeslib.ndpointer(np.int32, flags="C"), np.ctypeslib.ndpointer(np.float64, flags="C")
     walk.restype = ctypes.c_int
@@ -640,70 +649,5 @@ def isa_flags() -> tuple[str, ...]:
     return ()
 
 
-def _load(cc: str) -> ctypes.CDLL:
-    """The kernel's library NAME_KEY.so in the compile cache, KEY the SHA-256 of compiler, flags
-    and source, built when missing or when its ``.sha256`` record does not vouch for its bytes
-    (the record convention of ``sim.compile``). The library is loaded from the very file whose
-    bytes were checked (through its open descriptor), never by name after the check."""
-    flags = FLAGS + isa_flags()
-    key = hashlib.sha256("\n".join([cc, " ".join(flags), KERNEL_SOURCE]).encode()).hexdigest()
-    library = checked_cache_dir(cache_dir()) / f"{_LIBRARY}_{key[:24]}.so"
-    loaded = _checked_load(library)
-    if loaded is None:
-        _build(cc, flags, library)
-        loaded = _checked_load(library)
-    if loaded is None:
-        raise OSError(f"the affine kernel {library} did not match its record after it was built")
-    return loaded
-
-
-def _checked_load(library: Path) -> ctypes.CDLL | None:
-    """The library, loaded, if it is the user's own protected regular file and its record holds
-    the SHA-256 of its bytes; else None."""
-    record = library.with_name(library.name + RECORD_SUFFIX)
-    try:
-        fd = os.open(library, os.O_RDONLY | os.O_NOFOLLOW | os.O_CLOEXEC)
-    except FileNotFoundError:
-        return None
-    try:
-        if not _protected(os.fstat(fd)):
-            return None
-        with os.fdopen(os.dup(fd), "rb") as f:
-            digest = hashlib.file_digest(f, "sha256").hexdigest()
-        try:
-            rfd = os.open(record, os.O_RDONLY | os.O_NOFOLLOW | os.O_CLOEXEC | os.O_NONBLOCK)
-        except FileNotFoundError:
-            return None
-        with os.fdopen(rfd, "rb") as f:
-            if not _protected(os.fstat(f.fileno())) or f.read(4097) != f"{digest}  {library.name}\n".encode():
-                return None
-        return ctypes.CDLL(f"/proc/self/fd/{fd}")
-    finally:
-        os.close(fd)
-
-
-def _protected(st: os.stat_result) -> bool:
-    """A regular file of the current user that group and others cannot write."""
-    return stat.S_ISREG(st.st_mode) and st.st_uid == os.geteuid() and not st.st_mode & 0o022
-
-
-def _build(cc: str, flags: tuple[str, ...], library: Path) -> None:
-    """Compile the kernel next to ``library`` under temporary names, then rename the library and
-    its record into place (each rename atomic: a reader sees a whole file or none)."""
-    folder = library.parent
-    with tempfile.TemporaryDirectory(dir=folder, prefix=".tmp-affine-") as tmp:
-        source, built = Path(tmp) / "kernel.c", Path(tmp) / "kernel.so"
-        source.write_text(KERNEL_SOURCE)
-        result = subprocess.run([cc, *flags, str(source), "-o", str(built), "-lm"], capture_output=True, text=True)
-        if result.returncode != 0:
-            raise OSError(f"{cc} failed on the affine kernel:\n{result.stderr[-2000:]}")
-        os.chmod(built, FILE_MODE)
-        digest = hashlib.sha256(built.read_bytes()).hexdigest()
-        record = Path(tmp) / "kernel.sha256"
-        record.write_text(f"{digest}  {library.name}\n")
-        os.chmod(record, FILE_MODE)
-        os.replace(built, library)
-        os.replace(record, library.with_name(library.name + RECORD_SUFFIX))
-
-
-__all__ = ["FLAGS", "KERNEL_SOURCE", "Program", "affine_enclose_compiled", "isa_flags", "program"]
+__all__ = ["FLAGS", "KERNEL_SOURCE", "Program", "affine_enclose_compiled", "isa_flags", "kernel_library",
+           "program"]

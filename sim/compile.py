@@ -1,9 +1,10 @@
-"""Generate C from a CasADi function, compile it once, cache the library on disk, load it.
+"""Compile C source once, cache the shared library on disk, load it: a CasADi function's
+generated C (``load_compiled``) or any C source (``load_library``).
 
-The cache key is a SHA-256 of the generated source, the CasADi version, the compiler and its
-flags, so any process (a worker, a later session) with the same function reuses the library
-without compiling. Without a C compiler the function runs on CasADi's virtual machine, with a
-warning, unless a compiler is required.
+The cache key is a SHA-256 of the source, the compiler and its flags (and, for a CasADi
+function, the CasADi version), so any process (a worker, a later session) with the same source
+reuses the library without compiling. Without a C compiler a CasADi function runs on CasADi's
+virtual machine, with a warning, unless a compiler is required.
 
 Loading a shared library runs its code, so the cache trusts nothing it did not write itself
 (the folder, file and lock checks are ``sim.cache_files``'):
@@ -22,6 +23,7 @@ Loading a shared library runs its code, so the cache trusts nothing it did not w
 """
 from __future__ import annotations
 
+import ctypes
 import hashlib
 import os
 import shutil
@@ -29,6 +31,7 @@ import subprocess
 import tempfile
 import time
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -49,6 +52,7 @@ RECORD_SUFFIX = ".sha256"
 # follow the umask: 0o775 under umask 002, which the checks refuse.)
 FILE_MODE = 0o444
 _RECORD_MAX = 4096  # bytes: a longer record is garbage, not read
+_SIMULATOR = "the generated simulator"  # what a CompileError about load_compiled's library names
 
 
 def cache_dir(override: str | Path | None = None, configured: str | Path | None = None) -> Path:
@@ -182,25 +186,86 @@ def load_compiled(fn: ca.Function, flags: tuple[str, ...] = DEFAULT_FLAGS, requi
     """
     source = generate_source(fn)
     cc = find_compiler()
-    ident = "\n".join([ca.__version__, str(cc), " ".join(flags), source])
-    key = hashlib.sha256(ident.encode()).hexdigest()
+    key = _key(ca.__version__, str(cc), " ".join(flags), source)
     if cc is None:
         if require_compiler:
             raise CompileError("no C compiler found (set CC or install gcc): cannot compile the simulator")
         warnings.warn("no C compiler found: running the simulator on CasADi's virtual machine (much slower)",
                       RuntimeWarning, stacklevel=2)
         return CompiledFunction(fn, None, False, 0.0, key)
-    entry = _Entry(checked_cache_dir(cache_dir()) / f"{fn.name()}_{key[:24]}.so")
+    built = _cached(fn.name(), key, cc, flags, source, lambda library: _external(fn.name(), library), _SIMULATOR)
+    return CompiledFunction(built.loaded, built.library, built.compiled_now, built.seconds, key)
+
+
+def load_library(name: str, source: str, flags: tuple[str, ...]) -> ctypes.CDLL:
+    """Load the shared library built from C ``source`` from the cache when its record vouches
+    for it, else compile it into the cache first; load it with ``ctypes``.
+
+    The library is kept, checked, locked and rebuilt exactly as ``load_compiled``'s are (the
+    module's docstring says how).
+
+    Parameters
+    ----------
+    name : str
+        The library's name in the cache (``NAME_KEY.so``), e.g. ``gainbench_affine``.
+    source : str
+        The C source; it should export its entry points (``-fvisibility=hidden`` in ``flags``
+        hides everything else).
+    flags : tuple of str
+        The compiler flags, ``-shared -fPIC`` among them (part of the cache key).
+
+    Returns
+    -------
+    ctypes.CDLL
+        The loaded library, its key the SHA-256 of the compiler, flags and source. Raises
+        ``CompileError`` when there is no C compiler or it fails on ``source``, and
+        ``EnvironmentFault`` for an unsafe or unwritable cache folder.
+    """
+    cc = find_compiler()
+    if cc is None:
+        raise CompileError(f"no C compiler found (set CC or install gcc): cannot compile {name}")
+    key = _key(cc, " ".join(flags), source)
+    return _cached(name, key, cc, flags, source, _cdll, name).loaded
+
+
+def _key(*parts: str) -> str:
+    """The SHA-256 of the parts, one a line: a library's cache key."""
+    return hashlib.sha256("\n".join(parts).encode()).hexdigest()
+
+
+@dataclass(frozen=True)
+class _Built:
+    """A library from the cache, loaded, and whether this call compiled it (and how long that took)."""
+
+    loaded: object
+    library: Path
+    compiled_now: bool
+    seconds: float
+
+
+def _cached(name: str, key: str, cc: str, flags: tuple[str, ...], source: str,
+            load: Callable[[Path], object], what: str) -> _Built:
+    """The library ``NAME_KEY.so`` of ``source``, loaded by ``load`` under a shared lock once its
+    record vouches for it, else built under an exclusive one first (unless another process built
+    it while this one waited). ``what`` names the source in a compiler's error."""
+    entry = _Entry(checked_cache_dir(cache_dir()) / f"{name}_{key[:24]}.so")
     with locked(entry.lock, exclusive=False):
         if _is_valid(entry):
-            return CompiledFunction(_external(fn.name(), entry.library), entry.library, False, 0.0, key)
+            return _Built(load(entry.library), entry.library, False, 0.0)
     with locked(entry.lock, exclusive=True):
         if _is_valid(entry):  # another process built it while this one waited for the lock
-            return CompiledFunction(_external(fn.name(), entry.library), entry.library, False, 0.0, key)
+            return _Built(load(entry.library), entry.library, False, 0.0)
         start = time.perf_counter()
-        _build(cc, flags, source, entry)
+        _build(cc, flags, source, entry, what)
         seconds = time.perf_counter() - start
-        return CompiledFunction(_external(fn.name(), entry.library), entry.library, True, seconds, key)
+        return _Built(load(entry.library), entry.library, True, seconds)
+
+
+def _cdll(library: Path) -> ctypes.CDLL:
+    try:
+        return ctypes.CDLL(str(library))
+    except OSError as exc:
+        raise CompileError(f"could not load compiled library {library}: {exc}") from exc
 
 
 def _external(name: str, library: Path) -> ca.Function:
@@ -225,7 +290,7 @@ def _record_text(digest: str, library: Path) -> str:
     return f"{digest}  {library.name}\n"
 
 
-def _build(cc: str, flags: tuple[str, ...], source: str, entry: _Entry) -> None:
+def _build(cc: str, flags: tuple[str, ...], source: str, entry: _Entry, what: str) -> None:
     """Compile ``source`` to a temporary library, then rename it and its record into place."""
     folder = entry.library.parent
     made: list[str] = []
@@ -236,7 +301,7 @@ def _build(cc: str, flags: tuple[str, ...], source: str, entry: _Entry) -> None:
         _write(folder, tmp_c, source.encode())
         result = subprocess.run([cc, *flags, tmp_c, "-o", tmp_so, "-lm"], capture_output=True, text=True)
         if result.returncode != 0:
-            raise CompileError(f"{cc} failed on the generated simulator:\n{result.stderr[-2000:]}")
+            raise CompileError(f"{cc} failed on {what}:\n{result.stderr[-2000:]}")
         try:
             os.chmod(tmp_so, FILE_MODE)
             with open(tmp_so, "rb") as f:
@@ -288,4 +353,4 @@ def _unwritable(folder: Path, exc: OSError) -> EnvironmentFault:
 
 
 __all__ = ["CompiledFunction", "DEFAULT_FLAGS", "ENV_VAR", "FILE_MODE", "RECORD_SUFFIX", "cache_dir", "find_compiler",
-           "generate_source", "load_compiled", "use_cache_dir"]
+           "generate_source", "load_compiled", "load_library", "use_cache_dir"]

@@ -6,6 +6,7 @@ functions it has no rule for get numpy's result; the cached library is rebuilt w
 does not vouch for it."""
 from __future__ import annotations
 
+import hashlib
 import math
 import os
 from pathlib import Path
@@ -15,7 +16,7 @@ import numpy as np
 import pytest
 
 from gainbench.design.affine import affine_enclose
-from gainbench.design.affine_compiled import affine_enclose_compiled, program
+from gainbench.design.affine_compiled import affine_enclose_compiled, kernel_library, program
 from gainbench.design.refine import SymmetricMatrixFunction
 from gainbench.sim.dynamics import build_dynamics, christoffel
 from gainbench.sim.errors import ConfigError
@@ -118,18 +119,19 @@ def test_functions_without_a_rule_get_numpys_result():
 
 
 def test_a_library_its_record_does_not_vouch_for_is_rebuilt(tmp_path, monkeypatch):
-    from gainbench.design import affine_compiled
     from gainbench.sim.compile import find_compiler
 
     if find_compiler() is None:
         pytest.skip("no C compiler")
     folder = tmp_path / "cache"
     monkeypatch.setenv("GAINBENCH_CACHE_DIR", str(folder))
-    affine_compiled._load(find_compiler())
+    assert kernel_library() is not None
     (library,) = folder.glob("gainbench_affine_*.so")
-    good = library.read_bytes()
     os.chmod(library, 0o644)
     library.write_bytes(b"garbage")  # a planted or truncated library: never loaded
     os.chmod(library, 0o444)
-    affine_compiled._load(find_compiler())
-    assert library.read_bytes() == good
+    assert kernel_library() is not None  # ctypes would raise on loading the garbage
+    rebuilt = library.read_bytes()
+    assert rebuilt.startswith(b"\x7fELF")
+    record = library.with_name(library.name + ".sha256").read_text()
+    assert record == f"{hashlib.sha256(rebuilt).hexdigest()}  {library.name}\n"

@@ -1,6 +1,7 @@
 """The compile cache loads only libraries it built itself: planted, truncated, garbage or
 mismatched files are rebuilt, unsafe folders and files are refused, an unwritable folder is an
-EnvironmentFault, and concurrent builders of one key make one library.
+EnvironmentFault, and concurrent builders of one key make one library. C source built with
+``load_library`` (the affine kernel's way in) is kept by the same rules.
 
 Each test has its own cache folder and compiles a tiny function (a few hundredths of a second).
 Crashes and code that must never run are tried in child processes. Root ignores file modes, so
@@ -8,6 +9,7 @@ a child that must meet a read-only folder drops the capabilities that bypass the
 """
 from __future__ import annotations
 
+import ctypes
 import hashlib
 import json
 import os
@@ -23,7 +25,7 @@ import numpy as np
 import pytest
 
 from gainbench.sim import compile as cache
-from gainbench.sim.compile import cache_dir, load_compiled, use_cache_dir
+from gainbench.sim.compile import cache_dir, load_compiled, load_library, use_cache_dir
 from gainbench.sim.errors import CompileError, EnvironmentFault
 
 ENV = "GAINBENCH_CACHE_DIR"
@@ -315,6 +317,57 @@ def test_two_processes_building_one_key_make_one_library(tmp_path):
     library = _library(folder)
     assert sorted(os.listdir(folder)) == sorted([library.name, _record(library).name, f".{library.stem}.lock"])
     assert _record_matches(library)
+
+
+SOURCE = '__attribute__((visibility("default"))) double triple(double x) { return 3 * x; }\n'
+FLAGS = ("-O2", "-fPIC", "-shared", "-fvisibility=hidden")
+
+
+def _triple(lib: ctypes.CDLL) -> float:
+    fn = lib.triple
+    fn.restype, fn.argtypes = ctypes.c_double, [ctypes.c_double]
+    return fn(2.0)
+
+
+@pytest.mark.parametrize("data", ["planted", b"", b"garbage\n" * 64, b"\x7fELF" + bytes(range(256)) * 8],
+                         ids=["planted", "empty", "text", "elf-magic"])
+def test_a_planted_or_garbage_library_of_c_source_is_rebuilt_never_loaded(tmp_path, monkeypatch, data):
+    seed, folder = tmp_path / "seed", tmp_path / "cache"
+    monkeypatch.setenv(ENV, str(seed))
+    assert _triple(load_library("triple", SOURCE, FLAGS)) == 6.0
+    shutil.copytree(seed, folder)  # a path this process has not loaded from
+    monkeypatch.setenv(ENV, str(folder))
+    library = _library(folder)
+    assert library.name.startswith("triple_") and _record_matches(library)
+    marker = tmp_path / "planted-code-ran"
+    if data == "planted":
+        os.replace(_planted(tmp_path, marker), library)  # its record now vouches for other bytes
+    else:
+        _overwrite(library, data)
+    assert _triple(load_library("triple", SOURCE, FLAGS)) == 6.0  # loading the bad bytes would raise
+    assert not marker.exists() and _record_matches(library)
+    assert sorted(os.listdir(folder)) == sorted([library.name, _record(library).name, f".{library.stem}.lock"])
+
+
+def test_c_source_in_a_read_only_folder_is_an_environment_fault(tmp_path):
+    empty = tmp_path / "empty"
+    empty.mkdir(mode=0o500)
+    child = textwrap.dedent(f"""
+        from gainbench.sim.compile import load_library
+        from gainbench.sim.errors import EnvironmentFault
+        try:
+            load_library("triple", {SOURCE!r}, {FLAGS!r})
+        except EnvironmentFault as exc:
+            print(exc)
+    """)
+    try:
+        result = subprocess.run([*_modes_honoured(), sys.executable, "-c", child], env={**os.environ, ENV: str(empty)},
+                                capture_output=True, text=True, timeout=60)
+    finally:
+        empty.chmod(0o700)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout == f"cannot write the compile cache {empty}: permission denied; fix it and continue with --resume\n"
+    assert os.listdir(empty) == []
 
 
 def test_cache_dir_precedence(tmp_path, monkeypatch):

@@ -9,6 +9,7 @@ from __future__ import annotations
 import hashlib
 import math
 import os
+import shutil
 from pathlib import Path
 
 import casadi as ca
@@ -123,9 +124,12 @@ def test_a_library_its_record_does_not_vouch_for_is_rebuilt(tmp_path, monkeypatc
 
     if find_compiler() is None:
         pytest.skip("no C compiler")
-    folder = tmp_path / "cache"
-    monkeypatch.setenv("GAINBENCH_CACHE_DIR", str(folder))
+    seed, folder = tmp_path / "seed", tmp_path / "cache"
+    monkeypatch.setenv("GAINBENCH_CACHE_DIR", str(seed))
     assert kernel_library() is not None
+    # a copy this process has not loaded (overwriting a loaded library in place would crash it, SIGBUS)
+    shutil.copytree(seed, folder)
+    monkeypatch.setenv("GAINBENCH_CACHE_DIR", str(folder))
     (library,) = folder.glob("gainbench_affine_*.so")
     os.chmod(library, 0o644)
     library.write_bytes(b"garbage")  # a planted or truncated library: never loaded

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from .affine import affine_enclose
+from .affine_compiled import affine_enclose_compiled
 from .interval import cells as grid_cells
 
 
@@ -136,7 +136,7 @@ def _test_cells(fn: SymmetricMatrixFunction, part: _Cells, mu: float, split_dims
     centre, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
     with np.errstate(all="ignore"):
         Sc = fn.matrices(centre)
-        enc = affine_enclose(fn.value, lo, hi)
+        enc = affine_enclose_compiled(fn.value, lo, hi)
         S0 = enc.centre.reshape(count, n, n) - Sc
         G = enc.coefficients.reshape(count, -1, n, n)
         R = enc.radius.reshape(count, n, n)

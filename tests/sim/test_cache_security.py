@@ -366,7 +366,8 @@ def test_c_source_in_a_read_only_folder_is_an_environment_fault(tmp_path):
     finally:
         empty.chmod(0o700)
     assert result.returncode == 0, result.stderr
-    assert result.stdout == f"cannot write the compile cache {empty}: permission denied; fix it and continue with --resume\n"
+    assert result.stdout == (f"cannot write the compile cache {empty}: permission denied; "
+                             "fix it and continue with --resume\n")
     assert os.listdir(empty) == []
 
 

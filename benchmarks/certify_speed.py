@@ -6,7 +6,13 @@ and for every refined bound its guaranteed value against the value sampled by de
 loose the guarantee can be). Targets (issue "Certificates that mean what they say"): the
 paper's arm under 0.5 s, a 3-link arm under 5 s, every bound within 10 % of its sampled value.
 
-Run from the repository root:  python benchmarks/certify_speed.py [--json] [--markdown]
+With ``--kernels``: the CPU seconds (``time.process_time``) of one full ``certify`` (as the
+command line runs it, the SDP ultimate bound included) of the paper's nonlinear arm (its own
+paper bounds and tight ones), the 3-link arm and the UR5, with the branch and bound's affine
+enclosures by the numpy interpreter (``design.affine``) and by the compiled kernel
+(``design.affine_compiled``), side by side, and whether the two certificates are the same.
+
+Run from the repository root:  python benchmarks/certify_speed.py [--json] [--markdown] [--kernels]
 """
 from __future__ import annotations
 
@@ -119,6 +125,74 @@ def _time_sdp(design, spec) -> dict:
             "position_bound": list(result.position_bound) if result.feasible else None}
 
 
+KERNEL_CASES = (("paper_nonlinear.toml", None), ("paper_nonlinear.toml", "tight"), ("three_link_linear.toml", None),
+                ("ur5_linear.toml", None))
+"""The examples ``--kernels`` certifies, each with its bounds mode (None: the file's own)."""
+
+
+def kernel_rows(cases=KERNEL_CASES) -> list[dict]:
+    """One row per case: certify's CPU seconds with numpy's affine enclosures and with the
+    compiled kernel's, and whether the two certificates agree (verdict, gains, every model
+    bound and refined bound)."""
+    from gainbench.design import affine, refine
+    from gainbench.design.affine_compiled import kernel_library
+    from gainbench.design.files import load_design
+
+    start = time.process_time()
+    kernel_library()  # built or loaded from the cache once, not inside a timed run
+    rows = [{"case": "compiled kernel: build or cache load", "cpu_seconds": time.process_time() - start}]
+    for name, mode in cases:
+        design = load_design(ROOT / "examples" / name)
+        spec = design.certificate_spec()
+        spec = spec if mode is None else replace(spec, mode=mode)
+        _cpu_certify(design, spec)  # warm-up: imports, CasADi graphs, the SDP's compilation
+        compiled = refine.affine_enclose_compiled
+        refine.affine_enclose_compiled = affine.affine_enclose  # the numpy path
+        try:
+            numpy_seconds, numpy_cert = _cpu_certify(design, spec)
+        finally:
+            refine.affine_enclose_compiled = compiled
+        compiled_seconds, compiled_cert = _cpu_certify(design, spec)
+        rows.append({"case": f"{name} ({spec.mode} bounds)", "numpy_cpu_seconds": numpy_seconds,
+                     "compiled_cpu_seconds": compiled_seconds, "speedup": numpy_seconds / compiled_seconds,
+                     "verdict": compiled_cert.verdict, "same": _fingerprint(numpy_cert) == _fingerprint(compiled_cert)})
+    return rows
+
+
+def _cpu_certify(design, spec):
+    """certify's CPU seconds and result, every bound and the SDP computed afresh."""
+    from gainbench.design import model_bounds
+    from gainbench.design.certificate import certify
+    from gainbench.design.ultimate import forget_solved
+
+    model_bounds.clear_caches()
+    forget_solved()
+    start = time.process_time()
+    cert = certify(design, spec)
+    return time.process_time() - start, cert
+
+
+def _fingerprint(cert) -> tuple:
+    """What a certificate says, without the seconds it took."""
+    b = cert.bounds
+    values = tuple((k, v) for k, v in vars(b).items() if k != "refinement")
+    refined = tuple((k, r.bound, r.cells) for k, r in sorted(b.refinement.items()))
+    ultimate = None if cert.ultimate is None else (cert.ultimate.feasible, repr(cert.ultimate.position_bound))
+    return cert.verdict, repr(values), refined, repr(cert.constants), repr(cert.gains), ultimate
+
+
+def kernel_markdown(rows: list[dict]) -> str:
+    lines = ["| certify of | numpy affine, CPU s | compiled kernel, CPU s | speedup | verdict | same certificate |",
+             "| --- | --- | --- | --- | --- | --- |"]
+    for r in rows:
+        if "numpy_cpu_seconds" not in r:
+            lines.append(f"| {r['case']} | | {r['cpu_seconds']:.2f} | | | |")
+            continue
+        lines.append(f"| {r['case']} | {r['numpy_cpu_seconds']:.2f} | {r['compiled_cpu_seconds']:.2f} | "
+                     f"{r['speedup']:.1f}x | {r['verdict']} | {'yes' if r['same'] else 'NO'} |")
+    return "\n".join(lines)
+
+
 def markdown(results: list[dict]) -> str:
     lines = ["| arm | certify, paper bounds | certify, tight bounds | verdict (tight) | loosest bound / sampled "
              "| SDP ultimate bound (own mode) |",
@@ -145,7 +219,13 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--markdown", action="store_true", help="print the README's tables")
+    parser.add_argument("--kernels", action="store_true",
+                        help="certify's CPU seconds with numpy's affine enclosures against the compiled kernel's")
     args = parser.parse_args(argv)
+    if args.kernels:
+        rows = kernel_rows()
+        print(json.dumps(rows, indent=2) if args.json else kernel_markdown(rows))
+        return 0
     from gainbench.design.files import load_design
 
     paper = load_design(ROOT / "examples" / "paper_linear.toml")

@@ -606,6 +606,18 @@ def kernel_library() -> ctypes.CDLL | None:
     return load_library(_LIBRARY, KERNEL_SOURCE, FLAGS + isa_flags())
 
 
+def prepare_kernel() -> bool:
+    """Load (building it first if the cache lacks it) the kernel now, so that its compilation is
+    never charged to a refinement's budget.
+
+    Returns
+    -------
+    bool
+        Whether the compiled kernel is available (False: no C compiler, numpy is used).
+    """
+    return _kernel() is not None
+
+
 @lru_cache(maxsize=1)
 def _kernel():
     """The kernel's two entry points (walk, finish), typed; None without a C compiler."""
@@ -649,5 +661,5 @@ def isa_flags() -> tuple[str, ...]:
     return ()
 
 
-__all__ = ["FLAGS", "KERNEL_SOURCE", "Program", "affine_enclose_compiled", "isa_flags", "kernel_library",
+__all__ = ["FLAGS", "KERNEL_SOURCE", "Program", "affine_enclose_compiled", "isa_flags", "kernel_library", "prepare_kernel",
            "program"]

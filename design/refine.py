@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from .affine_compiled import affine_enclose_compiled
+from .affine_compiled import affine_enclose_compiled, prepare_kernel
 from .interval import cells as grid_cells
 
 
@@ -246,6 +246,7 @@ def extreme_eigenvalue(fn: SymmetricMatrixFunction, boxes: list[tuple[np.ndarray
     """
     sign = 1.0 if which == "min" else -1.0
     target = fn if which == "min" else _Negated(fn)
+    prepare_kernel()  # a cold cache's gcc run is not refinement time
     started = time.perf_counter()
     queue, sampled = _start(target, boxes, initial, samples, seed)
     if not math.isfinite(sampled):  # an overflowing model: no finite bound exists, say so

@@ -472,7 +472,67 @@ EXPORT void gainbench_affine_finish(long boxes, int d, long m, double *centre, d
 }
 '''
 
+POINT_SOURCE = r"""
+/* CasADi's virtual machine for SX functions of doubles, in C: the values (not enclosures) of a
+ * function at many points, walking the same instruction list as the affine kernel. Each
+ * instruction is CasADi's own rule for doubles (casadi/core/calculus.hpp: f = x + y, x - y,
+ * x * y, -x, 2. * x, x * x, sin(x), cos(x), 1. / x, x / y, fabs(x), the constant, x): one IEEE
+ * operation each, compiled without FMA contraction and without fast-math, so every value is the
+ * one the virtual machine computes, bit for bit. */
+#include <math.h>
+#include <stdlib.h>
+
+#define EXPORT __attribute__((visibility("default")))
+
+enum { K_INPUT, K_OUTPUT, K_CONST, K_ASSIGN, K_ADD, K_SUB, K_MUL, K_NEG, K_TWICE, K_SQ, K_SIN, K_COS,
+       K_INV, K_DIV, K_FABS };
+
+#define BLOCK 256
+
+/* x: (points, n_in); out: (points, m), zero on entry. Returns 0, -1 out of memory, -2 unknown kind. */
+EXPORT int gainbench_point_walk(long n_ins, const int *kind, const int *arg0, const int *arg1, const int *out,
+                                const int *index, const double *value, long n_slots, long n_in, long m,
+                                long points, const double *x, double *result) {
+    double *w = malloc(sizeof(double) * (n_slots + 1) * BLOCK);
+    if (!w) return -1;
+    for (long start = 0; start < points; start += BLOCK) {
+        long nb = points - start < BLOCK ? points - start : BLOCK;
+        for (long k = 0; k < n_ins; k++) {
+            double *o = w + (kind[k] == K_OUTPUT ? 0 : (long)out[k] * BLOCK);  /* an output writes no slot */
+            const double *a = w + (long)arg0[k] * BLOCK, *q = w + (long)arg1[k] * BLOCK;
+            long b;
+            switch (kind[k]) {
+            case K_INPUT: for (b = 0; b < nb; b++) o[b] = x[(start + b) * n_in + index[k]]; break;
+            case K_OUTPUT:
+                for (b = 0; b < nb; b++) result[(start + b) * m + out[k]] = a[b];
+                break;
+            case K_CONST: for (b = 0; b < nb; b++) o[b] = value[k]; break;
+            case K_ASSIGN: for (b = 0; b < nb; b++) o[b] = a[b]; break;
+            case K_ADD: for (b = 0; b < nb; b++) o[b] = a[b] + q[b]; break;
+            case K_SUB: for (b = 0; b < nb; b++) o[b] = a[b] - q[b]; break;
+            case K_MUL: for (b = 0; b < nb; b++) o[b] = a[b] * q[b]; break;
+            case K_NEG: for (b = 0; b < nb; b++) o[b] = -a[b]; break;
+            case K_TWICE: for (b = 0; b < nb; b++) o[b] = 2. * a[b]; break;
+            case K_SQ: for (b = 0; b < nb; b++) o[b] = a[b] * a[b]; break;
+            case K_SIN: for (b = 0; b < nb; b++) o[b] = sin(a[b]); break;
+            case K_COS: for (b = 0; b < nb; b++) o[b] = cos(a[b]); break;
+            case K_INV: for (b = 0; b < nb; b++) o[b] = 1. / a[b]; break;
+            case K_DIV: for (b = 0; b < nb; b++) o[b] = a[b] / q[b]; break;
+            case K_FABS: for (b = 0; b < nb; b++) o[b] = fabs(a[b]); break;
+            default: free(w); return -2;
+            }
+        }
+    }
+    free(w);
+    return 0;
+}
+"""
+"""The point evaluator: CasADi's virtual machine's rules for doubles over blocks of points (one
+library for every function; the instruction list is data, as for ``KERNEL_SOURCE``)."""
+
 _LIBRARY = "gainbench_affine"
+_POINT_LIBRARY = "gainbench_point"
+_POINT_ENTRY = "gainbench_point_walk"
 _ENTRY = "gainbench_affine_walk"
 _FINISH = "gainbench_affine_finish"
 # the kernel's instruction kinds (its enum), by CasADi operation
@@ -574,6 +634,40 @@ def affine_enclose_compiled(fn: ca.Function, lo: np.ndarray, hi: np.ndarray) -> 
     return AffineEnclosure(centre, out_G, radius)
 
 
+
+def evaluate_compiled(fn: ca.Function, points: np.ndarray) -> np.ndarray | None:
+    """``fn`` at many points by the compiled point evaluator: CasADi's virtual machine's values,
+    bit for bit, without its per-call overhead.
+
+    Parameters
+    ----------
+    fn : casadi.Function
+        An SX function of one dense vector.
+    points : numpy.ndarray
+        The points, (points, inputs).
+
+    Returns
+    -------
+    numpy.ndarray or None
+        (points, outputs): the outputs stacked as ``program`` stacks them (structural zeros 0);
+        None when ``fn`` has an operation the evaluator has no rule for, or there is no C
+        compiler (the caller then evaluates ``fn`` itself).
+    """
+    if not fn.is_a("SXFunction"):
+        raise TypeError("the point evaluator needs an SX function")
+    prog, walk = _program_of(fn), _point_kernel()
+    if prog is None or walk is None:
+        return None
+    x = np.ascontiguousarray(np.atleast_2d(np.asarray(points, float)))
+    if x.shape[1] != prog.inputs:
+        raise ValueError(f"points of shape {x.shape} for a function of {prog.inputs} inputs")
+    result = np.zeros((x.shape[0], prog.outputs))
+    status = walk(len(prog.kind), prog.kind, prog.arg0, prog.arg1, prog.out, prog.index, prog.value, prog.slots,
+                  prog.inputs, prog.outputs, x.shape[0], x, result)
+    if status != 0:
+        raise MemoryError(f"the point evaluator could not allocate its work space ({status})")
+    return result
+
 _programs: OrderedDict = OrderedDict()
 
 
@@ -624,6 +718,35 @@ def _kernel():
     return walk, finish
 
 
+
+def point_library() -> ctypes.CDLL | None:
+    """The point evaluator's library (``POINT_SOURCE``) from the compile cache, built there first
+    when no library its record vouches for is there (``sim.compile.load_library``).
+
+    Returns
+    -------
+    ctypes.CDLL or None
+        The loaded library, compiled with ``FLAGS`` and ``isa_flags()``; None without a C
+        compiler.
+    """
+    if find_compiler() is None:
+        return None
+    return load_library(_POINT_LIBRARY, POINT_SOURCE, FLAGS + isa_flags())
+
+
+@lru_cache(maxsize=1)
+def _point_kernel():
+    """The point evaluator's entry point, typed; None without a C compiler."""
+    lib = point_library()
+    if lib is None:
+        return None
+    walk = lib[_POINT_ENTRY]
+    ints, doubles = np.ctypeslib.ndpointer(np.int32, flags="C"), np.ctypeslib.ndpointer(np.float64, flags="C")
+    walk.restype = ctypes.c_int
+    walk.argtypes = [ctypes.c_long, ints, ints, ints, ints, ints, doubles, ctypes.c_long, ctypes.c_long,
+                     ctypes.c_long, ctypes.c_long, doubles, doubles]
+    return walk
+
 def isa_flags() -> tuple[str, ...]:
     """The x86-64 level this CPU runs (``-march=x86-64-v4`` with AVX-512, ``-v3`` with AVX2),
     added to ``FLAGS``: wider vectors over the boxes, the same results (no FMA: contraction is
@@ -649,5 +772,5 @@ def isa_flags() -> tuple[str, ...]:
     return ()
 
 
-__all__ = ["FLAGS", "KERNEL_SOURCE", "Program", "affine_enclose_compiled", "isa_flags", "kernel_library",
-           "program"]
+__all__ = ["FLAGS", "KERNEL_SOURCE", "POINT_SOURCE", "Program", "affine_enclose_compiled", "evaluate_compiled",
+           "isa_flags", "kernel_library", "point_library", "program"]

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from .affine_compiled import affine_enclose_compiled
+from .affine_compiled import affine_enclose_compiled, evaluate_compiled
 from .interval import cells as grid_cells
 
 
@@ -66,13 +66,17 @@ class SymmetricMatrixFunction:
         self.depends = np.array([bool(ca.depends_on(ca.vec(S), x[i])) for i in range(dims)])
 
     def matrices(self, points: np.ndarray) -> np.ndarray:
-        """S at many points (rows): (points, n, n)."""
-        count = points.shape[0]
-        maps = self.__dict__.setdefault("_maps", {})
-        if count not in maps:
-            maps[count] = self.value.map(count)
-        out = np.array(maps[count](points.T))
-        return out.T.reshape(-1, self.n, self.n).transpose(0, 2, 1)
+        """S at many points (rows): (points, n, n). By the compiled point evaluator (CasADi's
+        virtual machine's values bit for bit, ``design.affine_compiled.evaluate_compiled``), else
+        on the virtual machine itself."""
+        flat = evaluate_compiled(self.value, points)
+        if flat is None:
+            count = points.shape[0]
+            maps = self.__dict__.setdefault("_maps", {})
+            if count not in maps:
+                maps[count] = self.value.map(count)
+            flat = np.array(maps[count](points.T)).T
+        return flat.reshape(-1, self.n, self.n).transpose(0, 2, 1)
 
 
 class _Negated(SymmetricMatrixFunction):

@@ -132,6 +132,40 @@ def _norm(F: np.ndarray) -> np.ndarray:
     return np.linalg.eigvalsh(F)[:, -1] * (1 + 1e-12) + 1e-300
 
 
+_SCREEN_STEPS = 8  # power iterations of _norm_below's screen
+_SCREEN_GUARD = 1e-6  # relative: the screen decides only this far from the limit
+
+
+def _norm_below(F: np.ndarray, limit: float) -> np.ndarray:
+    """``_norm(F) < limit`` for nonnegative F (finite), with LAPACK's eigvalsh only on the
+    matrices a cheap screen leaves undecided.
+
+    For Fs = max(F, F^T), nonnegative and symmetric, and any positive x (here x after a few
+    power iterations from ones), the Collatz-Wielandt ratio max_i (Fs x)_i / x_i is an upper
+    bound and the Rayleigh quotient x^T Fs x / x^T x a lower bound of the Perron root
+    lambda = lambda_max(Fs) (true of the exact values; computed ones, sums of nonnegative terms,
+    are within (n + 2) u of them). eigvalsh's lambda^ is within p(n) u lambda of lambda (LAPACK's
+    backward error bound, ||Fs||_2 = lambda here). So an upper bound below
+    limit (1 - _SCREEN_GUARD) gives lambda^ (1 + 1e-12) + 1e-300 < limit, and a lower bound above
+    limit (1 + _SCREEN_GUARD) gives the opposite, with a margin of 1e-6 against errors of about
+    1e-15: the answer is ``_norm(F) < limit`` exactly, and a True is proved by the upper bound
+    itself. The rest go to ``_norm``."""
+    Fs = np.maximum(F, F.transpose(0, 2, 1))
+    x = np.ones(Fs.shape[:2])
+    for _ in range(_SCREEN_STEPS):
+        y = (Fs * x[:, None, :]).sum(axis=2)
+        top = y.max(axis=1, keepdims=True)
+        x = np.where(top > 0, y / np.where(top > 0, top, 1.0), 1.0) + 1e-6  # positive: the bounds hold for any
+    y = (Fs * x[:, None, :]).sum(axis=2)
+    upper = (y / x).max(axis=1)
+    lower = (x * y).sum(axis=1) / (x * x).sum(axis=1)
+    below = upper < limit * (1 - _SCREEN_GUARD)
+    open_ = ~below & ~(lower > limit * (1 + _SCREEN_GUARD))
+    if open_.any():
+        below[open_] = _norm(F[open_]) < limit
+    return below
+
+
 def _test_cells(fn: SymmetricMatrixFunction, part: _Cells, mu: float, split_dims: np.ndarray):
     """For each cell: (proved lambda_min > mu on it, the centre's lambda_min, a plain guaranteed
     lower bound of lambda_min over it, the dimension to split)."""
@@ -147,8 +181,6 @@ def _test_cells(fn: SymmetricMatrixFunction, part: _Cells, mu: float, split_dims
         finite = np.isfinite(Sc).all(axis=(1, 2))
         lam = np.where(finite, np.linalg.eigvalsh(np.where(finite[:, None, None], Sc, 0.0))[:, 0], -np.inf)
         wide = np.abs(S0) + np.abs(G).sum(axis=1) + R  # |S(x) - S(c)| <= wide on the cell
-        plain = lam - _norm(np.where(np.isfinite(wide), wide, 0.0))
-        plain = np.where(np.isfinite(wide).all(axis=(1, 2)), plain, -np.inf)
         U, D = _tip_first_ldl(Sc - mu * np.eye(n))
         P = np.linalg.inv(np.where(np.isfinite(U), U, np.eye(n)))
         Pt, absP = P.transpose(0, 2, 1), np.abs(P)
@@ -161,7 +193,13 @@ def _test_cells(fn: SymmetricMatrixFunction, part: _Cells, mu: float, split_dims
         scale = 1.0 / np.sqrt(np.where(D > 0, D, np.nan))
         F = E * scale[:, :, None] * scale[:, None, :]
         ok = (D > 0).all(axis=1) & np.isfinite(F).all(axis=(1, 2))
-        proved = ok & (_norm(np.where(ok[:, None, None], F, 0.0)) < 1.0 - 1e-9) & (lam > mu)
+        proved = ok & (lam > mu)
+        proved[proved] = _norm_below(F[proved], 1.0 - 1e-9)  # the others fail whatever the norm
+        # the plain bound serves only cells kept (a proved cell retires): computed for those alone,
+        # each matrix's eigvalsh the same whatever else is in the batch
+        plain = np.full(count, -np.inf)
+        keep = ~proved & np.isfinite(wide).all(axis=(1, 2))
+        plain[keep] = lam[keep] - _norm(wide[keep])
         # split where the linear terms weigh most; the remainder is shared out by width
         weight = np.sqrt(((PG * scale[:, None, :, None] * scale[:, None, None, :]) ** 2).sum(axis=(2, 3)))
         rest = np.sqrt(((PR * scale[:, :, None] * scale[:, None, :]) ** 2).sum(axis=(1, 2)))

@@ -168,7 +168,8 @@ def _norm_below(F: np.ndarray, limit: float) -> np.ndarray:
 
 def _test_cells(fn: SymmetricMatrixFunction, part: _Cells, mu: float, split_dims: np.ndarray):
     """For each cell: (proved lambda_min > mu on it, the centre's lambda_min, a plain guaranteed
-    lower bound of lambda_min over it, the dimension to split)."""
+    lower bound of lambda_min over it, the dimension to split); the last two only for the cells
+    not proved (the others retire: -inf or their inherited bound, and 0)."""
     lo, hi = part.lo, part.hi
     count, n = len(lo), fn.n
     centre, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
@@ -200,14 +201,22 @@ def _test_cells(fn: SymmetricMatrixFunction, part: _Cells, mu: float, split_dims
         plain = np.full(count, -np.inf)
         keep = ~proved & np.isfinite(wide).all(axis=(1, 2))
         plain[keep] = lam[keep] - _norm(wide[keep])
-        # split where the linear terms weigh most; the remainder is shared out by width
-        weight = np.sqrt(((PG * scale[:, None, :, None] * scale[:, None, None, :]) ** 2).sum(axis=(2, 3)))
-        rest = np.sqrt(((PR * scale[:, :, None] * scale[:, None, :]) ** 2).sum(axis=(1, 2)))
-    share = np.where(split_dims, half, 0.0)
+        # split where the linear terms weigh most; the remainder is shared out by width. Only a
+        # cell not proved is split: the others get dimension 0 (each row's sums are its own)
+        split = ~proved
+        s = scale[split]
+        terms = PG[split] * s[:, None, :, None]
+        terms *= s[:, None, None, :]
+        terms *= terms  # ** 2, as numpy's power of 2 computes it
+        weight = np.sqrt(terms.sum(axis=(2, 3)))
+        rest = np.sqrt(((PR[split] * s[:, :, None] * s[:, None, :]) ** 2).sum(axis=(1, 2)))
+    share = np.where(split_dims, half[split], 0.0)
     share = share / np.maximum(share.sum(axis=1, keepdims=True), 1e-300)
     score = np.where(np.isfinite(weight), weight, 0.0) + np.where(np.isfinite(rest), rest, 1e300)[:, None] * share
-    score = np.where(split_dims & (half > 0), score, -1.0)
-    return proved, lam, np.maximum(plain, part.plain), score.argmax(axis=1)
+    score = np.where(split_dims & (half[split] > 0), score, -1.0)
+    dims = np.zeros(count, dtype=np.intp)
+    dims[split] = score.argmax(axis=1)
+    return proved, lam, np.maximum(plain, part.plain), dims
 
 
 def _halve(lo: np.ndarray, hi: np.ndarray, dims: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -12,7 +12,18 @@ paper bounds and tight ones), the 3-link arm and the UR5, with the branch and bo
 enclosures by the numpy interpreter (``design.affine``) and by the compiled kernel
 (``design.affine_compiled``), side by side, and whether the two certificates are the same.
 
+With ``--cpu``: the CPU seconds of one ``certify`` (the SDP ultimate bound included, as the
+command line runs it) of the paper's nonlinear arm, the 3-link arm and the UR5 with their files'
+own settings, cold and warm side by side, against the targets (issue 19): each run in a fresh
+process, cold with an empty cache folder (the compiled kernels and the bounds store built anew),
+warm with the folder the cold run filled. The CPU time is ``time.process_time`` of that process
+plus its children's (the compiler's), from loading the design to the certificate; the verdict and
+whether the cold and warm certificates agree are printed beside it. ``--set KEY=VALUE`` (repeatable)
+overrides a ``[certificate]`` key in temporary copies of the example files, e.g. a large budget
+so that nothing stops early on a loaded machine.
+
 Run from the repository root:  python benchmarks/certify_speed.py [--json] [--markdown] [--kernels]
+[--cpu [--set KEY=VALUE ...]]
 """
 from __future__ import annotations
 
@@ -20,7 +31,11 @@ import argparse
 import json
 import math
 import os
+import re
+import resource
+import subprocess
 import sys
+import tempfile
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -193,6 +208,89 @@ def kernel_markdown(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+CPU_CASES = (("paper arm", "paper_nonlinear.toml", 1.0, None), ("three-link arm", "three_link_linear.toml", 3.0, None),
+             ("UR5", "ur5_linear.toml", 30.0, 1.0))
+"""(label, example, cold target, warm target) of ``--cpu``: CPU seconds on a 2-core machine
+(issue 19; the UR5's aim is 10 s cold); None: no target of its own."""
+
+_CHILD = r"""
+import json, resource, sys, time
+start = time.process_time()
+kids = resource.getrusage(resource.RUSAGE_CHILDREN)
+from gainbench.design.certificate import certify
+from gainbench.design.files import load_design
+design = load_design(sys.argv[1])
+cert = certify(design, design.certificate_spec())
+after = resource.getrusage(resource.RUSAGE_CHILDREN)
+children = (after.ru_utime - kids.ru_utime) + (after.ru_stime - kids.ru_stime)
+b = cert.bounds
+fingerprint = repr((cert.verdict, tuple((k, v) for k, v in vars(b).items() if k != "refinement"),
+                    tuple((k, r.bound, r.cells) for k, r in sorted(b.refinement.items())), cert.constants,
+                    cert.gains, None if cert.ultimate is None else (cert.ultimate.feasible,
+                                                                   cert.ultimate.position_bound)))
+print(json.dumps({"cpu_seconds": time.process_time() - start + children, "compiler_seconds": children,
+                  "verdict": cert.verdict, "fingerprint": fingerprint}))
+"""
+"""One certify in a fresh process: its CPU seconds (the compiler's included), verdict and what it says."""
+
+
+def with_certificate_keys(text: str, keys: dict[str, str]) -> str:
+    """A design file's text with ``[certificate]`` keys set (replaced where present, else added
+    at the table's top); values are TOML literals."""
+    lines = text.splitlines()
+    start = next((i for i, line in enumerate(lines) if line.strip() == "[certificate]"), None)
+    if start is None:
+        return text + "\n[certificate]\n" + "".join(f"{k} = {v}\n" for k, v in keys.items())
+    end = next((i for i in range(start + 1, len(lines)) if lines[i].lstrip().startswith("[")), len(lines))
+    body = [line for line in lines[start + 1:end]
+            if not any(re.match(rf"\s*{re.escape(k)}\s*=", line) for k in keys)]
+    return "\n".join(lines[:start + 1] + [f"{k} = {v}" for k, v in keys.items()] + body + lines[end:]) + "\n"
+
+
+def _child_certify(path: Path, cache: Path) -> dict:
+    env = {**os.environ, "GAINBENCH_CACHE_DIR": str(cache)}
+    env.pop("GAINBENCH_BOUNDS_STORE", None)  # the store is part of what warm means
+    done = subprocess.run([sys.executable, "-c", _CHILD, str(path)], capture_output=True, text=True, env=env,
+                          cwd=ROOT)
+    if done.returncode != 0:
+        raise RuntimeError(f"certify of {path.name} failed:\n{done.stderr[-3000:]}")
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def cpu_rows(keys: dict[str, str] | None = None, cases=CPU_CASES) -> list[dict]:
+    """One row per example: certify's CPU seconds cold (empty cache folder) and warm (the folder
+    the cold run filled), each in a fresh process, with the targets, the verdict and whether
+    the two certificates agree."""
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="gainbench-cpu-") as tmp:
+        for label, name, cold_target, warm_target in cases:
+            path = ROOT / "examples" / name
+            if keys:
+                path = Path(tmp) / name
+                path.write_text(with_certificate_keys((ROOT / "examples" / name).read_text(), keys))
+            cache = Path(tmp) / f"cache-{Path(name).stem}"
+            cold = _child_certify(path, cache)
+            warm = _child_certify(path, cache)
+            rows.append({"case": label, "example": name, "cold_cpu_seconds": cold["cpu_seconds"],
+                         "cold_compiler_seconds": cold["compiler_seconds"], "warm_cpu_seconds": warm["cpu_seconds"],
+                         "cold_target": cold_target, "warm_target": warm_target, "verdict": cold["verdict"],
+                         "same": cold["fingerprint"] == warm["fingerprint"]})
+    return rows
+
+
+def cpu_markdown(rows: list[dict]) -> str:
+    def met(value, target):
+        return "" if target is None else f" ({'met' if value <= target else 'MISSED'}: {target:g} s)"
+    lines = ["| certify of | cold, CPU s (compiler) | warm, CPU s | verdict | cold = warm |",
+             "| --- | --- | --- | --- | --- |"]
+    for r in rows:
+        lines.append(f"| {r['case']} ({r['example']}) | {r['cold_cpu_seconds']:.2f} "
+                     f"({r['cold_compiler_seconds']:.2f}){met(r['cold_cpu_seconds'], r['cold_target'])} | "
+                     f"{r['warm_cpu_seconds']:.2f}{met(r['warm_cpu_seconds'], r['warm_target'])} | {r['verdict']} | "
+                     f"{'yes' if r['same'] else 'NO'} |")
+    return "\n".join(lines)
+
+
 def markdown(results: list[dict]) -> str:
     lines = ["| arm | certify, paper bounds | certify, tight bounds | verdict (tight) | loosest bound / sampled "
              "| SDP ultimate bound (own mode) |",
@@ -221,7 +319,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--markdown", action="store_true", help="print the README's tables")
     parser.add_argument("--kernels", action="store_true",
                         help="certify's CPU seconds with numpy's affine enclosures against the compiled kernel's")
+    parser.add_argument("--cpu", action="store_true",
+                        help="certify's CPU seconds, cold and warm, of the paper arm, the 3-link arm and the UR5")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        help="with --cpu: a [certificate] key for the examples (a TOML value), e.g. time_budget=600")
     args = parser.parse_args(argv)
+    if args.cpu:
+        keys = dict(item.split("=", 1) for item in args.set)
+        rows = cpu_rows({k.strip(): v.strip() for k, v in keys.items()})
+        print(json.dumps(rows, indent=2) if args.json else cpu_markdown(rows))
+        return 0
     if args.kernels:
         rows = kernel_rows()
         print(json.dumps(rows, indent=2) if args.json else kernel_markdown(rows))

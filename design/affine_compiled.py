@@ -17,6 +17,12 @@ functions); soundness is therefore exactly ``design.affine``'s.
 A function with an operation that has no affine rule (``design.affine`` evaluates those in
 interval arithmetic on a new noise symbol), or a machine without a C compiler, is handed to
 ``design.affine.affine_enclose`` unchanged.
+
+The same instruction list also drives a point evaluator (``POINT_SOURCE``, ``evaluate_compiled``):
+the function's values at many points by CasADi's own rule for each operation on doubles, bit for
+bit the values of CasADi's virtual machine, an order of magnitude faster than its ``map`` and
+without a compiler run per function (the branch and bound's functions change with every stage of
+the SDP bound; one library serves them all).
 """
 from __future__ import annotations
 

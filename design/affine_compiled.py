@@ -12,7 +12,12 @@ reassociation), cached in the project's compile cache folder under the SHA-256 o
 compiler and flags (``sim.compile.load_library``: the simulator's checks and locks), and serves
 every function. Sums of |G| follow numpy's pairwise summation,
 so the enclosures equal numpy's bit for bit (the tests check it on the certificate's
-functions); soundness is therefore exactly ``design.affine``'s.
+functions); soundness is therefore exactly ``design.affine``'s. The kernel stores, per form, only
+the rows of G of the symbols the form depends on (known from the instruction list; the other rows
+are exactly zero, and skipping a zero in a sum of |G| or a product is exact); where numpy's rules
+would make such a zero NaN (times a factor that is not finite) it stores every row as numpy does.
+The one difference left is the sign of a zero coefficient, which no result tells apart (G enters
+only through |G|, sums and products).
 
 A function with an operation that has no affine rule (``design.affine`` evaluates those in
 interval arithmetic on a new noise symbol), or a machine without a C compiler, is handed to
@@ -94,12 +99,29 @@ static double pairwise(const double *a, long n, long s) {
     }
 }
 
-/* One form over a block: c, r, mag (BLOCK each) then G (d rows of BLOCK); has_g: G is not None. */
-typedef struct { double *c, *r, *mag, *G; int has_g; } Form;
+/* One form over a block: c, r, mag (BLOCK each) then G (d rows of BLOCK); has_g: G is not None.
+ * mask: the rows of G that are stored; every other row is exactly zero (0.0 or -0.0, which no
+ * result tells apart: G enters only through |G|, sums and products) and is neither written nor
+ * read (ROW gives a row of zeros for it). A row is a symbol the form depends on, known from the
+ * instruction list alone; an operation that would turn a zero row into something else (0 times a
+ * factor that is not finite: NaN) stores every row, exactly as numpy computes them. With more
+ * than 64 symbols every row is stored. */
+typedef struct { double *c, *r, *mag, *G; int has_g; unsigned long long mask; } Form;
 
-typedef struct { long nb; int d; double margin; double *rho_a, *rho_b, *tmp, *acc; } Ctx;
+typedef struct { long nb; int d; double margin; double *rho_a, *rho_b, *tmp, *acc, *zero; unsigned long long all; } Ctx;
 
 #define G_(f, j) ((f)->G + (long)(j) * BLOCK)
+/* row j of form f: stored, or zeros */
+#define BIT(m, j) ((j) >= 64 || (((m) >> (j)) & 1ULL))
+#define HAS(x, f, j) BIT((f)->mask, j)
+#define ROW(x, f, j) (HAS(x, f, j) ? (const double *)G_(f, j) : (const double *)(x)->zero)
+
+/* whether every factor[b] is finite: 0 * factor is then 0 and a zero row stays one */
+static inline int finite_all(long nb, const double *factor) {
+    int ok = 1;
+    for (long b = 0; b < nb; b++) ok &= isfinite(factor[b]) != 0;
+    return ok;
+}
 
 /* rho = sum |G_i| + r */
 static void spread(const Ctx *x, const Form *a, double *rho) {
@@ -109,9 +131,11 @@ static void spread(const Ctx *x, const Form *a, double *rho) {
         for (long b = 0; b < nb; b++) rho[b] = a->r[b];
         return;
     }
+    /* a zero row adds +0.0 to a sum of |.| (>= +0.0, or NaN): nothing; skipping it is exact */
     if (d < 8) {
         for (long b = 0; b < nb; b++) rho[b] = -0.0;
         for (int j = 0; j < d; j++) {
+            if (!HAS(x, a, j)) continue;
             const double *g = G_(a, j);
             for (long b = 0; b < nb; b++) rho[b] += fabs(g[b]);
         }
@@ -119,10 +143,13 @@ static void spread(const Ctx *x, const Form *a, double *rho) {
         /* pairwise's 8 accumulators, each a row of the block */
         double *acc = x->acc;
         long i;
-        for (int j = 0; j < 8; j++)
-            for (long b = 0; b < nb; b++) acc[j * BLOCK + b] = fabs(G_(a, j)[b]);
+        for (int j = 0; j < 8; j++) {
+            const double *g = ROW(x, a, j);
+            for (long b = 0; b < nb; b++) acc[j * BLOCK + b] = fabs(g[b]);
+        }
         for (i = 8; i < d - (d % 8); i += 8)
             for (int j = 0; j < 8; j++) {
+                if (!HAS(x, a, i + j)) continue;
                 const double *g = G_(a, i + j);
                 for (long b = 0; b < nb; b++) acc[j * BLOCK + b] += fabs(g[b]);
             }
@@ -130,6 +157,7 @@ static void spread(const Ctx *x, const Form *a, double *rho) {
             rho[b] = ((acc[b] + acc[BLOCK + b]) + (acc[2 * BLOCK + b] + acc[3 * BLOCK + b]))
                      + ((acc[4 * BLOCK + b] + acc[5 * BLOCK + b]) + (acc[6 * BLOCK + b] + acc[7 * BLOCK + b]));
         for (; i < d; i++) {
+            if (!HAS(x, a, i)) continue;
             const double *g = G_(a, i);
             for (long b = 0; b < nb; b++) rho[b] += fabs(g[b]);
         }
@@ -148,10 +176,13 @@ static inline int is_point(const Form *a) { return !a->has_g && a->r[0] == 0; }
 
 static void add(const Ctx *x, const Form *a, const Form *q, Form *o, int sub) {
     long nb = x->nb;
+    /* a row zero in both operands is zero in the result (0 + 0, 0 - 0) */
+    unsigned long long m = (a->has_g ? a->mask : 0) | (q->has_g ? q->mask : 0);
     for (int j = 0; j < x->d; j++) {
+        if (!BIT(m, j)) continue;
         double *go = G_(o, j);
         if (a->has_g && q->has_g) {
-            const double *ga = G_(a, j), *gq = G_(q, j);
+            const double *ga = ROW(x, a, j), *gq = ROW(x, q, j);
             if (sub) for (long b = 0; b < nb; b++) go[b] = ga[b] - gq[b];
             else for (long b = 0; b < nb; b++) go[b] = ga[b] + gq[b];
         } else if (a->has_g) {
@@ -163,6 +194,7 @@ static void add(const Ctx *x, const Form *a, const Form *q, Form *o, int sub) {
         }
     }
     o->has_g = a->has_g || q->has_g;
+    o->mask = m;
     for (long b = 0; b < nb; b++) {
         double c = sub ? a->c[b] - q->c[b] : a->c[b] + q->c[b];
         double mag = a->mag[b] + q->mag[b];
@@ -175,13 +207,18 @@ static void add(const Ctx *x, const Form *a, const Form *q, Form *o, int sub) {
 /* k a for k one value per box (a pointer) */
 static void scale(const Ctx *x, const Form *a, const double *k, Form *o) {
     long nb = x->nb;
-    if (a->has_g)
+    unsigned long long m = 0;
+    if (a->has_g) {
+        m = (a->mask == x->all || finite_all(nb, k)) ? a->mask : x->all;
         for (int j = 0; j < x->d; j++) {
-            const double *ga = G_(a, j);
+            if (!BIT(m, j)) continue;
+            const double *ga = ROW(x, a, j);
             double *go = G_(o, j);
             for (long b = 0; b < nb; b++) go[b] = ga[b] * k[b];
         }
+    }
     o->has_g = a->has_g;
+    o->mask = m;
     for (long b = 0; b < nb; b++) {
         double ak = fabs(k[b]);
         double mag = ak * a->mag[b];
@@ -203,20 +240,26 @@ static void mul(const Ctx *x, const Form *a, const Form *q, Form *o) {
     if (is_point(q)) { scale(x, a, q->c, o); return; }
     spread(x, a, x->rho_a);
     spread(x, q, x->rho_b);
+    /* a zero row stays zero when the centres it is multiplied by are finite */
+    unsigned long long m = (a->has_g ? a->mask : 0) | (q->has_g ? q->mask : 0);
+    if (m != x->all && !((!q->has_g || finite_all(nb, a->c)) && (!a->has_g || finite_all(nb, q->c))))
+        m = x->all;
     for (int j = 0; j < x->d; j++) {
+        if (!BIT(m, j)) continue;
         double *go = G_(o, j);
         if (a->has_g && q->has_g) {
-            const double *ga = G_(a, j), *gq = G_(q, j);
+            const double *ga = ROW(x, a, j), *gq = ROW(x, q, j);
             for (long b = 0; b < nb; b++) go[b] = gq[b] * a->c[b] + ga[b] * q->c[b];
         } else if (q->has_g) {
-            const double *gq = G_(q, j);
+            const double *gq = ROW(x, q, j);
             for (long b = 0; b < nb; b++) go[b] = gq[b] * a->c[b];
         } else if (a->has_g) {
-            const double *ga = G_(a, j);
+            const double *ga = ROW(x, a, j);
             for (long b = 0; b < nb; b++) go[b] = ga[b] * q->c[b];
         }
     }
     o->has_g = a->has_g || q->has_g;
+    o->mask = a->has_g || q->has_g ? m : 0;
     for (long b = 0; b < nb; b++) {
         double r = (fabs(a->c[b]) * q->r[b] + fabs(q->c[b]) * a->r[b]) + x->rho_a[b] * x->rho_b[b];
         double mag = a->mag[b] * q->mag[b];
@@ -230,13 +273,20 @@ static void sq(const Ctx *x, const Form *a, Form *o) {
     long nb = x->nb;
     double *rho = x->rho_a;
     spread(x, a, rho);
-    if (a->has_g)
+    unsigned long long m = 0;
+    if (a->has_g) {
+        int ok = 1;
+        for (long b = 0; b < nb; b++) ok &= isfinite(2 * a->c[b]) != 0;
+        m = (a->mask == x->all || ok) ? a->mask : x->all;
         for (int j = 0; j < x->d; j++) {
-            const double *ga = G_(a, j);
+            if (!BIT(m, j)) continue;
+            const double *ga = ROW(x, a, j);
             double *go = G_(o, j);
             for (long b = 0; b < nb; b++) go[b] = ga[b] * (2 * a->c[b]);
         }
+    }
     o->has_g = a->has_g;
+    o->mask = m;
     for (long b = 0; b < nb; b++) {
         double half = 0.5 * rho[b] * rho[b];
         double c = a->c[b] * a->c[b] + half;
@@ -280,13 +330,20 @@ static void sine(const Ctx *x, const Form *a, double shift, Form *o) {
         o->r[b] = r + x->margin * 1.0;
         o->mag[b] = 1.0;
     }
-    if (a->has_g)
+    unsigned long long m = 0;
+    if (a->has_g) {
+        int ok = 1;  /* a zero row stays zero where the box went plain or the slope is finite */
+        for (long b = 0; b < nb; b++) ok &= (plain[b] != 0) | (isfinite(slope[b]) != 0);
+        m = (a->mask == x->all || ok) ? a->mask : x->all;
         for (int j = 0; j < x->d; j++) {
-            const double *ga = G_(a, j);
+            if (!BIT(m, j)) continue;
+            const double *ga = ROW(x, a, j);
             double *go = G_(o, j);
             for (long b = 0; b < nb; b++) go[b] = plain[b] != 0 ? 0.0 : ga[b] * slope[b];
         }
+    }
     o->has_g = a->has_g;
+    o->mask = m;
 }
 
 static void inv(const Ctx *x, const Form *a, Form *o) {
@@ -310,13 +367,20 @@ static void inv(const Ctx *x, const Form *a, Form *o) {
         o->c[b] = c;
         o->mag[b] = mag;
     }
-    if (a->has_g)
+    unsigned long long m = 0;
+    if (a->has_g) {
+        int ok = 1;  /* a zero row stays zero where the box went plain or the slope is finite */
+        for (long b = 0; b < nb; b++) ok &= (str[b] != 0) | (isfinite(slope[b]) != 0);
+        m = (a->mask == x->all || ok) ? a->mask : x->all;
         for (int j = 0; j < x->d; j++) {
-            const double *ga = G_(a, j);
+            if (!BIT(m, j)) continue;
+            const double *ga = ROW(x, a, j);
             double *go = G_(o, j);
             for (long b = 0; b < nb; b++) go[b] = str[b] != 0 ? 0.0 : ga[b] * slope[b];
         }
+    }
     o->has_g = a->has_g;
+    o->mask = m;
 }
 
 static void fabs_(const Ctx *x, const Form *a, Form *o) {
@@ -335,13 +399,18 @@ static void fabs_(const Ctx *x, const Form *a, Form *o) {
         o->c[b] = al * c0 + delta;
         o->mag[b] = a->mag[b];
     }
-    if (a->has_g)
+    unsigned long long m = 0;
+    if (a->has_g) {
+        m = (a->mask == x->all || finite_all(nb, alpha)) ? a->mask : x->all;
         for (int j = 0; j < x->d; j++) {
-            const double *ga = G_(a, j);
+            if (!BIT(m, j)) continue;
+            const double *ga = ROW(x, a, j);
             double *go = G_(o, j);
             for (long b = 0; b < nb; b++) go[b] = ga[b] * alpha[b];
         }
+    }
     o->has_g = a->has_g;
+    o->mask = m;
 }
 
 static void copy_form(const Ctx *x, const Form *a, Form *o) {
@@ -350,8 +419,10 @@ static void copy_form(const Ctx *x, const Form *a, Form *o) {
     memcpy(o->r, a->r, nb * sizeof(double));
     memcpy(o->mag, a->mag, nb * sizeof(double));
     if (a->has_g)
-        for (int j = 0; j < x->d; j++) memcpy(G_(o, j), G_(a, j), nb * sizeof(double));
+        for (int j = 0; j < x->d; j++)
+            if (HAS(x, a, j)) memcpy(G_(o, j), G_(a, j), nb * sizeof(double));
     o->has_g = a->has_g;
+    o->mask = a->has_g ? a->mask : 0;
 }
 
 /* The walk: instructions k = 0..n_ins-1 with kind[k], arg0[k], arg1[k] (work slots), out[k]
@@ -364,16 +435,19 @@ EXPORT int gainbench_affine_walk(long n_ins, const int *kind, const int *arg0, c
                                  double *coefficients, double *radius) {
     long per = (3 + (long)d) * BLOCK;
     long total_slots = n_slots + 2;  /* two scratch forms: a result before it replaces its slot, 1/b of a division */
-    double *work = malloc(sizeof(double) * (per * total_slots + 11 * BLOCK + (d > BLOCK ? d : BLOCK)));
+    long tail = 11 * BLOCK + (d > BLOCK ? d : BLOCK);  /* rho_a, rho_b, acc (8 rows), tmp; then a zero row */
+    double *work = malloc(sizeof(double) * (per * total_slots + tail + BLOCK));
     Form *forms = malloc(sizeof(Form) * total_slots);
     if (!work || !forms) { free(work); free(forms); return -1; }
     for (long s = 0; s < total_slots; s++) {
         double *base = work + s * per;
         forms[s].c = base; forms[s].r = base + BLOCK; forms[s].mag = base + 2 * BLOCK;
-        forms[s].G = base + 3 * BLOCK; forms[s].has_g = 0;
+        forms[s].G = base + 3 * BLOCK; forms[s].has_g = 0; forms[s].mask = 0;
     }
     double *extra = work + per * total_slots;
-    Ctx x = {0, d, margin, extra, extra + BLOCK, extra + 11 * BLOCK, extra + 3 * BLOCK};
+    for (long b = 0; b < BLOCK; b++) extra[tail + b] = 0.0;
+    Ctx x = {0, d, margin, extra, extra + BLOCK, extra + 11 * BLOCK, extra + 3 * BLOCK, extra + tail,
+             d >= 64 ? ~0ULL : (1ULL << d) - 1};
     for (long start = 0; start < boxes; start += BLOCK) {
         long nb = boxes - start < BLOCK ? boxes - start : BLOCK;
         x.nb = nb;
@@ -389,7 +463,9 @@ EXPORT int gainbench_affine_walk(long n_ins, const int *kind, const int *arg0, c
                     o->r[b] = 0.0;
                     o->mag[b] = fabs(l) + fabs(h);
                 }
+                o->mask = d > 64 ? x.all : 1ULL << i;  /* its own symbol's row; the others zero */
                 for (int j = 0; j < d; j++) {
+                    if (!HAS(&x, o, j)) continue;
                     double *g = G_(o, j);
                     if (j == i)
                         for (long b = 0; b < nb; b++)
@@ -407,14 +483,17 @@ EXPORT int gainbench_affine_walk(long n_ins, const int *kind, const int *arg0, c
                     radius[(start + b) * m + col] = a->r[b];
                 }
                 if (a->has_g)
-                    for (int j = 0; j < d; j++)
+                    for (int j = 0; j < d; j++) {
+                        if (!HAS(&x, a, j)) continue;  /* zero on entry, and zero */
                         for (long b = 0; b < nb; b++)
                             coefficients[((start + b) * d + j) * m + col] = G_(a, j)[b];
+                    }
                 continue;  /* writes no slot */
             }
             case K_CONST:
                 for (long b = 0; b < nb; b++) { o->c[b] = value[k]; o->r[b] = 0.0; o->mag[b] = fabs(value[k]); }
                 o->has_g = 0;
+                o->mask = 0;
                 break;
             case K_ASSIGN: copy_form(&x, a, o); break;
             case K_ADD: add(&x, a, q, o, 0); break;

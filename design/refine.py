@@ -132,7 +132,7 @@ def _norm(F: np.ndarray) -> np.ndarray:
     return np.linalg.eigvalsh(F)[:, -1] * (1 + 1e-12) + 1e-300
 
 
-_SCREEN_STEPS = 8  # power iterations of _norm_below's screen
+_SCREEN_STEPS = 4  # power iterations of _norm_below's screen
 _SCREEN_GUARD = 1e-6  # relative: the screen decides only this far from the limit
 
 
@@ -152,11 +152,11 @@ def _norm_below(F: np.ndarray, limit: float) -> np.ndarray:
     itself. The rest go to ``_norm``."""
     Fs = np.maximum(F, F.transpose(0, 2, 1))
     x = np.ones(Fs.shape[:2])
-    for _ in range(_SCREEN_STEPS):
-        y = (Fs * x[:, None, :]).sum(axis=2)
+    for _ in range(_SCREEN_STEPS):  # (a NaN from an overflow leaves the matrix undecided)
+        y = np.einsum("bij,bj->bi", Fs, x)
         top = y.max(axis=1, keepdims=True)
-        x = np.where(top > 0, y / np.where(top > 0, top, 1.0), 1.0) + 1e-6  # positive: the bounds hold for any
-    y = (Fs * x[:, None, :]).sum(axis=2)
+        x = y / np.where(top > 0, top, 1.0) + 1e-6  # positive: the bounds hold for any positive x
+    y = np.einsum("bij,bj->bi", Fs, x)
     upper = (y / x).max(axis=1)
     lower = (x * y).sum(axis=1) / (x * x).sum(axis=1)
     below = upper < limit * (1 - _SCREEN_GUARD)

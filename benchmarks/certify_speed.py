@@ -23,7 +23,7 @@ overrides a ``[certificate]`` key in temporary copies of the example files, e.g.
 so that nothing stops early on a loaded machine.
 
 Run from the repository root:  python benchmarks/certify_speed.py [--json] [--markdown] [--kernels]
-[--cpu [--set KEY=VALUE ...]]
+[--cpu [--set KEY=VALUE ...] [--example FILE ...]]
 """
 from __future__ import annotations
 
@@ -323,10 +323,13 @@ def main(argv: list[str] | None = None) -> int:
                         help="certify's CPU seconds, cold and warm, of the paper arm, the 3-link arm and the UR5")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         help="with --cpu: a [certificate] key for the examples (a TOML value), e.g. time_budget=600")
+    parser.add_argument("--example", action="append", default=[], metavar="FILE",
+                        help="with --cpu: only these examples (e.g. ur5_linear.toml); all three by default")
     args = parser.parse_args(argv)
     if args.cpu:
         keys = dict(item.split("=", 1) for item in args.set)
-        rows = cpu_rows({k.strip(): v.strip() for k, v in keys.items()})
+        cases = [c for c in CPU_CASES if not args.example or c[1] in args.example]
+        rows = cpu_rows({k.strip(): v.strip() for k, v in keys.items()}, cases)
         print(json.dumps(rows, indent=2) if args.json else cpu_markdown(rows))
         return 0
     if args.kernels:

@@ -224,10 +224,12 @@ cert = certify(design, design.certificate_spec())
 after = resource.getrusage(resource.RUSAGE_CHILDREN)
 children = (after.ru_utime - kids.ru_utime) + (after.ru_stime - kids.ru_stime)
 b = cert.bounds
-fingerprint = repr((cert.verdict, tuple((k, v) for k, v in vars(b).items() if k != "refinement"),
-                    tuple((k, r.bound, r.cells) for k, r in sorted(b.refinement.items())), cert.constants,
-                    cert.gains, None if cert.ultimate is None else (cert.ultimate.feasible,
-                                                                   cert.ultimate.position_bound)))
+fingerprint = {"verdict": repr(cert.verdict),
+               "model bounds": repr(tuple((k, v) for k, v in vars(b).items() if k != "refinement")),
+               "refined bounds": repr(tuple((k, r.bound, r.cells) for k, r in sorted(b.refinement.items()))),
+               "constants": repr(cert.constants), "gains": repr(cert.gains),
+               "SDP bound": repr(None if cert.ultimate is None else (cert.ultimate.feasible,
+                                                                     cert.ultimate.position_bound))}
 print(json.dumps({"cpu_seconds": time.process_time() - start + children, "compiler_seconds": children,
                   "verdict": cert.verdict, "fingerprint": fingerprint}))
 """
@@ -274,7 +276,8 @@ def cpu_rows(keys: dict[str, str] | None = None, cases=CPU_CASES) -> list[dict]:
             rows.append({"case": label, "example": name, "cold_cpu_seconds": cold["cpu_seconds"],
                          "cold_compiler_seconds": cold["compiler_seconds"], "warm_cpu_seconds": warm["cpu_seconds"],
                          "cold_target": cold_target, "warm_target": warm_target, "verdict": cold["verdict"],
-                         "same": cold["fingerprint"] == warm["fingerprint"]})
+                         "same": cold["fingerprint"] == warm["fingerprint"],
+                         "differs": [k for k, v in cold["fingerprint"].items() if warm["fingerprint"][k] != v]})
     return rows
 
 
@@ -287,7 +290,7 @@ def cpu_markdown(rows: list[dict]) -> str:
         lines.append(f"| {r['case']} ({r['example']}) | {r['cold_cpu_seconds']:.2f} "
                      f"({r['cold_compiler_seconds']:.2f}){met(r['cold_cpu_seconds'], r['cold_target'])} | "
                      f"{r['warm_cpu_seconds']:.2f}{met(r['warm_cpu_seconds'], r['warm_target'])} | {r['verdict']} | "
-                     f"{'yes' if r['same'] else 'NO'} |")
+                     f"{'yes' if r['same'] else 'NO: ' + ', '.join(r['differs'])} |")
     return "\n".join(lines)
 
 

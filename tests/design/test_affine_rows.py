@@ -37,4 +37,5 @@ def test_enclosures_equal_numpys_with_rows_dropped(seed):
             ours, theirs = affine_enclose_compiled(fn, lo, hi), affine_enclose(fn, lo, hi)
         for name in ("centre", "coefficients", "radius"):
             a, b = getattr(ours, name), getattr(theirs, name)
-            assert np.array_equal(a, b, equal_nan=True), f"{fn.name()} {name}: {np.sum(~((a == b) | (np.isnan(a) & np.isnan(b))))} differ"
+            differ = np.sum(~((a == b) | (np.isnan(a) & np.isnan(b))))
+            assert np.array_equal(a, b, equal_nan=True), f"{fn.name()} {name}: {differ} differ"

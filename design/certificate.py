@@ -19,13 +19,14 @@ import numpy as np
 from ..sim.scenario import initial_error
 
 from .bound_types import CONSTANTS, GainBounds, ModelBounds, Region
-from .describe import ultimate_notes
+from .describe import time_scope_note, ultimate_notes
 from .enclosures import confinement_radius, k_star, potentials_population
 from .files import CertificateSpec, Design
 from .gain_bounds import gain_bounds
 from .model_bounds import model_bounds
 from .sdp import psd_margin
 from .theorem import AlphaRhoSearch, TheoremConstants, theorem_constants
+from .trajectory_bounds import time_scope
 from .ultimate import UltimateBound, ultimate_bound
 
 
@@ -122,6 +123,9 @@ class Certificate:
     the initial error, lie in the operating region (always, for a global certificate);
     ``ball_in_region`` whether the ultimate-bound ball B(r) does. ``notes`` explain the verdict;
     ``ultimate`` is the SDP certificate (``design.ultimate``), None when not computed.
+    ``time_scope`` the times the certificate covers: ``"all t >= 0"`` for a reference bounded for
+    all time (its bounds taken over its whole range), ``"0 <= t <= T s"`` for one known on the
+    horizon T only (user formulas); see ``design.trajectory_bounds.time_scope``.
     """
 
     bounds: ModelBounds
@@ -134,6 +138,7 @@ class Certificate:
     ball_in_region: bool
     notes: tuple[str, ...] = field(default=())
     ultimate: UltimateBound | None = None  # the SDP certificate (design.ultimate), None when not computed
+    time_scope: str = ""  # the times covered: "all t >= 0" or "0 <= t <= T s" (design.trajectory_bounds.time_scope)
 
     @property
     def scope(self) -> str:
@@ -175,7 +180,7 @@ class Certificate:
             bounds_mode=b.mode, methods=b.methods,
             k_p1=g.k_p1, k_p2=g.k_p2, k_d1=g.k_d1, k_d2=g.k_d2,
             kp_min=list(g.kp_min), kp_max=list(g.kp_max), Kp_m=g.Kp_m.tolist(), Kp_M=g.Kp_M.tolist(),
-            scope=g.scope, scope_note=g.scope_note,
+            scope=g.scope, scope_note=g.scope_note, time_scope=self.time_scope,
             conditions=[asdict(c) for c in self.conditions], conditions_hold=self.certified, verdict=self.verdict,
             refinement={name: {"bound": r.bound, "sampled": r.sampled, "tightness": r.tightness, "cells": r.cells,
                                "seconds": r.seconds, "converged": r.converged} for name, r in b.refinement.items()},
@@ -598,8 +603,11 @@ def certify(design: Design, spec: CertificateSpec | None = None, requirement: Re
             notes.append(f"the ultimate-bound ball B(r), r = {constants.r:.4g}, is larger than the region itself")
     if sdp is not None:
         notes.extend(ultimate_notes(sdp, certified, g.scope == "global" or region_invariant))
+    times = time_scope(trajectory, scenario.steps * scenario.plant_dt)
+    if not times.all_time:
+        notes.append(time_scope_note(times))
     return Certificate(b, g, tuple(conditions), certified, constants, confinement, region_invariant,
-                       ball_in_region, tuple(notes), sdp)
+                       ball_in_region, tuple(notes), sdp, times.text)
 
 
 __all__ = ["Certificate", "Condition", "LOOSE_HINTS", "Requirement", "VERDICTS", "best_constants", "certify",

@@ -2,13 +2,15 @@
 
 ``ultimate_lines`` is what ``gainbench certify`` prints beside Theorem 1's radius r,
 ``ultimate_notes`` what a certificate's notes say of it (and the verdict it proves),
-``ultimate_cells`` the two table cells of a stored certificate record (``UltimateBound.to_dict``).
+``ultimate_cells`` the two table cells of a stored certificate record (``UltimateBound.to_dict``),
+``time_scope_note`` what the notes say of the times a certificate covers.
 """
 from __future__ import annotations
 
 import math
 from collections.abc import Mapping
 
+from .trajectory_bounds import TimeScope
 from .ultimate import UltimateBound
 
 HEADLINE = "SDP ultimate bound"
@@ -84,6 +86,26 @@ def ultimate_notes(u: UltimateBound, certified: bool, invariant: bool) -> list[s
     return out
 
 
+def time_scope_note(scope: TimeScope) -> str:
+    """What a certificate's notes say of the times it covers.
+
+    Parameters
+    ----------
+    scope : TimeScope
+        The times the bounds of the reference cover (``design.trajectory_bounds.time_scope``).
+
+    Returns
+    -------
+    str
+        The claim for all t >= 0, or the warning that it holds on [0, T] only.
+    """
+    if scope.all_time:
+        return ("time scope: all t >= 0 (the reference is bounded for all time; its bounds are taken over its whole "
+                "range)")
+    return (f"time scope: {scope.text} only: the reference (a formula of t) is bounded on the horizon alone, so "
+            "nothing is claimed after it")
+
+
 def _cell(value) -> str:
     """A number of a stored record for a table cell: 3 significant digits, '-' for None."""
     if value is None:
@@ -118,4 +140,4 @@ def ultimate_cells(record: UltimateBound | Mapping | None) -> tuple[str, str]:
     return bound, held + (", in region" if sdp.get("invariant_set_in_region") else "")
 
 
-__all__ = ["HEADLINE", "ultimate_cells", "ultimate_lines", "ultimate_notes"]
+__all__ = ["HEADLINE", "time_scope_note", "ultimate_cells", "ultimate_lines", "ultimate_notes"]

@@ -42,7 +42,7 @@ from .bounding_models import (asymmetry_coriolis_bound, bounding_model, payload_
                               split_last_body)
 from .bounds_store import BoundsPart, stored
 from .interval import cells_per_dim, enclose, upper_abs
-from .refine import RefinedBound, SymmetricMatrixFunction, extreme_eigenvalue
+from .refine import RefinedBound, SymmetricMatrixFunction, best_found, extreme_eigenvalue
 from .trajectory_bounds import trajectory_bounds
 
 
@@ -192,8 +192,9 @@ def _dependent_angles(M_of, n: int) -> int:
 
 
 def _sampled_coriolis(dyn, n: int, mass: float | None, count: int = 8192, seed: int = 0) -> float:
-    """The largest ||C(q, y) y|| over ``count`` seeded random q and unit y (C of M(q, mass), or of
-    B = dM/dm when ``mass`` is None): the sampled value a k_C bound is compared with."""
+    """The largest ||C(q, y) y|| found over q and unit y (C of M(q, mass), or of B = dM/dm when
+    ``mass`` is None) by ``count`` seeded random points and a multi-start local search from the
+    best of them (``best_found``): the value a k_C bound is compared with."""
     rng = np.random.default_rng(seed)
     q = rng.uniform(-math.pi, math.pi, (count, n))
     y = rng.normal(size=(count, n))
@@ -203,7 +204,20 @@ def _sampled_coriolis(dyn, n: int, mass: float | None, count: int = 8192, seed: 
         out = np.array(h(q.T, y.T, 1.0)) - np.array(h(q.T, y.T, 0.0))
     else:
         out = np.array(h(q.T, y.T, mass))
-    return float(np.linalg.norm(out, axis=0).max())
+    sampled = float(np.linalg.norm(out, axis=0).max())
+    velocity = (lambda q, x: dyn.h(q, x, 1.0) - dyn.h(q, x, 0.0)) if mass is None else (lambda q, x: dyn.h(q, x, mass))
+    square = SymmetricMatrixFunction(_coriolis_vector_square(velocity), 2 * n)
+    return math.sqrt(max(best_found(square, _faces(n, n), "max", seed=seed, known=sampled**2), 0.0))
+
+
+def _coriolis_vector_square(h_of):
+    """(q, x) -> ||h(q, x)||^2 / |x|^4 (a 1 x 1 matrix), h(q, x) = C(q, x) x: ``_coriolis_square``
+    from the Coriolis vector."""
+    def build(z):
+        n = z.shape[0] // 2
+        v, r = h_of(z[:n], z[n:]), ca.dot(z[n:], z[n:])
+        return ca.dot(v, v) / (r * r)
+    return build
 
 
 def _record_operator_norms(robot, dyn, refinement: dict, k_C: float, k_C_delta: float, mass: float,

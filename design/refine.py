@@ -30,6 +30,7 @@ from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
+from scipy.optimize import minimize
 
 from .affine_compiled import affine_enclose_compiled
 from .interval import cells as grid_cells
@@ -274,7 +275,111 @@ def extreme_eigenvalue(fn: SymmetricMatrixFunction, boxes: list[tuple[np.ndarray
         queue = queue.join(_Cells(lo, hi, np.tile(plain[keep], 2)))
     converged = len(queue) == 0 and slack == tolerance
     bound = min(mu, float(queue.plain.min())) if len(queue) else mu
+    sampled = sign * best_found(fn, boxes, which, seed=seed, known=sign * sampled)
     return RefinedBound(sign * bound, sign * sampled, total, time.perf_counter() - started, converged)
 
 
-__all__ = ["RefinedBound", "SymmetricMatrixFunction", "extreme_eigenvalue"]
+LOCAL_STARTS = 8
+"""Starts of ``best_found``'s local searches: the best of its sampled points."""
+LOCAL_SAMPLES = 2048
+"""Seeded random points of the boxes ``best_found`` picks its starts from."""
+LOCAL_ITERATIONS = 60
+"""Iterations of each local search (L-BFGS-B), a fixed count: the same result on every machine."""
+
+
+def _value_and_jacobian(fn: SymmetricMatrixFunction) -> ca.Function:
+    """x -> (vec S(x), d vec S / dx), built once per function."""
+    cached = fn.__dict__.get("_value_and_jacobian")
+    if cached is None:
+        x = ca.SX.sym("x", fn.dims)
+        S = fn.value(x)
+        cached = fn.__dict__["_value_and_jacobian"] = ca.Function("SJ", [x], [S, ca.jacobian(S, x)])
+    return cached
+
+
+def _local_search(fn: SymmetricMatrixFunction, SJ: ca.Function, sign: float, start: np.ndarray, lower: np.ndarray,
+                  upper: np.ndarray, iterations: int) -> float:
+    """The smallest value of sign * lambda_min(sign * S) (lambda_min for sign 1, -lambda_max for -1)
+    reached by L-BFGS-B from ``start`` within the box, its gradient v^T (dS/dx_i) v from the
+    extreme eigenvector v (exact where that eigenvalue is simple)."""
+    n, seen = fn.n, [math.inf]
+
+    def objective(x):
+        S, J = SJ(x)
+        S = sign * np.array(S).reshape(n, n)
+        if not np.all(np.isfinite(S)):
+            return math.inf, np.zeros(len(x))
+        values, vectors = np.linalg.eigh(0.5 * (S + S.T))
+        v = vectors[:, 0]
+        grad = sign * (np.outer(v, v).reshape(-1, order="F") @ np.array(J))
+        seen[0] = min(seen[0], float(values[0]))
+        return float(values[0]), np.where(np.isfinite(grad), grad, 0.0)
+
+    with np.errstate(all="ignore"):
+        minimize(objective, start, jac=True, method="L-BFGS-B", bounds=list(zip(lower, upper)),
+                 options={"maxiter": iterations, "maxfun": 2 * iterations, "ftol": 1e-15, "gtol": 1e-12})
+    return seen[0]
+
+
+def best_found(fn: SymmetricMatrixFunction, boxes: list[tuple[np.ndarray, np.ndarray]], which: str = "min",
+               starts: int = LOCAL_STARTS, samples: int = LOCAL_SAMPLES, seed: int = 0,
+               iterations: int = LOCAL_ITERATIONS, known: float | None = None) -> float:
+    """The smallest (or largest) eigenvalue of S found over the union of ``boxes`` by a
+    multi-start local search: ``samples`` seeded random points and the boxes' centres, then
+    L-BFGS-B within its box from each of the ``starts`` best of them for ``iterations``
+    iterations (gradients by CasADi). Deterministic: the same on every machine. The true extreme
+    lies between it and a guaranteed bound (``extreme_eigenvalue``).
+
+    Parameters
+    ----------
+    fn : SymmetricMatrixFunction
+        x -> S(x).
+    boxes : list of (numpy.ndarray, numpy.ndarray)
+        (lower, upper) corners of the boxes of x whose union is searched.
+    which : str
+        ``"min"`` for the smallest eigenvalue, anything else for the largest.
+    starts : int
+        Local searches, from the best sampled points.
+    samples : int
+        Seeded random points sampled first.
+    seed : int
+        Seed of those points.
+    iterations : int
+        Iterations of each local search.
+    known : float, optional
+        A value already found (e.g. the extreme at the cells' centres of a branch and bound): the
+        result is never worse.
+
+    Returns
+    -------
+    float
+        The extreme found (nan when S overflows at every point and nothing is ``known``).
+    """
+    sign = 1.0 if which == "min" else -1.0
+    rng = np.random.default_rng([seed, 1])
+    lowers, uppers, points, owner = [], [], [], []
+    for k, (lower, upper) in enumerate(boxes):
+        lower, upper = np.asarray(lower, float), np.asarray(upper, float)
+        count = max(samples // len(boxes), 1)
+        points += [0.5 * (lower + upper)[None, :], lower + rng.uniform(size=(count, len(lower))) * (upper - lower)]
+        owner += [k] * (count + 1)
+        lowers.append(lower)
+        uppers.append(upper)
+    points, owner = np.vstack(points), np.asarray(owner)
+    with np.errstate(all="ignore"):
+        S = sign * fn.matrices(points)
+    finite = np.isfinite(S).all(axis=(1, 2))
+    values = np.full(len(points), math.inf)
+    values[finite] = np.linalg.eigvalsh(S[finite])[:, 0]
+    found = [sign * known] if known is not None and math.isfinite(known) else []
+    order = [int(i) for i in np.argsort(values, kind="stable")[:starts] if math.isfinite(values[i])]
+    found += [float(values[i]) for i in order[:1]]
+    SJ = _value_and_jacobian(fn)
+    for i in order:
+        k = owner[i]
+        found.append(_local_search(fn, SJ, sign, points[i], lowers[k], uppers[k], iterations))
+    return sign * min(found) if found else math.nan
+
+
+__all__ = ["LOCAL_ITERATIONS", "LOCAL_SAMPLES", "LOCAL_STARTS", "RefinedBound", "SymmetricMatrixFunction", "best_found",
+           "extreme_eigenvalue"]

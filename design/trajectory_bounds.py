@@ -1,17 +1,25 @@
-"""Guaranteed bounds of the reference: sup |q_d,i'|, ||q_d'||, |q_d,i''|, ||q_d''|| over the horizon.
+"""Guaranteed bounds of the reference: sup |q_d,i'|, ||q_d'||, |q_d,i''|, ||q_d''|| over the times a certificate covers.
 
 Bounds (k_qd1, k_qd2 of Theorem 1): for waypoints in closed form, for any other reference by
 interval and affine enclosures over time cells of the position's derivatives, its kinks (fmin,
 fmax) written with abs first (``kinks_as_abs``) so that a clamped reference is bounded tightly.
+
+The times covered (``time_scope``): all t >= 0 for a reference known to be bounded for all time
+(sinusoids and the paper's (58), quintic moves and waypoints held after their last point), from
+bounds over [0, max(T, tau)] with tau its ``covering_time`` (one common period, the end of the
+moves), or, for sinusoids whose frequencies are not commensurate, from the sums
+sum_k |a_ik| w_ik^j over every phase at once (``sinusoid_envelope``); 0 <= t <= T for user
+formulas, whose bounds hold on the horizon T only.
 """
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
 
-from ..sim.trajectory import Trajectory, Waypoints
+from ..sim.trajectory import Sinusoids, Trajectory, Waypoints
 
 from .affine import affine_enclose
 from .interval import cells, enclose, upper_abs
@@ -61,24 +69,102 @@ def _time_cells(horizon: float, count: int) -> tuple[np.ndarray, np.ndarray]:
     return cells([0.0], [horizon], count)
 
 
-WAYPOINT_VELOCITY = 15.0 / 8.0  # max over s of d/ds s^3 (10 - 15 s + 6 s^2), at s = 1/2
-WAYPOINT_ACCELERATION = 10.0 / math.sqrt(3.0)  # max of |d^2/ds^2|, at s = 1/2 -+ sqrt(3)/6
-_ROUNDING = 1.0 + 1e-12  # the closed forms below in floating point, padded for their rounding
+MAX_SPAN = 20.0
+"""The longest covering interval enclosed, in horizons: a reference whose covering time is longer
+(sinusoids of a long common period) is bounded by ``sinusoid_envelope`` instead."""
+ALL_TIME = "all t >= 0"
+"""The time scope of a certificate whose reference is bounded for all time."""
 
 
-def trajectory_bounds(trajectory: Trajectory, horizon: float, cells: int = 20000) -> dict[str, float]:
-    """Guaranteed sup over [0, horizon] of |q_d,i'|, ||q_d'||, |q_d,i''|, ||q_d''||, from the
-    derivatives of the position with its kinks written with abs (``kinks_as_abs``); for
-    waypoints, in closed form (``_waypoint_bounds``).
+@dataclass(frozen=True)
+class TimeScope:
+    """The times a certificate's bounds of the reference cover.
+
+    ``all_time``: for every t >= 0 (else on [0, horizon] only); ``span``: the bounds are taken
+    over [0, span] (inf: over every phase of sinusoids at once, no time interval).
+    """
+
+    all_time: bool
+    horizon: float
+    span: float
+
+    @property
+    def text(self) -> str:
+        """``"all t >= 0"`` or ``"0 <= t <= T"`` with T the horizon in seconds."""
+        return ALL_TIME if self.all_time else f"0 <= t <= {self.horizon:g} s"
+
+
+def time_scope(trajectory: Trajectory, horizon: float) -> TimeScope:
+    """The times the bounds of ``trajectory`` cover: all t >= 0 when it is known to be bounded for
+    all time, over [0, max(horizon, its covering time)] (or every phase of its sinusoids when
+    that time is unknown or longer than MAX_SPAN horizons); else [0, horizon].
 
     Parameters
     ----------
     trajectory : Trajectory
         The reference.
     horizon : float
-        The end of the time interval, s.
+        The simulated horizon T, s.
+
+    Returns
+    -------
+    TimeScope
+        Whether the claim is for all time, and the interval the bounds are taken over.
+    """
+    if not trajectory.bounded_for_all_time:
+        return TimeScope(False, horizon, horizon)
+    tau = trajectory.covering_time
+    span = math.inf if tau is None else max(horizon, tau)
+    if isinstance(trajectory, Sinusoids) and span > MAX_SPAN * horizon:
+        span = math.inf
+    return TimeScope(True, horizon, span)
+
+
+def sinusoid_envelope(trajectory: Sinusoids) -> dict[str, np.ndarray]:
+    """Per joint, guaranteed bounds of sinusoids over all t, every phase at once:
+    offset_i -+ sum_k |a_ik| for q_d,i, and sum_k |a_ik| |w_ik|^j for |q_d,i^(j)|.
+
+    Parameters
+    ----------
+    trajectory : Sinusoids
+        The reference.
+
+    Returns
+    -------
+    dict of str to numpy.ndarray
+        ``lower`` and ``upper`` of q_d, ``velocity`` and ``acceleration`` (sups of the absolute values).
+    """
+    def total(power: int) -> np.ndarray:
+        return np.array([math.fsum(abs(a) * abs(w) ** power for a, w in zip(amp, freq))
+                         for amp, freq in zip(trajectory.amplitude, trajectory.frequency)]) * _ROUNDING
+
+    offset = np.asarray(trajectory.offset, float)
+    reach = total(0)
+    return {"lower": (offset - reach) - 1e-12 * np.abs(offset), "upper": (offset + reach) + 1e-12 * np.abs(offset),
+            "velocity": total(1), "acceleration": total(2)}
+
+
+WAYPOINT_VELOCITY = 15.0 / 8.0  # max over s of d/ds s^3 (10 - 15 s + 6 s^2), at s = 1/2
+WAYPOINT_ACCELERATION = 10.0 / math.sqrt(3.0)  # max of |d^2/ds^2|, at s = 1/2 -+ sqrt(3)/6
+_ROUNDING = 1.0 + 1e-12  # the closed forms below in floating point, padded for their rounding
+
+
+def trajectory_bounds(trajectory: Trajectory, horizon: float, cells: int = 20000) -> dict[str, float]:
+    """Guaranteed sup over the times of ``time_scope`` (all t >= 0, or [0, horizon] for user
+    formulas) of |q_d,i'|, ||q_d'||, |q_d,i''|, ||q_d''||, from the derivatives of the position
+    with its kinks written with abs (``kinks_as_abs``) over [0, span]; for waypoints, in closed
+    form (``_waypoint_bounds``); for sinusoids without a short common period, from
+    ``sinusoid_envelope``.
+
+    Parameters
+    ----------
+    trajectory : Trajectory
+        The reference.
+    horizon : float
+        The simulated horizon T, s.
     cells : int
-        Time cells of the enclosures (not used for waypoints).
+        Time cells of the enclosures per horizon (not used for waypoints), at most MAX_SPAN times
+        as many over a longer span.
 
     Returns
     -------
@@ -86,9 +172,23 @@ def trajectory_bounds(trajectory: Trajectory, horizon: float, cells: int = 20000
         ``velocity_componentwise`` (the norm of the vector of sups |q_d,i'|), ``velocity_norm``
         (sup ||q_d'||), and the same two of the acceleration.
     """
+    span = time_scope(trajectory, horizon).span
     if isinstance(trajectory, Waypoints):
-        return _waypoint_bounds(trajectory, horizon)
-    return _enclosed_trajectory_bounds(trajectory, horizon, cells)
+        return _waypoint_bounds(trajectory, span)
+    if not math.isfinite(span):
+        return _envelope_bounds(sinusoid_envelope(trajectory))
+    # as many cells per second as over the horizon alone: the same bounds where it already covers the span
+    count = min(int(math.ceil(cells * span / horizon)), int(MAX_SPAN * cells)) if horizon > 0 else cells
+    return _enclosed_trajectory_bounds(trajectory, span, count)
+
+
+def _envelope_bounds(envelope: dict[str, np.ndarray]) -> dict[str, float]:
+    """trajectory_bounds from per-joint sups of |q_d,i'| and |q_d,i''| (every phase at once)."""
+    v, a = envelope["velocity"], envelope["acceleration"]
+    return {"velocity_componentwise": float(np.linalg.norm(v) * _ROUNDING),
+            "velocity_norm": float(np.linalg.norm(v) * _ROUNDING),
+            "acceleration_componentwise": float(np.linalg.norm(a) * _ROUNDING),
+            "acceleration_norm": float(np.linalg.norm(a) * _ROUNDING)}
 
 
 def _enclosed_trajectory_bounds(trajectory: Trajectory, horizon: float, cells: int) -> dict[str, float]:
@@ -140,4 +240,5 @@ def _waypoint_bounds(trajectory: Waypoints, horizon: float) -> dict[str, float]:
 
 
 
-__all__ = ["WAYPOINT_ACCELERATION", "WAYPOINT_VELOCITY", "kinks_as_abs", "trajectory_bounds"]
+__all__ = ["ALL_TIME", "MAX_SPAN", "TimeScope", "WAYPOINT_ACCELERATION", "WAYPOINT_VELOCITY", "kinks_as_abs",
+           "sinusoid_envelope", "time_scope", "trajectory_bounds"]

@@ -49,7 +49,7 @@ from .enclosures import (GainMatrices, diagonal_damping, gain_hulls, kd_coupling
 from .interval import cells as grid_cells, evaluate
 from .model_bounds import payload_matrix
 from .refine import SymmetricMatrixFunction, extreme_eigenvalue
-from .trajectory_bounds import kinks_as_abs
+from .trajectory_bounds import MAX_SPAN, kinks_as_abs, sinusoid_envelope, time_scope
 
 METHOD = ("SDP: V = kappa (1/2 q~'^T M q~' + U(q~)) + eps q~^T M q~' + 1/2 q~^T S q~, invariant and ultimate "
           "sublevel sets (S-procedure, vertices of the damping box), re-bounded on nested boxes")
@@ -207,12 +207,19 @@ def _reference(trajectory) -> ca.Function:
 
 
 def _reference_hull(trajectory, horizon: float, count: int = 4000) -> tuple[np.ndarray, np.ndarray]:
-    """Guaranteed (lo, hi) of q_d(t) and of |q_d'(t)| over [0, horizon], per joint (interval
-    arithmetic on ``count`` time cells)."""
+    """Guaranteed (lo, hi) of q_d(t) and of |q_d'(t)| over the times of ``time_scope`` (all t >= 0
+    for a reference bounded for all time, else [0, horizon]), per joint: interval arithmetic on
+    ``count`` time cells per horizon over [0, span], or every phase of sinusoids at once
+    (``sinusoid_envelope``) when no span covers them."""
+    span = time_scope(trajectory, horizon).span
+    if not math.isfinite(span):
+        envelope = sinusoid_envelope(trajectory)
+        return np.vstack([envelope["lower"], envelope["upper"]]), envelope["velocity"]
     fn = _reference(trajectory)
     t = ca.SX.sym("t")
     q, v, _ = fn(t)
-    lo, hi = evaluate(ca.Function("qv", [t], [ca.vertcat(q, v)]), *grid_cells([0.0], [horizon], count))
+    cells_ = min(int(math.ceil(count * span / horizon)), int(MAX_SPAN * count)) if horizon > 0 else count
+    lo, hi = evaluate(ca.Function("qv", [t], [ca.vertcat(q, v)]), *grid_cells([0.0], [span], cells_))
     n = trajectory.n
     speed = np.maximum(np.abs(lo[:, n:]), np.abs(hi[:, n:])).max(axis=0)
     return np.vstack([lo[:, :n].min(axis=0), hi[:, :n].max(axis=0)]), speed
@@ -231,9 +238,10 @@ def _time_error_box(ctx: _Context, box: Box) -> tuple[list[tuple[np.ndarray, np.
     """The boxes of x = (t, q~) (finite error box) or x = (t, q) (else) a bound is refined over."""
     n = ctx.n
     E = np.asarray(box.error, float)
+    span = time_scope(ctx.trajectory, ctx.horizon).span  # the times the certificate covers
     if np.all(np.isfinite(E)):
-        return [(np.r_[0.0, -E], np.r_[ctx.horizon, E])], True
-    return [(np.r_[0.0, np.full(n, -math.pi)], np.r_[ctx.horizon, np.full(n, math.pi)])], False
+        return [(np.r_[0.0, -E], np.r_[span, E])], True
+    return [(np.r_[0.0, np.full(n, -math.pi)], np.r_[span, np.full(n, math.pi)])], False
 
 
 def _configuration(trajectory, x, relative: bool):
@@ -281,8 +289,9 @@ def _refined_root(fn: SymmetricMatrixFunction, boxes, ctx: _Context) -> float:
 
 
 def _refinable(ctx: _Context) -> bool:
-    """Whether a refinement over (t, q~) or (t, q) is affordable (1 + n dimensions)."""
-    return 1 + ctx.n <= MAX_REFINED_DIMS
+    """Whether a refinement over (t, q~) or (t, q) is affordable (1 + n dimensions) and its times
+    an interval (not sinusoids bounded over every phase at once)."""
+    return 1 + ctx.n <= MAX_REFINED_DIMS and math.isfinite(time_scope(ctx.trajectory, ctx.horizon).span)
 
 
 def _mismatch_bounds(ctx: _Context, box: Box) -> tuple[np.ndarray, str]:
@@ -1125,7 +1134,7 @@ def _solve_ultimate(design, spec, bounds: ModelBounds, gains: GainBounds, potent
     region = np.r_[ctx.region.error, ctx.region.velocity_error]
     inside = bool(np.all(inv <= region))
     settle = x0_chain[-1].settled()
-    if settle > ctx.horizon:
+    if settle > ctx.horizon and not time_scope(ctx.trajectory, ctx.horizon).all_time:
         notes.append(f"the ultimate set is reached by t = {settle:.3g} s, after the horizon {ctx.horizon:g} s: "
                      "the bounds of the reference hold on the horizon only, so that time counts only for a "
                      "reference that stays within them (a periodic one whose period the horizon covers)")

@@ -103,7 +103,8 @@ def _certificate_text(name: str, family: str, cert) -> str:
     from .design.describe import ultimate_lines
 
     b, g, c = cert.bounds, cert.gains, cert.constants
-    lines = [f"design {name} ({family}): {cert.verdict.upper()} (Theorem 1, {g.scope} scope, bounds mode {b.mode})",
+    lines = [f"design {name} ({family}): {cert.verdict.upper()} (Theorem 1, {g.scope} scope, bounds mode {b.mode})"
+             + (f" for {cert.time_scope}" if cert.time_scope else ""),
              f"  model: m1 {b.m1:.4g}  m2 {b.m2:.4g}  k_C {b.k_C:.4g}  k_C_delta {b.k_C_delta:.4g}  "
              f"delta_C {b.delta_C:.4g}  delta_M {b.delta_M:.4g}  delta_g {b.delta_g:.4g}  "
              f"k_qd1 {b.k_qd1:.4g}  k_qd2 {b.k_qd2:.4g}",

@@ -263,7 +263,7 @@ def _certificates_page(views: Sequence[DesignView]) -> list[Page]:
         return []
     return table_pages(
         "certificates", "Theorem 1 certificates of the best designs and the paper's gains",
-        ["design", "bounds", "delta_C", "k_d1", "k_d1 - delta_C", "K_p^m margin", "scope", "rate mu [1/s]",
+        ["design", "bounds", "delta_C", "k_d1", "k_d1 - delta_C", "K_p^m margin", "scope", "times", "rate mu [1/s]",
          "radius r", "SDP bound |q~_i| [rad]", "SDP invariant set", "region invariant", "verdict"],
         _certificate_rows(views),
         notes=["margin > 0: the condition holds. r is the radius of the ball B(r) the errors converge to "
@@ -272,6 +272,8 @@ def _certificates_page(views: Sequence[DesignView]) -> list[Page]:
                "on the same model bounds and payload interval; its invariant set: 'holds q~(0)' when the design's "
                "own initial error lies in it (else the bound holds for errors that start inside it), 'in region' "
                "when it also lies in the operating region (then a regional certificate is proved).",
+               "times: 'all t >= 0' when the reference is bounded for all time (its bounds over its whole range), "
+               "'0 <= t <= T s' when it is known on the horizon only (a formula of t): nothing is claimed after it.",
                "verdict: proved = every condition holds and the conclusion is valid where it is claimed (global, or "
                "the confinement set inside the region); conditional = the conditions hold on the region but the "
                "region is not shown invariant, so the conclusion holds only while the errors stay in it; failed = a "
@@ -285,7 +287,8 @@ def _certificate_rows(views: Sequence[DesignView]) -> list[list[str]]:
             kpm = next((c for c in d["conditions"] if c["key"] == "kp_m_pd"), None)
             margin = d["k_d1"] - d["delta_C"] if finite(d["k_d1"]) and finite(d["delta_C"]) else None
             rows.append([v.label, mode, fmt(d["delta_C"]), fmt(d["k_d1"]), fmt(margin),
-                         fmt(kpm["margin"] if kpm else None), d["scope"], fmt(d["mu"]), fmt(d["r"]),
+                         fmt(kpm["margin"] if kpm else None), d["scope"], d.get("time_scope") or "-", fmt(d["mu"]),
+                         fmt(d["r"]),
                          *ultimate_cells(d.get("ultimate_bound")), fmt(d["region_invariant"]), d["verdict"]])
     return rows
 

@@ -10,6 +10,7 @@ import ast
 import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
+from fractions import Fraction
 from functools import cached_property
 
 import casadi as ca
@@ -34,6 +35,21 @@ class Trajectory(ABC):
         qd = ca.jacobian(q, t)
         qdd = ca.jacobian(qd, t)
         return q, qd, qdd
+
+    @property
+    def bounded_for_all_time(self) -> bool:
+        """Whether q_d, q_d' and q_d'' are known to be bounded for all t >= 0 by a closed form or
+        by their values over ``covering_time`` (sinusoids, the paper's (58), moves held after
+        their last point); False for user formulas and Python functions, whose bounds hold on
+        the simulated horizon only."""
+        return False
+
+    @property
+    def covering_time(self) -> float | None:
+        """A time tau such that (q_d, q_d', q_d'') over [0, tau] take every value they take over all
+        t >= 0, so that bounds over [0, max(T, tau)] hold for all time; None when no such time is
+        known."""
+        return None
 
     @cached_property
     def function(self) -> ca.Function:
@@ -71,12 +87,65 @@ class Sinusoids(Trajectory):
     def n(self) -> int:
         return len(self.offset)
 
+    @property
+    def bounded_for_all_time(self) -> bool:
+        return True
+
+    @property
+    def covering_time(self) -> float | None:
+        """One common period 2 pi / w of every term (w the largest frequency of which each
+        |frequency_ik| is a whole multiple), when the frequencies are commensurate: their ratios to
+        the smallest nonzero one rationals with denominators up to COMMENSURATE_DENOMINATOR, to
+        within COMMENSURATE_TOLERANCE (the file's 0.8 and 1.2 are 4/5 and 6/5); 0 for a constant
+        reference; None when they are not (the reference is still bounded for all time: see
+        ``design.trajectory_bounds``)."""
+        return common_period([abs(w) for row in self.frequency for w in row])
+
     def position(self, t):
         return ca.vertcat(*[
             self.offset[i]
             + sum(a * ca.cos(w * t + p) for a, w, p in zip(self.amplitude[i], self.frequency[i], self.phase[i]))
             for i in range(self.n)
         ])
+
+
+COMMENSURATE_DENOMINATOR = 1000
+"""The largest denominator of a frequency ratio taken as rational (``common_period``)."""
+COMMENSURATE_TOLERANCE = 1e-12
+"""How close (relatively) a frequency ratio must be to a rational to be taken as one."""
+
+
+def common_period(frequencies: list[float]) -> float | None:
+    """The smallest common period 2 pi / w of cosines of the given frequencies (rad/s), w the
+    largest frequency of which each is a whole multiple, when their ratios to the smallest
+    nonzero one are rationals (denominators up to COMMENSURATE_DENOMINATOR, to within
+    COMMENSURATE_TOLERANCE).
+
+    Parameters
+    ----------
+    frequencies : list of float
+        Nonnegative frequencies, rad/s; zeros are constants.
+
+    Returns
+    -------
+    float or None
+        The period, s (0 when every frequency is 0), or None when they are not commensurate.
+    """
+    nonzero = [float(w) for w in frequencies if w != 0]
+    if not nonzero:
+        return 0.0
+    if not all(math.isfinite(w) and w > 0 for w in nonzero):
+        return None
+    base = min(nonzero)
+    ratios = []
+    for w in nonzero:
+        ratio = Fraction(w / base).limit_denominator(COMMENSURATE_DENOMINATOR)
+        if abs(float(ratio) - w / base) > COMMENSURATE_TOLERANCE * (w / base):
+            return None
+        ratios.append(ratio)
+    lcm = math.lcm(*(r.denominator for r in ratios))
+    gcd = math.gcd(*(r.numerator * (lcm // r.denominator) for r in ratios))
+    return 2.0 * math.pi * lcm / (base * gcd)
 
 
 def paper_trajectory() -> Sinusoids:
@@ -112,6 +181,15 @@ class Quintic(Trajectory):
     @property
     def n(self) -> int:
         return len(self.start)
+
+    @property
+    def bounded_for_all_time(self) -> bool:
+        return True
+
+    @property
+    def covering_time(self) -> float | None:
+        """The end of the move: held at ``start`` before it and at ``goal`` after it."""
+        return max(self.t0 + self.duration, 0.0)
 
     def position(self, t):
         s = ca.fmin(ca.fmax((t - self.t0) / self.duration, 0.0), 1.0)
@@ -153,6 +231,15 @@ class Waypoints(Trajectory):
     @property
     def n(self) -> int:
         return len(self.points[0])
+
+    @property
+    def bounded_for_all_time(self) -> bool:
+        return True
+
+    @property
+    def covering_time(self) -> float | None:
+        """The last waypoint's time: at rest at the first waypoint before its time, held at the last after."""
+        return max(float(self.times[-1]), 0.0)
 
     def position(self, t):
         q = [ca.SX(a) for a in self.points[0]]
@@ -393,5 +480,6 @@ class FunctionTrajectory(Trajectory):
             raise ConfigError("trajectory", f"{self.n_joints} expressions", q.shape[0])
         return q
 
-__all__ = ["Trajectory", "Sinusoids", "paper_trajectory", "Quintic", "Waypoints", "parse_formula", "Expression",
+__all__ = ["COMMENSURATE_DENOMINATOR", "COMMENSURATE_TOLERANCE", "Trajectory", "Sinusoids", "common_period",
+           "paper_trajectory", "Quintic", "Waypoints", "parse_formula", "Expression",
            "check_finite", "FunctionTrajectory"]

@@ -2,9 +2,10 @@
 
 For each arm and both bounds modes: the time of one Theorem 1 `certify` (model bounds, gain
 bounds, SDP conditions, alpha and rho), the time of the SDP ultimate bound beside it (solved afresh),
-and for every refined bound its guaranteed value against the value sampled by dense random sampling (the truth lies between the two, so their ratio is how
-loose the guarantee can be). Targets (issue "Certificates that mean what they say"): the
-paper's arm under 0.5 s, a 3-link arm under 5 s, every bound within 10 % of its sampled value.
+and for every refined bound its guaranteed value against the best value found (dense random sampling and
+the certificate's own multi-start local search, ``design.refine.best_found``: the truth lies between the
+two, so their ratio is how loose the guarantee can be). Targets (issue "Certificates that mean what they
+say"): the paper's arm under 0.5 s, a 3-link arm under 5 s, every bound within 10 % of its best found value.
 
 With ``--kernels``: the CPU seconds (``time.process_time``) of one full ``certify`` (as the
 command line runs it, the SDP ultimate bound included) of the paper's nonlinear arm (its own
@@ -103,6 +104,8 @@ def measure(design) -> dict:
     for name, value in sampled.items():
         if name in tight:
             bound = tight[name].bound
+            # the best of dense sampling and the refinement's multi-start local search
+            value = min(value, tight[name].sampled) if name == "m1" else max(value, tight[name].sampled)
             table.append({"bound_name": name, "guaranteed": bound, "sampled": value,
                           "ratio": bound / value if value else math.nan, "cells": tight[name].cells,
                           "seconds": tight[name].seconds})
@@ -194,7 +197,7 @@ def kernel_markdown(rows: list[dict]) -> str:
 
 
 def markdown(results: list[dict]) -> str:
-    lines = ["| arm | certify, paper bounds | certify, tight bounds | verdict (tight) | loosest bound / sampled "
+    lines = ["| arm | certify, paper bounds | certify, tight bounds | verdict (tight) | loosest bound / best found "
              "| SDP ultimate bound (own mode) |",
              "| --- | --- | --- | --- | --- | --- |"]
     for r in results:
@@ -204,7 +207,7 @@ def markdown(results: list[dict]) -> str:
                      f"{r['certify_seconds']['tight']:.2f} s | {r['verdict']['tight']} | "
                      f"{worst['bound_name']}: {worst['ratio']:.3f} | {sdp['seconds']:.2f} s, "
                      f"{'feasible' if sdp['feasible'] else 'infeasible'} |")
-    lines += ["", "| arm | bound | guaranteed | sampled | ratio |", "| --- | --- | --- | --- | --- |"]
+    lines += ["", "| arm | bound | guaranteed | best found | ratio |", "| --- | --- | --- | --- | --- |"]
     for r in results:
         for b in r["bounds"]:
             lines.append(f"| {r['design']} | {b['bound_name']} | {b['guaranteed']:.4g} | {b['sampled']:.4g} | "

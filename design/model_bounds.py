@@ -43,7 +43,7 @@ from .bounding_models import (asymmetry_coriolis_bound, bounding_model, payload_
 from .bounds_store import BoundsPart, stored
 from .interval import cells_per_dim, enclose, upper_abs
 from .refine import RefinedBound, SymmetricMatrixFunction, best_found, extreme_eigenvalue
-from .trajectory_bounds import trajectory_bounds
+from .trajectory_bounds import time_scope, trajectory_bounds
 
 
 def _enclose_over_q(fn_of_q, n: int, budget: int = 200_000):
@@ -384,10 +384,10 @@ def _model_bounds(robot: RobotSpec, trajectory: Trajectory, scenario: Scenario, 
     traj = trajectory_bounds(trajectory, scenario.steps * scenario.dt)
     if mode == "paper":
         k_qd1, k_qd2 = traj["velocity_componentwise"], traj["acceleration_componentwise"]
-        methods["k_qd1"] = methods["k_qd2"] = "paper: componentwise sup over [0, T], norm of the vector of sups"
+        methods["k_qd1"] = methods["k_qd2"] = f"paper: componentwise sup over {_times(trajectory, scenario)}, norm of the vector of sups"
     else:
         k_qd1, k_qd2 = traj["velocity_norm"], traj["acceleration_norm"]
-        methods["k_qd1"] = methods["k_qd2"] = "tight: sup over [0, T] of the norm (interval over time cells)"
+        methods["k_qd1"] = methods["k_qd2"] = f"tight: sup over {_times(trajectory, scenario)} of the norm (interval over time cells)"
     k_C, k_C_delta = coriolis.values["k_C"], coriolis.values["k_C_delta"]
     delta_C = k_C_delta * k_qd1
     methods["delta_C"] = f"{mode}: k_C_delta * k_qd1 (eq. 11 via Property 2)"
@@ -403,6 +403,12 @@ def _model_bounds(robot: RobotSpec, trajectory: Trajectory, scenario: Scenario, 
                        float(viscous.min()), float(viscous.max()), float(np.linalg.norm(coulomb)), k_ud, methods,
                        refinement)
 
+
+
+def _times(trajectory: Trajectory, scenario: Scenario) -> str:
+    """The times the reference's bounds cover, in words (``design.trajectory_bounds.time_scope``)."""
+    scope = time_scope(trajectory, scenario.steps * scenario.dt)
+    return "all t >= 0 (the whole range of the reference)" if scope.all_time else "[0, T]"
 
 
 def clear_caches() -> None:

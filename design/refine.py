@@ -21,6 +21,12 @@ mu is loosened (a cell proved for mu is proved for any smaller mu), and cells st
 the end contribute the plain bound lambda_min(S(c)) - ||E^||_2 of their last enclosure.
 
 The largest eigenvalue is the smallest of -S.
+
+The value a bound is compared with (``RefinedBound.sampled``) is the best found: the sampled
+extreme, improved at the end by a seeded multi-start local search (``best_found``: a bounded
+Newton-type search from the best sampled points, fixed evaluation counts), so "guaranteed against best found" is the gap
+within which the truth lies. The proof itself is unchanged by it: mu follows the branch and
+bound's own samples, and a lower best found only narrows the reported gap.
 """
 from __future__ import annotations
 
@@ -41,7 +47,7 @@ class RefinedBound:
     """A guaranteed bound, the sampled extreme it is compared with, and how it was obtained."""
 
     bound: float  # guaranteed: <= the true minimum (which="min") or >= the true maximum
-    sampled: float  # the extreme seen at the sampled points (the cell centres): the truth lies between
+    sampled: float  # the best extreme found (samples, cell centres, then best_found's local search): the truth lies between
     cells: int
     seconds: float
     converged: bool  # proved within the tolerance of the sampled value
@@ -203,7 +209,7 @@ def _start(fn: SymmetricMatrixFunction, boxes, initial: int, samples: int, seed:
 def extreme_eigenvalue(fn: SymmetricMatrixFunction, boxes: list[tuple[np.ndarray, np.ndarray]], which: str = "min",
                        tolerance: float = 0.02, budget: float = 10.0, initial: int = 2, batch: int = 4096,
                        max_cells: int = 4_000_000, samples: int = 2048, seed: int = 0,
-                       by_cells: bool = False) -> RefinedBound:
+                       by_cells: bool = False, search: bool = True) -> RefinedBound:
     """Guaranteed min (or max) over the union of ``boxes`` of the smallest (largest) eigenvalue of S.
 
     Proves lambda_min > mu = s - ``tolerance`` |s| (s the sampled minimum) on every cell, halving
@@ -238,6 +244,9 @@ def extreme_eigenvalue(fn: SymmetricMatrixFunction, boxes: list[tuple[np.ndarray
         Seed of those points.
     by_cells : bool
         Loosen mu by the cells spent rather than the seconds (the same bound on any machine).
+    search : bool
+        Improve the sampled extreme by ``best_found``'s multi-start local search at the end (the
+        bound is the same either way; a caller that uses the bound alone can skip it).
 
     Returns
     -------
@@ -275,7 +284,7 @@ def extreme_eigenvalue(fn: SymmetricMatrixFunction, boxes: list[tuple[np.ndarray
         queue = queue.join(_Cells(lo, hi, np.tile(plain[keep], 2)))
     converged = len(queue) == 0 and slack == tolerance
     bound = min(mu, float(queue.plain.min())) if len(queue) else mu
-    sampled = sign * best_found(fn, boxes, which, seed=seed, known=sign * sampled)
+    sampled = sign * best_found(fn, boxes, which, seed=seed, known=sign * sampled) if search else sampled
     return RefinedBound(sign * bound, sign * sampled, total, time.perf_counter() - started, converged)
 
 
@@ -283,8 +292,8 @@ LOCAL_STARTS = 8
 """Starts of ``best_found``'s local searches: the best of its sampled points."""
 LOCAL_SAMPLES = 2048
 """Seeded random points of the boxes ``best_found`` picks its starts from."""
-LOCAL_ITERATIONS = 60
-"""Iterations of each local search (L-BFGS-B), a fixed count: the same result on every machine."""
+LOCAL_ITERATIONS = 120
+"""Function evaluations of each local search (TNC), a fixed count: the same result on every machine."""
 
 
 def _value_and_jacobian(fn: SymmetricMatrixFunction) -> ca.Function:
@@ -299,8 +308,8 @@ def _value_and_jacobian(fn: SymmetricMatrixFunction) -> ca.Function:
 
 def _local_search(fn: SymmetricMatrixFunction, SJ: ca.Function, sign: float, start: np.ndarray, lower: np.ndarray,
                   upper: np.ndarray, iterations: int) -> float:
-    """The smallest value of sign * lambda_min(sign * S) (lambda_min for sign 1, -lambda_max for -1)
-    reached by L-BFGS-B from ``start`` within the box, its gradient v^T (dS/dx_i) v from the
+    """The smallest value of lambda_min(sign * S) (lambda_min of S for sign 1, -lambda_max for -1)
+    reached by a bounded local search (TNC) from ``start`` within the box, its gradient v^T (dS/dx_i) v from the
     extreme eigenvector v (exact where that eigenvalue is simple)."""
     n, seen = fn.n, [math.inf]
 
@@ -316,8 +325,10 @@ def _local_search(fn: SymmetricMatrixFunction, SJ: ca.Function, sign: float, sta
         return float(values[0]), np.where(np.isfinite(grad), grad, 0.0)
 
     with np.errstate(all="ignore"):
-        minimize(objective, start, jac=True, method="L-BFGS-B", bounds=list(zip(lower, upper)),
-                 options={"maxiter": iterations, "maxfun": 2 * iterations, "ftol": 1e-15, "gtol": 1e-12})
+        # TNC (bounded truncated Newton) rather than L-BFGS-B: the same results here, without the
+        # BLAS threads L-BFGS-B wakes on every step (ten times its CPU time on a busy machine)
+        minimize(objective, start, jac=True, method="TNC", bounds=list(zip(lower, upper)),
+                 options={"maxfun": iterations, "ftol": 1e-15, "gtol": 1e-12})
     return seen[0]
 
 
@@ -325,9 +336,10 @@ def best_found(fn: SymmetricMatrixFunction, boxes: list[tuple[np.ndarray, np.nda
                starts: int = LOCAL_STARTS, samples: int = LOCAL_SAMPLES, seed: int = 0,
                iterations: int = LOCAL_ITERATIONS, known: float | None = None) -> float:
     """The smallest (or largest) eigenvalue of S found over the union of ``boxes`` by a
-    multi-start local search: ``samples`` seeded random points and the boxes' centres, then
-    L-BFGS-B within its box from each of the ``starts`` best of them for ``iterations``
-    iterations (gradients by CasADi). Deterministic: the same on every machine. The true extreme
+    multi-start local search: ``samples`` seeded random points and the boxes' centres, then a
+    bounded truncated Newton search (scipy's TNC) within its box from each of the ``starts``
+    best of them, for at most ``iterations`` evaluations of S and its derivative (by CasADi;
+    the eigenvalue's gradient v^T (dS/dx_i) v from its eigenvector v). Deterministic: the same on every machine. The true extreme
     lies between it and a guaranteed bound (``extreme_eigenvalue``).
 
     Parameters
@@ -345,7 +357,7 @@ def best_found(fn: SymmetricMatrixFunction, boxes: list[tuple[np.ndarray, np.nda
     seed : int
         Seed of those points.
     iterations : int
-        Iterations of each local search.
+        Evaluations of S (and its derivative) in each local search.
     known : float, optional
         A value already found (e.g. the extreme at the cells' centres of a branch and bound): the
         result is never worse.

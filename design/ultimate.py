@@ -280,7 +280,7 @@ def _refined(fn: SymmetricMatrixFunction, boxes, which: str, ctx: _Context) -> f
     machine), stopped early only by the certificate's own time budget (then still guaranteed)."""
     seconds = max(0.0, min(REFINE_SAFETY, ctx.deadline - time.perf_counter()))
     return extreme_eigenvalue(fn, boxes, which, REFINE_TOLERANCE, seconds, max_cells=REFINE_CELLS,
-                              by_cells=True).bound
+                              by_cells=True, search=False).bound
 
 
 def _refined_root(fn: SymmetricMatrixFunction, boxes, ctx: _Context) -> float:

@@ -124,7 +124,7 @@ def _certificate_text(name: str, family: str, cert) -> str:
                      f"{cert.confinement_radius:.4g})")
     if b.refinement:
         worst = max(b.refinement.items(), key=lambda item: item[1].tightness)
-        lines.append(f"  refined bounds: {len(b.refinement)}, loosest {worst[0]} {worst[1].bound:.4g} against sampled "
+        lines.append(f"  refined bounds: {len(b.refinement)}, loosest {worst[0]} {worst[1].bound:.4g} against best found "
                      f"{worst[1].sampled:.4g} ({worst[1].tightness:.1%})")
     lines += [f"  note: {note}" for note in cert.notes]
     lines.append(f"  verdict: {VERDICT_MEANING[cert.verdict]}")

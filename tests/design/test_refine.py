@@ -77,3 +77,100 @@ def test_a_loose_m1_names_the_bound_its_sample_and_the_option():
         pytest.skip("the first grid already resolves m1 for this arm")
     failure = next(c for c in cert.failures if c.key == "m1_positive")
     assert "sampled minimum" in failure.detail and "tolerance" in failure.detail and "time_budget" in failure.detail
+
+
+def _bowl(centre, depth: float):
+    """diag(f(x), 2), f with its minimum -depth at ``centre`` (not on any grid) and its maximum at a corner."""
+    c = [float(v) for v in centre]
+
+    def build(x):
+        f = (x[0] - c[0]) ** 2 + 3 * (x[1] - c[1]) ** 2 + 0.5 * (x[0] - c[0]) * (x[1] - c[1]) - depth
+        return ca.diag(ca.vertcat(f, 2.0))
+    return SymmetricMatrixFunction(build, 2)
+
+
+BOX = [(np.array([-1.0, -1.0]), np.array([1.0, 1.0]))]
+
+
+def test_the_best_found_reaches_an_extreme_that_plain_sampling_misses():
+    from gainbench.design.refine import LOCAL_SAMPLES, best_found
+
+    centre, depth = (0.31415926, -0.27182818), 1.0
+    fn = _bowl(centre, depth)
+    found = best_found(fn, BOX, "min")
+    assert abs(found - (-depth)) <= 1e-6
+    rng = np.random.default_rng(0)
+    points = BOX[0][0] + rng.uniform(size=(LOCAL_SAMPLES, 2)) * (BOX[0][1] - BOX[0][0])
+    plain = float(np.linalg.eigvalsh(fn.matrices(points))[:, 0].min())
+    assert plain - (-depth) > 1e-6  # the same number of samples alone is not within 1e-6
+    result = extreme_eigenvalue(fn, BOX, "min", tolerance=0.02, budget=5.0)
+    assert abs(result.sampled - (-depth)) <= 1e-6 and result.bound <= -depth
+    assert best_found(fn, BOX, "min") == found  # deterministic: seeded, fixed iteration counts
+
+
+def test_the_best_found_maximum_is_exact_and_never_past_the_guaranteed_bound():
+    from gainbench.design.refine import best_found
+
+    fn = SymmetricMatrixFunction(lambda x: ca.reshape(ca.sin(3 * x[0] + 0.2) * ca.cos(2 * x[1] - 0.4)
+                                                      + 0.1 * x[0] * x[1], 1, 1), 2)
+    from scipy.optimize import minimize
+
+    starts = [np.array([a, b]) for a in np.linspace(-0.9, 0.9, 7) for b in np.linspace(-0.9, 0.9, 7)]
+    truth = -min(minimize(lambda z: -(math.sin(3 * z[0] + 0.2) * math.cos(2 * z[1] - 0.4) + 0.1 * z[0] * z[1]), s,
+                          bounds=[(-1, 1), (-1, 1)], tol=1e-14).fun for s in starts)
+    found = best_found(fn, BOX, "max")
+    assert abs(found - truth) <= 1e-6
+    result = extreme_eigenvalue(fn, BOX, "max", tolerance=0.02, budget=5.0)
+    assert result.bound >= truth and abs(result.sampled - truth) <= 1e-6
+
+
+@pytest.mark.parametrize("example", ["paper_linear", "three_link_linear"])
+def test_every_guaranteed_bound_is_on_the_right_side_of_its_best_found_value(example):
+    from gainbench.design.files import load_design
+    from gainbench.design.model_bounds import model_bounds
+
+    design = load_design(ROOT / "examples" / f"{example}.toml")
+    spec = design.certificate_spec()
+    b = model_bounds(design.robot, design.trajectory, design.scenario, spec.uncertainty, "tight", spec.tolerance,
+                     spec.time_budget)
+    assert b.refinement
+    for name, r in b.refinement.items():
+        if name == "m1":
+            assert r.bound <= r.sampled, (name, r)
+        else:
+            assert r.bound >= r.sampled, (name, r)
+
+
+def test_the_ur5_inertia_bounds_stay_on_the_right_side_of_the_best_found_values():
+    """A short refinement of the UR5's M over four angles: guaranteed, and the best found between."""
+    from gainbench.design.bounding_models import bounding_model
+    from gainbench.design.files import load_design
+    from gainbench.design.refine import best_found
+
+    design = load_design(ROOT / "examples" / "ur5_linear.toml")
+    robot, n = design.robot, design.robot.n
+    box = [(np.full(n, -math.pi), np.full(n, math.pi))]
+    for side, which in ((-1, "min"), (1, "max")):
+        model = bounding_model(robot, side)
+        fn = SymmetricMatrixFunction(lambda q, model=model: model.dynamics.M(model.q(q), 1.0), n)
+        result = extreme_eigenvalue(fn, box, which, tolerance=0.02, budget=0.0)  # the first cells only
+        found = best_found(fn, box, which)
+        assert result.sampled == found or (result.sampled < found if which == "min" else result.sampled > found)
+        assert (result.bound <= result.sampled) if which == "min" else (result.bound >= result.sampled)
+
+
+@pytest.mark.slow
+def test_the_ur5_bounds_are_compared_with_what_a_local_search_finds():
+    """The UR5's k_C and k_C_delta against the best found operator norms (an independent
+    multi-start search found at least 4.559 and 1.052, where plain sampling said 3.70 and 0.909),
+    and every guaranteed bound on the right side of its best found value."""
+    from gainbench.design.files import load_design
+    from gainbench.design.model_bounds import model_bounds
+
+    design = load_design(ROOT / "examples" / "ur5_linear.toml")
+    spec = design.certificate_spec()
+    b = model_bounds(design.robot, design.trajectory, design.scenario, spec.uncertainty, "tight", spec.tolerance,
+                     spec.time_budget)
+    assert b.refinement["k_C"].sampled >= 4.55 and b.refinement["k_C_delta"].sampled >= 1.05
+    for name, r in b.refinement.items():
+        assert (r.bound <= r.sampled) if name == "m1" else (r.bound >= r.sampled), (name, r)

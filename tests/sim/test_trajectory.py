@@ -176,3 +176,36 @@ def test_check_finite_samples_a_very_long_run_densely():
     finally:
         Expression.evaluate = original
     assert sum(calls) == module.CHECK_POINTS and max(calls) <= 50_000
+
+
+def test_which_references_are_bounded_for_all_time_and_what_time_covers_them():
+    from gainbench.sim.trajectory import common_period
+
+    assert paper_trajectory().bounded_for_all_time and paper_trajectory().covering_time == pytest.approx(4.0)
+    three = Sinusoids((0.0,) * 3, ((0.4,), (0.3,), (0.3,)), ((1.0,), (1.5,), (2.0,)), ((0.0,),) * 3)
+    assert three.covering_time == pytest.approx(4 * math.pi)  # the common period of 1, 3/2 and 2 rad/s
+    assert common_period([0.8, 1.0, 1.2, 1.4, 1.6]) == pytest.approx(10 * math.pi)  # 4/5 .. 8/5: base 1/5
+    assert common_period([1.0, math.sqrt(2.0)]) is None and common_period([0.0, 0.0]) == 0.0
+    irrational = Sinusoids((0.0,), ((1.0, 0.5),), ((1.0, math.sqrt(2.0)),), ((0.0, 0.3),))
+    assert irrational.bounded_for_all_time and irrational.covering_time is None
+    move = Quintic((0.0,), (1.0,), 3.0, t0=2.0)
+    assert move.bounded_for_all_time and move.covering_time == 5.0
+    cycle = Waypoints(((0.0,), (1.0,), (0.5,)), (1.0, 2.0, 7.0))
+    assert cycle.bounded_for_all_time and cycle.covering_time == 7.0
+    formula = Expression(("0.1 * t",))
+    assert not formula.bounded_for_all_time and formula.covering_time is None
+    python = FunctionTrajectory(1, lambda t: ca.sin(t))
+    assert not python.bounded_for_all_time and python.covering_time is None
+
+
+@pytest.mark.parametrize("traj", [paper_trajectory(),
+                                  Sinusoids((0.2, -0.1), ((0.5, 0.2), (0.3,)), ((1.0, 2.5), (1.5,)), ((0.1, 0.0), (1.0,))),
+                                  Quintic((0.0, 1.0), (1.0, -0.5), 1.5, t0=0.7),
+                                  Waypoints(((0.0, 0.0), (1.0, 0.5), (0.2, 0.5)), (0.5, 1.5, 4.0))])
+def test_the_covering_time_covers_every_later_value(traj):
+    """(q, q', q'') after the covering time repeat values taken before it (a period, or a hold)."""
+    tau = traj.covering_time
+    early = np.hstack(traj.evaluate(np.linspace(0.0, tau, 40001)))
+    late = np.hstack(traj.evaluate(np.linspace(tau, 50.0 * max(tau, 1.0), 977)))
+    distance = np.min(np.linalg.norm(late[:, None, :] - early[None, ::8, :], axis=2), axis=1)
+    assert distance.max() < 0.05 * max(1.0, np.abs(early).max())

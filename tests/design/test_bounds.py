@@ -148,7 +148,7 @@ def test_waypoint_bounds_in_closed_form_are_the_attained_sups():
     above dense sampling and within 0.1 % of it, and never above the generic enclosure."""
     import casadi as ca
 
-    from gainbench.design.trajectory_bounds import _enclosed_trajectory_bounds, trajectory_bounds
+    from gainbench.design.trajectory_bounds import _enclosed_trajectory_bounds, _waypoint_bounds, trajectory_bounds
     from gainbench.sim.trajectory import Waypoints
 
     rng = np.random.default_rng(3)
@@ -173,4 +173,7 @@ def test_waypoint_bounds_in_closed_form_are_the_attained_sups():
     for key, value in sampled.items():
         assert value <= exact[key] <= value * 1.001, (key, value, exact[key])
         assert exact[key] <= generic[key] * (1 + 1e-9), (key, exact[key], generic[key])
-    assert trajectory_bounds(w, times[0] * 0.5)["velocity_norm"] == 0.0  # at rest before the first move
+    assert _waypoint_bounds(w, times[0] * 0.5)["velocity_norm"] == 0.0  # at rest before the first move
+    # held after the last point, waypoints are bounded for all time: a horizon before the first
+    # move still gets the bounds of every move (the certificate claims all t >= 0)
+    assert trajectory_bounds(w, times[0] * 0.5) == exact

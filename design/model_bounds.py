@@ -384,10 +384,12 @@ def _model_bounds(robot: RobotSpec, trajectory: Trajectory, scenario: Scenario, 
     traj = trajectory_bounds(trajectory, scenario.steps * scenario.dt)
     if mode == "paper":
         k_qd1, k_qd2 = traj["velocity_componentwise"], traj["acceleration_componentwise"]
-        methods["k_qd1"] = methods["k_qd2"] = f"paper: componentwise sup over {_times(trajectory, scenario)}, norm of the vector of sups"
+        methods["k_qd1"] = methods["k_qd2"] = (f"paper: componentwise sup over {_times(trajectory, scenario)}, "
+                                               "norm of the vector of sups")
     else:
         k_qd1, k_qd2 = traj["velocity_norm"], traj["acceleration_norm"]
-        methods["k_qd1"] = methods["k_qd2"] = f"tight: sup over {_times(trajectory, scenario)} of the norm (interval over time cells)"
+        methods["k_qd1"] = methods["k_qd2"] = (f"tight: sup over {_times(trajectory, scenario)} of the norm "
+                                               "(interval over time cells)")
     k_C, k_C_delta = coriolis.values["k_C"], coriolis.values["k_C_delta"]
     delta_C = k_C_delta * k_qd1
     methods["delta_C"] = f"{mode}: k_C_delta * k_qd1 (eq. 11 via Property 2)"

@@ -24,8 +24,8 @@ The largest eigenvalue is the smallest of -S.
 
 The value a bound is compared with (``RefinedBound.sampled``) is the best found: the sampled
 extreme, improved at the end by a seeded multi-start local search (``best_found``: a bounded
-Newton-type search from the best sampled points, fixed evaluation counts), so "guaranteed against best found" is the gap
-within which the truth lies. The proof itself is unchanged by it: mu follows the branch and
+Newton-type search from the best sampled points, fixed evaluation counts), so "guaranteed
+against best found" is the gap within which the truth lies. The proof itself is unchanged by it: mu follows the branch and
 bound's own samples, and a lower best found only narrows the reported gap.
 """
 from __future__ import annotations
@@ -47,7 +47,7 @@ class RefinedBound:
     """A guaranteed bound, the sampled extreme it is compared with, and how it was obtained."""
 
     bound: float  # guaranteed: <= the true minimum (which="min") or >= the true maximum
-    sampled: float  # the best extreme found (samples, cell centres, then best_found's local search): the truth lies between
+    sampled: float  # the best extreme found (samples, cell centres, best_found): the truth lies between
     cells: int
     seconds: float
     converged: bool  # proved within the tolerance of the sampled value
@@ -309,8 +309,8 @@ def _value_and_jacobian(fn: SymmetricMatrixFunction) -> ca.Function:
 def _local_search(fn: SymmetricMatrixFunction, SJ: ca.Function, sign: float, start: np.ndarray, lower: np.ndarray,
                   upper: np.ndarray, iterations: int) -> float:
     """The smallest value of lambda_min(sign * S) (lambda_min of S for sign 1, -lambda_max for -1)
-    reached by a bounded local search (TNC) from ``start`` within the box, its gradient v^T (dS/dx_i) v from the
-    extreme eigenvector v (exact where that eigenvalue is simple)."""
+    reached by a bounded local search (TNC) from ``start`` within the box, its gradient
+    v^T (dS/dx_i) v from the extreme eigenvector v (exact where that eigenvalue is simple)."""
     n, seen = fn.n, [math.inf]
 
     def objective(x):
@@ -339,8 +339,9 @@ def best_found(fn: SymmetricMatrixFunction, boxes: list[tuple[np.ndarray, np.nda
     multi-start local search: ``samples`` seeded random points and the boxes' centres, then a
     bounded truncated Newton search (scipy's TNC) within its box from each of the ``starts``
     best of them, for at most ``iterations`` evaluations of S and its derivative (by CasADi;
-    the eigenvalue's gradient v^T (dS/dx_i) v from its eigenvector v). Deterministic: the same on every machine. The true extreme
-    lies between it and a guaranteed bound (``extreme_eigenvalue``).
+    the eigenvalue's gradient v^T (dS/dx_i) v from its eigenvector v). Deterministic: the same
+    on every machine. The true extreme lies between it and a guaranteed bound
+    (``extreme_eigenvalue``).
 
     Parameters
     ----------

@@ -199,7 +199,8 @@ def test_which_references_are_bounded_for_all_time_and_what_time_covers_them():
 
 
 @pytest.mark.parametrize("traj", [paper_trajectory(),
-                                  Sinusoids((0.2, -0.1), ((0.5, 0.2), (0.3,)), ((1.0, 2.5), (1.5,)), ((0.1, 0.0), (1.0,))),
+                                  Sinusoids((0.2, -0.1), ((0.5, 0.2), (0.3,)), ((1.0, 2.5), (1.5,)),
+                                            ((0.1, 0.0), (1.0,))),
                                   Quintic((0.0, 1.0), (1.0, -0.5), 1.5, t0=0.7),
                                   Waypoints(((0.0, 0.0), (1.0, 0.5), (0.2, 0.5)), (0.5, 1.5, 4.0))])
 def test_the_covering_time_covers_every_later_value(traj):

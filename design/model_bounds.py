@@ -42,8 +42,8 @@ from .bounding_models import (asymmetry_coriolis_bound, bounding_model, payload_
                               split_last_body)
 from .bounds_store import BoundsPart, stored
 from .interval import cells_per_dim, enclose, upper_abs
-from .refine import RefinedBound, SymmetricMatrixFunction, extreme_eigenvalue
-from .trajectory_bounds import trajectory_bounds
+from .refine import RefinedBound, SymmetricMatrixFunction, best_found, extreme_eigenvalue
+from .trajectory_bounds import time_scope, trajectory_bounds
 
 
 def _enclose_over_q(fn_of_q, n: int, budget: int = 200_000):
@@ -192,8 +192,9 @@ def _dependent_angles(M_of, n: int) -> int:
 
 
 def _sampled_coriolis(dyn, n: int, mass: float | None, count: int = 8192, seed: int = 0) -> float:
-    """The largest ||C(q, y) y|| over ``count`` seeded random q and unit y (C of M(q, mass), or of
-    B = dM/dm when ``mass`` is None): the sampled value a k_C bound is compared with."""
+    """The largest ||C(q, y) y|| found over q and unit y (C of M(q, mass), or of B = dM/dm when
+    ``mass`` is None) by ``count`` seeded random points and a multi-start local search from the
+    best of them (``best_found``): the value a k_C bound is compared with."""
     rng = np.random.default_rng(seed)
     q = rng.uniform(-math.pi, math.pi, (count, n))
     y = rng.normal(size=(count, n))
@@ -203,7 +204,20 @@ def _sampled_coriolis(dyn, n: int, mass: float | None, count: int = 8192, seed: 
         out = np.array(h(q.T, y.T, 1.0)) - np.array(h(q.T, y.T, 0.0))
     else:
         out = np.array(h(q.T, y.T, mass))
-    return float(np.linalg.norm(out, axis=0).max())
+    sampled = float(np.linalg.norm(out, axis=0).max())
+    velocity = (lambda q, x: dyn.h(q, x, 1.0) - dyn.h(q, x, 0.0)) if mass is None else (lambda q, x: dyn.h(q, x, mass))
+    square = SymmetricMatrixFunction(_coriolis_vector_square(velocity), 2 * n)
+    return math.sqrt(max(best_found(square, _faces(n, n), "max", seed=seed, known=sampled**2), 0.0))
+
+
+def _coriolis_vector_square(h_of):
+    """(q, x) -> ||h(q, x)||^2 / |x|^4 (a 1 x 1 matrix), h(q, x) = C(q, x) x: ``_coriolis_square``
+    from the Coriolis vector."""
+    def build(z):
+        n = z.shape[0] // 2
+        v, r = h_of(z[:n], z[n:]), ca.dot(z[n:], z[n:])
+        return ca.dot(v, v) / (r * r)
+    return build
 
 
 def _record_operator_norms(robot, dyn, refinement: dict, k_C: float, k_C_delta: float, mass: float,
@@ -370,10 +384,12 @@ def _model_bounds(robot: RobotSpec, trajectory: Trajectory, scenario: Scenario, 
     traj = trajectory_bounds(trajectory, scenario.steps * scenario.dt)
     if mode == "paper":
         k_qd1, k_qd2 = traj["velocity_componentwise"], traj["acceleration_componentwise"]
-        methods["k_qd1"] = methods["k_qd2"] = "paper: componentwise sup over [0, T], norm of the vector of sups"
+        methods["k_qd1"] = methods["k_qd2"] = (f"paper: componentwise sup over {_times(trajectory, scenario)}, "
+                                               "norm of the vector of sups")
     else:
         k_qd1, k_qd2 = traj["velocity_norm"], traj["acceleration_norm"]
-        methods["k_qd1"] = methods["k_qd2"] = "tight: sup over [0, T] of the norm (interval over time cells)"
+        methods["k_qd1"] = methods["k_qd2"] = (f"tight: sup over {_times(trajectory, scenario)} of the norm "
+                                               "(interval over time cells)")
     k_C, k_C_delta = coriolis.values["k_C"], coriolis.values["k_C_delta"]
     delta_C = k_C_delta * k_qd1
     methods["delta_C"] = f"{mode}: k_C_delta * k_qd1 (eq. 11 via Property 2)"
@@ -389,6 +405,12 @@ def _model_bounds(robot: RobotSpec, trajectory: Trajectory, scenario: Scenario, 
                        float(viscous.min()), float(viscous.max()), float(np.linalg.norm(coulomb)), k_ud, methods,
                        refinement)
 
+
+
+def _times(trajectory: Trajectory, scenario: Scenario) -> str:
+    """The times the reference's bounds cover, in words (``design.trajectory_bounds.time_scope``)."""
+    scope = time_scope(trajectory, scenario.steps * scenario.dt)
+    return "all t >= 0 (the whole range of the reference)" if scope.all_time else "[0, T]"
 
 
 def clear_caches() -> None:

@@ -105,7 +105,7 @@ def measure(design) -> dict:
             bound = tight[name].bound
             table.append({"bound_name": name, "guaranteed": bound, "sampled": value,
                           "ratio": bound / value if value else math.nan, "cells": tight[name].cells,
-                          "seconds": tight[name].seconds})
+                          "converged": tight[name].converged})
     return {"design": design.name, "joints": design.robot.n,
             "certify_seconds": {m: rows[m]["seconds"] for m in rows}, "verdict": {m: rows[m]["verdict"] for m in rows},
             "sdp": sdp, "bounds": table}

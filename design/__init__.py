@@ -12,6 +12,7 @@ The modules, each with one job (import from them; this package re-exports nothin
 - ``model_bounds``: the model's constants in the paper and tight modes (``model_bounds``);
 - ``bounding_models``: the axisymmetric bounding models of a URDF arm's last body;
 - ``bounds_store``: the model bounds kept on disk beside the compiled simulators;
+- ``budgets``: the certificate's work budgets (cells, SDP solves: counts, never seconds);
 - ``gain_bounds``: bounds (16)-(18) of a family on the operating region;
 - ``enclosures``: what Theorem 1 and the SDP share: gain hulls, the structure (15) test, the
   potential, k_star, the confinement radius;

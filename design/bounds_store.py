@@ -3,7 +3,10 @@
 A 6-joint arm's bounds take a minute, and a campaign needs them in every worker and again for the
 final certificates and the report, so each part of them (``BoundsPart``) is kept in the compile
 cache folder as JSON (numbers and text only) under the SHA-256 of its inputs and of the code it
-comes from (``code_digest``). The files are checked as the compile cache checks its own, by the
+comes from (``code_digest``); the inputs include the work budget (``refine_cells``) and the
+tolerance, so a bound computed with less work is never served for a request of more (a
+different budget computes afresh), and a part read back says so (``from_cache`` on each of its
+refinement records). The files are checked as the compile cache checks its own, by the
 same functions (``sim.cache_files``): the user's own, not writable by others, no link.
 """
 from __future__ import annotations
@@ -12,19 +15,20 @@ import contextlib
 import hashlib
 import json
 import os
+import re
 import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 
-from ..sim.cache_files import checked_cache_dir, locked, read_checked
+from ..sim.cache_files import FilesHeld, checked_cache_dir, locked, measured, named, read_checked, remove_entry
 from ..sim.compile import cache_dir
 from ..sim.errors import EnvironmentFault
 
 from .refine import RefinedBound
 
-STORE_FORMAT = 1
+STORE_FORMAT = 2
 STORE_ENV = "GAINBENCH_BOUNDS_STORE"
 """Set to 0 to compute every bound afresh (the store is on by default)."""
 STORE_MAX_BYTES = 1 << 20
@@ -51,7 +55,8 @@ class BoundsPart:
             ``values``, ``methods`` and ``refinement`` (each record as a list).
         """
         return {"values": self.values, "methods": self.methods,
-                "refinement": {k: [r.bound, r.sampled, r.cells, r.seconds, r.converged] for k, r in self.refinement.items()}}
+                "refinement": {k: [r.bound, r.sampled, r.cells, r.converged, r.max_cells]
+                               for k, r in self.refinement.items()}}
 
     @classmethod
     def from_json(cls, data: dict) -> "BoundsPart":
@@ -65,12 +70,12 @@ class BoundsPart:
         Returns
         -------
         BoundsPart
-            The part.
+            The part, every refinement record marked ``from_cache``.
         """
         values = {str(k): float(v) for k, v in data["values"].items()}
         methods = {str(k): str(v) for k, v in data["methods"].items()}
-        refinement = {str(k): RefinedBound(float(b), float(s), int(c), float(t), bool(ok))
-                      for k, (b, s, c, t, ok) in data["refinement"].items()}
+        refinement = {str(k): RefinedBound(float(b), float(s), int(c), bool(ok), int(budget), from_cache=True)
+                      for k, (b, s, c, ok, budget) in data["refinement"].items()}
         return cls(values, methods, refinement)
 
 
@@ -148,4 +153,41 @@ def stored(kind: str, key: tuple, compute: Callable[[], BoundsPart]) -> BoundsPa
         return part
 
 
-__all__ = ["BoundsPart", "SOURCES", "STORE_ENV", "STORE_FORMAT", "STORE_MAX_BYTES", "code_digest", "stored"]
+STORED_NAME = re.compile(r"bounds-[0-9a-f]{40}\.json")
+"""The names of the stored bounds' files."""
+
+
+def stored_held(folder: Path) -> FilesHeld:
+    """The stored bounds a cache folder holds and their bytes.
+
+    Parameters
+    ----------
+    folder : Path
+        The cache folder (checked by the caller).
+
+    Returns
+    -------
+    FilesHeld
+        How many files, and their bytes.
+    """
+    return measured(named(folder, STORED_NAME))
+
+
+def clear_store(folder: Path) -> int:
+    """Remove every stored bound of a cache folder, each under its exclusive lock.
+
+    Parameters
+    ----------
+    folder : Path
+        The cache folder (checked by the caller).
+
+    Returns
+    -------
+    int
+        How many were removed.
+    """
+    return sum(remove_entry(path.with_suffix(".lock"), [path]) for path in named(folder, STORED_NAME))
+
+
+__all__ = ["BoundsPart", "SOURCES", "STORED_NAME", "STORE_ENV", "STORE_FORMAT", "STORE_MAX_BYTES", "clear_store", "code_digest",
+           "stored", "stored_held"]

@@ -178,7 +178,8 @@ class Certificate:
             scope=g.scope, scope_note=g.scope_note,
             conditions=[asdict(c) for c in self.conditions], conditions_hold=self.certified, verdict=self.verdict,
             refinement={name: {"bound": r.bound, "sampled": r.sampled, "tightness": r.tightness, "cells": r.cells,
-                               "seconds": r.seconds, "converged": r.converged} for name, r in b.refinement.items()},
+                               "max_cells": r.max_cells, "converged": r.converged, "from_cache": r.from_cache}
+                        for name, r in b.refinement.items()},
             region_invariant=self.region_invariant, ball_in_region=self.ball_in_region,
             confinement_radius=self.confinement_radius, notes=list(self.notes),
         )
@@ -400,7 +401,7 @@ def model_conditions(b: ModelBounds) -> list[Condition]:
         detail += f"; sampled minimum {refined.sampled:.4g}"
         if b.m1 <= 0 < refined.sampled:
             detail += (": the guaranteed bound is too loose to certify; refine it with a smaller "
-                       "[certificate] tolerance or a larger time_budget")
+                       "[certificate] tolerance or a larger refine_cells")
     out.append(Condition("m1_positive", "Property 3: m1 > 0 (M(q) positive definite, guaranteed)",
                          m1_ok, b.m1 if math.isfinite(b.m1) else -1.0, detail))
     return out
@@ -545,7 +546,7 @@ def certify(design: Design, spec: CertificateSpec | None = None, requirement: Re
     spec = design.certificate_spec() if spec is None else spec
     robot, trajectory, scenario = design.robot, design.trajectory, design.scenario
     family, theta, region = design.family, np.asarray(design.theta, float), spec.region
-    b = model_bounds(robot, trajectory, scenario, spec.uncertainty, spec.mode, spec.tolerance, spec.time_budget)
+    b = model_bounds(robot, trajectory, scenario, spec.uncertainty, spec.mode, spec.tolerance, spec.refine_cells)
     g = gain_bounds(family, theta, region)
     n = robot.n
     e0, ed0 = initial_error(trajectory, scenario, n)

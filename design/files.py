@@ -9,10 +9,11 @@ from __future__ import annotations
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Annotated, Any, Mapping
 
 import numpy as np
-from pydantic import ConfigDict, Field
+from pydantic import BeforeValidator, ConfigDict, Field
+from pydantic.json_schema import SkipJsonSchema
 
 from ..sim.closed_loop import ClosedLoop
 from ..sim.config import RobotTable, ScenarioTable, TrajectoryTable
@@ -20,14 +21,15 @@ from ..sim.errors import ConfigError
 from ..sim.input_files import UnreadableFile, read_regular_file
 from ..sim.robot import RobotSpec
 from ..sim.scenario import Scenario
-from ..sim.schema import Label, NonNegative, Positive, Strict, at_most, check_length, json_schema, validate
+from ..sim.schema import Label, NonNegative, Positive, Strict, check_length, json_schema, validate
 from ..sim.trajectory import Trajectory, check_finite
 
+from .budgets import MODEL_REFINE_CELLS, SDP_SOLVES
 from .bound_types import BoundsMode, HalfWidths, Region, UncertaintySet
 from .families import FAMILIES, GainFamily, GainVector, Parameter, domain_schema, get_family
 
 __all__ = [
-    "MIN_HALF_WIDTH", "CertificateSpec", "CertificateTable", "parse_certificate", "family_parameters",
+    "MIN_HALF_WIDTH", "REFINE_CELLS_MAX", "SDP_SOLVES_MAX", "TIME_BUDGET_REPLACED", "CertificateSpec", "CertificateTable", "parse_certificate", "family_parameters",
     "family_rules", "ControllerTable", "DesignFile", "design_schema", "Design", "MAX_FILE_BYTES", "read_text",
     "check_output_file", "parse_toml", "read_toml", "parse_design", "check_reference", "content", "read_design",
     "load_design",
@@ -41,14 +43,29 @@ resolution, and above the widths whose 1/width^2 overflows in the SDP's containm
 
 @dataclass(frozen=True)
 class CertificateSpec:
-    """The [certificate] table: the uncertainty set, the operating region and the bounds mode."""
+    """The [certificate] table: the uncertainty set, the operating region, the bounds mode and the
+    work budgets (counts, never seconds: the same certificate on every machine)."""
 
     uncertainty: UncertaintySet
     region: Region
     mode: str = "paper"
     kd_margin: float = 0.0  # require k_d1 > delta_C + kd_margin (N m s/rad)
     tolerance: float = 0.01  # refine each model bound to within this of its sampled value (relative)
-    time_budget: float = 3.0  # seconds of refinement per bound, at most
+    refine_cells: int = MODEL_REFINE_CELLS  # cells per refined model bound (design.refine)
+    sdp_solves: int = SDP_SOLVES  # SDP solves of the ultimate bound at most (design.ultimate)
+
+
+REFINE_CELLS_MAX = 100_000_000
+"""The most cells per refined bound a file may ask for (hours of work on a 6-joint arm)."""
+SDP_SOLVES_MAX = 100_000
+"""The most SDP solves of the ultimate bound a file may ask for."""
+TIME_BUDGET_REPLACED = ("certificate.refine_cells in its place (time_budget is replaced by refine_cells: cells per "
+                        "refined bound; the work, not the seconds, is budgeted)")
+
+
+def _removed_time_budget(value: Any) -> None:
+    """Refuse the removed key ``time_budget``, naming its successor."""
+    raise ValueError(TIME_BUDGET_REPLACED)
 
 
 class CertificateTable(Strict):
@@ -62,9 +79,14 @@ class CertificateTable(Strict):
     kd_margin: NonNegative = Field(0.0, description="require k_d1 > delta_C + kd_margin, N m s/rad")
     tolerance: Positive = Field(0.01, description="refine every model bound (m1, m2, k_C, delta_M, delta_g) until it "
                                                   "is within this fraction of its sampled value")
-    time_budget: at_most(NonNegative, 600.0) = Field(3.0, description="seconds of refinement per bound at most, up to "
-                                                                   "600 (the bound stays guaranteed when time runs out, "
-                                                                   "only looser)")
+    refine_cells: Annotated[int, Field(ge=0, le=REFINE_CELLS_MAX)] = Field(
+        MODEL_REFINE_CELLS, description="cells per refined model bound (a count of work, not seconds: the same bound "
+                                        "on every machine; guaranteed whatever it is, only looser when it runs out; "
+                                        "0: the first cells only)")
+    sdp_solves: Annotated[int, Field(ge=0, le=SDP_SOLVES_MAX)] = Field(
+        SDP_SOLVES, description="SDP solves of the ultimate bound at most (a count of work, not seconds; what was "
+                                "proved when they run out is the result)")
+    time_budget: SkipJsonSchema[Annotated[None, BeforeValidator(_removed_time_budget)]] = None
 
     def build(self, scenario: Scenario, n: int) -> CertificateSpec:
         """The spec for an n-joint robot; the payload interval defaults to actual..nominal."""
@@ -83,7 +105,7 @@ class CertificateTable(Strict):
             raise ConfigError("certificate.payload_max", f"an interval containing the actual payload {scenario.payload}",
                               [uncertainty.payload_min, uncertainty.payload_max])
         return CertificateSpec(uncertainty, Region(tuple(self.error_bound), tuple(self.velocity_error_bound)),
-                               self.bounds, self.kd_margin, self.tolerance, self.time_budget)
+                               self.bounds, self.kd_margin, self.tolerance, self.refine_cells, self.sdp_solves)
 
 
 def parse_certificate(data: Mapping[str, Any] | None, scenario: Scenario, n: int) -> CertificateSpec:

@@ -24,7 +24,6 @@ its sampled value.
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass, replace
 from functools import lru_cache
 
@@ -41,6 +40,7 @@ from .bound_types import MODES, ModelBounds, UncertaintySet
 from .bounding_models import (asymmetry_coriolis_bound, bounding_model, payload_coriolis_eps,
                               split_last_body)
 from .bounds_store import BoundsPart, stored
+from .budgets import MODEL_REFINE_CELLS
 from .interval import cells_per_dim, enclose, upper_abs
 from .refine import RefinedBound, SymmetricMatrixFunction, extreme_eigenvalue
 from .trajectory_bounds import trajectory_bounds
@@ -96,12 +96,13 @@ def _coriolis_square(C_of):
 
 
 def model_bounds(robot: RobotSpec, trajectory: Trajectory, scenario: Scenario, uncertainty: UncertaintySet,
-                 mode: str = "paper", tolerance: float = 0.01, budget: float = 3.0) -> ModelBounds:
+                 mode: str = "paper", tolerance: float = 0.01, refine_cells: int = MODEL_REFINE_CELLS) -> ModelBounds:
     """All model-side constants of Theorem 1 for a robot, reference and uncertainty set.
 
-    ``tolerance`` (relative) and ``budget`` (seconds per bound) steer the adaptive refinement
-    of the eigenvalue and norm bounds (``design.refine``); whatever they are, every number is
-    guaranteed, and ``refinement`` says how close each came to its sampled value.
+    ``tolerance`` (relative) and ``refine_cells`` (cells per bound: work, never seconds) steer
+    the adaptive refinement of the eigenvalue and norm bounds (``design.refine``); whatever they
+    are, every number is guaranteed, the same on every machine, and ``refinement`` says how close
+    each came to its sampled value, the cells it took and whether it came from the disk store.
 
     Parameters
     ----------
@@ -117,8 +118,8 @@ def model_bounds(robot: RobotSpec, trajectory: Trajectory, scenario: Scenario, u
         ``paper`` or ``tight`` (``MODES``).
     tolerance : float
         Relative tolerance of the refinement.
-    budget : float
-        Seconds per refined bound.
+    refine_cells : int
+        Cells per refined bound (``design.budgets.MODEL_REFINE_CELLS`` by default).
 
     Returns
     -------
@@ -127,7 +128,8 @@ def model_bounds(robot: RobotSpec, trajectory: Trajectory, scenario: Scenario, u
     """
     if mode not in MODES:
         raise ConfigError("certificate.bounds", f"one of {list(MODES)}", mode)
-    return _model_bounds(robot, trajectory, _bounds_scenario(scenario), uncertainty, mode, float(tolerance), float(budget))
+    return _model_bounds(robot, trajectory, _bounds_scenario(scenario), uncertainty, mode, float(tolerance),
+                         int(refine_cells))
 
 
 def _bounds_scenario(scenario: Scenario) -> Scenario:
@@ -210,12 +212,9 @@ def _record_operator_norms(robot, dyn, refinement: dict, k_C: float, k_C_delta: 
                            dev: float) -> None:
     """Record k_C and k_C_delta (sums of Gram bounds) against sampled operator norms, so their
     tightness is the honest one (the parts are only compared with sampled Gram values)."""
-    start = time.perf_counter()
-    refinement["k_C"] = RefinedBound(k_C, _sampled_coriolis(dyn, robot.n, mass), 0, time.perf_counter() - start, False)
+    refinement["k_C"] = RefinedBound(k_C, _sampled_coriolis(dyn, robot.n, mass), 0, False)
     if robot.payload:
-        start = time.perf_counter()
-        refinement["k_C_delta"] = RefinedBound(k_C_delta, dev * _sampled_coriolis(dyn, robot.n, None), 0,
-                                               time.perf_counter() - start, False)
+        refinement["k_C_delta"] = RefinedBound(k_C_delta, dev * _sampled_coriolis(dyn, robot.n, None), 0, False)
 
 
 @dataclass(frozen=True)
@@ -273,16 +272,16 @@ def _tight_coriolis_bounds(robot, dyn, lo_m: float, hi_m: float, dev: float, ref
 
 
 
-def _refiner(tolerance: float, budget: float, refinement: dict):
+def _refiner(tolerance: float, cells: int, refinement: dict):
     """``refined(name, build, boxes, which, dims, ...)``: a refined bound recorded in ``refinement``."""
     def refined(name: str, build, boxes, which: str, dims: int, squared: bool = False, factor: float = 1.0,
-                shift: float = 0.0, time_budget: float | None = None) -> float:
+                shift: float = 0.0, max_cells: int | None = None) -> float:
         """The refined bound of ``factor * extreme`` (``factor * sqrt(extreme)`` when ``squared``),
         widened by ``shift`` (a perturbation bound, on the extreme itself), recorded with its
-        sampled value under ``name``."""
+        sampled value under ``name``; ``max_cells`` (default ``cells``) is its budget."""
         # a bound on a square (|g|^2, ||C||^2) within 2 t of its sampled value gives its root within ~t
         raw = extreme_eigenvalue(SymmetricMatrixFunction(build, dims), boxes, which,
-                                 2 * tolerance if squared else tolerance, budget if time_budget is None else time_budget)
+                                 2 * tolerance if squared else tolerance, cells if max_cells is None else max_cells)
         sign = -1.0 if which == "min" else 1.0
         root = (lambda v: math.sqrt(max(v, 0.0))) if squared else (lambda v: v)
         result = replace(raw, bound=factor * root(raw.bound + sign * shift), sampled=factor * root(raw.sampled))
@@ -295,18 +294,18 @@ HOW = "branch and bound proving S - mu I definite on every cell (design.refine)"
 
 
 @lru_cache(maxsize=32)
-def _inertia_part(robot, uncertainty: UncertaintySet, tolerance: float, budget: float) -> BoundsPart:
+def _inertia_part(robot, uncertainty: UncertaintySet, tolerance: float, refine_cells: int) -> BoundsPart:
     """m1, m2, delta_M, delta_g: the same in both modes (stored on disk, see ``design.bounds_store``)."""
-    return stored("inertia", (robot, uncertainty, tolerance, budget),
-                   lambda: _inertia_bounds(robot, uncertainty, tolerance, budget))
+    return stored("inertia", (robot, uncertainty, tolerance, refine_cells),
+                   lambda: _inertia_bounds(robot, uncertainty, tolerance, refine_cells))
 
 
-def _inertia_bounds(robot, uncertainty: UncertaintySet, tolerance: float, budget: float) -> BoundsPart:
+def _inertia_bounds(robot, uncertainty: UncertaintySet, tolerance: float, refine_cells: int) -> BoundsPart:
     n = robot.n
     dyn = build_dynamics(robot)
     lo_m, hi_m, dev = uncertainty.payload_min, uncertainty.payload_max, uncertainty.max_deviation
     methods, refinement = {}, {}
-    refined = _refiner(tolerance, budget, refinement)
+    refined = _refiner(tolerance, refine_cells, refinement)
     low, high, payload = bounding_model(robot, -1), bounding_model(robot, 1), bounding_model(robot, 0)
     # Property 3: the payload adds m * J^T J (positive semidefinite), so M(q, m) grows with m.
     m1 = refined("m1", lambda q: low.dynamics.M(low.q(q), lo_m), _over_q(n), "min", n, shift=low.eps(lo_m))
@@ -326,7 +325,7 @@ def _inertia_bounds(robot, uncertainty: UncertaintySet, tolerance: float, budget
         square = lambda q: ca.dot(g_B(q), g_B(q))  # noqa: E731
         direct = _dependent_angles(g_B, n) <= DIRECT_G_MAX_DIMS
         # beyond DIRECT_G_MAX_DIMS angles only the first cells are evaluated (for a sampled value)
-        delta_g = refined("delta_g", square, _over_q(n), "max", n, True, dev, time_budget=None if direct else 0.0)
+        delta_g = refined("delta_g", square, _over_q(n), "max", n, True, dev, max_cells=None if direct else 0)
         if via_B < delta_g:
             refinement["delta_g"] = replace(refinement["delta_g"], bound=via_B)
             delta_g = via_B
@@ -338,13 +337,13 @@ def _inertia_bounds(robot, uncertainty: UncertaintySet, tolerance: float, budget
 
 
 @lru_cache(maxsize=32)
-def _coriolis_part(robot, uncertainty: UncertaintySet, mode: str, tolerance: float, budget: float) -> BoundsPart:
+def _coriolis_part(robot, uncertainty: UncertaintySet, mode: str, tolerance: float, refine_cells: int) -> BoundsPart:
     """k_C and k_C_delta of one mode (stored on disk, see ``design.bounds_store``)."""
-    return stored(f"coriolis-{mode}", (robot, uncertainty, tolerance, budget),
-                   lambda: _coriolis_bounds(robot, uncertainty, mode, tolerance, budget))
+    return stored(f"coriolis-{mode}", (robot, uncertainty, tolerance, refine_cells),
+                   lambda: _coriolis_bounds(robot, uncertainty, mode, tolerance, refine_cells))
 
 
-def _coriolis_bounds(robot, uncertainty: UncertaintySet, mode: str, tolerance: float, budget: float) -> BoundsPart:
+def _coriolis_bounds(robot, uncertainty: UncertaintySet, mode: str, tolerance: float, refine_cells: int) -> BoundsPart:
     n, dyn = robot.n, build_dynamics(robot)
     lo_m, hi_m, dev = uncertainty.payload_min, uncertainty.payload_max, uncertainty.max_deviation
     methods, refinement = {}, {}
@@ -352,7 +351,7 @@ def _coriolis_bounds(robot, uncertainty: UncertaintySet, mode: str, tolerance: f
         k_C, k_C_delta = _christoffel_paper_bounds(dyn, n, lo_m, hi_m, dev, bool(robot.payload))
         methods["k_C"] = methods["k_C_delta"] = "paper: eq. (3), n^2 max |c_ijk| (interval), payload extremes"
     else:
-        tight = _tight_coriolis_bounds(robot, dyn, lo_m, hi_m, dev, _refiner(tolerance, budget, refinement),
+        tight = _tight_coriolis_bounds(robot, dyn, lo_m, hi_m, dev, _refiner(tolerance, refine_cells, refinement),
                                        refinement, HOW)
         k_C, k_C_delta, methods["k_C"], methods["k_C_delta"] = (tight.k_C, tight.k_C_delta, tight.k_C_method,
                                                                 tight.k_C_delta_method)
@@ -361,10 +360,10 @@ def _coriolis_bounds(robot, uncertainty: UncertaintySet, mode: str, tolerance: f
 
 @lru_cache(maxsize=32)
 def _model_bounds(robot: RobotSpec, trajectory: Trajectory, scenario: Scenario, uncertainty: UncertaintySet,
-                  mode: str, tolerance: float, budget: float) -> ModelBounds:
+                  mode: str, tolerance: float, refine_cells: int) -> ModelBounds:
     n = robot.n
-    inertia = _inertia_part(robot, uncertainty, tolerance, budget)
-    coriolis = _coriolis_part(robot, uncertainty, mode, tolerance, budget)
+    inertia = _inertia_part(robot, uncertainty, tolerance, refine_cells)
+    coriolis = _coriolis_part(robot, uncertainty, mode, tolerance, refine_cells)
     methods = {**inertia.methods, **coriolis.methods}
     refinement = {**inertia.refinement, **coriolis.refinement}
     traj = trajectory_bounds(trajectory, scenario.steps * scenario.dt)

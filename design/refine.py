@@ -1,6 +1,6 @@
 """Guaranteed extreme eigenvalues of a smooth symmetric matrix function over boxes, proved by
-branch and bound to within a tolerance of the sampled extreme (or as close as a time budget
-allows).
+branch and bound to within a tolerance of the sampled extreme (or as close as a budget of
+cells allows).
 
 The smallest eigenvalue is bounded by proving S(x) - mu I positive definite on every cell for
 one mu just below the sampled minimum s, mu = s - tolerance |s|. On a cell with centre c:
@@ -16,16 +16,17 @@ one mu just below the sampled minimum s, mu = s - tolerance |s|. On a cell with 
 
 A cell whose centre already has a pivot <= 0 is a sample below mu: mu moves down with the new
 sampled minimum. Cells that pass are retired; the others are halved across the dimension whose
-terms weigh most in that norm. Whatever the budget, the result is guaranteed: when time runs out
-mu is loosened (a cell proved for mu is proved for any smaller mu), and cells still unproved at
-the end contribute the plain bound lambda_min(S(c)) - ||E^||_2 of their last enclosure.
+terms weigh most in that norm. Whatever the budget, the result is guaranteed: past fixed
+fractions of the cell budget (1/2, 3/4, 7/8, ...) mu is loosened (a cell proved for mu is proved
+for any smaller mu), and cells still unproved at the end contribute the plain bound
+lambda_min(S(c)) - ||E^||_2 of their last enclosure. The budget is work (cells), never seconds:
+the same inputs give the same bound on every machine, however loaded.
 
 The largest eigenvalue is the smallest of -S.
 """
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass
 
 import casadi as ca
@@ -41,9 +42,10 @@ class RefinedBound:
 
     bound: float  # guaranteed: <= the true minimum (which="min") or >= the true maximum
     sampled: float  # the extreme seen at the sampled points (the cell centres): the truth lies between
-    cells: int
-    seconds: float
+    cells: int  # cells evaluated (the work spent)
     converged: bool  # proved within the tolerance of the sampled value
+    max_cells: int = 0  # the budget it was computed with (0: not a refinement, e.g. a sum of bounds)
+    from_cache: bool = False  # read from the bounds' disk store (design.bounds_store), not computed now
 
     @property
     def tightness(self) -> float:
@@ -200,17 +202,16 @@ def _start(fn: SymmetricMatrixFunction, boxes, initial: int, samples: int, seed:
 
 
 def extreme_eigenvalue(fn: SymmetricMatrixFunction, boxes: list[tuple[np.ndarray, np.ndarray]], which: str = "min",
-                       tolerance: float = 0.02, budget: float = 10.0, initial: int = 2, batch: int = 4096,
-                       max_cells: int = 4_000_000, samples: int = 2048, seed: int = 0,
-                       by_cells: bool = False) -> RefinedBound:
+                       tolerance: float = 0.02, max_cells: int = 4_000_000, initial: int = 2, batch: int = 4096,
+                       samples: int = 2048, seed: int = 0) -> RefinedBound:
     """Guaranteed min (or max) over the union of ``boxes`` of the smallest (largest) eigenvalue of S.
 
     Proves lambda_min > mu = s - ``tolerance`` |s| (s the sampled minimum) on every cell, halving
-    the cells that do not yet pass, ``batch`` at a time, within ``budget`` seconds and
-    ``max_cells`` evaluated cells; past half the budget mu is loosened step by step (see the
-    module's docstring). ``initial`` cells per dimension that S depends on to start. With
-    ``by_cells`` the budget that loosens mu is ``max_cells``, not seconds: the bound is then the
-    same on every machine, however loaded (``budget`` stays as a safety stop).
+    the cells that do not yet pass, ``batch`` at a time, until ``max_cells`` cells are evaluated;
+    once more than 1/2, 3/4, 7/8, ... of ``max_cells`` are spent, mu is loosened step by step (see
+    the module's docstring). The first cells (``initial`` per dimension that S depends on) are
+    always evaluated, for a plain bound, whatever ``max_cells`` (0: those only). The budget is a
+    count of cells, so the bound is the same on every machine, under any load.
 
     Parameters
     ----------
@@ -223,42 +224,33 @@ def extreme_eigenvalue(fn: SymmetricMatrixFunction, boxes: list[tuple[np.ndarray
         on the largest.
     tolerance : float
         The relative distance from the sampled extreme at which the bound counts as converged.
-    budget : float
-        Seconds of refinement (loosens mu past half of it unless ``by_cells``; a stop always).
+    max_cells : int
+        The most cells evaluated beyond the first ones (the work budget).
     initial : int
         Cells per dimension that S depends on, to start.
     batch : int
         Cells tested at a time.
-    max_cells : int
-        The most cells evaluated.
     samples : int
         Seeded random points of the boxes sampled for the first estimate of the extreme.
     seed : int
         Seed of those points.
-    by_cells : bool
-        Loosen mu by the cells spent rather than the seconds (the same bound on any machine).
 
     Returns
     -------
     RefinedBound
-        The guaranteed bound, the sampled extreme, the cells evaluated, the seconds taken and
-        whether it converged; a bound of -inf (min) or inf (max) when S overflows at a sample.
+        The guaranteed bound, the sampled extreme, the cells evaluated, whether it converged and
+        ``max_cells``; a bound of -inf (min) or inf (max) when S overflows at a sample.
     """
     sign = 1.0 if which == "min" else -1.0
     target = fn if which == "min" else _Negated(fn)
-    started = time.perf_counter()
     queue, sampled = _start(target, boxes, initial, samples, seed)
     if not math.isfinite(sampled):  # an overflowing model: no finite bound exists, say so
-        return RefinedBound(-sign * math.inf, math.nan, len(queue), time.perf_counter() - started, False)
+        return RefinedBound(-sign * math.inf, math.nan, len(queue), False, max_cells)
     slack, loosest = tolerance, max(64 * tolerance, 1.0)
     mu = sampled - slack * abs(sampled)
     first, total, loosen_at = len(queue), 0, 0.5
-    while len(queue) and total < max_cells:
-        elapsed = time.perf_counter() - started
-        if total >= first and elapsed > budget:  # the first cells are always tested, for a plain bound
-            break
-        spent_past = total > loosen_at * max_cells if by_cells else elapsed > loosen_at * budget
-        if spent_past and slack < loosest:
+    while len(queue) and (total < max_cells or total < first):  # the first cells always, for a plain bound
+        if total > loosen_at * max_cells and slack < loosest:
             # a looser mu each time half the remaining budget is spent: every cell proved so far
             # still holds for it, and the rest need wider margins only
             slack, loosen_at = min(4 * slack, loosest), 0.5 * (1 + loosen_at)
@@ -274,7 +266,7 @@ def extreme_eigenvalue(fn: SymmetricMatrixFunction, boxes: list[tuple[np.ndarray
         queue = queue.join(_Cells(lo, hi, np.tile(plain[keep], 2)))
     converged = len(queue) == 0 and slack == tolerance
     bound = min(mu, float(queue.plain.min())) if len(queue) else mu
-    return RefinedBound(sign * bound, sign * sampled, total, time.perf_counter() - started, converged)
+    return RefinedBound(sign * bound, sign * sampled, total, converged, max_cells)
 
 
 __all__ = ["RefinedBound", "SymmetricMatrixFunction", "extreme_eigenvalue"]

@@ -61,15 +61,38 @@ SHRINK_STOP = 0.03  # stop re-bounding when no position bound shrinks by more th
 REFINE_TOLERANCE = 0.01
 REFINE_CELLS = 60_000  # cells per refined bound (guaranteed whatever the budget, only looser); a count,
 # not seconds, so a bound is the same on a loaded machine (the paper's arms converge within 18 000)
-REFINE_SAFETY = 10.0  # seconds: a safety stop only
 MAX_REFINED_DIMS = 4  # guaranteed refinement over at most this many dimensions, else the model bounds
 MAX_DAMPING_VERTEX_JOINTS = 4  # 2^4 vertex LMIs at most; wider damping boxes are partly norm-bounded
 LMI_MARGIN = 1e-8  # the LMIs are solved as <= -LMI_MARGIN I, then checked as <= 0
 VELOCITY_WEIGHT = 0.1  # weight of the velocity bounds in the ultimate stages' objective
 _LAMBDA_GRID = np.arange(-2.0, 2.51, 0.5)  # log10 lambda; every other point beyond 3 joints
-TIME_BUDGET = 20.0
-"""Seconds for the whole certificate at most: past it no new lambda, box or stage is tried, and
-what was proved so far is the result (each stage is proved on its own)."""
+
+
+class SolveBudget:
+    """The SDP solves a certificate may still spend (a count, never seconds, so the result is the
+    same on every machine): past them no new lambda, box or stage is tried, and what was proved
+    so far is the result (each stage is proved on its own)."""
+
+    def __init__(self, solves: int):
+        self.limit, self.spent = int(solves), 0
+
+    def take(self) -> bool:
+        """Spend one solve; False (and nothing spent) when none is left.
+
+        Returns
+        -------
+        bool
+            Whether a solve may be made.
+        """
+        if self.spent >= self.limit:
+            return False
+        self.spent += 1
+        return True
+
+    @property
+    def exhausted(self) -> bool:
+        """Whether every solve is spent."""
+        return self.spent >= self.limit
 
 
 # -- boxes and what is guaranteed on them ---------------------------------------------------
@@ -182,7 +205,6 @@ class _Context:
     ed0: np.ndarray
     q0: np.ndarray
     potential0: float  # a guaranteed upper bound of U(e0)
-    deadline: float = math.inf  # perf_counter: refinement past it tests only its first cells
 
     @property
     def n(self) -> int:
@@ -268,11 +290,9 @@ def _coriolis_function(robot, trajectory, mass: float | None, relative: bool) ->
 
 
 def _refined(fn: SymmetricMatrixFunction, boxes, which: str, ctx: _Context) -> float:
-    """A guaranteed extreme eigenvalue of fn over ``boxes``: budgeted in cells (the same on every
-    machine), stopped early only by the certificate's own time budget (then still guaranteed)."""
-    seconds = max(0.0, min(REFINE_SAFETY, ctx.deadline - time.perf_counter()))
-    return extreme_eigenvalue(fn, boxes, which, REFINE_TOLERANCE, seconds, max_cells=REFINE_CELLS,
-                              by_cells=True).bound
+    """A guaranteed extreme eigenvalue of fn over ``boxes``: budgeted in cells (REFINE_CELLS, the
+    same on every machine)."""
+    return extreme_eigenvalue(fn, boxes, which, REFINE_TOLERANCE, REFINE_CELLS).bound
 
 
 def _refined_root(fn: SymmetricMatrixFunction, boxes, ctx: _Context) -> float:
@@ -675,19 +695,20 @@ def _solve_locked(sdp: _Problem, bounds: StageBounds, vertices, lam: float, extr
     return _checked(values, bounds, lam)
 
 
-def _line_search(score, centre: float | None = None, rounds: int = 6, deadline: float = math.inf,
+def _line_search(score, budget: SolveBudget, centre: float | None = None, rounds: int = 6,
                  coarse: bool = False):
     """min over lambda of score(lambda) (inf: infeasible), searched on log10 lambda: from a
     previous stage's lambda (``centre``) by steps of 10^0.5 while the value improves, else on
     the grid _LAMBDA_GRID (every other point when ``coarse``); then golden sections of the
-    bracket around the best point. Past ``deadline`` (perf_counter) nothing new is tried.
+    bracket around the best point. Each new lambda spends one solve of ``budget``; when none is
+    left nothing new is tried.
     Returns (lambda, solution, value) or None."""
     results = {}
 
     def at(x: float) -> float:
         x = round(float(x), 9)
         if x not in results:
-            if time.perf_counter() > deadline:
+            if not budget.take():
                 return math.inf
             results[x] = score(10.0**x)
         return results[x][1]
@@ -836,9 +857,12 @@ class UltimateBound:
     invariant_set_in_region: bool
     invariant_set_inside: bool  # the invariant set lies in the operating region (holding x0 or not)
     settling_time: float
-    solve_time: float
+    solve_time: float  # seconds, information only: no result depends on it
     stages: tuple[Stage, ...] = ()
     notes: tuple[str, ...] = ()
+    solves: int = 0  # SDP solves spent (the work)
+    sdp_solves: int = 0  # the budget of solves it had
+    stopped_by_budget: bool = False  # it stopped because the solves ran out (a larger budget may do better)
 
     @property
     def invariant(self) -> Stage | None:
@@ -879,12 +903,13 @@ class UltimateBound:
                 "invariant_velocity_bound": vec(self.invariant_velocity_bound),
                 "settling_time": num(self.settling_time), "solve_time": num(self.solve_time),
                 "stages": len(self.stages), "rates": [num(s.solution.lam) for s in self.stages],
+                "solves": self.solves, "sdp_solves": self.sdp_solves, "stopped_by_budget": self.stopped_by_budget,
                 "notes": list(self.notes)}
 
 
-def _not_applicable(reason: str, started: float) -> UltimateBound:
+def _not_applicable(reason: str, started: float, budget: SolveBudget) -> UltimateBound:
     return UltimateBound(METHOD, False, None, None, math.inf, None, None, False, math.inf, False, False, math.inf,
-                         time.perf_counter() - started, (), (reason,))
+                         time.perf_counter() - started, (), (reason,), budget.spent, budget.limit, budget.exhausted)
 
 
 def _context(design, spec, b: ModelBounds, g: GainBounds, potential0: float | None) -> _Context | str:
@@ -952,17 +977,17 @@ def _shrunk(ctx: _Context, region: Box, factor: float) -> StageBounds:
     return stage_bounds(ctx, Box(tuple(factor * np.asarray(region.error)), region.velocity), math.inf)
 
 
-def _first_stage(ctx: _Context, initial: _Initial, deadline: float) -> tuple[StageBounds, Solution, float] | None:
+def _first_stage(ctx: _Context, initial: _Initial, budget: SolveBudget) -> tuple[StageBounds, Solution, float] | None:
     """The invariant stage on the first box of ``_first_boxes`` whose set contains the initial
     error (or, failing that, the best of them; for a regional family the largest feasible one).
     Returns (bounds, solution, V_0's level at the initial error) or None."""
     best = None
     for bounds in _first_boxes(ctx):
-        if time.perf_counter() > deadline:
+        if budget.exhausted:
             break
         if not bounds.finite:
             continue
-        found = _line_search(_invariant_score(bounds, initial), deadline=deadline, coarse=ctx.n > 3)
+        found = _line_search(_invariant_score(bounds, initial), budget, coarse=ctx.n > 3)
         if found is None:
             continue
         _, sol, value = found
@@ -1008,11 +1033,11 @@ _SOLVED_LOCK = threading.Lock()
 _SOLVED_MOST = 64
 
 
-def _inputs_digest(design, spec, bounds, gains, potential0, budget) -> str | None:
+def _inputs_digest(design, spec, bounds, gains, potential0, solves) -> str | None:
     """SHA-256 of everything the SDP certificate is a function of (None if it cannot be pickled)."""
     try:
         data = pickle.dumps((design.robot, design.trajectory, design.scenario, design.family,
-                             np.asarray(design.theta, float), spec, bounds, gains, potential0, budget), protocol=5)
+                             np.asarray(design.theta, float), spec, bounds, gains, potential0, solves), protocol=5)
     except Exception:  # noqa: BLE001 - an unpicklable input is only not remembered
         return None
     return hashlib.sha256(data).hexdigest()
@@ -1030,14 +1055,14 @@ def forget_solved() -> None:
 
 
 def ultimate_bound(design, spec, bounds: ModelBounds, gains: GainBounds, potential0: float | None = None,
-                   budget: float = TIME_BUDGET) -> UltimateBound:
+                   solves: int | None = None) -> UltimateBound:
     """The SDP certificate of a design on the spec's uncertainty set and operating region, from
     the guaranteed model and gain bounds certify computes (``potential0``: a guaranteed upper
     bound of U at the initial error, computed when not given). Never raises for infeasible
-    LMIs: ``feasible`` is then False and ``notes`` says why. ``budget``: seconds at most
-    (TIME_BUDGET). A process remembers the last certificates it solved by their inputs, so a
-    design certified by certify, compare and a report within one process is solved once (and
-    the three cannot disagree when the time budget runs out at different points).
+    LMIs: ``feasible`` is then False and ``notes`` says why. ``solves``: SDP solves at most
+    (default: the spec's ``sdp_solves``), a count, so the result is the same on every machine
+    and under any load. A process remembers the last certificates it solved by their inputs, so
+    a design certified by certify, compare and a report within one process is solved once.
 
     Parameters
     ----------
@@ -1051,20 +1076,21 @@ def ultimate_bound(design, spec, bounds: ModelBounds, gains: GainBounds, potenti
         The gain bounds on the region.
     potential0 : float, optional
         A guaranteed upper bound of U at the initial error.
-    budget : float
-        Seconds at most.
+    solves : int, optional
+        SDP solves at most (default ``spec.sdp_solves``).
 
     Returns
     -------
     UltimateBound
         The bound, its invariant set and stages, or why there is none.
     """
-    key = _inputs_digest(design, spec, bounds, gains, potential0, budget)
+    solves = int(spec.sdp_solves if solves is None else solves)
+    key = _inputs_digest(design, spec, bounds, gains, potential0, solves)
     with _SOLVED_LOCK:
         if key is not None and key in _SOLVED:
             _SOLVED.move_to_end(key)
             return _SOLVED[key]
-    result = _solve_ultimate(design, spec, bounds, gains, potential0, budget)
+    result = _solve_ultimate(design, spec, bounds, gains, potential0, solves)
     if key is not None:
         with _SOLVED_LOCK:
             _SOLVED[key] = result
@@ -1074,30 +1100,31 @@ def ultimate_bound(design, spec, bounds: ModelBounds, gains: GainBounds, potenti
 
 
 def _solve_ultimate(design, spec, bounds: ModelBounds, gains: GainBounds, potential0: float | None,
-                    budget: float) -> UltimateBound:
+                    solves: int) -> UltimateBound:
     """ultimate_bound, solved."""
-    started = time.perf_counter()
-    deadline = started + budget
+    started = time.perf_counter()  # only for solve_time, which changes no result
+    budget = SolveBudget(solves)
     ctx = _context(design, spec, bounds, gains, potential0)
     if isinstance(ctx, str):
-        return _not_applicable(ctx, started)
-    ctx = replace(ctx, deadline=deadline)
+        return _not_applicable(ctx, started, budget)
     initial = _initial(ctx)
-    first = _first_stage(ctx, initial, deadline)
+    first = _first_stage(ctx, initial, budget)
     if first is None:
         return _not_applicable("infeasible: no lambda makes the invariant-set LMIs feasible on the region"
                                + (" or with a bound on ||q~||" if ctx.is_global else "")
-                               + (f" (time budget {budget:g} s spent)" if time.perf_counter() > deadline else ""),
-                               started)
+                               + (f" (the budget of {solves} SDP solves spent: [certificate] sdp_solves)"
+                                  if budget.exhausted else ""), started, budget)
     b0, sol0, x0_level = first
     level = max(1.0, sol0.rho)
     contains = x0_level <= 1.0
     stages = [Stage("invariant", b0, sol0, level, 0.0, level)]
     box = _settled_box(stages[0], b0.box)
-    notes = []
+    notes, stopped = [], False
     while len(stages) < MAX_STAGES:
-        if time.perf_counter() > deadline:
-            notes.append(f"time budget {budget:g} s spent after {len(stages)} stage(s)")
+        if budget.exhausted:
+            stopped = True
+            notes.append(f"the budget of {solves} SDP solves spent after {len(stages)} stage(s) "
+                         "([certificate] sdp_solves)")
             break
         prev = stages[-1]
         e_norm = min(float(np.linalg.norm(box.error)), prev.solution.e_norm((1 + SETTLE_MARGIN) * prev.rho))
@@ -1105,7 +1132,12 @@ def _solve_ultimate(design, spec, bounds: ModelBounds, gains: GainBounds, potent
         if not b.finite:
             notes.append(f"stage {len(stages) + 1}: a bound is not finite on the box, stopped")
             break
-        found = _line_search(_ultimate_score(b), centre=prev.solution.lam, deadline=deadline)
+        found = _line_search(_ultimate_score(b), budget, centre=prev.solution.lam)
+        if found is None and budget.exhausted:
+            stopped = True
+            notes.append(f"stage {len(stages) + 1}: the budget of {solves} SDP solves spent, stopped "
+                         "([certificate] sdp_solves)")
+            break
         if found is None:
             notes.append(f"stage {len(stages) + 1}: the LMIs are infeasible on the box, stopped")
             break
@@ -1133,8 +1165,9 @@ def _solve_ultimate(design, spec, bounds: ModelBounds, gains: GainBounds, potent
                  f"error (V_0 there <= {x0_level:.4g} of the invariant level)")
     return UltimateBound(METHOD, True, tuple(ultimate[:n].tolist()), tuple(ultimate[n:].tolist()), state,
                          tuple(inv[:n].tolist()), tuple(inv[n:].tolist()), contains, x0_level, contains and inside,
-                         inside, settle, time.perf_counter() - started, tuple(general), tuple(notes))
+                         inside, settle, time.perf_counter() - started, tuple(general), tuple(notes), budget.spent,
+                         budget.limit, stopped)
 
 
-__all__ = ["Box", "MAX_STAGES", "METHOD", "SETTLE_MARGIN", "Solution", "Stage", "StageBounds", "TIME_BUDGET",
+__all__ = ["Box", "MAX_STAGES", "METHOD", "SETTLE_MARGIN", "Solution", "Stage", "SolveBudget", "StageBounds",
            "UltimateBound", "forget_solved", "stage_bounds", "ultimate_bound"]

@@ -11,6 +11,7 @@ import argparse
 import json
 import math
 import os
+import signal
 import sys
 import time
 from dataclasses import replace
@@ -76,10 +77,40 @@ def _simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+class _WallLimit(BaseException):
+    """``certify --wall-limit`` ran out: a BaseException, so no ``except Exception`` inside the
+    library can turn it into a quieter number; it stops the command (exit 1)."""
+
+
+def _count_flag(flag: str, value: int | None, most: int) -> int | None:
+    """A work-budget flag's value, checked like the file's key it overrides."""
+    if value is not None and not 0 <= value <= most:
+        raise ConfigError(flag, f"a whole number from 0 to {most}", value)
+    return value
+
+
+def _wall_limit(seconds: float | None) -> None:
+    """Arm ``--wall-limit``: past it the command stops with exit 1, never with a result."""
+    if seconds is None:
+        return
+    if not (math.isfinite(seconds) and seconds > 0):
+        raise ConfigError("--wall-limit", "a positive number of seconds", seconds)
+
+    def stop(signum, frame):
+        raise _WallLimit(f"certify stopped: --wall-limit {seconds:g} s reached before the certificate was finished "
+                         "(a guard, not a budget: no result is given; the work budgets are [certificate] "
+                         "refine_cells and sdp_solves)")
+    signal.signal(signal.SIGALRM, stop)
+    signal.setitimer(signal.ITIMER_REAL, seconds)
+
+
 def _certify(args: argparse.Namespace) -> int:
     from .design.certificate import certify
-    from .design.files import load_design
+    from .design.files import REFINE_CELLS_MAX, SDP_SOLVES_MAX, load_design
 
+    refine_cells = _count_flag("--refine-cells", args.refine_cells, REFINE_CELLS_MAX)
+    sdp_solves = _count_flag("--sdp-solves", args.sdp_solves, SDP_SOLVES_MAX)
+    _wall_limit(args.wall_limit)
     design = load_design(args.file)
     try:
         spec = design.certificate_spec()
@@ -87,7 +118,15 @@ def _certify(args: argparse.Namespace) -> int:
         raise exc.in_file(args.file) from None
     if args.bounds:
         spec = replace(spec, mode=args.bounds)
-    cert = certify(design, spec)
+    if refine_cells is not None:
+        spec = replace(spec, refine_cells=refine_cells)
+    if sdp_solves is not None:
+        spec = replace(spec, sdp_solves=sdp_solves)
+    try:
+        cert = certify(design, spec)
+    finally:
+        if args.wall_limit is not None:
+            signal.setitimer(signal.ITIMER_REAL, 0)
     if args.json:
         _say(json.dumps({"design": design.name, "family": design.family.name, **cert.to_dict()}, indent=2,
                         allow_nan=False))
@@ -125,9 +164,24 @@ def _certificate_text(name: str, family: str, cert) -> str:
         worst = max(b.refinement.items(), key=lambda item: item[1].tightness)
         lines.append(f"  refined bounds: {len(b.refinement)}, loosest {worst[0]} {worst[1].bound:.4g} against sampled "
                      f"{worst[1].sampled:.4g} ({worst[1].tightness:.1%})")
+        lines.append("  " + _work_line(b.refinement, cert.ultimate))
     lines += [f"  note: {note}" for note in cert.notes]
     lines.append(f"  verdict: {VERDICT_MEANING[cert.verdict]}")
     return "\n".join(lines)
+
+
+def _work_line(refinement: dict, ultimate) -> str:
+    """The work the certificate spent, and which bounds came from the bounds store."""
+    refined = {name: r for name, r in refinement.items() if r.max_cells}
+    cells = sum(r.cells for r in refined.values())
+    open_ = [name for name, r in refined.items() if not r.converged]
+    cached = [name for name, r in refinement.items() if r.from_cache]
+    text = f"work: {cells} cells over {len(refined)} refinements"
+    text += f" ({', '.join(open_)} not converged)" if open_ else " (all converged)"
+    if ultimate is not None and ultimate.sdp_solves:
+        text += f"; SDP {ultimate.solves} of {ultimate.sdp_solves} solves" + (
+            " (stopped by the budget)" if ultimate.stopped_by_budget else "")
+    return text + (f"; from the bounds store: {', '.join(cached)}" if cached else "; nothing from the bounds store")
 
 
 VERDICT_MEANING = {
@@ -188,6 +242,42 @@ def _budget(value: int | None) -> int | None:
     if value < 1:
         raise ConfigError("--budget", "a positive whole number of evaluations per run", value)
     return value
+
+
+def _cache(args: argparse.Namespace) -> int:
+    """``cache info``: the folder and what it holds; ``cache clear``: remove gainbench's files."""
+    from .design.bounds_store import clear_store, stored_held
+    from .sim.cache_files import checked_cache_dir
+    from .sim.compile import cache_dir, clear_compiled, compiled_held
+
+    folder = cache_dir()
+    if args.action == "info":
+        if not folder.exists():
+            _say(f"cache folder {folder}: does not exist yet (nothing compiled or stored)")
+            return 0
+        checked_cache_dir(folder)
+        libraries, bounds = compiled_held(folder), stored_held(folder)
+        _say(f"cache folder {folder}\n"
+             f"  compiled libraries: {libraries.files} ({_size(libraries.bytes)} with their records)\n"
+             f"  stored bounds: {bounds.files} ({_size(bounds.bytes)})\n"
+             f"  total: {_size(libraries.bytes + bounds.bytes)}")
+        return 0
+    if not folder.exists():
+        _say(f"cache folder {folder}: does not exist; nothing to clear")
+        return 0
+    checked_cache_dir(folder)
+    libraries, bounds = clear_compiled(folder), clear_store(folder)
+    _say(f"cache folder {folder}: removed {libraries} compiled libraries (with their records) and {bounds} stored "
+         "bounds")
+    return 0
+
+
+def _size(count: int) -> str:
+    """A byte count in words: 512 B, 3.4 kB, 12.1 MB."""
+    for unit, scale in (("MB", 1e6), ("kB", 1e3)):
+        if count >= scale:
+            return f"{count / scale:.1f} {unit}"
+    return f"{count} B"
 
 
 def _report(args: argparse.Namespace) -> int:
@@ -285,6 +375,13 @@ def build_parser() -> argparse.ArgumentParser:
     cert.add_argument("file", help="design TOML file with a [certificate] table")
     cert.add_argument("--bounds", choices=("paper", "tight"), help="bounds mode (default: the file's, else paper)")
     cert.add_argument("--json", action="store_true", help="print one JSON object")
+    cert.add_argument("--refine-cells", type=int, metavar="N",
+                      help="cells per refined model bound (overrides the file's [certificate] refine_cells)")
+    cert.add_argument("--sdp-solves", type=int, metavar="N",
+                      help="SDP solves of the ultimate bound at most (overrides the file's [certificate] sdp_solves)")
+    cert.add_argument("--wall-limit", type=float, metavar="SECONDS",
+                      help="stop with exit 1 and no result after SECONDS of wall time (a guard: results never "
+                           "depend on time)")
     cert.set_defaults(run=_certify)
     run = sub.add_parser("run", help="run (or resume) an optimisation campaign", parents=[cache])
     run.add_argument("file", help="campaign TOML file")
@@ -309,6 +406,11 @@ def build_parser() -> argparse.ArgumentParser:
     cmp_.add_argument("-o", "--output", help="also write a PDF with the Figure 1 panels overlaid")
     cmp_.add_argument("--json", action="store_true", help="print one JSON object")
     cmp_.set_defaults(run=_compare)
+    cch = sub.add_parser("cache", help="show or clear the compile cache folder (compiled libraries, stored bounds)",
+                         parents=[cache])
+    cch.add_argument("action", choices=("info", "clear"),
+                     help="info: the folder, its libraries and stored bounds; clear: remove them")
+    cch.set_defaults(run=_cache)
     sch = sub.add_parser("schema", help="print the JSON Schema of design or campaign files (for editors)")
     sch.add_argument("kind", choices=("design", "campaign"), help="which file kind")
     sch.set_defaults(run=_schema)
@@ -342,6 +444,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except GainbenchError as exc:
         print(f"gainbench: error: {exc}", file=sys.stderr)
         return exc.exit_code
+    except _WallLimit as exc:
+        print(f"gainbench: error: {exc}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print("gainbench: interrupted", file=sys.stderr)
         return 130

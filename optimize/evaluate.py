@@ -174,7 +174,7 @@ class Evaluator:
         """Model bounds: they depend on the study only, so every family of a campaign shares them."""
         cert = self.study.certificate
         return model_bounds(self.study.robot, self.study.trajectory, self.study.scenario, cert.uncertainty, cert.mode,
-                            cert.tolerance, cert.time_budget)
+                            cert.tolerance, cert.refine_cells)
 
     @property
     def metrics(self) -> tuple[str, ...]:

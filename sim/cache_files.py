@@ -7,7 +7,9 @@ files in one folder and trust nothing they did not write themselves:
   one is created 0o700): ``checked_cache_dir``;
 - every file is opened without following links and must be a regular file owned by the user, not
   writable by group or others: ``opened``, ``read_checked``, ``file_digest``;
-- writers and readers of one entry serialise on a ``flock``: ``locked``.
+- writers and readers of one entry serialise on a ``flock``: ``locked``;
+- what the folder holds is counted by ``measured`` and removed, one entry under its lock at a
+  time, by ``remove_entry`` (``gainbench cache info`` and ``gainbench cache clear``).
 
 A file or folder that fails a check is a fault of the machine: ``EnvironmentFault``.
 """
@@ -16,9 +18,11 @@ from __future__ import annotations
 import fcntl
 import hashlib
 import os
+import re
 import stat
 from collections.abc import Iterator
 from contextlib import contextmanager
+from dataclasses import dataclass
 from pathlib import Path
 
 from .errors import EnvironmentFault
@@ -215,4 +219,89 @@ def _unsafe(path: Path, why: str) -> EnvironmentFault:
                             f"delete it (it is rebuilt), {CHOOSE}")
 
 
-__all__ = ["CHOOSE", "checked_cache_dir", "file_digest", "locked", "opened", "read_checked", "reason"]
+@dataclass(frozen=True)
+class FilesHeld:
+    """How many files of one kind a cache folder holds, and their total size in bytes."""
+
+    files: int
+    bytes: int
+
+
+def named(folder: Path, pattern: re.Pattern) -> list[Path]:
+    """The entries of ``folder`` whose whole name matches ``pattern``, sorted (links are listed,
+    never followed).
+
+    Parameters
+    ----------
+    folder : Path
+        The cache folder (checked by the caller).
+    pattern : re.Pattern
+        The names of one kind of file the cache writes.
+
+    Returns
+    -------
+    list of Path
+        The matching entries.
+    """
+    try:
+        names = os.listdir(folder)
+    except FileNotFoundError:
+        return []
+    except OSError as exc:
+        raise EnvironmentFault(f"cannot list the compile cache {folder}: {reason(exc)}; fix it, {CHOOSE}") from exc
+    return [folder / name for name in sorted(names) if pattern.fullmatch(name)]
+
+
+def measured(paths: list[Path]) -> FilesHeld:
+    """How many of ``paths`` exist and their total size (of the entries themselves: a link's own size).
+
+    Parameters
+    ----------
+    paths : list of Path
+        Files of the cache.
+
+    Returns
+    -------
+    FilesHeld
+        The count and the bytes.
+    """
+    count = size = 0
+    for path in paths:
+        try:
+            st = os.lstat(path)
+        except FileNotFoundError:
+            continue
+        count, size = count + 1, size + st.st_size
+    return FilesHeld(count, size)
+
+
+def remove_entry(lock: Path, paths: list[Path]) -> int:
+    """Remove the files of one cache entry (in the order given: a record before its library)
+    under an exclusive lock of ``lock``, so no reader of the entry sees half of it.
+
+    Parameters
+    ----------
+    lock : Path
+        The entry's lock file (kept: a process waiting on it keeps a valid lock).
+    paths : list of Path
+        Its files.
+
+    Returns
+    -------
+    int
+        How many files were removed.
+    """
+    removed = 0
+    with locked(lock, exclusive=True):
+        for path in paths:
+            try:
+                os.unlink(path)  # a link is removed itself, never what it points to
+                removed += 1
+            except FileNotFoundError:
+                continue
+            except OSError as exc:
+                raise EnvironmentFault(f"cannot remove {path}: {reason(exc)}; fix it, {CHOOSE}") from exc
+    return removed
+
+
+__all__ = ["CHOOSE", "FilesHeld", "checked_cache_dir", "measured", "named", "remove_entry", "file_digest", "locked", "opened", "read_checked", "reason"]

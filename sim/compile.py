@@ -26,6 +26,7 @@ from __future__ import annotations
 import ctypes
 import hashlib
 import os
+import re
 import shutil
 import subprocess
 import tempfile
@@ -37,7 +38,8 @@ from pathlib import Path
 
 import casadi as ca
 
-from .cache_files import checked_cache_dir, file_digest, locked, read_checked, reason
+from .cache_files import (FilesHeld, checked_cache_dir, file_digest, locked, measured, named, read_checked, reason,
+                          remove_entry)
 from .errors import CompileError, EnvironmentFault
 
 # -fvisibility=hidden keeps CasADi's helpers (casadi_sq, casadi_fabs, ...) out of the PLT so they inline;
@@ -140,6 +142,51 @@ class _Entry:
     @property
     def lock(self) -> Path:
         return self.library.with_name(f".{self.library.stem}.lock")
+
+
+LIBRARY_NAME = re.compile(r"[A-Za-z0-9_]+_[0-9a-f]{24}\.so")
+"""The names of the libraries the cache builds (``NAME_KEY.so``, KEY 24 hex digits)."""
+
+
+def compiled_held(folder: Path) -> FilesHeld:
+    """The compiled libraries a cache folder holds (records not counted) and the bytes of the
+    libraries and their records together.
+
+    Parameters
+    ----------
+    folder : Path
+        The cache folder (checked by the caller).
+
+    Returns
+    -------
+    FilesHeld
+        How many libraries, and the bytes of them and their records.
+    """
+    libraries = named(folder, LIBRARY_NAME)
+    records = [_Entry(library).record for library in libraries]
+    return FilesHeld(measured(libraries).files, measured(libraries + records).bytes)
+
+
+def clear_compiled(folder: Path) -> int:
+    """Remove every compiled library of a cache folder and its record, each under its exclusive
+    lock (the record first: a reader then rebuilds rather than loading half an entry).
+
+    Parameters
+    ----------
+    folder : Path
+        The cache folder (checked by the caller).
+
+    Returns
+    -------
+    int
+        How many libraries were removed.
+    """
+    removed = 0
+    for library in named(folder, LIBRARY_NAME):
+        entry = _Entry(library)
+        remove_entry(entry.lock, [entry.record, entry.library])
+        removed += 1
+    return removed
 
 
 def generate_source(fn: ca.Function) -> str:
@@ -352,5 +399,6 @@ def _unwritable(folder: Path, exc: OSError) -> EnvironmentFault:
                             f"fix it and continue with --resume")
 
 
-__all__ = ["CompiledFunction", "DEFAULT_FLAGS", "ENV_VAR", "FILE_MODE", "RECORD_SUFFIX", "cache_dir", "find_compiler",
+__all__ = ["CompiledFunction", "DEFAULT_FLAGS", "ENV_VAR", "FILE_MODE", "LIBRARY_NAME", "RECORD_SUFFIX", "cache_dir",
+           "clear_compiled", "compiled_held", "find_compiler",
            "generate_source", "load_compiled", "load_library", "use_cache_dir"]

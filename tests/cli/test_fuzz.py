@@ -44,7 +44,7 @@ from support.campaign_files import small_campaign_text
 ROOT = Path(__file__).resolve().parents[2]
 EXAMPLES = ROOT / "examples"
 CASE_SECONDS = 15.0  # a command slower than this is a hang (a legitimate one takes a second or two)
-REFINE_SECONDS = 0.5  # certify a design only if it asks for at most this much refinement per bound (8 bounds)
+REFINE_CELLS = 8192  # certify a design only if it asks for at most this many cells per refined bound (8 bounds)
 MESSAGE_CHARS = 1000  # an error line longer than this floods the terminal
 SHORT = {"horizon": 0.05, "tail_start": 0.02}  # 50 RK4 steps of 1 ms
 
@@ -59,7 +59,7 @@ def _short(data: dict) -> dict:
     """The design with a 50-step horizon and a short refinement budget (fast to simulate and certify)."""
     data = copy.deepcopy(data)
     data["scenario"].update(SHORT)
-    data.setdefault("certificate", {})["time_budget"] = 0.2
+    data.setdefault("certificate", {})["refine_cells"] = 4096
     return data
 
 
@@ -494,19 +494,19 @@ def design_outcomes(case: Case) -> list[tuple[str, Outcome]]:
             steps = design.scenario.horizon / design.scenario.dt
             simulate = ["simulate", str(file), "--json"]
             certify = ["certify", str(file), "--json"]
-            out += [("certify", run_command(certify) if _refinement(design) <= REFINE_SECONDS else
-                     Outcome("skipped", "the file asks for more refinement time than a case may take")),
+            out += [("certify", run_command(certify) if _refinement(design) <= REFINE_CELLS else
+                     Outcome("skipped", "the file asks for more refinement than a case may take")),
                     ("simulate", run_command(simulate) if steps <= VM_STEPS else run_process(simulate))]
         elif parsed.kind == "refused":  # the commands must refuse it the same way
             out.append(("certify", run_command(["certify", str(file), "--json"])))
         return out
 
 
-def _refinement(design) -> float:
-    """The seconds of refinement per bound the design's [certificate] asks for (0: none, or
+def _refinement(design) -> int:
+    """The cells of refinement per bound the design's [certificate] asks for (0: none, or
     one that certify will refuse)."""
     try:
-        return design.certificate_spec().time_budget
+        return design.certificate_spec().refine_cells
     except GainbenchError:
         return 0.0
 

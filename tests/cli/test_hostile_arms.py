@@ -38,7 +38,7 @@ payload_min = 0.0
 payload_max = 1.0
 error_bound = {region}
 velocity_error_bound = [10.0, 10.0]
-time_budget = 0.2
+refine_cells = 4096
 [controller]
 family = "linear_pd"
 [controller.gains]

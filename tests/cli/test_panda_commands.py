@@ -25,7 +25,7 @@ def _campaign(tmp_path: Path) -> Path:
     """A short Panda campaign: the example's study, 2 s, linear PD+ searched around its gains."""
     design = PANDA.read_text()
     study = design[design.index("[robot]"):design.index("[controller]")]
-    study = study.replace("horizon = 10.0", "horizon = 2.0").replace("time_budget = 30.0", "time_budget = 2.0")
+    study = study.replace("horizon = 10.0", "horizon = 2.0").replace("[certificate]\n", "[certificate]\nrefine_cells = 20000\n")
     text = f'''name = "panda_small"
 budget = 12
 seeds = [1]
@@ -67,7 +67,7 @@ def test_the_panda_runs_through_every_command(tmp_path):
     assert len(result["peak_torque"]) == 7 and all(p <= l for p, l in zip(result["peak_torque"], [87] * 4 + [12] * 3))
 
     short = tmp_path / "panda_short.toml"
-    short.write_text(PANDA.read_text().replace("time_budget = 30.0", "time_budget = 2.0"))
+    short.write_text(PANDA.read_text().replace("[certificate]\n", "[certificate]\nrefine_cells = 20000\n"))
     cert = _gainbench("certify", str(short), "--json")
     assert cert.returncode in (0, 1, 3), cert.stderr  # a verdict, never a crash
     verdict = json.loads(cert.stdout)

@@ -71,9 +71,9 @@ def test_a_loose_m1_names_the_bound_its_sample_and_the_option():
     from gainbench.design.files import load_design
 
     design = load_design(ROOT / "examples" / "three_link_linear.toml")
-    coarse = replace(design.certificate_spec(), tolerance=50.0, time_budget=0.0)  # no refinement at all
+    coarse = replace(design.certificate_spec(), tolerance=50.0, refine_cells=0)  # the first cells only
     cert = certify(design, coarse)
     if cert.bounds.m1 > 0:
         pytest.skip("the first grid already resolves m1 for this arm")
     failure = next(c for c in cert.failures if c.key == "m1_positive")
-    assert "sampled minimum" in failure.detail and "tolerance" in failure.detail and "time_budget" in failure.detail
+    assert "sampled minimum" in failure.detail and "tolerance" in failure.detail and "refine_cells" in failure.detail

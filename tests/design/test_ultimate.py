@@ -21,7 +21,7 @@ import pytest
 
 from gainbench.design.certificate import certify
 from gainbench.design.files import load_design
-from gainbench.design.ultimate import TIME_BUDGET, ultimate_bound
+from gainbench.design.ultimate import ultimate_bound
 from gainbench.sim.closed_loop import ClosedLoop
 from gainbench.sim.dynamics import build_dynamics
 from gainbench.sim.simulator import Simulator
@@ -93,8 +93,8 @@ def test_the_paper_designs_meet_the_issue_targets(certificates):
         ratio = np.asarray(u.position_bound) / np.asarray(tail)
         assert np.all(ratio >= 1.0), (name, ratio)  # a bound below the simulated error would be wrong
         assert np.all(ratio <= 10.0), (name, ratio)
-        assert u.solve_time < TIME_BUDGET + 5.0, u.solve_time  # within its budget (the 5 s target: README, timed
-        # side by side there; a timed assertion here would flake on a shared machine)
+        assert 0 < u.solves <= u.sdp_solves and not u.stopped_by_budget, (u.solves, u.notes)  # within its budget
+        # of solves (a count: the 5 s target is the README's, timed there; a timed assertion would flake)
         assert u.state_bound >= max(u.position_bound)
     # Theorem 1's radius is 10^4 to 10^6 times larger than these
     assert certificates["paper_linear"].r > 100 * certificates["paper_linear"].ultimate.state_bound

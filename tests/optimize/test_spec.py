@@ -234,7 +234,8 @@ LIMITS = {
                                 "trajectory.q[1]", "q = inf at t = 1 s"),
     "a 1e6 kg payload": (_swap("payload = 1.0", "payload = 1e6"), "scenario.payload", "a number <= 100000.0"),
     "an endless refinement budget": (_swap("velocity_error_bound = [10.0, 10.0]", "velocity_error_bound = [10.0, 10.0]"
-                                           "\ntime_budget = 1e299"), "certificate.time_budget", "a number <= 600.0"),
+                                           "\nrefine_cells = 1000000000000"), "certificate.refine_cells",
+                                     "a whole number <= 100000000"),
     "a check name of 100 000 characters": (small_campaign_text() + f'\n[[check]]\nname = "{"x" * 100_000}"\n',
                                            "check[1].name", "a label of 1 to 100 printable characters"),
 }

@@ -1,0 +1,17 @@
+"""The work budgets of a certificate: counts of cells and solver calls, never seconds.
+
+A certificate is worth something only if a reviewer who runs the same file gets the same
+result, so every refinement and search inside one is bounded by work, whatever the machine's
+speed or load. These are the defaults of the ``[certificate]`` keys that set them
+(``design.files.CertificateTable``) and of the functions that take them.
+"""
+from __future__ import annotations
+
+MODEL_REFINE_CELLS = 400_000
+"""Cells per refined model bound of Theorem 1 (``[certificate] refine_cells``): mu is loosened
+once more than 1/2, 3/4, 7/8, ... of them are spent (``design.refine``)."""
+SDP_SOLVES = 120
+"""SDP solves of the ultimate bound at most (``[certificate] sdp_solves``): past them no new
+lambda, box or stage is tried, and what was proved so far is the result."""
+
+__all__ = ["MODEL_REFINE_CELLS", "SDP_SOLVES"]

@@ -7,10 +7,12 @@ speed or load. These are the defaults of the ``[certificate]`` keys that set the
 """
 from __future__ import annotations
 
-MODEL_REFINE_CELLS = 400_000
+MODEL_REFINE_CELLS = 2_000_000
 """Cells per refined model bound of Theorem 1 (``[certificate] refine_cells``): mu is loosened
-once more than 1/2, 3/4, 7/8, ... of them are spent (``design.refine``)."""
-SDP_SOLVES = 120
+once more than 1/2, 3/4, 7/8, ... of them are spent (``design.refine``). The UR5 example's m1
+converges after 979 264 cells, so it needs a budget of twice that before its first loosening:
+2 000 000 proves examples/ur5_linear.toml; the planar arms' bounds converge far inside it."""
+SDP_SOLVES = 200
 """SDP solves of the ultimate bound at most (``[certificate] sdp_solves``): past them no new
 lambda, box or stage is tried, and what was proved so far is the result."""
 

@@ -254,8 +254,10 @@ class AlphaRhoSearch:
         if not np.isfinite(values[best]):
             return None
         start = np.array([s[best], w[best]])
+        # work, never time: at most 2000 iterations of at most 4 evaluations each (reflect, expand
+        # or contract, and a shrink of the 2 other vertices), so maxfev never stops it first
         result = minimize(lambda x: float(score(x[0], x[1], index)), start, method="Nelder-Mead",
-                          options={"xatol": 1e-6, "fatol": 1e-10, "maxiter": 2000})
+                          options={"xatol": 1e-6, "fatol": 1e-10, "maxiter": 2000, "maxfev": 8_003})
         x = result.x if result.fun <= values[best] else start
         return float(x[0]), float(x[1])
 

@@ -74,7 +74,7 @@ class SolveBudget:
     so far is the result (each stage is proved on its own)."""
 
     def __init__(self, solves: int):
-        self.limit, self.spent = int(solves), 0
+        self.limit, self.spent, self.refused = int(solves), 0, False
 
     def take(self) -> bool:
         """Spend one solve; False (and nothing spent) when none is left.
@@ -85,6 +85,7 @@ class SolveBudget:
             Whether a solve may be made.
         """
         if self.spent >= self.limit:
+            self.refused = True  # a solve was wanted and not made: a larger budget may prove more
             return False
         self.spent += 1
         return True
@@ -93,6 +94,19 @@ class SolveBudget:
     def exhausted(self) -> bool:
         """Whether every solve is spent."""
         return self.spent >= self.limit
+
+    def left(self) -> bool:
+        """Whether a solve is left for new work (a new box or stage); when none is, the work was
+        wanted and not done, which ``refused`` records.
+
+        Returns
+        -------
+        bool
+            Whether a solve is left.
+        """
+        if self.exhausted:
+            self.refused = True
+        return not self.exhausted
 
 
 # -- boxes and what is guaranteed on them ---------------------------------------------------
@@ -909,7 +923,7 @@ class UltimateBound:
 
 def _not_applicable(reason: str, started: float, budget: SolveBudget) -> UltimateBound:
     return UltimateBound(METHOD, False, None, None, math.inf, None, None, False, math.inf, False, False, math.inf,
-                         time.perf_counter() - started, (), (reason,), budget.spent, budget.limit, budget.exhausted)
+                         time.perf_counter() - started, (), (reason,), budget.spent, budget.limit, budget.refused)
 
 
 def _context(design, spec, b: ModelBounds, g: GainBounds, potential0: float | None) -> _Context | str:
@@ -983,7 +997,7 @@ def _first_stage(ctx: _Context, initial: _Initial, budget: SolveBudget) -> tuple
     Returns (bounds, solution, V_0's level at the initial error) or None."""
     best = None
     for bounds in _first_boxes(ctx):
-        if budget.exhausted:
+        if not budget.left():
             break
         if not bounds.finite:
             continue
@@ -1113,18 +1127,15 @@ def _solve_ultimate(design, spec, bounds: ModelBounds, gains: GainBounds, potent
         return _not_applicable("infeasible: no lambda makes the invariant-set LMIs feasible on the region"
                                + (" or with a bound on ||q~||" if ctx.is_global else "")
                                + (f" (the budget of {solves} SDP solves spent: [certificate] sdp_solves)"
-                                  if budget.exhausted else ""), started, budget)
+                                  if budget.refused else ""), started, budget)
     b0, sol0, x0_level = first
     level = max(1.0, sol0.rho)
     contains = x0_level <= 1.0
     stages = [Stage("invariant", b0, sol0, level, 0.0, level)]
     box = _settled_box(stages[0], b0.box)
-    notes, stopped = [], False
+    notes = []
     while len(stages) < MAX_STAGES:
-        if budget.exhausted:
-            stopped = True
-            notes.append(f"the budget of {solves} SDP solves spent after {len(stages)} stage(s) "
-                         "([certificate] sdp_solves)")
+        if not budget.left():
             break
         prev = stages[-1]
         e_norm = min(float(np.linalg.norm(box.error)), prev.solution.e_norm((1 + SETTLE_MARGIN) * prev.rho))
@@ -1134,9 +1145,6 @@ def _solve_ultimate(design, spec, bounds: ModelBounds, gains: GainBounds, potent
             break
         found = _line_search(_ultimate_score(b), budget, centre=prev.solution.lam)
         if found is None and budget.exhausted:
-            stopped = True
-            notes.append(f"stage {len(stages) + 1}: the budget of {solves} SDP solves spent, stopped "
-                         "([certificate] sdp_solves)")
             break
         if found is None:
             notes.append(f"stage {len(stages) + 1}: the LMIs are infeasible on the box, stopped")
@@ -1148,6 +1156,9 @@ def _solve_ultimate(design, spec, bounds: ModelBounds, gains: GainBounds, potent
         box = new
         if np.all(shrink[:n] < SHRINK_STOP):
             break
+    if budget.refused:
+        notes.append(f"the budget of {solves} SDP solves ran out after {len(stages)} stage(s) ([certificate] "
+                     "sdp_solves): a larger one may prove a smaller bound")
     general = _chain(stages, level)
     x0_chain = _chain(stages, x0_level * level) if contains else general
     n = ctx.n
@@ -1166,7 +1177,7 @@ def _solve_ultimate(design, spec, bounds: ModelBounds, gains: GainBounds, potent
     return UltimateBound(METHOD, True, tuple(ultimate[:n].tolist()), tuple(ultimate[n:].tolist()), state,
                          tuple(inv[:n].tolist()), tuple(inv[n:].tolist()), contains, x0_level, contains and inside,
                          inside, settle, time.perf_counter() - started, tuple(general), tuple(notes), budget.spent,
-                         budget.limit, stopped)
+                         budget.limit, budget.refused)
 
 
 __all__ = ["Box", "MAX_STAGES", "METHOD", "SETTLE_MARGIN", "Solution", "Stage", "SolveBudget", "StageBounds",

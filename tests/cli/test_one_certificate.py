@@ -59,3 +59,64 @@ def test_certify_compare_and_report_agree(tmp_path, name, changes):
     assert view.certificate["r"] == pytest.approx(cert["r"]) if cert["r"] is not None else True
     if "kd_margin" in changes and name == "paper_linear":
         assert cert["verdict"] == "failed"  # the option is not dropped on any path
+
+
+def test_work_budget_flags_override_the_file_and_json_shows_the_work(tmp_path, monkeypatch, capsys):
+    """--refine-cells and --sdp-solves override [certificate]; --json shows per refined bound the
+    cells spent, whether it converged and whether it came from the store, and the SDP's solves."""
+    import json
+
+    from gainbench.cli import main
+    from gainbench.design.model_bounds import clear_caches
+
+    monkeypatch.setenv("GAINBENCH_CACHE_DIR", str(tmp_path / "cache"))
+    monkeypatch.delenv("GAINBENCH_BOUNDS_STORE", raising=False)
+    clear_caches()
+    design = str(ROOT / "examples" / "paper_linear.toml")
+    main(["certify", design, "--json", "--bounds", "tight", "--refine-cells", "64", "--sdp-solves", "3"])
+    out = json.loads(capsys.readouterr().out)
+    m1 = out["refinement"]["m1"]
+    assert m1["max_cells"] == 64 and m1["cells"] >= 1 and m1["converged"] is False and m1["from_cache"] is False
+    assert "seconds" not in m1
+    sdp = out["ultimate_bound"]
+    assert sdp["sdp_solves"] == 3 and sdp["solves"] <= 3 and sdp["stopped_by_budget"] is True
+    clear_caches()
+    main(["certify", design, "--json", "--bounds", "tight", "--refine-cells", "64", "--sdp-solves", "3"])
+    again = json.loads(capsys.readouterr().out)
+    assert again["refinement"]["m1"]["from_cache"] is True
+    assert again["refinement"]["m1"]["bound"] == m1["bound"]
+    clear_caches()
+    main(["certify", design, "--bounds", "tight", "--refine-cells", "64", "--sdp-solves", "3"])
+    text = capsys.readouterr().out
+    assert "from the bounds store: m1" in text and "SDP 3 of 3 solves (stopped by the budget)" in text
+
+
+def test_bad_work_budget_flags_and_a_removed_key_exit_2(tmp_path, capsys):
+    from gainbench.cli import main
+
+    design = str(ROOT / "examples" / "paper_linear.toml")
+    assert main(["certify", design, "--refine-cells", "-1"]) == 2
+    assert "--refine-cells: expected a whole number from 0 to 100000000" in capsys.readouterr().err
+    assert main(["certify", design, "--sdp-solves", "-1"]) == 2
+    capsys.readouterr()
+    old = tmp_path / "old.toml"
+    old.write_text((ROOT / "examples" / "paper_linear.toml").read_text().replace(
+        "[certificate]\n", "[certificate]\ntime_budget = 3.0\n"))
+    assert main(["certify", str(old)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "certificate.time_budget" in err[0] and "refine_cells" in err[0]
+
+
+def test_the_wall_limit_stops_with_exit_1_and_no_result(tmp_path, monkeypatch, capsys):
+    """--wall-limit is a guard: past it certify gives no number at all (exit 1, naming it)."""
+    from gainbench.cli import main
+    from gainbench.design.model_bounds import clear_caches
+
+    monkeypatch.setenv("GAINBENCH_BOUNDS_STORE", "0")
+    clear_caches()
+    code = main(["certify", str(ROOT / "examples" / "three_link_linear.toml"), "--json", "--refine-cells",
+                 "100000000", "--wall-limit", "0.5"])
+    captured = capsys.readouterr()
+    assert code == 1 and captured.out == ""
+    assert "--wall-limit 0.5 s" in captured.err
+    assert main(["certify", str(ROOT / "examples" / "paper_linear.toml"), "--wall-limit", "-1"]) == 2

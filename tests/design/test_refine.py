@@ -36,7 +36,7 @@ def test_bounds_are_guaranteed_and_tight(seed, n, dims, which):
     build = _random_matrix_function(seed, n, dims)
     fn = SymmetricMatrixFunction(build, dims)
     box = (np.full(dims, -math.pi), np.full(dims, math.pi))
-    result = extreme_eigenvalue(fn, [box], which, tolerance=0.02, budget=5.0)
+    result = extreme_eigenvalue(fn, [box], which, tolerance=0.02, max_cells=200_000)
     rng = np.random.default_rng(seed + 1)
     points = rng.uniform(-math.pi, math.pi, (20_000, dims))
     eig = np.linalg.eigvalsh(fn.matrices(points))

@@ -94,7 +94,7 @@ def test_the_refinement_proves_a_known_extreme(which):
                           ca.horzcat(0.3 * ca.sin(x[1]), 2 + ca.cos(x[0] - x[1])))
     fn = SymmetricMatrixFunction(build, 2)
     box = (np.full(2, -math.pi), np.full(2, math.pi))
-    result = extreme_eigenvalue(fn, [box], which, tolerance=0.01, budget=10.0)
+    result = extreme_eigenvalue(fn, [box], which, tolerance=0.01, max_cells=400_000)
     grid = np.stack(np.meshgrid(np.linspace(-math.pi, math.pi, 301), np.linspace(-math.pi, math.pi, 301)), -1)
     eig = np.linalg.eigvalsh(fn.matrices(grid.reshape(-1, 2)))
     truth = eig[:, 0].min() if which == "min" else eig[:, -1].max()
@@ -103,7 +103,7 @@ def test_the_refinement_proves_a_known_extreme(which):
     assert abs(result.bound - truth) <= 0.011 * abs(truth)
 
 
-def test_no_time_still_gives_a_guaranteed_bound():
+def test_no_cells_still_gives_a_guaranteed_bound():
     fn = SymmetricMatrixFunction(lambda x: ca.vertcat(ca.horzcat(2 + ca.cos(x[0]), 0), ca.horzcat(0, 3)), 1)
     result = extreme_eigenvalue(fn, [(np.array([-math.pi]), np.array([math.pi]))], "min", 1e-6, 0.0)
     assert result.bound <= 1.0 and not result.converged
@@ -198,17 +198,17 @@ def test_stored_bounds_are_reused_and_damaged_ones_recomputed(monkeypatch, tmp_p
     monkeypatch.delenv(bounds_store.STORE_ENV, raising=False)
     bounds.clear_caches()
     robot, uncertainty = _small_robot(), UncertaintySet(0.0, 1.0, 0.5)
-    first = bounds._inertia_part(robot, uncertainty, 0.01, 3.0)
+    first = bounds._inertia_part(robot, uncertainty, 0.01, 4096)
     bounds.clear_caches()
     with monkeypatch.context() as m:
         m.setattr(bounds, "_inertia_bounds", lambda *a: pytest.fail("recomputed a stored bound"))
-        assert bounds._inertia_part(robot, uncertainty, 0.01, 3.0).values == first.values
+        assert bounds._inertia_part(robot, uncertainty, 0.01, 4096).values == first.values
     (stored,) = tmp_path.glob("bounds-*.json")
     os.chmod(stored, 0o644)
     stored.write_text("{ not json")
     os.chmod(stored, 0o444)
     bounds.clear_caches()
-    assert bounds._inertia_part(robot, uncertainty, 0.01, 3.0).values == pytest.approx(first.values, rel=0.01)
+    assert bounds._inertia_part(robot, uncertainty, 0.01, 4096).values == pytest.approx(first.values, rel=0.01)
     bounds.clear_caches()
 
 
@@ -217,7 +217,7 @@ def test_a_planted_link_in_the_store_is_refused(monkeypatch, tmp_path):
     monkeypatch.delenv(bounds_store.STORE_ENV, raising=False)
     bounds.clear_caches()
     robot, uncertainty = _small_robot(), UncertaintySet(0.0, 1.0, 0.5)
-    bounds._inertia_part(robot, uncertainty, 0.01, 3.0)
+    bounds._inertia_part(robot, uncertainty, 0.01, 4096)
     (stored,) = tmp_path.glob("bounds-*.json")
     forged = tmp_path / "forged.json"
     forged.write_text(stored.read_text())
@@ -225,34 +225,25 @@ def test_a_planted_link_in_the_store_is_refused(monkeypatch, tmp_path):
     stored.symlink_to(forged)
     bounds.clear_caches()
     with pytest.raises(EnvironmentFault, match="symbolic link"):
-        bounds._inertia_part(robot, uncertainty, 0.01, 3.0)
+        bounds._inertia_part(robot, uncertainty, 0.01, 4096)
     bounds.clear_caches()
 
 
 # -- the UR5 example ----------------------------------------------------------------------------
 
 @pytest.mark.slow
-def test_the_ur5_example_certifies_in_under_two_minutes(ur5, fresh):
-    """examples/ur5_linear.toml with 30 s per bound: proved (global); every bound within its
-    refinement's reach of the sampled value (about 80 s on two shared cores; the time is the
-    README's figure, not asserted here). The budget is in seconds, so on a machine too busy to
-    refine m1 far enough in 30 s the certificate fails on m1 alone, and says why: then the figure
-    cannot be reproduced here, and the test is skipped with the cells m1 got (a test of it with
-    0.5 s per bound, where this happens, is below)."""
+def test_the_ur5_example_is_proved_with_the_default_budget(ur5, fresh):
+    """examples/ur5_linear.toml with the default refine_cells: proved (global) on any machine,
+    under any load (the budget is cells, not seconds); m1 converged, every bound within its
+    refinement's reach of the sampled value."""
     from gainbench.design.certificate import certify
 
-    spec = replace(ur5.certificate_spec(), time_budget=30.0)
-    cert = certify(ur5, spec)
-    m1 = cert.bounds.refinement["m1"]
-    failing = [c.key for c in cert.conditions if not c.holds]
-    # m1 and delta_C (k_d1 > delta_C) are the bounds a short refinement leaves loose
-    if (cert.verdict == "failed" and "m1_positive" in failing and set(failing) <= {"m1_positive", "kd_over_delta_C"}
-            and not m1.converged and m1.sampled > 0):
-        assert "time_budget" in next(c.detail for c in cert.conditions if c.key == "m1_positive")
-        pytest.skip(f"this machine refined m1 over only {m1.cells} cells in 30 s (a quiet core: about 800 000)")
-    assert cert.verdict == "proved" and cert.scope == "global"
+    cert = certify(ur5, ur5.certificate_spec())
+    assert cert.verdict == "proved" and cert.scope == "global", cert.notes
     b = cert.bounds
-    assert 0 < b.m1 <= b.refinement["m1"].sampled <= 1.25 * b.m1  # 4 % with 30 s on a quiet core
+    m1 = b.refinement["m1"]
+    assert m1.converged and m1.max_cells == ur5.certificate_spec().refine_cells
+    assert 0 < b.m1 <= m1.sampled <= 1.25 * b.m1
     assert b.delta_C < cert.gains.k_d1
     for name, refined in b.refinement.items():
         assert refined.tightness < 2.5, name
@@ -260,12 +251,11 @@ def test_the_ur5_example_certifies_in_under_two_minutes(ur5, fresh):
 
 @pytest.mark.slow
 def test_too_short_a_budget_fails_the_ur5_on_m1_and_says_which_option(ur5, fresh):
-    """0.5 s per bound: m1 is not proved positive (it needs about 800 000 cells, about 40 000 a
-    second here), and the failure says so, with the sampled minimum and the options that would
-    refine it."""
+    """20 000 cells per bound: m1 is not proved positive, and the failure says so, with the
+    sampled minimum and the options that would refine it."""
     from gainbench.design.certificate import certify
 
-    cert = certify(ur5, replace(ur5.certificate_spec(), time_budget=0.5))
+    cert = certify(ur5, replace(ur5.certificate_spec(), refine_cells=20_000))
     assert cert.verdict == "failed"
     detail = next(c.detail for c in cert.conditions if c.key == "m1_positive" and not c.holds)
-    assert "sampled minimum" in detail and "tolerance" in detail and "time_budget" in detail
+    assert "sampled minimum" in detail and "tolerance" in detail and "refine_cells" in detail

@@ -75,16 +75,16 @@ def test_work_budget_flags_override_the_file_and_json_shows_the_work(tmp_path, m
     design = str(ROOT / "examples" / "paper_linear.toml")
     main(["certify", design, "--json", "--bounds", "tight", "--refine-cells", "64", "--sdp-solves", "3"])
     out = json.loads(capsys.readouterr().out)
-    m1 = out["refinement"]["m1"]
-    assert m1["max_cells"] == 64 and m1["cells"] >= 1 and m1["converged"] is False and m1["from_cache"] is False
-    assert "seconds" not in m1
+    k_C = out["refinement"]["k_C (payload 1)"]  # needs more than 64 cells (m1 converges in 26)
+    assert k_C["max_cells"] == 64 and k_C["cells"] >= 1 and k_C["converged"] is False and k_C["from_cache"] is False
+    assert "seconds" not in k_C
     sdp = out["ultimate_bound"]
     assert sdp["sdp_solves"] == 3 and sdp["solves"] <= 3 and sdp["stopped_by_budget"] is True
     clear_caches()
     main(["certify", design, "--json", "--bounds", "tight", "--refine-cells", "64", "--sdp-solves", "3"])
     again = json.loads(capsys.readouterr().out)
-    assert again["refinement"]["m1"]["from_cache"] is True
-    assert again["refinement"]["m1"]["bound"] == m1["bound"]
+    assert again["refinement"]["k_C (payload 1)"]["from_cache"] is True
+    assert again["refinement"]["k_C (payload 1)"]["bound"] == k_C["bound"]
     clear_caches()
     main(["certify", design, "--bounds", "tight", "--refine-cells", "64", "--sdp-solves", "3"])
     text = capsys.readouterr().out

@@ -105,8 +105,8 @@ def test_the_refinement_proves_a_known_extreme(which):
 
 def test_no_cells_still_gives_a_guaranteed_bound():
     fn = SymmetricMatrixFunction(lambda x: ca.vertcat(ca.horzcat(2 + ca.cos(x[0]), 0), ca.horzcat(0, 3)), 1)
-    result = extreme_eigenvalue(fn, [(np.array([-math.pi]), np.array([math.pi]))], "min", 1e-6, 0.0)
-    assert result.bound <= 1.0 and not result.converged
+    result = extreme_eigenvalue(fn, [(np.array([-math.pi]), np.array([math.pi]))], "min", 1e-6, 0)
+    assert result.bound <= 1.0 and result.cells == 2  # the first cells only, whatever they prove
 
 
 # -- the bounding models ----------------------------------------------------------------------
@@ -143,12 +143,12 @@ def test_the_gram_bound_bounds_every_coriolis_product(ur5):
 # -- the UR5's bounds ---------------------------------------------------------------------------
 
 def test_the_ur5_upper_bounds_converge_over_four_angles(ur5, fresh):
-    """m2 and delta_M of the UR5 converge to 5 % in about 2 s each over 4 angles (the last joint
+    """m2 and delta_M of the UR5 converge to 5 % within 400 000 cells each over 4 angles (the last joint
     dropped), and are never below a sample; delta_g through B is within 6 % of its sample."""
     robot = ur5.robot
     high, payload = bounding_models.bounding_model(robot, 1), bounding_models.bounding_model(robot, 0)
     refinement: dict = {}
-    refined = bounds._refiner(0.05, 15.0, refinement)
+    refined = bounds._refiner(0.05, 400_000, refinement)
     m2 = refined("m2", lambda q: high.dynamics.M(high.q(q), 3.0), bounds._over_q(6), "max", 6, shift=high.eps(3.0))
     per_kg = refined("delta_M", lambda q: bounds.payload_matrix(payload.dynamics, payload.q(q)), bounds._over_q(6),
                      "max", 6, shift=payload.eps_per_kg)

@@ -53,13 +53,14 @@ def _busy_cores(count: int = 2):
 
 @pytest.mark.slow
 def test_certify_is_the_same_cold_warm_quiet_and_loaded(tmp_path):
-    quiet, loaded = tmp_path / "quiet", tmp_path / "loaded"
+    # each case and phase its own fresh folder: cold means no compiled library and no stored bound
+    # (the paper and tight runs of one design share the mode-independent bounds otherwise)
     results = {case: [] for case in CASES}
-    for case in CASES:
-        results[case] += [_certify(*case, quiet), _certify(*case, quiet)]  # cold, then warm
+    for i, case in enumerate(CASES):
+        results[case] += [_certify(*case, tmp_path / f"quiet{i}"), _certify(*case, tmp_path / f"quiet{i}")]
     with _busy_cores():
-        for case in CASES:
-            results[case] += [_certify(*case, loaded), _certify(*case, loaded)]
+        for i, case in enumerate(CASES):
+            results[case] += [_certify(*case, tmp_path / f"loaded{i}"), _certify(*case, tmp_path / f"loaded{i}")]
     for case, runs in results.items():
         (cold, cold_proved), (warm, warm_proved) = runs[0], runs[1]
         for raw, proved in runs[1:]:

@@ -123,7 +123,7 @@ def measure(design) -> dict:
             value = min(value, tight[name].sampled) if name == "m1" else max(value, tight[name].sampled)
             table.append({"bound_name": name, "guaranteed": bound, "sampled": value,
                           "ratio": bound / value if value else math.nan, "cells": tight[name].cells,
-                          "seconds": tight[name].seconds})
+                          "converged": tight[name].converged})
     return {"design": design.name, "joints": design.robot.n,
             "certify_seconds": {m: rows[m]["seconds"] for m in rows}, "verdict": {m: rows[m]["verdict"] for m in rows},
             "sdp": sdp, "bounds": table}
@@ -328,7 +328,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--cpu", action="store_true",
                         help="certify's CPU seconds, cold and warm, of the paper arm, the 3-link arm and the UR5")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                        help="with --cpu: a [certificate] key for the examples (a TOML value), e.g. time_budget=600")
+                        help="with --cpu: a [certificate] key for the examples (a TOML value), e.g. refine_cells=8000000")
     parser.add_argument("--example", action="append", default=[], metavar="FILE",
                         help="with --cpu: only these examples (e.g. ur5_linear.toml); all three by default")
     args = parser.parse_args(argv)

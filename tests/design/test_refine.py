@@ -36,7 +36,7 @@ def test_bounds_are_guaranteed_and_tight(seed, n, dims, which):
     build = _random_matrix_function(seed, n, dims)
     fn = SymmetricMatrixFunction(build, dims)
     box = (np.full(dims, -math.pi), np.full(dims, math.pi))
-    result = extreme_eigenvalue(fn, [box], which, tolerance=0.02, budget=5.0)
+    result = extreme_eigenvalue(fn, [box], which, tolerance=0.02, max_cells=200_000)
     rng = np.random.default_rng(seed + 1)
     points = rng.uniform(-math.pi, math.pi, (20_000, dims))
     eig = np.linalg.eigvalsh(fn.matrices(points))
@@ -71,12 +71,12 @@ def test_a_loose_m1_names_the_bound_its_sample_and_the_option():
     from gainbench.design.files import load_design
 
     design = load_design(ROOT / "examples" / "three_link_linear.toml")
-    coarse = replace(design.certificate_spec(), tolerance=50.0, time_budget=0.0)  # no refinement at all
+    coarse = replace(design.certificate_spec(), tolerance=50.0, refine_cells=0)  # the first cells only
     cert = certify(design, coarse)
     if cert.bounds.m1 > 0:
         pytest.skip("the first grid already resolves m1 for this arm")
     failure = next(c for c in cert.failures if c.key == "m1_positive")
-    assert "sampled minimum" in failure.detail and "tolerance" in failure.detail and "time_budget" in failure.detail
+    assert "sampled minimum" in failure.detail and "tolerance" in failure.detail and "refine_cells" in failure.detail
 
 
 def _bowl(centre, depth: float):
@@ -103,7 +103,7 @@ def test_the_best_found_reaches_an_extreme_that_plain_sampling_misses():
     points = BOX[0][0] + rng.uniform(size=(LOCAL_SAMPLES, 2)) * (BOX[0][1] - BOX[0][0])
     plain = float(np.linalg.eigvalsh(fn.matrices(points))[:, 0].min())
     assert plain - (-depth) > 1e-6  # the same number of samples alone is not within 1e-6
-    result = extreme_eigenvalue(fn, BOX, "min", tolerance=0.02, budget=5.0)
+    result = extreme_eigenvalue(fn, BOX, "min", tolerance=0.02, max_cells=4_000_000)
     assert abs(result.sampled - (-depth)) <= 1e-6 and result.bound <= -depth
     assert best_found(fn, BOX, "min") == found  # deterministic: seeded, fixed iteration counts
 
@@ -120,7 +120,7 @@ def test_the_best_found_maximum_is_exact_and_never_past_the_guaranteed_bound():
                           bounds=[(-1, 1), (-1, 1)], tol=1e-14).fun for s in starts)
     found = best_found(fn, BOX, "max")
     assert abs(found - truth) <= 1e-6
-    result = extreme_eigenvalue(fn, BOX, "max", tolerance=0.02, budget=5.0)
+    result = extreme_eigenvalue(fn, BOX, "max", tolerance=0.02, max_cells=4_000_000)
     assert result.bound >= truth and abs(result.sampled - truth) <= 1e-6
 
 
@@ -132,7 +132,7 @@ def test_every_guaranteed_bound_is_on_the_right_side_of_its_best_found_value(exa
     design = load_design(ROOT / "examples" / f"{example}.toml")
     spec = design.certificate_spec()
     b = model_bounds(design.robot, design.trajectory, design.scenario, spec.uncertainty, "tight", spec.tolerance,
-                     spec.time_budget)
+                     spec.refine_cells)
     assert b.refinement
     for name, r in b.refinement.items():
         if name == "m1":
@@ -153,7 +153,7 @@ def test_the_ur5_inertia_bounds_stay_on_the_right_side_of_the_best_found_values(
     for side, which in ((-1, "min"), (1, "max")):
         model = bounding_model(robot, side)
         fn = SymmetricMatrixFunction(lambda q, model=model: model.dynamics.M(model.q(q), 1.0), n)
-        result = extreme_eigenvalue(fn, box, which, tolerance=0.02, budget=0.0)  # the first cells only
+        result = extreme_eigenvalue(fn, box, which, tolerance=0.02, max_cells=0)  # the first cells only
         found = best_found(fn, box, which)
         assert result.sampled == found or (result.sampled < found if which == "min" else result.sampled > found)
         assert (result.bound <= result.sampled) if which == "min" else (result.bound >= result.sampled)
@@ -170,7 +170,7 @@ def test_the_ur5_bounds_are_compared_with_what_a_local_search_finds():
     design = load_design(ROOT / "examples" / "ur5_linear.toml")
     spec = design.certificate_spec()
     b = model_bounds(design.robot, design.trajectory, design.scenario, spec.uncertainty, "tight", spec.tolerance,
-                     spec.time_budget)
+                     spec.refine_cells)
     assert b.refinement["k_C"].sampled >= 4.55 and b.refinement["k_C_delta"].sampled >= 1.05
     for name, r in b.refinement.items():
         assert (r.bound <= r.sampled) if name == "m1" else (r.bound >= r.sampled), (name, r)

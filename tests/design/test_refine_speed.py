@@ -94,7 +94,7 @@ def test_refinement_bit_identical_to_the_reference(arm, monkeypatch):
     cells = 6000 if n > 3 else 20_000
     for fn, box in cases:
         for which in ("min", "max"):
-            kwargs = dict(which=which, tolerance=0.01, budget=1e6, max_cells=cells, by_cells=True, batch=1024)
+            kwargs = dict(which=which, tolerance=0.01, max_cells=cells, batch=1024, search=False)
             ours = extreme_eigenvalue(fn, [box], **kwargs)
             with monkeypatch.context() as m:
                 m.setattr(refine, "_test_cells", _reference_test_cells)

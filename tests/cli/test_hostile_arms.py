@@ -158,8 +158,10 @@ def test_a_bad_max_position_bound_is_refused_by_run(value, key, tmp_path, capsys
 
 def test_max_position_bound_with_a_sampled_controller_is_a_clear_miss(tmp_path, capsys):
     """The SDP models the continuous controller: not applicable, so the requirement is not met
-    (said in the summary), and the campaign still ends."""
+    (said in the summary), and the campaign still ends. Wide torque limits so the tiny search
+    finds a feasible design that Theorem 1 proves (all-time reference bounds: delta_C 2.2)."""
     text = small_campaign_text(4).replace("horizon = 2.0", "horizon = 0.2").replace(
+        "torque_limits = [200.0, 80.0]", "torque_limits = [5000.0, 5000.0]").replace(
         "torque_tolerance = 0.0005\n", "torque_tolerance = 0.0005\n[scenario.sampling]\nrate = 500.0\n")
     at = text.index('[[family]]\nname = "paper_nonlinear"')
     file = tmp_path / "c.toml"

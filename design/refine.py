@@ -1,6 +1,6 @@
 """Guaranteed extreme eigenvalues of a smooth symmetric matrix function over boxes, proved by
-branch and bound to within a tolerance of the sampled extreme (or as close as a time budget
-allows).
+branch and bound to within a tolerance of the sampled extreme (or as close as a budget of
+cells allows).
 
 The smallest eigenvalue is bounded by proving S(x) - mu I positive definite on every cell for
 one mu just below the sampled minimum s, mu = s - tolerance |s|. On a cell with centre c:
@@ -16,22 +16,30 @@ one mu just below the sampled minimum s, mu = s - tolerance |s|. On a cell with 
 
 A cell whose centre already has a pivot <= 0 is a sample below mu: mu moves down with the new
 sampled minimum. Cells that pass are retired; the others are halved across the dimension whose
-terms weigh most in that norm. Whatever the budget, the result is guaranteed: when time runs out
-mu is loosened (a cell proved for mu is proved for any smaller mu), and cells still unproved at
-the end contribute the plain bound lambda_min(S(c)) - ||E^||_2 of their last enclosure.
+terms weigh most in that norm. Whatever the budget, the result is guaranteed: past fixed
+fractions of the cell budget (1/2, 3/4, 7/8, ...) mu is loosened (a cell proved for mu is proved
+for any smaller mu), and cells still unproved at the end contribute the plain bound
+lambda_min(S(c)) - ||E^||_2 of their last enclosure. The budget is work (cells), never seconds:
+the same inputs give the same bound on every machine, however loaded.
 
 The largest eigenvalue is the smallest of -S.
+
+The value a bound is compared with (``RefinedBound.sampled``) is the best found: the sampled
+extreme, improved at the end by a seeded multi-start local search (``best_found``: a bounded
+Newton-type search from the best sampled points, fixed evaluation counts), so "guaranteed
+against best found" is the gap within which the truth lies. The proof itself is unchanged by it: mu follows the branch and
+bound's own samples, and a lower best found only narrows the reported gap.
 """
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
+from scipy.optimize import minimize
 
-from .affine_compiled import affine_enclose_compiled, prepare_kernel
+from .affine_compiled import affine_enclose_compiled, evaluate_compiled, prepare_kernel
 from .interval import cells as grid_cells
 
 
@@ -40,10 +48,11 @@ class RefinedBound:
     """A guaranteed bound, the sampled extreme it is compared with, and how it was obtained."""
 
     bound: float  # guaranteed: <= the true minimum (which="min") or >= the true maximum
-    sampled: float  # the extreme seen at the sampled points (the cell centres): the truth lies between
-    cells: int
-    seconds: float
+    sampled: float  # the best extreme found (samples, cell centres, best_found): the truth lies between
+    cells: int  # cells evaluated (the work spent)
     converged: bool  # proved within the tolerance of the sampled value
+    max_cells: int = 0  # the budget it was computed with (0: not a refinement, e.g. a sum of bounds)
+    from_cache: bool = False  # read from the bounds' disk store (design.bounds_store), not computed now
 
     @property
     def tightness(self) -> float:
@@ -66,13 +75,17 @@ class SymmetricMatrixFunction:
         self.depends = np.array([bool(ca.depends_on(ca.vec(S), x[i])) for i in range(dims)])
 
     def matrices(self, points: np.ndarray) -> np.ndarray:
-        """S at many points (rows): (points, n, n)."""
-        count = points.shape[0]
-        maps = self.__dict__.setdefault("_maps", {})
-        if count not in maps:
-            maps[count] = self.value.map(count)
-        out = np.array(maps[count](points.T))
-        return out.T.reshape(-1, self.n, self.n).transpose(0, 2, 1)
+        """S at many points (rows): (points, n, n). By the compiled point evaluator (CasADi's
+        virtual machine's values bit for bit, ``design.affine_compiled.evaluate_compiled``), else
+        on the virtual machine itself."""
+        flat = evaluate_compiled(self.value, points)
+        if flat is None:
+            count = points.shape[0]
+            maps = self.__dict__.setdefault("_maps", {})
+            if count not in maps:
+                maps[count] = self.value.map(count)
+            flat = np.array(maps[count](points.T)).T
+        return flat.reshape(-1, self.n, self.n).transpose(0, 2, 1)
 
 
 class _Negated(SymmetricMatrixFunction):
@@ -128,9 +141,44 @@ def _norm(F: np.ndarray) -> np.ndarray:
     return np.linalg.eigvalsh(F)[:, -1] * (1 + 1e-12) + 1e-300
 
 
+_SCREEN_STEPS = 4  # power iterations of _norm_below's screen
+_SCREEN_GUARD = 1e-6  # relative: the screen decides only this far from the limit
+
+
+def _norm_below(F: np.ndarray, limit: float) -> np.ndarray:
+    """``_norm(F) < limit`` for nonnegative F (finite), with LAPACK's eigvalsh only on the
+    matrices a cheap screen leaves undecided.
+
+    For Fs = max(F, F^T), nonnegative and symmetric, and any positive x (here x after a few
+    power iterations from ones), the Collatz-Wielandt ratio max_i (Fs x)_i / x_i is an upper
+    bound and the Rayleigh quotient x^T Fs x / x^T x a lower bound of the Perron root
+    lambda = lambda_max(Fs) (true of the exact values; computed ones, sums of nonnegative terms,
+    are within (n + 2) u of them). eigvalsh's lambda^ is within p(n) u lambda of lambda (LAPACK's
+    backward error bound, ||Fs||_2 = lambda here). So an upper bound below
+    limit (1 - _SCREEN_GUARD) gives lambda^ (1 + 1e-12) + 1e-300 < limit, and a lower bound above
+    limit (1 + _SCREEN_GUARD) gives the opposite, with a margin of 1e-6 against errors of about
+    1e-15: the answer is ``_norm(F) < limit`` exactly, and a True is proved by the upper bound
+    itself. The rest go to ``_norm``."""
+    Fs = np.maximum(F, F.transpose(0, 2, 1))
+    x = np.ones(Fs.shape[:2])
+    for _ in range(_SCREEN_STEPS):  # (a NaN from an overflow leaves the matrix undecided)
+        y = np.einsum("bij,bj->bi", Fs, x)
+        top = y.max(axis=1, keepdims=True)
+        x = y / np.where(top > 0, top, 1.0) + 1e-6  # positive: the bounds hold for any positive x
+    y = np.einsum("bij,bj->bi", Fs, x)
+    upper = (y / x).max(axis=1)
+    lower = (x * y).sum(axis=1) / (x * x).sum(axis=1)
+    below = upper < limit * (1 - _SCREEN_GUARD)
+    open_ = ~below & ~(lower > limit * (1 + _SCREEN_GUARD))
+    if open_.any():
+        below[open_] = _norm(F[open_]) < limit
+    return below
+
+
 def _test_cells(fn: SymmetricMatrixFunction, part: _Cells, mu: float, split_dims: np.ndarray):
     """For each cell: (proved lambda_min > mu on it, the centre's lambda_min, a plain guaranteed
-    lower bound of lambda_min over it, the dimension to split)."""
+    lower bound of lambda_min over it, the dimension to split); the last two only for the cells
+    not proved (the others retire: -inf or their inherited bound, and 0)."""
     lo, hi = part.lo, part.hi
     count, n = len(lo), fn.n
     centre, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
@@ -143,8 +191,6 @@ def _test_cells(fn: SymmetricMatrixFunction, part: _Cells, mu: float, split_dims
         finite = np.isfinite(Sc).all(axis=(1, 2))
         lam = np.where(finite, np.linalg.eigvalsh(np.where(finite[:, None, None], Sc, 0.0))[:, 0], -np.inf)
         wide = np.abs(S0) + np.abs(G).sum(axis=1) + R  # |S(x) - S(c)| <= wide on the cell
-        plain = lam - _norm(np.where(np.isfinite(wide), wide, 0.0))
-        plain = np.where(np.isfinite(wide).all(axis=(1, 2)), plain, -np.inf)
         U, D = _tip_first_ldl(Sc - mu * np.eye(n))
         P = np.linalg.inv(np.where(np.isfinite(U), U, np.eye(n)))
         Pt, absP = P.transpose(0, 2, 1), np.abs(P)
@@ -157,15 +203,29 @@ def _test_cells(fn: SymmetricMatrixFunction, part: _Cells, mu: float, split_dims
         scale = 1.0 / np.sqrt(np.where(D > 0, D, np.nan))
         F = E * scale[:, :, None] * scale[:, None, :]
         ok = (D > 0).all(axis=1) & np.isfinite(F).all(axis=(1, 2))
-        proved = ok & (_norm(np.where(ok[:, None, None], F, 0.0)) < 1.0 - 1e-9) & (lam > mu)
-        # split where the linear terms weigh most; the remainder is shared out by width
-        weight = np.sqrt(((PG * scale[:, None, :, None] * scale[:, None, None, :]) ** 2).sum(axis=(2, 3)))
-        rest = np.sqrt(((PR * scale[:, :, None] * scale[:, None, :]) ** 2).sum(axis=(1, 2)))
-    share = np.where(split_dims, half, 0.0)
+        proved = ok & (lam > mu)
+        proved[proved] = _norm_below(F[proved], 1.0 - 1e-9)  # the others fail whatever the norm
+        # the plain bound serves only cells kept (a proved cell retires): computed for those alone,
+        # each matrix's eigvalsh the same whatever else is in the batch
+        plain = np.full(count, -np.inf)
+        keep = ~proved & np.isfinite(wide).all(axis=(1, 2))
+        plain[keep] = lam[keep] - _norm(wide[keep])
+        # split where the linear terms weigh most; the remainder is shared out by width. Only a
+        # cell not proved is split: the others get dimension 0 (each row's sums are its own)
+        split = ~proved
+        s = scale[split]
+        terms = PG[split] * s[:, None, :, None]
+        terms *= s[:, None, None, :]
+        terms *= terms  # ** 2, as numpy's power of 2 computes it
+        weight = np.sqrt(terms.sum(axis=(2, 3)))
+        rest = np.sqrt(((PR[split] * s[:, :, None] * s[:, None, :]) ** 2).sum(axis=(1, 2)))
+    share = np.where(split_dims, half[split], 0.0)
     share = share / np.maximum(share.sum(axis=1, keepdims=True), 1e-300)
     score = np.where(np.isfinite(weight), weight, 0.0) + np.where(np.isfinite(rest), rest, 1e300)[:, None] * share
-    score = np.where(split_dims & (half > 0), score, -1.0)
-    return proved, lam, np.maximum(plain, part.plain), score.argmax(axis=1)
+    score = np.where(split_dims & (half[split] > 0), score, -1.0)
+    dims = np.zeros(count, dtype=np.intp)
+    dims[split] = score.argmax(axis=1)
+    return proved, lam, np.maximum(plain, part.plain), dims
 
 
 def _halve(lo: np.ndarray, hi: np.ndarray, dims: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -200,17 +260,16 @@ def _start(fn: SymmetricMatrixFunction, boxes, initial: int, samples: int, seed:
 
 
 def extreme_eigenvalue(fn: SymmetricMatrixFunction, boxes: list[tuple[np.ndarray, np.ndarray]], which: str = "min",
-                       tolerance: float = 0.02, budget: float = 10.0, initial: int = 2, batch: int = 4096,
-                       max_cells: int = 4_000_000, samples: int = 2048, seed: int = 0,
-                       by_cells: bool = False) -> RefinedBound:
+                       tolerance: float = 0.02, max_cells: int = 4_000_000, initial: int = 2, batch: int = 4096,
+                       samples: int = 2048, seed: int = 0, search: bool = True) -> RefinedBound:
     """Guaranteed min (or max) over the union of ``boxes`` of the smallest (largest) eigenvalue of S.
 
     Proves lambda_min > mu = s - ``tolerance`` |s| (s the sampled minimum) on every cell, halving
-    the cells that do not yet pass, ``batch`` at a time, within ``budget`` seconds and
-    ``max_cells`` evaluated cells; past half the budget mu is loosened step by step (see the
-    module's docstring). ``initial`` cells per dimension that S depends on to start. With
-    ``by_cells`` the budget that loosens mu is ``max_cells``, not seconds: the bound is then the
-    same on every machine, however loaded (``budget`` stays as a safety stop).
+    the cells that do not yet pass, ``batch`` at a time, until ``max_cells`` cells are evaluated;
+    once more than 1/2, 3/4, 7/8, ... of ``max_cells`` are spent, mu is loosened step by step (see
+    the module's docstring). The first cells (``initial`` per dimension that S depends on) are
+    always evaluated, for a plain bound, whatever ``max_cells`` (0: those only). The budget is a
+    count of cells, so the bound is the same on every machine, under any load.
 
     Parameters
     ----------
@@ -223,43 +282,37 @@ def extreme_eigenvalue(fn: SymmetricMatrixFunction, boxes: list[tuple[np.ndarray
         on the largest.
     tolerance : float
         The relative distance from the sampled extreme at which the bound counts as converged.
-    budget : float
-        Seconds of refinement (loosens mu past half of it unless ``by_cells``; a stop always).
+    max_cells : int
+        The most cells evaluated beyond the first ones (the work budget).
     initial : int
         Cells per dimension that S depends on, to start.
     batch : int
         Cells tested at a time.
-    max_cells : int
-        The most cells evaluated.
     samples : int
         Seeded random points of the boxes sampled for the first estimate of the extreme.
     seed : int
         Seed of those points.
-    by_cells : bool
-        Loosen mu by the cells spent rather than the seconds (the same bound on any machine).
+    search : bool
+        Improve the sampled extreme by ``best_found``'s multi-start local search at the end (the
+        bound is the same either way; a caller that uses the bound alone can skip it).
 
     Returns
     -------
     RefinedBound
-        The guaranteed bound, the sampled extreme, the cells evaluated, the seconds taken and
-        whether it converged; a bound of -inf (min) or inf (max) when S overflows at a sample.
+        The guaranteed bound, the sampled extreme, the cells evaluated, whether it converged and
+        ``max_cells``; a bound of -inf (min) or inf (max) when S overflows at a sample.
     """
     sign = 1.0 if which == "min" else -1.0
     target = fn if which == "min" else _Negated(fn)
-    prepare_kernel()  # a cold cache's gcc run is not refinement time
-    started = time.perf_counter()
+    prepare_kernel()  # load (or build) the compiled kernels before the first cells
     queue, sampled = _start(target, boxes, initial, samples, seed)
     if not math.isfinite(sampled):  # an overflowing model: no finite bound exists, say so
-        return RefinedBound(-sign * math.inf, math.nan, len(queue), time.perf_counter() - started, False)
+        return RefinedBound(-sign * math.inf, math.nan, len(queue), False, max_cells)
     slack, loosest = tolerance, max(64 * tolerance, 1.0)
     mu = sampled - slack * abs(sampled)
     first, total, loosen_at = len(queue), 0, 0.5
-    while len(queue) and total < max_cells:
-        elapsed = time.perf_counter() - started
-        if total >= first and elapsed > budget:  # the first cells are always tested, for a plain bound
-            break
-        spent_past = total > loosen_at * max_cells if by_cells else elapsed > loosen_at * budget
-        if spent_past and slack < loosest:
+    while len(queue) and (total < max_cells or total < first):  # the first cells always, for a plain bound
+        if total > loosen_at * max_cells and slack < loosest:
             # a looser mu each time half the remaining budget is spent: every cell proved so far
             # still holds for it, and the rest need wider margins only
             slack, loosen_at = min(4 * slack, loosest), 0.5 * (1 + loosen_at)
@@ -275,7 +328,115 @@ def extreme_eigenvalue(fn: SymmetricMatrixFunction, boxes: list[tuple[np.ndarray
         queue = queue.join(_Cells(lo, hi, np.tile(plain[keep], 2)))
     converged = len(queue) == 0 and slack == tolerance
     bound = min(mu, float(queue.plain.min())) if len(queue) else mu
-    return RefinedBound(sign * bound, sign * sampled, total, time.perf_counter() - started, converged)
+    sampled = sign * best_found(fn, boxes, which, seed=seed, known=sign * sampled) if search else sampled
+    return RefinedBound(sign * bound, sign * sampled, total, converged, max_cells)
 
 
-__all__ = ["RefinedBound", "SymmetricMatrixFunction", "extreme_eigenvalue"]
+LOCAL_STARTS = 8
+"""Starts of ``best_found``'s local searches: the best of its sampled points."""
+LOCAL_SAMPLES = 2048
+"""Seeded random points of the boxes ``best_found`` picks its starts from."""
+LOCAL_ITERATIONS = 120
+"""Function evaluations of each local search (TNC), a fixed count: the same result on every machine."""
+
+
+def _value_and_jacobian(fn: SymmetricMatrixFunction) -> ca.Function:
+    """x -> (vec S(x), d vec S / dx), built once per function."""
+    cached = fn.__dict__.get("_value_and_jacobian")
+    if cached is None:
+        x = ca.SX.sym("x", fn.dims)
+        S = fn.value(x)
+        cached = fn.__dict__["_value_and_jacobian"] = ca.Function("SJ", [x], [S, ca.jacobian(S, x)])
+    return cached
+
+
+def _local_search(fn: SymmetricMatrixFunction, SJ: ca.Function, sign: float, start: np.ndarray, lower: np.ndarray,
+                  upper: np.ndarray, iterations: int) -> float:
+    """The smallest value of lambda_min(sign * S) (lambda_min of S for sign 1, -lambda_max for -1)
+    reached by a bounded local search (TNC) from ``start`` within the box, its gradient
+    v^T (dS/dx_i) v from the extreme eigenvector v (exact where that eigenvalue is simple)."""
+    n, seen = fn.n, [math.inf]
+
+    def objective(x):
+        S, J = SJ(x)
+        S = sign * np.array(S).reshape(n, n)
+        if not np.all(np.isfinite(S)):
+            return math.inf, np.zeros(len(x))
+        values, vectors = np.linalg.eigh(0.5 * (S + S.T))
+        v = vectors[:, 0]
+        grad = sign * (np.outer(v, v).reshape(-1, order="F") @ np.array(J))
+        seen[0] = min(seen[0], float(values[0]))
+        return float(values[0]), np.where(np.isfinite(grad), grad, 0.0)
+
+    with np.errstate(all="ignore"):
+        # TNC (bounded truncated Newton) rather than L-BFGS-B: the same results here, without the
+        # BLAS threads L-BFGS-B wakes on every step (ten times its CPU time on a busy machine)
+        minimize(objective, start, jac=True, method="TNC", bounds=list(zip(lower, upper)),
+                 options={"maxfun": iterations, "ftol": 1e-15, "gtol": 1e-12})
+    return seen[0]
+
+
+def best_found(fn: SymmetricMatrixFunction, boxes: list[tuple[np.ndarray, np.ndarray]], which: str = "min",
+               starts: int = LOCAL_STARTS, samples: int = LOCAL_SAMPLES, seed: int = 0,
+               iterations: int = LOCAL_ITERATIONS, known: float | None = None) -> float:
+    """The smallest (or largest) eigenvalue of S found over the union of ``boxes`` by a
+    multi-start local search: ``samples`` seeded random points and the boxes' centres, then a
+    bounded truncated Newton search (scipy's TNC) within its box from each of the ``starts``
+    best of them, for at most ``iterations`` evaluations of S and its derivative (by CasADi;
+    the eigenvalue's gradient v^T (dS/dx_i) v from its eigenvector v). Deterministic: the same
+    on every machine. The true extreme lies between it and a guaranteed bound
+    (``extreme_eigenvalue``).
+
+    Parameters
+    ----------
+    fn : SymmetricMatrixFunction
+        x -> S(x).
+    boxes : list of (numpy.ndarray, numpy.ndarray)
+        (lower, upper) corners of the boxes of x whose union is searched.
+    which : str
+        ``"min"`` for the smallest eigenvalue, anything else for the largest.
+    starts : int
+        Local searches, from the best sampled points.
+    samples : int
+        Seeded random points sampled first.
+    seed : int
+        Seed of those points.
+    iterations : int
+        Evaluations of S (and its derivative) in each local search.
+    known : float, optional
+        A value already found (e.g. the extreme at the cells' centres of a branch and bound): the
+        result is never worse.
+
+    Returns
+    -------
+    float
+        The extreme found (nan when S overflows at every point and nothing is ``known``).
+    """
+    sign = 1.0 if which == "min" else -1.0
+    rng = np.random.default_rng([seed, 1])
+    lowers, uppers, points, owner = [], [], [], []
+    for k, (lower, upper) in enumerate(boxes):
+        lower, upper = np.asarray(lower, float), np.asarray(upper, float)
+        count = max(samples // len(boxes), 1)
+        points += [0.5 * (lower + upper)[None, :], lower + rng.uniform(size=(count, len(lower))) * (upper - lower)]
+        owner += [k] * (count + 1)
+        lowers.append(lower)
+        uppers.append(upper)
+    points, owner = np.vstack(points), np.asarray(owner)
+    with np.errstate(all="ignore"):
+        S = sign * fn.matrices(points)
+    finite = np.isfinite(S).all(axis=(1, 2))
+    values = np.full(len(points), math.inf)
+    values[finite] = np.linalg.eigvalsh(S[finite])[:, 0]
+    found = [sign * known] if known is not None and math.isfinite(known) else []
+    order = [int(i) for i in np.argsort(values, kind="stable")[:starts] if math.isfinite(values[i])]
+    found += [float(values[i]) for i in order[:1]]
+    SJ = _value_and_jacobian(fn)
+    for i in order:
+        k = owner[i]
+        found.append(_local_search(fn, SJ, sign, points[i], lowers[k], uppers[k], iterations))
+    return sign * min(found) if found else math.nan
+
+
+__all__ = ["LOCAL_ITERATIONS", "LOCAL_SAMPLES", "LOCAL_STARTS", "RefinedBound", "SymmetricMatrixFunction", "best_found",
+           "extreme_eigenvalue"]

@@ -5,11 +5,15 @@ Every number in the README that comes from a run sits between two markers,
 
 - computed here, in seconds: ``paper-designs`` (simulate the paper's gains), ``compare`` (the
   paper's own comparison), ``certificates`` (Theorem 1 of the paper's designs, both bounds
-  modes), ``ultimate-bound`` (their SDP ultimate bound against their simulated tail errors), ``families`` (every family's parameters, from the registry), ``tests`` (how many);
+  modes), ``ultimate-bound`` (their SDP ultimate bound against their simulated tail errors),
+  ``families`` (every family's parameters, from the registry), ``tests`` (how many);
+- computed here, in a minute or two on a cold cache (``--only ur5-certificate``): ``ur5-certificate``
+  (the UR5 example's bounds, guaranteed against best found, with their cells);
 - from a finished campaign folder (``--campaign DIR``): ``paper-campaign`` (its best designs
   and its report's page count); ``--campaign-block NAME=DIR`` writes the same table of another
   campaign into block NAME (``ur5-campaign``);
-- from a benchmark's markdown output (``--insert NAME=FILE``): ``sim-speed``, ``campaign-speed``.
+- from a benchmark's markdown output (``--insert NAME=FILE``): ``sim-speed``, ``campaign-speed``,
+  ``certify-cpu`` (``benchmarks/certify_speed.py --cpu --markdown``).
 
 ``--check`` compares instead of writing and exits 1 naming each block that differs (the tests
 use it). Run from the repository root:
@@ -116,6 +120,23 @@ def ultimate_bound() -> str:
     return "\n".join(rows) + "\n"
 
 
+def ur5_certificate() -> str:
+    """The UR5 example's certificate under the default work budgets: each bound, guaranteed
+    against the best found (the truth lies between), with the cells it took, from ``certify --json``."""
+    import json
+
+    data = json.loads(_cli("certify", str(EXAMPLES / "ur5_linear.toml"), "--json"))
+    labels = {"k_C (no payload, last body symmetric)": "k_C (the arm without payload, last body symmetric)"}
+    rows = [f"`certify examples/ur5_linear.toml`: {data['verdict']} ({data['scope']}, {data['time_scope']}).", "",
+            "| bound | guaranteed | best found | tightness | cells |", "| --- | --- | --- | --- | --- |"]
+    for name, r in data["refinement"].items():
+        cells = (f"{r['cells']:,}".replace(",", " ") + ("" if r["max_cells"] else " (first cells)")
+                 if r["cells"] else "from the parts")
+        rows.append(f"| {labels.get(name, name)} | {r['bound']:.4g} | {r['sampled']:.4g} | "
+                    f"{100 * r['tightness']:.2g} % | {cells} |")
+    return "\n".join(rows) + "\n"
+
+
 def families() -> str:
     from gainbench.design.families import FAMILIES
 
@@ -192,7 +213,7 @@ def paper_campaign(folder: Path) -> str:
 
 def generate(names: list[str], campaign: Path | None, inserts: dict[str, Path]) -> dict[str, str]:
     makers = {"paper-designs": paper_designs, "compare": compare, "certificates": certificates,
-              "ultimate-bound": ultimate_bound,
+              "ultimate-bound": ultimate_bound, "ur5-certificate": ur5_certificate,
               "families": families, "tests": tests}
     out = {}
     for name in names:

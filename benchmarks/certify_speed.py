@@ -18,7 +18,9 @@ command line runs it) of the paper's nonlinear arm, the 3-link arm and the UR5 w
 own settings, cold and warm side by side, against the targets (issue 19): each run in a fresh
 process, cold with an empty cache folder (the compiled kernels and the bounds store built anew),
 warm with the folder the cold run filled. The CPU time is ``time.process_time`` of that process
-plus its children's (the compiler's), from loading the design to the certificate; the verdict and
+plus its children's (the compiler's), from loading the design to the certificate; the imports
+before it (Python's start-up cost of gainbench, numpy, scipy, CasADi and cvxpy, the same for
+every design: cvxpy alone is about 1 s) are shown in a column of their own; the verdict and
 whether the cold and warm certificates agree are printed beside it. ``--set KEY=VALUE`` (repeatable)
 overrides a ``[certificate]`` key in temporary copies of the example files, e.g. a large budget
 so that nothing stops early on a loaded machine.
@@ -222,6 +224,7 @@ start = time.process_time()
 kids = resource.getrusage(resource.RUSAGE_CHILDREN)
 from gainbench.design.certificate import certify
 from gainbench.design.files import load_design
+imported = time.process_time()
 design = load_design(sys.argv[1])
 cert = certify(design, design.certificate_spec())
 after = resource.getrusage(resource.RUSAGE_CHILDREN)
@@ -233,7 +236,8 @@ fingerprint = {"verdict": repr(cert.verdict),
                "constants": repr(cert.constants), "gains": repr(cert.gains),
                "SDP bound": repr(None if cert.ultimate is None else (cert.ultimate.feasible,
                                                                      cert.ultimate.position_bound))}
-print(json.dumps({"cpu_seconds": time.process_time() - start + children, "compiler_seconds": children,
+print(json.dumps({"cpu_seconds": time.process_time() - imported + children, "compiler_seconds": children,
+                  "import_seconds": imported - start,
                   "verdict": cert.verdict, "fingerprint": fingerprint}))
 """
 """One certify in a fresh process: its CPU seconds (the compiler's included), verdict and what it says."""
@@ -276,7 +280,8 @@ def cpu_rows(keys: dict[str, str] | None = None, cases=CPU_CASES) -> list[dict]:
             cache = Path(tmp) / f"cache-{Path(name).stem}"
             cold = _child_certify(path, cache)
             warm = _child_certify(path, cache)
-            rows.append({"case": label, "example": name, "cold_cpu_seconds": cold["cpu_seconds"],
+            rows.append({"case": label, "example": name, "import_cpu_seconds": warm["import_seconds"],
+                         "cold_cpu_seconds": cold["cpu_seconds"],
                          "cold_compiler_seconds": cold["compiler_seconds"], "warm_cpu_seconds": warm["cpu_seconds"],
                          "cold_target": cold_target, "warm_target": warm_target, "verdict": cold["verdict"],
                          "same": cold["fingerprint"] == warm["fingerprint"],
@@ -287,13 +292,13 @@ def cpu_rows(keys: dict[str, str] | None = None, cases=CPU_CASES) -> list[dict]:
 def cpu_markdown(rows: list[dict]) -> str:
     def met(value, target):
         return "" if target is None else f" ({'met' if value <= target else 'MISSED'}: {target:g} s)"
-    lines = ["| certify of | cold, CPU s (compiler) | warm, CPU s | verdict | cold = warm |",
-             "| --- | --- | --- | --- | --- |"]
+    lines = ["| certify of | cold, CPU s (compiler) | warm, CPU s | verdict | cold = warm | imports, CPU s |",
+             "| --- | --- | --- | --- | --- | --- |"]
     for r in rows:
         lines.append(f"| {r['case']} ({r['example']}) | {r['cold_cpu_seconds']:.2f} "
                      f"({r['cold_compiler_seconds']:.2f}){met(r['cold_cpu_seconds'], r['cold_target'])} | "
                      f"{r['warm_cpu_seconds']:.2f}{met(r['warm_cpu_seconds'], r['warm_target'])} | {r['verdict']} | "
-                     f"{'yes' if r['same'] else 'NO: ' + ', '.join(r['differs'])} |")
+                     f"{'yes' if r['same'] else 'NO: ' + ', '.join(r['differs'])} | {r['import_cpu_seconds']:.2f} |")
     return "\n".join(lines)
 
 

@@ -21,6 +21,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
+from typing import TypeVar
 
 from ..sim.cache_files import FilesHeld, checked_cache_dir, locked, measured, named, read_checked, remove_entry
 from ..sim.compile import cache_dir
@@ -28,6 +29,7 @@ from ..sim.errors import EnvironmentFault
 
 from .refine import RefinedBound
 
+T = TypeVar("T")
 STORE_FORMAT = 2
 STORE_ENV = "GAINBENCH_BOUNDS_STORE"
 """Set to 0 to compute every bound afresh (the store is on by default)."""
@@ -117,9 +119,40 @@ def stored(kind: str, key: tuple, compute: Callable[[], BoundsPart]) -> BoundsPa
     BoundsPart
         The stored part, or the computed one.
     """
+    return stored_record(kind, key, compute, BoundsPart.to_json, BoundsPart.from_json, code_digest())
+
+
+def stored_record(kind: str, key: tuple, compute: Callable[[], T], encode: Callable[[T], dict],
+                  decode: Callable[[dict], T], code: str) -> T:
+    """``compute()``, kept as JSON in the compile cache folder under the SHA-256 of ``kind``,
+    ``key`` and ``code`` (the digest of the code the record comes from), as ``stored`` keeps
+    the model bounds: one process computes while the others wait on its lock; a damaged file is
+    computed again and replaced; a folder that cannot be written only means it is computed again
+    next time. Any record that is a deterministic function of its key may be kept this way.
+
+    Parameters
+    ----------
+    kind : str
+        Which record (part of the key).
+    key : tuple
+        Its inputs (their ``repr`` is hashed).
+    compute : callable
+        Computes the record.
+    encode : callable
+        The record as JSON data (numbers, text, lists, dicts).
+    decode : callable
+        The record from ``encode``'s data (marked as read from the store where it says so).
+    code : str
+        The digest of the code the record comes from (a record of other code is never served).
+
+    Returns
+    -------
+    object
+        The stored record, or the computed one.
+    """
     if os.environ.get(STORE_ENV, "1") == "0":
         return compute()
-    text = repr((kind, STORE_FORMAT, code_digest(), key))
+    text = repr((kind, STORE_FORMAT, code, key))
     name = f"bounds-{hashlib.sha256(text.encode()).hexdigest()[:40]}"
     try:
         folder = checked_cache_dir(cache_dir())
@@ -132,25 +165,25 @@ def stored(kind: str, key: tuple, compute: Callable[[], BoundsPart]) -> BoundsPa
             try:
                 data = json.loads(raw)
                 if data.get("key") == text:
-                    return BoundsPart.from_json(data["part"])
-            except (ValueError, KeyError, TypeError, AttributeError):
+                    return decode(data["part"])
+            except (ValueError, KeyError, TypeError, AttributeError, IndexError):
                 pass  # a damaged file: computed again and replaced
-        part = compute()
+        record = compute()
         tmp = None
         try:
             fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".json", dir=folder)
             with os.fdopen(fd, "w") as f:
-                json.dump({"key": text, "part": part.to_json()}, f)
+                json.dump({"key": text, "part": encode(record)}, f)
             os.chmod(tmp, 0o444)
             os.replace(tmp, path)
             tmp = None
-        except OSError:
-            pass  # a read-only or full folder: the bounds are right, only not kept
+        except (OSError, ValueError):
+            pass  # a read-only or full folder: the record is right, only not kept
         finally:
             if tmp is not None:
                 with contextlib.suppress(OSError):
                     os.unlink(tmp)
-        return part
+        return record
 
 
 STORED_NAME = re.compile(r"bounds-[0-9a-f]{40}\.json")
@@ -190,4 +223,4 @@ def clear_store(folder: Path) -> int:
 
 
 __all__ = ["BoundsPart", "SOURCES", "STORED_NAME", "STORE_ENV", "STORE_FORMAT", "STORE_MAX_BYTES", "clear_store", "code_digest",
-           "stored", "stored_held"]
+           "stored", "stored_held", "stored_record"]

@@ -53,7 +53,8 @@ def ultimate_lines(u: UltimateBound | None, r: float | None = None, indent: str 
             f"{indent * 2}invariant set |q~_i| <= [{_vector(u.invariant_position_bound, 4)}] rad, |q~'_i| <= "
             f"[{_vector(u.invariant_velocity_bound, 4)}] rad/s {holds} the initial error and "
             f"{'lies' if u.invariant_set_inside else 'does NOT lie'} inside the region; settled by t = "
-            f"{u.settling_time:.3g} s; {len(u.stages)} stages in {u.solve_time:.2f} s"]
+            f"{u.settling_time:.3g} s; {len(u.stages)} stages, {u.solves} SDP solves"
+            + (" (read from the bounds store)" if u.from_cache else f" in {u.solve_time:.2f} s")]
 
 
 def ultimate_notes(u: UltimateBound, certified: bool, invariant: bool) -> list[str]:

@@ -33,8 +33,10 @@ import pickle
 import threading
 import time
 import warnings
+from importlib import metadata
 from dataclasses import dataclass, field, replace
 from functools import lru_cache
+from pathlib import Path
 
 import casadi as ca
 import cvxpy as cp
@@ -44,6 +46,7 @@ from ..sim.dynamics import build_dynamics
 from ..sim.scenario import initial_error, plant_friction, starting_state
 
 from .bound_types import GainBounds, ModelBounds, Region
+from .bounds_store import stored_record
 from .enclosures import (GainMatrices, diagonal_damping, gain_hulls, kd_coupling_row_sums, kp_structure,
                          potentials_population)
 from .interval import cells as grid_cells, evaluate
@@ -886,6 +889,7 @@ class UltimateBound:
     solves: int = 0  # SDP solves spent (the work)
     sdp_solves: int = 0  # the budget of solves it had
     stopped_by_budget: bool = False  # it stopped because the solves ran out (a larger budget may do better)
+    from_cache: bool = False  # read from the bounds' disk store (design.bounds_store), not solved now
 
     @property
     def invariant(self) -> Stage | None:
@@ -927,7 +931,76 @@ class UltimateBound:
                 "settling_time": num(self.settling_time), "solve_time": num(self.solve_time),
                 "stages": len(self.stages), "rates": [num(s.solution.lam) for s in self.stages],
                 "solves": self.solves, "sdp_solves": self.sdp_solves, "stopped_by_budget": self.stopped_by_budget,
-                "notes": list(self.notes)}
+                "from_cache": self.from_cache, "notes": list(self.notes)}
+
+    def to_record(self) -> dict:
+        """Everything the bound holds, stages included, as JSON data (exact: floats by repr,
+        inf and nan as JSON's Infinity and NaN), for the disk store.
+
+        Returns
+        -------
+        dict
+            The fields, each stage's bounds and solution with its matrices as nested lists.
+        """
+        fields = {k: getattr(self, k) for k in _RECORD_FIELDS}
+        return {**fields, "stages": [_stage_record(s) for s in self.stages], "notes": list(self.notes)}
+
+    @classmethod
+    def from_record(cls, data: dict) -> "UltimateBound":
+        """The bound ``to_record`` wrote, marked ``from_cache``.
+
+        Parameters
+        ----------
+        data : dict
+            What ``to_record`` returned.
+
+        Returns
+        -------
+        UltimateBound
+            The same bound, number for number.
+        """
+        def vec(x):
+            return None if x is None else tuple(float(v) for v in x)
+
+        values = {k: data[k] for k in _RECORD_FIELDS}
+        for k in ("position_bound", "velocity_bound", "invariant_position_bound", "invariant_velocity_bound"):
+            values[k] = vec(values[k])
+        for k in ("state_bound", "initial_level", "settling_time", "solve_time"):
+            values[k] = float(values[k])
+        stages = tuple(_stage_from_record(s) for s in data["stages"])
+        return cls(**values, stages=stages, notes=tuple(str(n) for n in data["notes"]), from_cache=True)
+
+
+_RECORD_FIELDS = ("method", "feasible", "position_bound", "velocity_bound", "state_bound", "invariant_position_bound",
+                  "invariant_velocity_bound", "contains_initial_error", "initial_level", "invariant_set_in_region",
+                  "invariant_set_inside", "settling_time", "solve_time", "solves", "sdp_solves", "stopped_by_budget")
+_ARRAYS = {"bounds": ("M_lo", "M_hi", "Kp_m", "Kp_M", "kd_lo", "kd_hi", "omega"),
+           "solution": ("S", "mu", "Q_lo", "Q_hi")}
+
+
+def _stage_record(stage: Stage) -> dict:
+    b, sol = stage.bounds, stage.solution
+    bounds = {k: np.asarray(getattr(b, k), float).tolist() for k in _ARRAYS["bounds"]}
+    bounds.update(box=[list(b.box.error), list(b.box.velocity)], e_norm=b.e_norm, kd_radius=b.kd_radius, k_C=b.k_C,
+                  coriolis_ref=b.coriolis_ref, payload_coriolis=b.payload_coriolis, methods=dict(b.methods))
+    solution = {k: np.asarray(getattr(sol, k), float).tolist() for k in _ARRAYS["solution"]}
+    solution.update(lam=sol.lam, kappa=sol.kappa, eps=sol.eps, rho=sol.rho, max_eigenvalue=sol.max_eigenvalue)
+    return {"kind": stage.kind, "level": stage.level, "start": stage.start, "start_level": stage.start_level,
+            "bounds": bounds, "solution": solution}
+
+
+def _stage_from_record(data: dict) -> Stage:
+    b, sol = data["bounds"], data["solution"]
+    arrays = {k: np.array(b[k], float) for k in _ARRAYS["bounds"]}
+    box = Box(tuple(float(v) for v in b["box"][0]), tuple(float(v) for v in b["box"][1]))
+    bounds = StageBounds(box, float(b["e_norm"]), kd_radius=float(b["kd_radius"]), k_C=float(b["k_C"]),
+                         coriolis_ref=float(b["coriolis_ref"]), payload_coriolis=float(b["payload_coriolis"]),
+                         methods={str(k): str(v) for k, v in b["methods"].items()}, **arrays)
+    solution = Solution(float(sol["lam"]), float(sol["kappa"]), float(sol["eps"]), np.array(sol["S"], float),
+                        np.array(sol["mu"], float), np.array(sol["Q_lo"], float), np.array(sol["Q_hi"], float),
+                        float(sol["rho"]), float(sol["max_eigenvalue"]))
+    return Stage(str(data["kind"]), bounds, solution, float(data["level"]), float(data["start"]),
+                 float(data["start_level"]))
 
 
 def _not_applicable(reason: str, started: float, budget: SolveBudget) -> UltimateBound:
@@ -1057,13 +1130,32 @@ _SOLVED_MOST = 64
 
 
 def _inputs_digest(design, spec, bounds, gains, potential0, solves) -> str | None:
-    """SHA-256 of everything the SDP certificate is a function of (None if it cannot be pickled)."""
+    """SHA-256 of everything the SDP certificate is a function of (None if it cannot be pickled);
+    whether a model bound was read from the disk store is not among them (the same numbers)."""
+    fresh = replace(bounds, refinement={k: replace(r, from_cache=False) for k, r in bounds.refinement.items()})
     try:
         data = pickle.dumps((design.robot, design.trajectory, design.scenario, design.family,
-                             np.asarray(design.theta, float), spec, bounds, gains, potential0, solves), protocol=5)
+                             np.asarray(design.theta, float), spec, fresh, gains, potential0, solves), protocol=5)
     except Exception:  # noqa: BLE001 - an unpicklable input is only not remembered
         return None
     return hashlib.sha256(data).hexdigest()
+
+
+@lru_cache(maxsize=1)
+def _code_digest() -> str:
+    """The SHA-256 of the code and solvers an SDP certificate comes from: every module of
+    design/ and sim/, and the versions of cvxpy, Clarabel, numpy, scipy and CasADi (a stored
+    certificate is never served to other code or another solver)."""
+    root = Path(__file__).resolve().parents[1]
+    digest = hashlib.sha256()
+    for path in sorted([*root.glob("design/*.py"), *root.glob("sim/*.py")]):
+        digest.update(path.relative_to(root).as_posix().encode() + b"\0" + path.read_bytes() + b"\0")
+    for package in ("cvxpy", "clarabel", "numpy", "scipy", "casadi"):
+        try:
+            digest.update(f"{package}={metadata.version(package)}\0".encode())
+        except metadata.PackageNotFoundError:
+            digest.update(f"{package}=?\0".encode())
+    return digest.hexdigest()
 
 
 def forget_solved() -> None:
@@ -1085,7 +1177,9 @@ def ultimate_bound(design, spec, bounds: ModelBounds, gains: GainBounds, potenti
     LMIs: ``feasible`` is then False and ``notes`` says why. ``solves``: SDP solves at most
     (default: the spec's ``sdp_solves``), a count, so the result is the same on every machine
     and under any load. A process remembers the last certificates it solved by their inputs, so
-    a design certified by certify, compare and a report within one process is solved once.
+    a design certified by certify, compare and a report within one process is solved once, and
+    the bounds' disk store (``design.bounds_store``) keeps them by the SHA-256 of their inputs,
+    the code and the solvers' versions, so a later process reads them back (``from_cache``).
 
     Parameters
     ----------
@@ -1113,7 +1207,12 @@ def ultimate_bound(design, spec, bounds: ModelBounds, gains: GainBounds, potenti
         if key is not None and key in _SOLVED:
             _SOLVED.move_to_end(key)
             return _SOLVED[key]
-    result = _solve_ultimate(design, spec, bounds, gains, potential0, solves)
+    if key is None:
+        result = _solve_ultimate(design, spec, bounds, gains, potential0, solves)
+    else:  # kept on disk beside the model bounds: a warm certify solves nothing
+        result = stored_record("ultimate-bound", (key,), lambda: _solve_ultimate(design, spec, bounds, gains,
+                                                                                  potential0, solves),
+                               UltimateBound.to_record, UltimateBound.from_record, _code_digest())
     if key is not None:
         with _SOLVED_LOCK:
             _SOLVED[key] = result

@@ -26,8 +26,10 @@ assumptions and why each LMI implies the claim are in docs/ultimate_bound.md.
 from __future__ import annotations
 
 import collections
+import dataclasses
 import hashlib
 import itertools
+import json
 import math
 import pickle
 import threading
@@ -1129,16 +1131,38 @@ _SOLVED_LOCK = threading.Lock()
 _SOLVED_MOST = 64
 
 
+def _canonical(x):
+    """x as plain data (numbers as Python floats and ints, arrays as shape and values, records
+    by their fields) so that equal inputs give equal digests whether a number came out of a
+    computation (a numpy float) or out of the disk store (a Python float); anything else by its
+    pickle."""
+    if dataclasses.is_dataclass(x) and not isinstance(x, type):
+        return [type(x).__qualname__, [[f.name, _canonical(getattr(x, f.name))] for f in dataclasses.fields(x)]]
+    if isinstance(x, np.ndarray):
+        return ["array", list(x.shape), _canonical(x.tolist())]
+    if isinstance(x, np.generic):
+        return _canonical(x.item())
+    if isinstance(x, (bool, int, str)) or x is None:
+        return x
+    if isinstance(x, float):
+        return repr(x)  # exact, and nan and inf too
+    if isinstance(x, dict):
+        return ["dict", sorted([[repr(k), _canonical(v)] for k, v in x.items()])]
+    if isinstance(x, (list, tuple)):
+        return [type(x).__name__, [_canonical(v) for v in x]]
+    return ["pickle", hashlib.sha256(pickle.dumps(x, protocol=5)).hexdigest()]
+
+
 def _inputs_digest(design, spec, bounds, gains, potential0, solves) -> str | None:
     """SHA-256 of everything the SDP certificate is a function of (None if it cannot be pickled);
     whether a model bound was read from the disk store is not among them (the same numbers)."""
     fresh = replace(bounds, refinement={k: replace(r, from_cache=False) for k, r in bounds.refinement.items()})
     try:
-        data = pickle.dumps((design.robot, design.trajectory, design.scenario, design.family,
-                             np.asarray(design.theta, float), spec, fresh, gains, potential0, solves), protocol=5)
+        data = _canonical((design.robot, design.trajectory, design.scenario, design.family,
+                           np.asarray(design.theta, float), spec, fresh, gains, potential0, solves))
     except Exception:  # noqa: BLE001 - an unpicklable input is only not remembered
         return None
-    return hashlib.sha256(data).hexdigest()
+    return hashlib.sha256(json.dumps(data).encode()).hexdigest()
 
 
 @lru_cache(maxsize=1)

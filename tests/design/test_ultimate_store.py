@@ -12,6 +12,7 @@ import pytest
 from gainbench.design.bounds_store import STORE_ENV
 from gainbench.design.certificate import certify
 from gainbench.design.files import load_design
+from gainbench.design.model_bounds import clear_caches
 from gainbench.design.ultimate import UltimateBound, forget_solved
 
 from support.campaign_files import ROOT
@@ -22,8 +23,10 @@ def fresh_cache(tmp_path, monkeypatch):
     monkeypatch.setenv("GAINBENCH_CACHE_DIR", str(tmp_path / "cache"))
     monkeypatch.delenv(STORE_ENV, raising=False)
     forget_solved()
+    clear_caches()  # nothing computed earlier in this process: the model bounds too go through the store
     yield tmp_path / "cache"
     forget_solved()
+    clear_caches()
 
 
 def _same(a: UltimateBound, b: UltimateBound) -> None:
@@ -56,7 +59,8 @@ def test_a_later_process_reads_the_stored_bound(fresh_cache):
     design = load_design(ROOT / "examples" / "paper_linear.toml")
     solved = certify(design).ultimate
     assert not solved.from_cache and solved.solves > 0
-    forget_solved()  # as a new process would start
+    forget_solved()  # as a new process would start: the model bounds too come from the disk store now
+    clear_caches()
     read = certify(design).ultimate
     assert read.from_cache
     _same(solved, read)

@@ -32,7 +32,6 @@ import math
 import pickle
 import threading
 import time
-import warnings
 from dataclasses import dataclass, field, replace
 from functools import lru_cache
 
@@ -49,6 +48,7 @@ from .enclosures import (GainMatrices, diagonal_damping, gain_hulls, kd_coupling
 from .interval import cells as grid_cells, evaluate
 from .model_bounds import payload_matrix
 from .refine import SymmetricMatrixFunction, extreme_eigenvalue
+from .sdp_direct import DirectProblem
 from .trajectory_bounds import MAX_SPAN, kinks_as_abs, sinusoid_envelope, time_scope
 
 METHOD = ("SDP: V = kappa (1/2 q~'^T M q~' + U(q~)) + eps q~^T M q~' + 1/2 q~^T S q~, invariant and ultimate "
@@ -531,13 +531,19 @@ def _dissipation(v: dict, d: dict, K, lam, Z, ops: dict, norm_bounded: bool):
 
 @dataclass
 class _Problem:
-    """A compiled parametrised SDP (DPP: re-solved with new numbers without recompiling); one
-    solve at a time (its parameters are shared state)."""
+    """A compiled parametrised SDP (DPP: re-solved with new numbers without recompiling, straight
+    through Clarabel by ``design.sdp_direct``); one solve at a time (its parameters are shared state)."""
 
-    problem: cp.Problem
+    direct: DirectProblem
     params: dict
-    variables: dict
-    lock: threading.Lock = field(default_factory=threading.Lock)
+
+    @property
+    def problem(self) -> cp.Problem:
+        return self.direct.problem
+
+    @property
+    def lock(self) -> threading.Lock:
+        return self.direct.lock
 
 
 def _gram2(a, b, c):
@@ -599,7 +605,7 @@ def _sdp(n: int, vertices: int, norm_bounded: bool, kind: str) -> _Problem:
         cons += [cp.sum(v["mu"]) == lam]
         cons += [Q_lo - s[j] * unit[j] >> 0 for j in range(2 * n)]
         problem = cp.Problem(cp.Maximize(cp.sum(cp.log(s[:n])) + VELOCITY_WEIGHT * cp.sum(cp.log(s[n:]))), cons)
-    return _Problem(problem, par, v)
+    return _Problem(DirectProblem(problem, v), par)
 
 
 def _data(bounds: StageBounds) -> dict:
@@ -705,14 +711,12 @@ def _solve_locked(sdp: _Problem, bounds: StageBounds, vertices, lam: float, extr
     for key, value in extra.items():
         sdp.params[key].value = value
     try:
-        with warnings.catch_warnings():  # an inaccurate solution is checked like any other
-            warnings.simplefilter("ignore", UserWarning)
-            sdp.problem.solve(solver=cp.CLARABEL)
+        result = sdp.direct.solve()  # what sdp.problem.solve(solver=cp.CLARABEL) would find
     except (cp.error.SolverError, ValueError, ArithmeticError):
         return None
-    if sdp.problem.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
+    if not result.accepted:
         return None
-    values = {k: x.value for k, x in sdp.variables.items()}
+    values = result.values
     if any(x is None for x in values.values()):
         return None
     return _checked(values, bounds, lam)

@@ -48,7 +48,7 @@ from .enclosures import (GainMatrices, diagonal_damping, gain_hulls, kd_coupling
 from .interval import cells as grid_cells, evaluate
 from .model_bounds import payload_matrix
 from .refine import SymmetricMatrixFunction, extreme_eigenvalue
-from .sdp_direct import DirectProblem
+from .sdp_direct import DirectProblem, assign
 from .trajectory_bounds import MAX_SPAN, kinks_as_abs, sinusoid_envelope, time_scope
 
 METHOD = ("SDP: V = kappa (1/2 q~'^T M q~' + U(q~)) + eps q~^T M q~' + 1/2 q~^T S q~, invariant and ultimate "
@@ -704,12 +704,12 @@ def _solve_locked(sdp: _Problem, bounds: StageBounds, vertices, lam: float, extr
     d = _data(bounds)
     for key, par in sdp.params.items():
         if key in d:
-            par.value = d[key]
+            assign(par, d[key])
     for i, K in enumerate(vertices):
-        sdp.params[f"K{i}"].value = K
-    sdp.params["lam"].value = lam
+        assign(sdp.params[f"K{i}"], K)
+    assign(sdp.params["lam"], lam)
     for key, value in extra.items():
-        sdp.params[key].value = value
+        assign(sdp.params[key], value)
     try:
         result = sdp.direct.solve()  # what sdp.problem.solve(solver=cp.CLARABEL) would find
     except (cp.error.SolverError, ValueError, ArithmeticError):

@@ -269,7 +269,8 @@ class DirectProblem:
             raise cp.error.SolverError(f"Solver '{self._chain.solver.name()}' failed.")
         if solution.status not in cvx_settings.SOLUTION_PRESENT:
             return DirectResult(solution.status, None)
-        return DirectResult(solution.status, {name: solution.primal_vars[var.id] for name, var in self.variables.items()})
+        values = {name: solution.primal_vars[var.id] for name, var in self.variables.items()}
+        return DirectResult(solution.status, values)
 
 
 __all__ = ["ACCEPTED", "DirectProblem", "DirectResult", "assign"]

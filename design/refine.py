@@ -40,6 +40,7 @@ import numpy as np
 from scipy.optimize import minimize
 
 from .affine_compiled import affine_enclose_compiled, evaluate_compiled, prepare_kernel
+from .cell_test_compiled import cell_test_compiled, prepare_cell_test
 from .interval import cells as grid_cells
 
 
@@ -99,7 +100,7 @@ class _Negated(SymmetricMatrixFunction):
 
 @dataclass(frozen=True)
 class _Cells:
-    """The cells still to prove: boxes and the plain bound inherited from an enclosing cell."""
+    """Cells: boxes and the plain bound inherited from an enclosing cell."""
 
     lo: np.ndarray
     hi: np.ndarray
@@ -108,13 +109,47 @@ class _Cells:
     def __len__(self) -> int:
         return len(self.lo)
 
-    def take(self, count: int) -> tuple["_Cells", "_Cells"]:
-        return (_Cells(self.lo[:count], self.hi[:count], self.plain[:count]),
-                _Cells(self.lo[count:], self.hi[count:], self.plain[count:]))
 
-    def join(self, other: "_Cells") -> "_Cells":
-        return _Cells(np.vstack([self.lo, other.lo]), np.vstack([self.hi, other.hi]),
-                      np.concatenate([self.plain, other.plain]))
+class _Queue:
+    """The cells still to prove, first in first out: taken from the front ``batch`` at a time,
+    the halves of those not proved appended at the back. One growing buffer (doubled when full,
+    the taken front dropped when that frees half of it), so a batch costs its own cells' copies,
+    not a copy of the whole queue."""
+
+    def __init__(self, cells: _Cells):
+        self._lo, self._hi, self._plain = cells.lo.copy(), cells.hi.copy(), cells.plain.copy()
+        self._start, self._end = 0, len(cells)
+
+    def __len__(self) -> int:
+        return self._end - self._start
+
+    def take(self, count: int) -> _Cells:
+        """The first ``count`` cells (all that are left, if fewer), removed from the queue."""
+        stop = min(self._start + count, self._end)
+        # views: a push writes only past the end, or into a new buffer
+        part = _Cells(self._lo[self._start:stop], self._hi[self._start:stop], self._plain[self._start:stop])
+        self._start = stop
+        return part
+
+    def push(self, cells: _Cells) -> None:
+        """Append ``cells`` at the back."""
+        count = len(cells)
+        if self._end + count > len(self._lo):
+            live = self._end - self._start
+            size = max(2 * (live + count), 1024)
+            lo, hi, plain = (np.empty((size, self._lo.shape[1])), np.empty((size, self._hi.shape[1])),
+                             np.empty(size))
+            lo[:live], hi[:live], plain[:live] = (self._lo[self._start:self._end], self._hi[self._start:self._end],
+                                                  self._plain[self._start:self._end])
+            self._lo, self._hi, self._plain, self._start, self._end = lo, hi, plain, 0, live
+        self._lo[self._end:self._end + count] = cells.lo
+        self._hi[self._end:self._end + count] = cells.hi
+        self._plain[self._end:self._end + count] = cells.plain
+        self._end += count
+
+    def lowest_plain(self) -> float:
+        """The smallest plain bound of the cells left."""
+        return float(self._plain[self._start:self._end].min())
 
 
 def _tip_first_ldl(A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -178,13 +213,29 @@ def _norm_below(F: np.ndarray, limit: float) -> np.ndarray:
 def _test_cells(fn: SymmetricMatrixFunction, part: _Cells, mu: float, split_dims: np.ndarray):
     """For each cell: (proved lambda_min > mu on it, the centre's lambda_min, a plain guaranteed
     lower bound of lambda_min over it, the dimension to split); the last two only for the cells
-    not proved (the others retire: -inf or their inherited bound, and 0)."""
+    not proved (the others retire: -inf or their inherited bound, and 0). By the compiled cell
+    test (``design.cell_test_compiled``), else by the numpy reference ``_test_cells_numpy``."""
     lo, hi = part.lo, part.hi
-    count, n = len(lo), fn.n
     centre, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
     with np.errstate(all="ignore"):
         Sc = fn.matrices(centre)
         enc = affine_enclose_compiled(fn.value, lo, hi)
+    compiled = cell_test_compiled(Sc, enc, mu, split_dims, half, part.plain)
+    if compiled is None:
+        return _test_cells_numpy(fn, part, mu, split_dims, Sc, enc)
+    return compiled.proved, compiled.lam, compiled.plain, compiled.split
+
+
+def _test_cells_numpy(fn: SymmetricMatrixFunction, part: _Cells, mu: float, split_dims: np.ndarray,
+                      Sc: np.ndarray | None = None, enc=None):
+    """``_test_cells`` in numpy, the reference (and the path without a C compiler); ``Sc`` and
+    ``enc`` (S at the centres, the affine enclosure) are computed when not given."""
+    lo, hi = part.lo, part.hi
+    count, n = len(lo), fn.n
+    centre, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
+    with np.errstate(all="ignore"):
+        Sc = fn.matrices(centre) if Sc is None else Sc
+        enc = affine_enclose_compiled(fn.value, lo, hi) if enc is None else enc
         S0 = enc.centre.reshape(count, n, n) - Sc
         G = enc.coefficients.reshape(count, -1, n, n)
         R = enc.radius.reshape(count, n, n)
@@ -305,7 +356,9 @@ def extreme_eigenvalue(fn: SymmetricMatrixFunction, boxes: list[tuple[np.ndarray
     sign = 1.0 if which == "min" else -1.0
     target = fn if which == "min" else _Negated(fn)
     prepare_kernel()  # load (or build) the compiled kernels before the first cells
-    queue, sampled = _start(target, boxes, initial, samples, seed)
+    prepare_cell_test()
+    cells, sampled = _start(target, boxes, initial, samples, seed)
+    queue = _Queue(cells)
     if not math.isfinite(sampled):  # an overflowing model: no finite bound exists, say so
         return RefinedBound(-sign * math.inf, math.nan, len(queue), False, max_cells)
     slack, loosest = tolerance, max(64 * tolerance, 1.0)
@@ -317,7 +370,7 @@ def extreme_eigenvalue(fn: SymmetricMatrixFunction, boxes: list[tuple[np.ndarray
             # still holds for it, and the rest need wider margins only
             slack, loosen_at = min(4 * slack, loosest), 0.5 * (1 + loosen_at)
             mu = sampled - slack * abs(sampled)
-        part, queue = queue.take(batch)
+        part = queue.take(batch)
         proved, lam, plain, split = _test_cells(target, part, mu, target.depends)
         total += len(part)
         if np.any(~(lam > mu)):  # a sample below mu: the minimum is lower than thought
@@ -325,9 +378,9 @@ def extreme_eigenvalue(fn: SymmetricMatrixFunction, boxes: list[tuple[np.ndarray
             mu = min(mu, sampled - slack * abs(sampled))
         keep = ~proved
         lo, hi = _halve(part.lo[keep], part.hi[keep], split[keep])
-        queue = queue.join(_Cells(lo, hi, np.tile(plain[keep], 2)))
+        queue.push(_Cells(lo, hi, np.tile(plain[keep], 2)))
     converged = len(queue) == 0 and slack == tolerance
-    bound = min(mu, float(queue.plain.min())) if len(queue) else mu
+    bound = min(mu, queue.lowest_plain()) if len(queue) else mu
     sampled = sign * best_found(fn, boxes, which, seed=seed, known=sign * sampled) if search else sampled
     return RefinedBound(sign * bound, sign * sampled, total, converged, max_cells)
 

@@ -29,7 +29,7 @@ Why every quantity that enters a guarantee is a rigorous bound of its exact valu
   k u / (1 - k u), Higham's bound for inner products), and A itself is within u |A| of A_exact. The
   signed products are those of S0, of every G_i and of A, and |S0| + sum |G_i| <= W, |A| <= |S(c)|
   + |mu| entrywise, so 1e-13 |P| (|S(c)| + |mu| + W) |P|^T covers all their rounding (gamma_{2n} <
-  1e-13 for n <= 64, the largest n the kernel accepts). The rest of E^ is sums of nonnegative
+  1e-13 for n <= 32, the largest n the kernel accepts). The rest of E^ is sums of nonnegative
   terms, each computed within gamma_m relative (m < 4n + rows + 8, below 1e-12 for every size
   accepted), as are F = E^ scaled by D^-1/2 on both sides (three roundings per entry) and the
   power iteration below. |F~| <= F entrywise for F~ = D^-1/2 (Delta + P (S(x) - S(c)) P^T) D^-1/2
@@ -50,7 +50,7 @@ Why every quantity that enters a guarantee is a rigorous bound of its exact valu
   Jacobi's eigenvalues agree with LAPACK's to a few u ||S(c)||_F.
 
 Everything is per cell, in loops of fixed order, without allocation (the work arrays are on the
-stack, n <= 64), so the results are the same on every machine (unlike BLAS, whose kernels differ
+stack, n <= 32), so the results are the same on every machine (unlike BLAS, whose kernels differ
 by CPU), compiled with ``design.affine_compiled.FLAGS`` (no FMA contraction, no fast-math) and
 ``isa_flags()``, through ``sim.compile.load_library`` (cached under the source's hash; libm only).
 Without a C compiler ``cell_test_compiled`` returns None and ``design.refine`` uses its numpy
@@ -69,7 +69,7 @@ from ..sim.compile import find_compiler, load_library
 from .affine import AffineEnclosure
 from .affine_compiled import FLAGS, isa_flags
 
-MAX_SIZE = 64
+MAX_SIZE = 32
 """The largest matrix the kernel accepts (n x n); larger ones go to the numpy reference."""
 
 CELL_TEST_SOURCE = r'''
@@ -78,7 +78,7 @@ CELL_TEST_SOURCE = r'''
 #include <math.h>
 
 #define EXPORT __attribute__((visibility("default")))
-#define NMAX 64
+#define NMAX 32
 #define U_ROUND 1.1102230246251565e-16  /* 2^-53 */
 
 /* rho(Fs) of the nonnegative symmetric Fs (n x n, row-major) bounded above by the Collatz-Wielandt
@@ -118,65 +118,82 @@ static double perron_upper(int n, const double *Fs, double limit) {
     return best;
 }
 
-/* lambda_min of the symmetric S (its lower triangle) by cyclic Jacobi rotations in Rutishauser's
- * form (the two updated entries of each other row from the old ones, the diagonal by t a_pq);
- * *pad: the bound on its error ((8 k + 4) u (1 + 1e-12) ||S||_F + ||off||_F, k rotations). */
-static double jacobi_min(int n, const double *S, double *pad) {
-    double a[NMAX * NMAX];
-    double norm2 = 0.0;
+/* lambda_min of LANES symmetric matrices S[l] (their lower triangles) by cyclic Jacobi rotations
+ * in Rutishauser's form (the two updated entries of each other row from the old ones, the
+ * diagonal by t a_pq), the matrices side by side so that the loops over them vectorise. Each
+ * matrix is rotated exactly as it would be alone: a rotation whose a_pq is at most
+ * 1e-20 ||S[l]||_F is the identity (t = 0: every update adds an exact zero), and a matrix none of
+ * whose rotations moved in a sweep stays as it is while the others go on. pad[l]: the bound on
+ * its error, (8 k + 4) u (1 + 1e-12) ||S[l]||_F + ||off||_F, k its rotations. Lanes past ``lanes``
+ * are zero matrices. */
+#define LANES 8
+static void jacobi_min(int n, int lanes, const double *const *S, double *lam, double *pad) {
+    double a[NMAX * NMAX * LANES];
+    double norm2[LANES], tiny[LANES], rotations[LANES], t_[LANES], s_[LANES], tau_[LANES];
+    for (int l = 0; l < LANES; l++) { norm2[l] = 0.0; rotations[l] = 0.0; }
     for (int i = 0; i < n; i++)
-        for (int j = 0; j <= i; j++) {
-            double v = S[i * n + j];
-            a[i * n + j] = v;
-            a[j * n + i] = v;
-            norm2 += (i == j ? 1.0 : 2.0) * v * v;
-        }
-    const double tiny = 1e-20 * sqrt(norm2);  /* a smaller a_pq is left: it counts in ||off||_F */
-    long rotations = 0;
+        for (int j = 0; j <= i; j++)
+            for (int l = 0; l < LANES; l++) {
+                double v = l < lanes ? S[l][i * n + j] : 0.0;
+                a[(i * n + j) * LANES + l] = v;
+                a[(j * n + i) * LANES + l] = v;
+                norm2[l] += (i == j ? 1.0 : 2.0) * v * v;
+            }
+    for (int l = 0; l < LANES; l++) tiny[l] = 1e-20 * sqrt(norm2[l]);  /* a smaller a_pq is left: it counts in ||off||_F */
     for (int sweep = 0; sweep < 60; sweep++) {
-        int rotated = 0;
+        double moved = 0.0;
         for (int p = 0; p < n - 1; p++)
             for (int q = p + 1; q < n; q++) {
-                double apq = a[p * n + q];
-                if (!(fabs(apq) > tiny)) continue;
-                double app = a[p * n + p], aqq = a[q * n + q];
-                double theta = (aqq - app) / (2.0 * apq);
-                double t;
-                if (fabs(theta) < 1e150) {
-                    t = 1.0 / (fabs(theta) + sqrt(theta * theta + 1.0));
-                    if (theta < 0) t = -t;
-                } else {
-                    t = 0.5 / theta;  /* theta^2 would overflow: t ~ 1 / (2 theta) */
+                double *Apq = a + (p * n + q) * LANES, *Aqp = a + (q * n + p) * LANES;
+                double *App = a + (p * n + p) * LANES, *Aqq = a + (q * n + q) * LANES;
+                for (int l = 0; l < LANES; l++) {
+                    double apq = Apq[l], app = App[l], aqq = Aqq[l];
+                    int go = fabs(apq) > tiny[l];
+                    double theta = (aqq - app) / (2.0 * apq);  /* (inf or NaN where apq is 0: not used) */
+                    double at = fabs(theta);
+                    double t = at < 1e150 ? 1.0 / (at + sqrt(theta * theta + 1.0)) : 0.5 / at;  /* theta^2 would overflow */
+                    t = theta < 0 ? -t : t;
+                    t = go ? t : 0.0;
+                    double c = 1.0 / sqrt(t * t + 1.0), s = t * c;
+                    t_[l] = t;
+                    s_[l] = s;
+                    tau_[l] = s / (1.0 + c);
+                    App[l] = app - t * apq;
+                    Aqq[l] = aqq + t * apq;
+                    Apq[l] = go ? 0.0 : apq;
+                    Aqp[l] = go ? 0.0 : apq;
+                    rotations[l] += go ? 1.0 : 0.0;
+                    moved += go ? 1.0 : 0.0;
                 }
-                double c = 1.0 / sqrt(t * t + 1.0), s = t * c, tau = s / (1.0 + c);
-                a[p * n + p] = app - t * apq;
-                a[q * n + q] = aqq + t * apq;
-                a[p * n + q] = 0.0;
-                a[q * n + p] = 0.0;
                 for (int k = 0; k < n; k++) {
                     if (k == p || k == q) continue;
-                    double g = a[k * n + p], h = a[k * n + q];
-                    double gp = g - s * (h + g * tau), hq = h + s * (g - h * tau);
-                    a[k * n + p] = gp;
-                    a[p * n + k] = gp;
-                    a[k * n + q] = hq;
-                    a[q * n + k] = hq;
+                    double *Akp = a + (k * n + p) * LANES, *Apk = a + (p * n + k) * LANES;
+                    double *Akq = a + (k * n + q) * LANES, *Aqk = a + (q * n + k) * LANES;
+                    for (int l = 0; l < LANES; l++) {
+                        double g = Akp[l], h = Akq[l];
+                        double gp = g - s_[l] * (h + g * tau_[l]), hq = h + s_[l] * (g - h * tau_[l]);
+                        Akp[l] = gp;
+                        Apk[l] = gp;
+                        Akq[l] = hq;
+                        Aqk[l] = hq;
+                    }
                 }
-                rotations++;
-                rotated = 1;
             }
-        if (!rotated) break;
+        if (moved == 0.0) break;
     }
-    double off2 = 0.0;
-    for (int p = 0; p < n; p++)
-        for (int q = 0; q < n; q++)
-            if (p != q) off2 += a[p * n + q] * a[p * n + q];
-    double lam = a[0];
-    for (int i = 1; i < n; i++)
-        if (a[i * n + i] < lam) lam = a[i * n + i];
-    *pad = (8.0 * (double)rotations + 4.0) * U_ROUND * (1.0 + 1e-12) * sqrt(norm2) * (1.0 + 1e-12)
-           + sqrt(off2) * (1.0 + 1e-12);
-    return lam;
+    for (int l = 0; l < lanes; l++) {
+        double off2 = 0.0, m = a[l];
+        for (int p = 0; p < n; p++)
+            for (int q = 0; q < n; q++)
+                if (p != q) off2 += a[(p * n + q) * LANES + l] * a[(p * n + q) * LANES + l];
+        for (int i = 1; i < n; i++) {
+            double v = a[(i * n + i) * LANES + l];
+            if (v < m) m = v;
+        }
+        lam[l] = m;
+        pad[l] = (8.0 * rotations[l] + 4.0) * U_ROUND * (1.0 + 1e-12) * sqrt(norm2[l]) * (1.0 + 1e-12)
+                 + sqrt(off2) * (1.0 + 1e-12);
+    }
 }
 
 /* out = P X P^T for unit upper triangular P (its strict upper part in P, zeros below) */
@@ -230,14 +247,30 @@ EXPORT int gainbench_cell_test(long count, int n, int rows, int dims, const doub
     if (n < 1 || n > NMAX || dims > NMAX * NMAX || rows < 0) return -1;
     const long nn = (long)n * n;
     const double limit = 1.0 - 1e-9;
+    double group_lam[LANES], group_pad[LANES];
     for (long b = 0; b < count; b++) {
         const double *S = Sc + b * nn, *C = centre + b * nn, *Rb = R + b * nn, *Gb = G + b * rows * nn;
         const double *hb = half + b * dims;
+        if (b % LANES == 0) {  /* lambda_min of the next LANES centres' finite matrices at once */
+            const double *which[LANES];
+            long slot[LANES];
+            int lanes = 0;
+            for (long c = b; c < b + LANES && c < count; c++) {
+                slot[c - b] = -1;
+                if (all_finite(nn, Sc + c * nn)) { slot[c - b] = lanes; which[lanes++] = Sc + c * nn; }
+            }
+            double l_[LANES], p_[LANES];
+            if (lanes) jacobi_min(n, lanes, which, l_, p_);
+            for (long c = b; c < b + LANES && c < count; c++) {
+                group_lam[c - b] = slot[c - b] < 0 ? -INFINITY : l_[slot[c - b]];
+                group_pad[c - b] = slot[c - b] < 0 ? 0.0 : p_[slot[c - b]];
+            }
+        }
         double S0[NMAX * NMAX], W[NMAX * NMAX], A[NMAX * NMAX], P[NMAX * NMAX], E[NMAX * NMAX], X[NMAX * NMAX];
         double D[NMAX], s[NMAX], weight[NMAX * NMAX];
         int finite_S = all_finite(nn, S);
         /* lam, and Jacobi's error bound */
-        double pad = 0.0, lam = finite_S ? jacobi_min(n, S, &pad) : -INFINITY;
+        double pad = group_pad[b % LANES], lam = group_lam[b % LANES];
         /* S0 = centre - S(c); W = |S0| + sum |G_i| + R */
         int finite_W = 1;
         for (long k = 0; k < nn; k++) {
@@ -378,6 +411,10 @@ EXPORT int gainbench_cell_test(long count, int n, int rows, int dims, const doub
 '''
 """The cell test's C source (one library for every function: sizes are arguments)."""
 
+CELL_TEST_FLAGS = FLAGS + ("-fno-math-errno",)
+"""``design.affine_compiled.FLAGS`` (no FMA contraction, no fast-math) and ``-fno-math-errno``
+(sqrt need not set errno, so the loops over the Jacobi lanes vectorise; no result changes)."""
+
 _LIBRARY = "gainbench_cell_test"
 _ENTRY = "gainbench_cell_test"
 
@@ -404,7 +441,7 @@ def cell_test_library() -> ctypes.CDLL | None:
     """
     if find_compiler() is None:
         return None
-    return load_library(_LIBRARY, CELL_TEST_SOURCE, FLAGS + isa_flags())
+    return load_library(_LIBRARY, CELL_TEST_SOURCE, CELL_TEST_FLAGS + isa_flags())
 
 
 @lru_cache(maxsize=1)
@@ -483,4 +520,4 @@ def cell_test_compiled(Sc: np.ndarray, enclosure: AffineEnclosure, mu: float, sp
     return CellTest(proved.astype(bool), lam, plain, split.astype(np.intp))
 
 
-__all__ = ["CELL_TEST_SOURCE", "MAX_SIZE", "CellTest", "cell_test_compiled", "cell_test_library", "prepare_cell_test"]
+__all__ = ["CELL_TEST_FLAGS", "CELL_TEST_SOURCE", "MAX_SIZE", "CellTest", "cell_test_compiled", "cell_test_library", "prepare_cell_test"]

@@ -1,4 +1,4 @@
-"""The faster ``design.refine._test_cells`` decides every cell as before: the Perron-root screen
+"""The faster numpy cell test ``design.refine._test_cells_numpy`` decides every cell as before: the Perron-root screen
 ``_norm_below`` answers exactly ``_norm(F) < limit`` (on seeded random nonnegative matrices, many
 within a hair of the limit), and ``extreme_eigenvalue`` on the paper's arm, the 3-link arm and the
 UR5 returns bit for bit what it returned with the previous ``_test_cells`` (kept below as the
@@ -95,7 +95,9 @@ def test_refinement_bit_identical_to_the_reference(arm, monkeypatch):
     for fn, box in cases:
         for which in ("min", "max"):
             kwargs = dict(which=which, tolerance=0.01, max_cells=cells, batch=1024, search=False)
-            ours = extreme_eigenvalue(fn, [box], **kwargs)
+            with monkeypatch.context() as m:  # the numpy path (the compiled one: test_cell_test_compiled.py)
+                m.setattr(refine, "_test_cells", refine._test_cells_numpy)
+                ours = extreme_eigenvalue(fn, [box], **kwargs)
             with monkeypatch.context() as m:
                 m.setattr(refine, "_test_cells", _reference_test_cells)
                 theirs = extreme_eigenvalue(fn, [box], **kwargs)

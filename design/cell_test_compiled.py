@@ -29,7 +29,7 @@ Why every quantity that enters a guarantee is a rigorous bound of its exact valu
   k u / (1 - k u), Higham's bound for inner products), and A itself is within u |A| of A_exact. The
   signed products are those of S0, of every G_i and of A, and |S0| + sum |G_i| <= W, |A| <= |S(c)|
   + |mu| entrywise, so 1e-13 |P| (|S(c)| + |mu| + W) |P|^T covers all their rounding (gamma_{2n} <
-  1e-13 for n <= 32, the largest n the kernel accepts). The rest of E^ is sums of nonnegative
+  1e-13 for n <= 16, the largest n the kernel accepts). The rest of E^ is sums of nonnegative
   terms, each computed within gamma_m relative (m < 4n + rows + 8, below 1e-12 for every size
   accepted), as are F = E^ scaled by D^-1/2 on both sides (three roundings per entry) and the
   power iteration below. |F~| <= F entrywise for F~ = D^-1/2 (Delta + P (S(x) - S(c)) P^T) D^-1/2
@@ -50,7 +50,7 @@ Why every quantity that enters a guarantee is a rigorous bound of its exact valu
   Jacobi's eigenvalues agree with LAPACK's to a few u ||S(c)||_F.
 
 Everything is per cell, in loops of fixed order, without allocation (the work arrays are on the
-stack, n <= 32), so the results are the same on every machine (unlike BLAS, whose kernels differ
+stack, n <= 16), so the results are the same on every machine (unlike BLAS, whose kernels differ
 by CPU), compiled with ``design.affine_compiled.FLAGS`` (no FMA contraction, no fast-math) and
 ``isa_flags()``, through ``sim.compile.load_library`` (cached under the source's hash; libm only).
 Without a C compiler ``cell_test_compiled`` returns None and ``design.refine`` uses its numpy
@@ -69,84 +69,93 @@ from ..sim.compile import find_compiler, load_library
 from .affine import AffineEnclosure
 from .affine_compiled import FLAGS, isa_flags
 
-MAX_SIZE = 32
+MAX_SIZE = 16
 """The largest matrix the kernel accepts (n x n); larger ones go to the numpy reference."""
 
 CELL_TEST_SOURCE = r'''
 /* The branch and bound's cell test of design/refine.py, per cell, in plain loops of fixed order
- * (design/cell_test_compiled.py's docstring gives the argument that every bound is rigorous). */
+ * (design/cell_test_compiled.py's docstring gives the argument that every bound is rigorous).
+ * Cells are taken LANES at a time, side by side (array[k * LANES + l]: entry k of lane l's
+ * matrix), so that the loops over the lanes vectorise; every lane's arithmetic is its own, the
+ * same operations in the same order whatever the other lanes hold (a lane that is done is left
+ * as it is while the others go on). */
 #include <math.h>
 
 #define EXPORT __attribute__((visibility("default")))
-#define NMAX 32
+#define NMAX 16
+#define LANES 8
 #define U_ROUND 1.1102230246251565e-16  /* 2^-53 */
+#define FOR_L for (int l = 0; l < LANES; l++)
 
-/* rho(Fs) of the nonnegative symmetric Fs (n x n, row-major) bounded above by the Collatz-Wielandt
- * ratio after power iterations from ones. Stops when the padded ratio is below ``limit`` (returns
- * it), when the Rayleigh quotient (a lower bound of rho, up to rounding) shows the ratio can never
- * get there (limit > 0), or when the ratio is within 1e-13 of the quotient; at most 200 steps.
- * Returns the padded upper bound (a NaN entry gives NaN). */
-static double perron_upper(int n, const double *Fs, double limit) {
-    double x[NMAX], y[NMAX], best = INFINITY;
-    for (int i = 0; i < n; i++) x[i] = 1.0;
+/* rho(Fs[l]) of nonnegative symmetric matrices (lanes), bounded above by the Collatz-Wielandt
+ * ratio max_i (Fs x)_i / x_i after power iterations from ones, padded by (1 + 1e-12) + 1e-300. A
+ * lane stops when its padded ratio is below ``limit``, when its Rayleigh quotient (a lower bound
+ * of rho, up to rounding) shows the ratio can never get there (limit > 0), when the ratio is
+ * within 1e-13 of the quotient, or after 200 steps; a lane not ``wanted`` is not computed (inf).
+ * out[l]: the smallest padded ratio seen (NaN for a NaN entry). */
+static void perron_upper(int n, const double *Fs, double limit, const int *wanted, double *out) {
+    double x[NMAX * LANES], y[NMAX * LANES], best[LANES], upper[LANES], xy[LANES], xx[LANES], top[LANES];
+    int done[LANES], nan_[LANES];
+    FOR_L { best[l] = INFINITY; done[l] = !wanted[l]; }
+    for (int i = 0; i < n; i++) FOR_L x[i * LANES + l] = 1.0;
     for (int it = 0; it < 200; it++) {
-        double upper = 0.0, xy = 0.0, xx = 0.0, top = 0.0;
+        FOR_L { upper[l] = 0.0; xy[l] = 0.0; xx[l] = 0.0; top[l] = 0.0; nan_[l] = 0; }
         for (int i = 0; i < n; i++) {
-            const double *row = Fs + i * n;
-            double s = 0.0;
-            for (int j = 0; j < n; j++) s += row[j] * x[j];
-            y[i] = s;
-            if (!(s <= INFINITY)) return NAN;
-            double ratio = s / x[i];
-            if (ratio > upper) upper = ratio;
-            xy += x[i] * s;
-            xx += x[i] * x[i];
-            if (s > top) top = s;
+            double s[LANES];
+            FOR_L s[l] = 0.0;
+            for (int j = 0; j < n; j++) {
+                const double *f = Fs + (i * n + j) * LANES, *xj = x + j * LANES;
+                FOR_L s[l] += f[l] * xj[l];
+            }
+            FOR_L {
+                double v = s[l], ratio = v / x[i * LANES + l];
+                y[i * LANES + l] = v;
+                nan_[l] |= !(v <= INFINITY);
+                upper[l] = ratio > upper[l] ? ratio : upper[l];
+                xy[l] += x[i * LANES + l] * v;
+                xx[l] += x[i * LANES + l] * x[i * LANES + l];
+                top[l] = v > top[l] ? v : top[l];
+            }
         }
-        double padded = upper * (1.0 + 1e-12) + 1e-300;
-        if (padded < best) best = padded;
-        double lower = xy / xx;
-        if (best < limit) return best;
-        if (limit > 0 && lower * (1.0 - 1e-12) > limit) return best;
-        if (upper - lower <= 1e-13 * upper) return best;
-        if (top == 0.0) return best;
-        for (int i = 0; i < n; i++) {
-            double v = y[i] / top;
-            x[i] = v > 1e-200 ? v : 1e-200;  /* positive: the ratio bounds rho for any positive x */
+        int active = 0;
+        FOR_L {
+            if (done[l]) continue;
+            if (nan_[l]) { best[l] = NAN; done[l] = 1; continue; }
+            double padded = upper[l] * (1.0 + 1e-12) + 1e-300;
+            best[l] = padded < best[l] ? padded : best[l];
+            double lower = xy[l] / xx[l];
+            if (best[l] < limit || (limit > 0 && lower * (1.0 - 1e-12) > limit)
+                || upper[l] - lower <= 1e-13 * upper[l] || top[l] == 0.0) { done[l] = 1; continue; }
+            active = 1;
+            for (int i = 0; i < n; i++) {
+                double v = y[i * LANES + l] / top[l];
+                x[i * LANES + l] = v > 1e-200 ? v : 1e-200;  /* positive: the ratio bounds rho for any positive x */
+            }
         }
+        if (!active) break;
     }
-    return best;
+    FOR_L out[l] = best[l];
 }
 
-/* lambda_min of LANES symmetric matrices S[l] (their lower triangles) by cyclic Jacobi rotations
- * in Rutishauser's form (the two updated entries of each other row from the old ones, the
- * diagonal by t a_pq), the matrices side by side so that the loops over them vectorise. Each
- * matrix is rotated exactly as it would be alone: a rotation whose a_pq is at most
- * 1e-20 ||S[l]||_F is the identity (t = 0: every update adds an exact zero), and a matrix none of
- * whose rotations moved in a sweep stays as it is while the others go on. pad[l]: the bound on
- * its error, (8 k + 4) u (1 + 1e-12) ||S[l]||_F + ||off||_F, k its rotations. Lanes past ``lanes``
- * are zero matrices. */
-#define LANES 8
-static void jacobi_min(int n, int lanes, const double *const *S, double *lam, double *pad) {
-    double a[NMAX * NMAX * LANES];
+/* lambda_min of symmetric matrices (lanes; a = their entries, both triangles, overwritten) by
+ * cyclic Jacobi rotations in Rutishauser's form (the two updated entries of each other row from
+ * the old ones, the diagonal by t a_pq). A rotation whose a_pq is at most 1e-20 ||S||_F is the
+ * identity (t = 0: every update adds an exact zero), so a lane none of whose rotations moved in a
+ * sweep stays as it is while the others go on. pad[l]: the bound on its error,
+ * (8 k + 4) u (1 + 1e-12) ||S||_F + ||off||_F, k its rotations. */
+static void jacobi_min(int n, double *a, double *lam, double *pad) {
     double norm2[LANES], tiny[LANES], rotations[LANES], t_[LANES], s_[LANES], tau_[LANES];
-    for (int l = 0; l < LANES; l++) { norm2[l] = 0.0; rotations[l] = 0.0; }
+    FOR_L { norm2[l] = 0.0; rotations[l] = 0.0; }
     for (int i = 0; i < n; i++)
-        for (int j = 0; j <= i; j++)
-            for (int l = 0; l < LANES; l++) {
-                double v = l < lanes ? S[l][i * n + j] : 0.0;
-                a[(i * n + j) * LANES + l] = v;
-                a[(j * n + i) * LANES + l] = v;
-                norm2[l] += (i == j ? 1.0 : 2.0) * v * v;
-            }
-    for (int l = 0; l < LANES; l++) tiny[l] = 1e-20 * sqrt(norm2[l]);  /* a smaller a_pq is left: it counts in ||off||_F */
+        for (int j = 0; j < n; j++) FOR_L norm2[l] += a[(i * n + j) * LANES + l] * a[(i * n + j) * LANES + l];
+    FOR_L tiny[l] = 1e-20 * sqrt(norm2[l]);  /* a smaller a_pq is left: it counts in ||off||_F */
     for (int sweep = 0; sweep < 60; sweep++) {
         double moved = 0.0;
         for (int p = 0; p < n - 1; p++)
             for (int q = p + 1; q < n; q++) {
                 double *Apq = a + (p * n + q) * LANES, *Aqp = a + (q * n + p) * LANES;
                 double *App = a + (p * n + p) * LANES, *Aqq = a + (q * n + q) * LANES;
-                for (int l = 0; l < LANES; l++) {
+                FOR_L {
                     double apq = Apq[l], app = App[l], aqq = Aqq[l];
                     int go = fabs(apq) > tiny[l];
                     double theta = (aqq - app) / (2.0 * apq);  /* (inf or NaN where apq is 0: not used) */
@@ -169,7 +178,7 @@ static void jacobi_min(int n, int lanes, const double *const *S, double *lam, do
                     if (k == p || k == q) continue;
                     double *Akp = a + (k * n + p) * LANES, *Apk = a + (p * n + k) * LANES;
                     double *Akq = a + (k * n + q) * LANES, *Aqk = a + (q * n + k) * LANES;
-                    for (int l = 0; l < LANES; l++) {
+                    FOR_L {
                         double g = Akp[l], h = Akq[l];
                         double gp = g - s_[l] * (h + g * tau_[l]), hq = h + s_[l] * (g - h * tau_[l]);
                         Akp[l] = gp;
@@ -181,14 +190,14 @@ static void jacobi_min(int n, int lanes, const double *const *S, double *lam, do
             }
         if (moved == 0.0) break;
     }
-    for (int l = 0; l < lanes; l++) {
+    FOR_L {
         double off2 = 0.0, m = a[l];
         for (int p = 0; p < n; p++)
             for (int q = 0; q < n; q++)
                 if (p != q) off2 += a[(p * n + q) * LANES + l] * a[(p * n + q) * LANES + l];
         for (int i = 1; i < n; i++) {
             double v = a[(i * n + i) * LANES + l];
-            if (v < m) m = v;
+            m = v < m ? v : m;
         }
         lam[l] = m;
         pad[l] = (8.0 * rotations[l] + 4.0) * U_ROUND * (1.0 + 1e-12) * sqrt(norm2[l]) * (1.0 + 1e-12)
@@ -196,37 +205,31 @@ static void jacobi_min(int n, int lanes, const double *const *S, double *lam, do
     }
 }
 
-/* out = P X P^T for unit upper triangular P (its strict upper part in P, zeros below) */
-static void congruence(int n, const double *P, const double *X, double *out) {
-    double t[NMAX * NMAX];
+/* out = P X P^T (lanes) for unit upper triangular P (its strict upper part in P, zeros below);
+ * with ``absolute``, |P| X |P|^T */
+static void congruence(int n, const double *P, const double *X, double *out, int absolute) {
+    double t[NMAX * NMAX * LANES];
     for (int i = 0; i < n; i++)
         for (int j = 0; j < n; j++) {
-            double s = X[i * n + j];
-            for (int k = i + 1; k < n; k++) s += P[i * n + k] * X[k * n + j];
-            t[i * n + j] = s;
+            double s[LANES];
+            FOR_L s[l] = X[(i * n + j) * LANES + l];
+            for (int k = i + 1; k < n; k++) {
+                const double *p = P + (i * n + k) * LANES, *x = X + (k * n + j) * LANES;
+                if (absolute) FOR_L s[l] += fabs(p[l]) * x[l];
+                else FOR_L s[l] += p[l] * x[l];
+            }
+            FOR_L t[(i * n + j) * LANES + l] = s[l];
         }
     for (int i = 0; i < n; i++)
         for (int j = 0; j < n; j++) {
-            double s = t[i * n + j];
-            for (int l = j + 1; l < n; l++) s += t[i * n + l] * P[j * n + l];
-            out[i * n + j] = s;
-        }
-}
-
-/* out = |P| X |P|^T for nonnegative X */
-static void abs_congruence(int n, const double *P, const double *X, double *out) {
-    double t[NMAX * NMAX];
-    for (int i = 0; i < n; i++)
-        for (int j = 0; j < n; j++) {
-            double s = X[i * n + j];
-            for (int k = i + 1; k < n; k++) s += fabs(P[i * n + k]) * X[k * n + j];
-            t[i * n + j] = s;
-        }
-    for (int i = 0; i < n; i++)
-        for (int j = 0; j < n; j++) {
-            double s = t[i * n + j];
-            for (int l = j + 1; l < n; l++) s += t[i * n + l] * fabs(P[j * n + l]);
-            out[i * n + j] = s;
+            double s[LANES];
+            FOR_L s[l] = t[(i * n + j) * LANES + l];
+            for (int k = j + 1; k < n; k++) {
+                const double *p = P + (j * n + k) * LANES, *x = t + (i * n + k) * LANES;
+                if (absolute) FOR_L s[l] += x[l] * fabs(p[l]);
+                else FOR_L s[l] += x[l] * p[l];
+            }
+            FOR_L out[(i * n + j) * LANES + l] = s[l];
         }
 }
 
@@ -245,166 +248,194 @@ EXPORT int gainbench_cell_test(long count, int n, int rows, int dims, const doub
                                const unsigned char *split_dims, const double *half, const double *inherited,
                                unsigned char *proved, double *lam_out, double *plain_out, long *split_out) {
     if (n < 1 || n > NMAX || dims > NMAX * NMAX || rows < 0) return -1;
-    const long nn = (long)n * n;
+    const int nn = n * n;
     const double limit = 1.0 - 1e-9;
-    double group_lam[LANES], group_pad[LANES];
-    for (long b = 0; b < count; b++) {
-        const double *S = Sc + b * nn, *C = centre + b * nn, *Rb = R + b * nn, *Gb = G + b * rows * nn;
-        const double *hb = half + b * dims;
-        if (b % LANES == 0) {  /* lambda_min of the next LANES centres' finite matrices at once */
-            const double *which[LANES];
-            long slot[LANES];
-            int lanes = 0;
-            for (long c = b; c < b + LANES && c < count; c++) {
-                slot[c - b] = -1;
-                if (all_finite(nn, Sc + c * nn)) { slot[c - b] = lanes; which[lanes++] = Sc + c * nn; }
+    for (long b0 = 0; b0 < count; b0 += LANES) {
+        const int lanes = count - b0 < LANES ? (int)(count - b0) : LANES;
+        double S[NMAX * NMAX * LANES], S0[NMAX * NMAX * LANES], W[NMAX * NMAX * LANES], A[NMAX * NMAX * LANES];
+        double P[NMAX * NMAX * LANES], E[NMAX * NMAX * LANES], X[NMAX * NMAX * LANES], Y[NMAX * NMAX * LANES];
+        double D[NMAX * LANES], s[NMAX * LANES], weight[NMAX * NMAX * LANES];
+        double lam[LANES], pad[LANES], rest[LANES], norm[LANES];
+        int finite_S[LANES], finite_W[LANES], ok[LANES], pivots[LANES], is_proved[LANES];
+        /* the lanes' S(c), S0 = centre - S(c), R; a lane past the batch or with S(c) not finite
+         * computes on the identity (its results are replaced below) */
+        FOR_L {
+            long b = b0 + l;
+            finite_S[l] = l < lanes && all_finite(nn, Sc + b * nn);
+            for (int k = 0; k < nn; k++) {
+                double v = finite_S[l] ? Sc[b * nn + k] : (k % (n + 1) == 0 ? 1.0 : 0.0);
+                S[k * LANES + l] = v;
+                S0[k * LANES + l] = l < lanes ? centre[b * nn + k] - Sc[b * nn + k] : 0.0;
+                W[k * LANES + l] = fabs(S0[k * LANES + l]);
+                Y[k * LANES + l] = l < lanes ? R[b * nn + k] : 0.0;  /* R */
             }
-            double l_[LANES], p_[LANES];
-            if (lanes) jacobi_min(n, lanes, which, l_, p_);
-            for (long c = b; c < b + LANES && c < count; c++) {
-                group_lam[c - b] = slot[c - b] < 0 ? -INFINITY : l_[slot[c - b]];
-                group_pad[c - b] = slot[c - b] < 0 ? 0.0 : p_[slot[c - b]];
+        }
+        /* lam: lambda_min(S(c)) from its lower triangle, as LAPACK reads it, and Jacobi's error bound */
+        for (int i = 0; i < n; i++)
+            for (int j = 0; j <= i; j++) FOR_L {
+                A[(i * n + j) * LANES + l] = S[(i * n + j) * LANES + l];
+                A[(j * n + i) * LANES + l] = S[(i * n + j) * LANES + l];
             }
-        }
-        double S0[NMAX * NMAX], W[NMAX * NMAX], A[NMAX * NMAX], P[NMAX * NMAX], E[NMAX * NMAX], X[NMAX * NMAX];
-        double D[NMAX], s[NMAX], weight[NMAX * NMAX];
-        int finite_S = all_finite(nn, S);
-        /* lam, and Jacobi's error bound */
-        double pad = group_pad[b % LANES], lam = group_lam[b % LANES];
-        /* S0 = centre - S(c); W = |S0| + sum |G_i| + R */
-        int finite_W = 1;
-        for (long k = 0; k < nn; k++) {
-            S0[k] = C[k] - S[k];
-            W[k] = fabs(S0[k]);
-        }
-        for (int r = 0; r < rows; r++) {
-            const double *g = Gb + r * nn;
-            for (long k = 0; k < nn; k++) W[k] += fabs(g[k]);
-        }
-        for (long k = 0; k < nn; k++) {
-            W[k] += Rb[k];
-            finite_W &= isfinite(W[k]) != 0;
-        }
-        /* tip-first LDL of A = S(c) - mu I (A is overwritten; U's strict upper part in P first) */
-        for (long k = 0; k < nn; k++) A[k] = S[k];
-        for (int i = 0; i < n; i++) A[i * n + i] = S[i * n + i] - mu;
-        double L[NMAX * NMAX];
-        for (long k = 0; k < nn; k++) L[k] = A[k];
-        for (long k = 0; k < nn; k++) P[k] = 0.0;
-        int pivots = 1;
+        jacobi_min(n, A, lam, pad);
+        /* tip-first LDL of A = S(c) - mu I (L overwritten; U's strict upper part into P) */
+        for (int k = 0; k < nn; k++) FOR_L A[k * LANES + l] = S[k * LANES + l];
+        for (int i = 0; i < n; i++) FOR_L A[(i * n + i) * LANES + l] = S[(i * n + i) * LANES + l] - mu;
+        for (int k = 0; k < nn; k++) FOR_L { E[k * LANES + l] = A[k * LANES + l]; X[k * LANES + l] = 0.0; }
+        FOR_L ok[l] = finite_S[l];
         for (int k = n - 1; k >= 0; k--) {
-            D[k] = L[k * n + k];
-            if (!(D[k] > 0) || !isfinite(D[k])) { pivots = 0; break; }
-            for (int i = 0; i < k; i++) P[i * n + k] = L[i * n + k] / D[k];
+            FOR_L {
+                double d = E[(k * n + k) * LANES + l];
+                int good = d > 0 && isfinite(d);
+                ok[l] &= good;
+                D[k * LANES + l] = ok[l] ? d : 1.0;  /* a lane that failed goes on with 1 (its results are replaced) */
+            }
+            for (int i = 0; i < k; i++) FOR_L X[(i * n + k) * LANES + l] = E[(i * n + k) * LANES + l] / D[k * LANES + l];
             for (int i = 0; i < k; i++)
-                for (int j = 0; j < k; j++) L[i * n + j] -= P[i * n + k] * L[j * n + k];
+                for (int j = 0; j < k; j++)
+                    FOR_L E[(i * n + j) * LANES + l] -= X[(i * n + k) * LANES + l] * E[(j * n + k) * LANES + l];
         }
-        int ok = pivots && finite_S;
-        if (ok) {
-            /* P = U^-1 by back substitution (unit upper triangular): row i of P from the rows below */
-            double Ui[NMAX * NMAX];
-            for (long k = 0; k < nn; k++) Ui[k] = P[k];
-            for (long k = 0; k < nn; k++) P[k] = 0.0;
-            for (int i = n - 1; i >= 0; i--)
-                for (int j = i + 1; j < n; j++) {
-                    double v = -Ui[i * n + j];
-                    for (int k = i + 1; k < j; k++) v -= Ui[i * n + k] * P[k * n + j];
-                    P[i * n + j] = v;
-                }
-            for (int i = 0; i < n; i++) s[i] = 1.0 / sqrt(D[i]);
-        } else {
-            for (int i = 0; i < n; i++) s[i] = NAN;
-        }
-        double rest = NAN;
-        for (int r = 0; r < dims; r++) weight[r] = NAN;
-        int is_proved = 0;
-        if (ok) {
-            /* E^ = |P A P^T - diag D| + 1e-13 |P| (|S(c)| + |mu| + W) |P|^T + |P S0 P^T| + sum |P G_i P^T| + |P| R |P|^T */
-            congruence(n, P, A, X);
-            for (int i = 0; i < n; i++)
-                for (int j = 0; j < n; j++) E[i * n + j] = fabs(i == j ? X[i * n + j] - D[i] : X[i * n + j]);
-            for (long k = 0; k < nn; k++) X[k] = 1e-13 * ((fabs(S[k]) + fabs(mu)) + W[k]);
-            abs_congruence(n, P, X, A);  /* A is free now */
-            for (long k = 0; k < nn; k++) E[k] += A[k];
-            congruence(n, P, S0, X);
-            for (long k = 0; k < nn; k++) E[k] += fabs(X[k]);
-            for (int r = 0; r < rows; r++) {
-                const double *g = Gb + r * nn;
-                if (!use[r]) {
-                    int zero = 1;
-                    for (long k = 0; k < nn; k++) zero &= g[k] == 0.0;
-                    if (zero) {
-                        if (r < dims) weight[r] = 0.0;
-                        continue;
-                    }
-                }
-                congruence(n, P, g, X);
-                double w = 0.0;
-                for (int i = 0; i < n; i++)
-                    for (int j = 0; j < n; j++) {
-                        double v = fabs(X[i * n + j]);
-                        E[i * n + j] += v;
-                        double t = v * s[i] * s[j];
-                        w += t * t;
-                    }
-                if (r < dims) weight[r] = sqrt(w);
+        FOR_L pivots[l] = ok[l];
+        /* P = U^-1 by back substitution (unit upper triangular): row i of P from the rows below */
+        for (int k = 0; k < nn; k++) FOR_L P[k * LANES + l] = 0.0;
+        for (int i = n - 1; i >= 0; i--)
+            for (int j = i + 1; j < n; j++) {
+                double v[LANES];
+                FOR_L v[l] = -X[(i * n + j) * LANES + l];
+                for (int k = i + 1; k < j; k++)
+                    FOR_L v[l] -= X[(i * n + k) * LANES + l] * P[(k * n + j) * LANES + l];
+                FOR_L P[(i * n + j) * LANES + l] = v[l];
             }
-            abs_congruence(n, P, Rb, X);
-            double rr = 0.0;
+        for (int i = 0; i < n; i++) FOR_L s[i * LANES + l] = 1.0 / sqrt(D[i * LANES + l]);
+        /* E^ = |P A P^T - diag D| + 1e-13 |P| (|S(c)| + |mu| + W) |P|^T + |P S0 P^T| + sum |P G_i P^T| + |P| R |P|^T */
+        congruence(n, P, A, X, 0);
+        for (int i = 0; i < n; i++)
+            for (int j = 0; j < n; j++) FOR_L {
+                double v = X[(i * n + j) * LANES + l];
+                E[(i * n + j) * LANES + l] = fabs(i == j ? v - D[i * LANES + l] : v);
+            }
+        congruence(n, P, S0, X, 0);
+        for (int k = 0; k < nn; k++) FOR_L E[k * LANES + l] += fabs(X[k * LANES + l]);
+        /* the rows of G, each gathered into the lanes once: W += |G_i| (W = |S0| + sum |G_i| + R in
+         * that order), then its terms of E^ */
+        const double *gl[LANES];
+        FOR_L gl[l] = G + (b0 + (l < lanes ? l : 0)) * rows * nn;
+        for (int r = 0; r < rows; r++) {
+            int zero = 1;
+            for (int k = 0; k < nn; k++) {
+                FOR_L {
+                    double g = l < lanes ? gl[l][r * nn + k] : 0.0;
+                    A[k * LANES + l] = g;
+                    W[k * LANES + l] += fabs(g);
+                }
+            }
+            for (int k = 0; k < nn * LANES; k++) zero &= A[k] == 0.0;
+            if (zero && !use[r]) {  /* an exact zero in every lane: its terms are zeros */
+                if (r < dims) FOR_L weight[r * LANES + l] = 0.0;
+                continue;
+            }
+            congruence(n, P, A, X, 0);
+            double w[LANES];
+            FOR_L w[l] = 0.0;
+            for (int i = 0; i < n; i++)
+                for (int j = 0; j < n; j++) FOR_L {
+                    double v = fabs(X[(i * n + j) * LANES + l]);
+                    E[(i * n + j) * LANES + l] += v;
+                    double t = v * s[i * LANES + l] * s[j * LANES + l];
+                    w[l] += t * t;
+                }
+            if (r < dims) FOR_L weight[r * LANES + l] = sqrt(w[l]);
+        }
+        congruence(n, P, Y, X, 1);  /* |P| R |P|^T */
+        FOR_L rest[l] = 0.0;
+        for (int i = 0; i < n; i++)
+            for (int j = 0; j < n; j++) FOR_L {
+                double v = X[(i * n + j) * LANES + l];
+                E[(i * n + j) * LANES + l] += v;
+                double t = v * s[i * LANES + l] * s[j * LANES + l];
+                rest[l] += t * t;
+            }
+        FOR_L rest[l] = sqrt(rest[l]);
+        FOR_L {
+            int f = 1;
+            for (int k = 0; k < nn; k++) {
+                W[k * LANES + l] += Y[k * LANES + l];
+                f &= isfinite(W[k * LANES + l]) != 0;
+            }
+            finite_W[l] = f;
+        }
+        /* the rounding of the signed products: 1e-13 |P| (|S(c)| + |mu| + W) |P|^T */
+        for (int k = 0; k < nn; k++) FOR_L A[k * LANES + l] = 1e-13 * ((fabs(S[k * LANES + l]) + fabs(mu)) + W[k * LANES + l]);
+        congruence(n, P, A, X, 1);
+        for (int k = 0; k < nn; k++) FOR_L E[k * LANES + l] += X[k * LANES + l];
+        /* F = D^-1/2 E^ D^-1/2 and Fs = max(F, F^T) (into A) */
+        int any = 0, wanted[LANES];
+        FOR_L {
+            int f = 1;
             for (int i = 0; i < n; i++)
                 for (int j = 0; j < n; j++) {
-                    E[i * n + j] += X[i * n + j];
-                    double t = X[i * n + j] * s[i] * s[j];
-                    rr += t * t;
+                    double v = E[(i * n + j) * LANES + l] * s[i * LANES + l] * s[j * LANES + l];
+                    A[(i * n + j) * LANES + l] = v;
+                    f &= isfinite(v) != 0;
                 }
-            rest = sqrt(rr);
-            /* F = D^-1/2 E^ D^-1/2, Fs = max(F, F^T) */
-            int finite_F = 1;
+            ok[l] &= f;
+            is_proved[l] = 0;
+            wanted[l] = ok[l] && lam[l] > mu;
+            any |= wanted[l];
+        }
+        if (any) {
             for (int i = 0; i < n; i++)
-                for (int j = 0; j < n; j++) {
-                    double f = E[i * n + j] * s[i] * s[j];
-                    A[i * n + j] = f;
-                    finite_F &= isfinite(f) != 0;
+                for (int j = 0; j < i; j++) FOR_L {
+                    double u = A[(i * n + j) * LANES + l], v = A[(j * n + i) * LANES + l];
+                    double f = u > v ? u : v;
+                    A[(i * n + j) * LANES + l] = f;
+                    A[(j * n + i) * LANES + l] = f;
                 }
-            if (finite_F && lam > mu) {
-                for (int i = 0; i < n; i++)
-                    for (int j = 0; j < i; j++) {
-                        double f = A[i * n + j] > A[j * n + i] ? A[i * n + j] : A[j * n + i];
-                        A[i * n + j] = f;
-                        A[j * n + i] = f;
-                    }
-                is_proved = perron_upper(n, A, limit) < limit;
-            }
+            perron_upper(n, A, limit, wanted, norm);
+            FOR_L is_proved[l] = ok[l] && lam[l] > mu && norm[l] < limit;
         }
-        proved[b] = (unsigned char)is_proved;
-        lam_out[b] = lam;
-        double plain = -INFINITY;
-        if (!is_proved && finite_W && finite_S) {
+        /* the plain bound of the cells not proved: lam - Jacobi's error - ||W||, W's symmetric part's maximum */
+        int plain_needed = 0;
+        FOR_L {
+            wanted[l] = l < lanes && !is_proved[l] && finite_W[l] && finite_S[l];
+            plain_needed |= wanted[l];
+        }
+        if (plain_needed) {
             for (int i = 0; i < n; i++)
-                for (int j = 0; j < i; j++) {
-                    double w = W[i * n + j] > W[j * n + i] ? W[i * n + j] : W[j * n + i];
-                    X[i * n + j] = w;
-                    X[j * n + i] = w;
+                for (int j = 0; j <= i; j++) FOR_L {
+                    double u = W[(i * n + j) * LANES + l], v = W[(j * n + i) * LANES + l];
+                    double f = u > v ? u : v;
+                    f = finite_W[l] ? f : 0.0;
+                    A[(i * n + j) * LANES + l] = f;
+                    A[(j * n + i) * LANES + l] = f;
                 }
-            for (int i = 0; i < n; i++) X[i * n + i] = W[i * n + i];
-            plain = (lam - pad) - perron_upper(n, X, -1.0);
+            perron_upper(n, A, -1.0, wanted, norm);
         }
-        plain_out[b] = plain > inherited[b] ? plain : inherited[b];
-        /* the split: where the linear terms weigh most, the remainder shared out by width */
-        long best = 0;
-        if (!is_proved) {
-            double total = 0.0, top = -INFINITY;
-            for (int r = 0; r < dims; r++) total += split_dims[r] ? hb[r] : 0.0;
-            total = total > 1e-300 ? total : 1e-300;
-            double rest_ = isfinite(rest) ? rest : 1e300;
-            for (int r = 0; r < dims; r++) {
-                double share = (split_dims[r] ? hb[r] : 0.0) / total;
-                double score = (isfinite(weight[r]) ? weight[r] : 0.0) + rest_ * share;
-                if (!(split_dims[r] && hb[r] > 0)) score = -1.0;
-                if (score > top) { top = score; best = r; }
+        for (int l = 0; l < lanes; l++) {
+            long b = b0 + l;
+            const double *hb = half + b * dims;
+            proved[b] = (unsigned char)is_proved[l];
+            lam_out[b] = finite_S[l] ? lam[l] : -INFINITY;
+            double plain = -INFINITY;
+            if (!is_proved[l] && finite_W[l] && finite_S[l]) plain = (lam[l] - pad[l]) - norm[l];
+            plain_out[b] = plain > inherited[b] ? plain : inherited[b];
+            /* the split: where the linear terms weigh most, the remainder shared out by width (a
+             * lane whose pivots failed: the numpy reference's NaN weights, 0, and remainder, 1e300) */
+            long best = 0;
+            if (!is_proved[l]) {
+                double total = 0.0, top = -INFINITY;
+                for (int r = 0; r < dims; r++) total += split_dims[r] ? hb[r] : 0.0;
+                total = total > 1e-300 ? total : 1e-300;
+                double rest_ = pivots[l] && isfinite(rest[l]) ? rest[l] : 1e300;
+                for (int r = 0; r < dims; r++) {
+                    double share = (split_dims[r] ? hb[r] : 0.0) / total;
+                    double wr = pivots[l] && r < rows ? weight[r * LANES + l] : 0.0;
+                    double score = (isfinite(wr) ? wr : 0.0) + rest_ * share;
+                    if (!(split_dims[r] && hb[r] > 0)) score = -1.0;
+                    if (score > top) { top = score; best = r; }
+                }
             }
+            split_out[b] = best;
         }
-        split_out[b] = best;
     }
     return 0;
 }

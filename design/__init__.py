@@ -7,6 +7,7 @@ The modules, each with one job (import from them; this package re-exports nothin
 - ``interval``, ``affine``, ``refine``: interval and affine enclosures of CasADi functions, and
   the branch and bound that refines an extreme eigenvalue;
 - ``affine_compiled``: ``affine``'s rules in one compiled C kernel, bit for bit, for the branch and bound;
+- ``cell_test_compiled``: the branch and bound's cell test in compiled C (``refine``'s numpy one the reference);
 - ``bound_types``: ``UncertaintySet``, ``Region``, ``ModelBounds``, ``GainBounds``;
 - ``trajectory_bounds``: bounds of the reference's velocity and acceleration;
 - ``model_bounds``: the model's constants in the paper and tight modes (``model_bounds``);

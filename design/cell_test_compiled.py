@@ -49,12 +49,30 @@ Why every quantity that enters a guarantee is a rigorous bound of its exact valu
 - *lam* itself (the centre's value: a sample, which lowers mu when below it) need not be a bound;
   Jacobi's eigenvalues agree with LAPACK's to a few u ||S(c)||_F.
 
-Everything is per cell, in loops of fixed order, without allocation (the work arrays are on the
-stack, n <= 16), so the results are the same on every machine (unlike BLAS, whose kernels differ
-by CPU), compiled with ``design.affine_compiled.FLAGS`` (no FMA contraction, no fast-math) and
+Differences from the numpy reference, none of which weakens a bound: the diagonal of the
+factorisation's residual is |(P A P^T)_ii - D_i| (numpy's ||.| - |D_i||, the same when both are
+positive, which every cell that can be proved has); the rounding term also covers W (the signed
+products of S0 and G_i, whose rounding numpy leaves to the 1e-9 margin); the plain bound is padded
+for Jacobi's error; and the norms are Collatz-Wielandt bounds where numpy takes LAPACK's
+eigenvalue and pads it. The results agree with numpy's to about 1e-12 (tests/design/
+test_cell_test_compiled.py); a cell whose ||F|| lies within about 1e-9 of the limit may be decided
+differently.
+
+Every cell's arithmetic is its own, in loops of fixed order, without allocation (the work arrays
+are on the stack, n <= 16): cells are taken 8 at a time side by side, so that the loops over them
+vectorise, but no operation mixes two cells, and a cell that is done (a Jacobi sweep that moved
+nothing, a power iteration that decided) is left as it is while the others go on. So the results
+are the same on every machine and whatever else is in the batch (unlike BLAS, whose kernels differ
+by CPU), compiled with ``CELL_TEST_FLAGS`` (no FMA contraction, no fast-math) and
 ``isa_flags()``, through ``sim.compile.load_library`` (cached under the source's hash; libm only).
 Without a C compiler ``cell_test_compiled`` returns None and ``design.refine`` uses its numpy
 reference.
+
+The cell test is a kernel of its own rather than fused into the affine one
+(``design.affine_compiled``): that kernel serves every function and equals numpy's enclosures bit
+for bit, which a fused test would have to re-prove; the enclosure passes through numpy only as
+arrays handed from one library to the other (a few MB per batch, read once), and the test can be
+checked against the numpy reference on the very same enclosures.
 """
 from __future__ import annotations
 
@@ -91,11 +109,14 @@ CELL_TEST_SOURCE = r'''
  * ratio max_i (Fs x)_i / x_i after power iterations from ones, padded by (1 + 1e-12) + 1e-300. A
  * lane stops when its padded ratio is below ``limit``, when its Rayleigh quotient (a lower bound
  * of rho, up to rounding) shows the ratio can never get there (limit > 0), when the ratio is
- * within 1e-13 of the quotient, or after 200 steps; a lane not ``wanted`` is not computed (inf).
+ * within 1e-9 (limit > 0: the ratio is then within 1e-9 of rho, which the numpy reference decides
+ * alike but within 1e-6 of the limit) or 1e-11 (a norm) of the quotient, or after 200 steps; a
+ * lane not ``wanted`` is not computed (inf).
  * out[l]: the smallest padded ratio seen (NaN for a NaN entry). */
 static void perron_upper(int n, const double *Fs, double limit, const int *wanted, double *out) {
     double x[NMAX * LANES], y[NMAX * LANES], best[LANES], upper[LANES], xy[LANES], xx[LANES], top[LANES];
     int done[LANES], nan_[LANES];
+    const double gap = limit > 0 ? 1e-9 : 1e-11;  /* a decision near the limit; a norm to within 1e-11 */
     FOR_L { best[l] = INFINITY; done[l] = !wanted[l]; }
     for (int i = 0; i < n; i++) FOR_L x[i * LANES + l] = 1.0;
     for (int it = 0; it < 200; it++) {
@@ -125,7 +146,7 @@ static void perron_upper(int n, const double *Fs, double limit, const int *wante
             best[l] = padded < best[l] ? padded : best[l];
             double lower = xy[l] / xx[l];
             if (best[l] < limit || (limit > 0 && lower * (1.0 - 1e-12) > limit)
-                || upper[l] - lower <= 1e-13 * upper[l] || top[l] == 0.0) { done[l] = 1; continue; }
+                || upper[l] - lower <= gap * upper[l] || top[l] == 0.0) { done[l] = 1; continue; }
             active = 1;
             for (int i = 0; i < n; i++) {
                 double v = y[i * LANES + l] / top[l];
@@ -160,7 +181,8 @@ static void jacobi_min(int n, double *a, double *lam, double *pad) {
                     int go = fabs(apq) > tiny[l];
                     double theta = (aqq - app) / (2.0 * apq);  /* (inf or NaN where apq is 0: not used) */
                     double at = fabs(theta);
-                    double t = at < 1e150 ? 1.0 / (at + sqrt(theta * theta + 1.0)) : 0.5 / at;  /* theta^2 would overflow */
+                    /* (past 1e150, theta^2 would overflow: t ~ 1 / (2 theta)) */
+                    double t = at < 1e150 ? 1.0 / (at + sqrt(theta * theta + 1.0)) : 0.5 / at;
                     t = theta < 0 ? -t : t;
                     t = go ? t : 0.0;
                     double c = 1.0 / sqrt(t * t + 1.0), s = t * c;
@@ -289,7 +311,8 @@ EXPORT int gainbench_cell_test(long count, int n, int rows, int dims, const doub
                 ok[l] &= good;
                 D[k * LANES + l] = ok[l] ? d : 1.0;  /* a lane that failed goes on with 1 (its results are replaced) */
             }
-            for (int i = 0; i < k; i++) FOR_L X[(i * n + k) * LANES + l] = E[(i * n + k) * LANES + l] / D[k * LANES + l];
+            for (int i = 0; i < k; i++)
+                FOR_L X[(i * n + k) * LANES + l] = E[(i * n + k) * LANES + l] / D[k * LANES + l];
             for (int i = 0; i < k; i++)
                 for (int j = 0; j < k; j++)
                     FOR_L E[(i * n + j) * LANES + l] -= X[(i * n + k) * LANES + l] * E[(j * n + k) * LANES + l];
@@ -364,7 +387,8 @@ EXPORT int gainbench_cell_test(long count, int n, int rows, int dims, const doub
             finite_W[l] = f;
         }
         /* the rounding of the signed products: 1e-13 |P| (|S(c)| + |mu| + W) |P|^T */
-        for (int k = 0; k < nn; k++) FOR_L A[k * LANES + l] = 1e-13 * ((fabs(S[k * LANES + l]) + fabs(mu)) + W[k * LANES + l]);
+        for (int k = 0; k < nn; k++)
+            FOR_L A[k * LANES + l] = 1e-13 * ((fabs(S[k * LANES + l]) + fabs(mu)) + W[k * LANES + l]);
         congruence(n, P, A, X, 1);
         for (int k = 0; k < nn; k++) FOR_L E[k * LANES + l] += X[k * LANES + l];
         /* F = D^-1/2 E^ D^-1/2 and Fs = max(F, F^T) (into A) */
@@ -551,4 +575,5 @@ def cell_test_compiled(Sc: np.ndarray, enclosure: AffineEnclosure, mu: float, sp
     return CellTest(proved.astype(bool), lam, plain, split.astype(np.intp))
 
 
-__all__ = ["CELL_TEST_FLAGS", "CELL_TEST_SOURCE", "MAX_SIZE", "CellTest", "cell_test_compiled", "cell_test_library", "prepare_cell_test"]
+__all__ = ["CELL_TEST_FLAGS", "CELL_TEST_SOURCE", "MAX_SIZE", "CellTest", "cell_test_compiled", "cell_test_library",
+           "prepare_cell_test"]

@@ -24,6 +24,11 @@ the same inputs give the same bound on every machine, however loaded.
 
 The largest eigenvalue is the smallest of -S.
 
+The cell test runs in compiled C (``design.cell_test_compiled``: the same mathematics per cell,
+every bound padded for the C arithmetic's rounding), with ``_test_cells_numpy`` as the reference
+and the path on a machine without a C compiler. The queue of cells is first in, first out, in
+one growing buffer.
+
 The value a bound is compared with (``RefinedBound.sampled``) is the best found: the sampled
 extreme, improved at the end by a seeded multi-start local search (``best_found``: a bounded
 Newton-type search from the best sampled points, fixed evaluation counts), so "guaranteed

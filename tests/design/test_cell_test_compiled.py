@@ -6,8 +6,9 @@ Christoffel symbols, and their negations, as ``extreme_eigenvalue`` tests the la
 - soundness: the plain bound of a cell is <= lambda_min at points sampled in it, and a proved cell
   has lambda_min > mu at points sampled in it;
 - agreement: proved is the same wherever ||F|| is not within 1e-6 of the limit, lam agrees to
-  1e-12 relative (plus 1e-14 ||S(c)||_2: both are backward stable, and W W^T is singular at places), the plain bounds to 1e-9 relative (of the bound, or of ||S(c)||_2 where the
-  bound is nearer zero than that);
+  1e-12 relative (plus 1e-14 ||S(c)||_2: both are backward stable, and W W^T is singular at
+  places), the plain bounds to 1e-9 relative (of the bound, or of ||S(c)||_2 where the bound is
+  nearer zero than that);
 - the branch and bound's queue takes its cells in the order the stacked arrays gave them.
 """
 from __future__ import annotations

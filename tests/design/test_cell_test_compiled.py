@@ -1,7 +1,8 @@
 """The compiled cell test (``design.cell_test_compiled``) against the numpy reference
 (``design.refine._test_cells_numpy``) on seeded random cells of the paper arm's, the 3-link arm's
 and the UR5's matrix functions (M(q) with the payload as a variable, M(q)^2, the Gram matrix of the
-Christoffel symbols, and their negations, as ``extreme_eigenvalue`` tests the largest eigenvalue):
+Christoffel symbols, |g(q)|^2 (1 x 1), and negations, as ``extreme_eigenvalue`` tests the largest
+eigenvalue):
 
 - soundness: the plain bound of a cell is <= lambda_min at points sampled in it, and a proved cell
   has lambda_min > mu at points sampled in it;
@@ -52,13 +53,18 @@ def functions(request):
         W = ca.vertcat(*[ca.horzcat(*[c[i][j][k] for i in range(n) for j in range(n)]) for k in range(n)])
         return W @ W.T
 
+    def gravity_square(q):  # |g(q)|^2, 1 x 1
+        g = dyn.g(q, 1.0)
+        return ca.dot(g, g)
+
     q_box = (-math.pi * np.ones(n), math.pi * np.ones(n))
     M = SymmetricMatrixFunction(lambda x: dyn.M(x[:n], x[n]), n + 1)
     square = SymmetricMatrixFunction(lambda q: dyn.M(q, 0.5) @ dyn.M(q, 0.5), n)
     G = SymmetricMatrixFunction(gram, n)
     M_box = (np.r_[q_box[0], 0.0], np.r_[q_box[1], 1.0])
     return [("M", M, M_box), ("-M", refine._Negated(M), M_box), ("M^2", square, q_box),
-            ("-gram", refine._Negated(G), q_box), ("gram", G, q_box)]
+            ("-gram", refine._Negated(G), q_box), ("gram", G, q_box),
+            ("|g|^2", SymmetricMatrixFunction(gravity_square, n), q_box)]
 
 
 def _cells(box, seed: int) -> refine._Cells:

@@ -183,3 +183,38 @@ def test_the_queue_keeps_the_stacked_order():
         assert len(queue) == len(lo)
         if len(queue):
             assert queue.lowest_plain() == plain.min()
+
+
+def test_without_the_compiled_test_the_numpy_reference_serves(monkeypatch):
+    """No compiled cell test (no compiler, or a matrix past MAX_SIZE): extreme_eigenvalue runs on
+    the numpy reference, exactly as when that path is chosen outright."""
+    rng = np.random.default_rng(5)
+    B = rng.normal(size=(3, 3))
+    C = rng.normal(size=(3, 3))
+    fn = SymmetricMatrixFunction(lambda x: ca.DM(B @ B.T + np.eye(3)) + ca.DM(B + B.T) * ca.sin(x[0]) * 0.3
+                                 + ca.DM(C + C.T) * ca.cos(x[0] * x[1]) * 0.2, 2)
+    box = (np.array([-2.0, -1.0]), np.array([2.0, 1.0]))
+    kwargs = dict(which="min", tolerance=1e-4, max_cells=20_000, batch=256, search=False)
+    with monkeypatch.context() as m:
+        m.setattr(refine, "cell_test_compiled", lambda *args: None)
+        fallback = refine.extreme_eigenvalue(fn, [box], **kwargs)
+    with monkeypatch.context() as m:
+        m.setattr(refine, "_test_cells", refine._test_cells_numpy)
+        reference = refine.extreme_eigenvalue(fn, [box], **kwargs)
+    compiled = refine.extreme_eigenvalue(fn, [box], **kwargs)
+    assert fallback == reference
+    assert fallback.cells > 256 and abs(compiled.bound - reference.bound) <= 1e-9 * abs(reference.bound)
+
+
+def test_a_matrix_past_the_largest_size_is_left_to_numpy():
+    from gainbench.design.affine import AffineEnclosure
+    from gainbench.design.cell_test_compiled import MAX_SIZE
+
+    n = MAX_SIZE + 1
+    Sc = np.tile(np.eye(n), (4, 1, 1))
+    enc = AffineEnclosure(Sc.reshape(4, -1), np.zeros((4, 1, n * n)), np.zeros((4, n * n)))
+    assert cell_test_compiled(Sc, enc, 0.5, np.ones(1, bool), np.ones((4, 1)), np.full(4, -np.inf)) is None
+    small = cell_test_compiled(Sc[:, :MAX_SIZE, :MAX_SIZE], AffineEnclosure(
+        Sc[:, :MAX_SIZE, :MAX_SIZE].reshape(4, -1), np.zeros((4, 1, MAX_SIZE ** 2)), np.zeros((4, MAX_SIZE ** 2))),
+        0.5, np.ones(1, bool), np.ones((4, 1)), np.full(4, -np.inf))
+    assert small is not None and small.proved.all() and np.all(small.lam == 1.0)

@@ -117,9 +117,10 @@ class _Cells:
 
 class _Queue:
     """The cells still to prove, first in first out: taken from the front ``batch`` at a time,
-    the halves of those not proved appended at the back. One growing buffer (doubled when full,
-    the taken front dropped when that frees half of it), so a batch costs its own cells' copies,
-    not a copy of the whole queue."""
+    the halves of those not proved appended at the back. One buffer, taken from by views and
+    appended to in place; when full it is replaced by one twice the size of what is left, the
+    taken front dropped. So a batch costs the copy of its own new cells, not of the whole queue,
+    and the cells come out in the order a stack of the whole queue gave them."""
 
     def __init__(self, cells: _Cells):
         self._lo, self._hi, self._plain = cells.lo.copy(), cells.hi.copy(), cells.plain.copy()

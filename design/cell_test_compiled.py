@@ -171,6 +171,11 @@ static void jacobi_min(int n, double *a, double *lam, double *pad) {
         for (int j = 0; j < n; j++) FOR_L norm2[l] += a[(i * n + j) * LANES + l] * a[(i * n + j) * LANES + l];
     FOR_L tiny[l] = 1e-20 * sqrt(norm2[l]);  /* a smaller a_pq is left: it counts in ||off||_F */
     for (int sweep = 0; sweep < 60; sweep++) {
+        /* done when no lane has an a_pq past its threshold (a sweep would move nothing) */
+        int open_ = 0;
+        for (int p = 0; p < n - 1; p++)
+            for (int q = p + 1; q < n; q++) FOR_L open_ |= fabs(a[(p * n + q) * LANES + l]) > tiny[l];
+        if (!open_) break;
         double moved = 0.0;
         for (int p = 0; p < n - 1; p++)
             for (int q = p + 1; q < n; q++) {
@@ -351,8 +356,9 @@ EXPORT int gainbench_cell_test(long count, int n, int rows, int dims, const doub
                     W[k * LANES + l] += fabs(g);
                 }
             }
-            for (int k = 0; k < nn * LANES; k++) zero &= A[k] == 0.0;
-            if (zero && !use[r]) {  /* an exact zero in every lane: its terms are zeros */
+            if (!use[r])
+                for (int k = 0; k < nn * LANES; k++) zero &= A[k] == 0.0;
+            if (!use[r] && zero) {  /* an exact zero in every lane: its terms are zeros */
                 if (r < dims) FOR_L weight[r * LANES + l] = 0.0;
                 continue;
             }

@@ -6,6 +6,7 @@ statuses and every variable's value must agree bit for bit.
 """
 from __future__ import annotations
 
+import os
 import warnings
 
 import cvxpy as cp
@@ -13,6 +14,7 @@ import numpy as np
 import pytest
 
 from gainbench.design import sdp_direct
+from gainbench.design.bounds_store import STORE_ENV
 from gainbench.design.certificate import certify
 from gainbench.design.sdp_direct import DirectProblem, assign
 from gainbench.design.ultimate import forget_solved
@@ -49,11 +51,17 @@ def both_ways(paper_linear):
 
     forget_solved()
     DirectProblem.solve = solve_both
+    before = os.environ.get(STORE_ENV)
+    os.environ[STORE_ENV] = "0"  # solved here, not read back from the disk store
     try:
         certify(paper_linear, paper_linear.certificate_spec())
     finally:
         DirectProblem.solve = direct_solve
         forget_solved()
+        if before is None:
+            os.environ.pop(STORE_ENV)
+        else:
+            os.environ[STORE_ENV] = before
     return rows
 
 

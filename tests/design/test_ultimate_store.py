@@ -44,12 +44,12 @@ def _same(a: UltimateBound, b: UltimateBound) -> None:
         assert [d.tolist() for d in s.bounds.damping_vertices] == [d.tolist() for d in t.bounds.damping_vertices]
 
 
-def test_a_record_reads_back_number_for_number():
+def test_a_record_reads_back_number_for_number(fresh_cache):
     design = load_design(ROOT / "examples" / "paper_nonlinear.toml")
     u = certify(design).ultimate
-    assert u.feasible and u.stages
+    assert u.feasible and u.stages and not u.from_cache
     back = UltimateBound.from_record(json.loads(json.dumps(u.to_record())))
-    assert back.from_cache and not u.from_cache
+    assert back.from_cache
     _same(u, back)
     assert np.array_equal(back.invariant_matrix, u.invariant_matrix)
     assert back.ultimate_level == u.ultimate_level

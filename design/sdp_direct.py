@@ -22,6 +22,7 @@ The statuses map as cvxpy maps Clarabel's.
 from __future__ import annotations
 
 import threading
+import warnings
 from dataclasses import dataclass
 
 import clarabel
@@ -34,6 +35,9 @@ from cvxpy.reductions.solvers.conic_solvers.clarabel_conif import CLARABEL, dims
 from cvxpy.reductions.solvers.conic_solvers.conic_solver import ConicSolver
 
 CONSTANT_ID = lo.CONSTANT_ID
+
+_INTERNALS = (AttributeError, KeyError, TypeError, IndexError, ValueError, NotImplementedError)
+"""What cvxpy internals of another version raise on the direct path (then ``problem.solve`` serves)."""
 
 ACCEPTED = (cp.OPTIMAL, cp.OPTIMAL_INACCURATE)
 """The statuses whose values count (as ``problem.status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE)``)."""
@@ -184,6 +188,7 @@ class DirectProblem:
         self._layout: _Layout | None = None
         self._inverse = None
         self._solver_cache: dict = {}  # cvxpy's per-problem solver cache (Clarabel's warm update)
+        self._direct: bool | None = None  # decided by the first solve
         self.lock = threading.Lock()
 
     def _compile(self) -> dict:
@@ -248,8 +253,41 @@ class DirectProblem:
         self._solver_cache["CLARABEL"] = solver
         return result
 
+    def _solve_direct(self) -> DirectResult:
+        """The direct path: the solver data, Clarabel, the chain's ``invert``."""
+        data = self.solver_data()
+        solution = self._chain.invert(_PrimalOnly(self._clarabel(data)), self._inverse)
+        if solution.status in cvx_settings.ERROR:
+            raise cp.error.SolverError(f"Solver '{self._chain.solver.name()}' failed.")
+        if solution.status not in cvx_settings.SOLUTION_PRESENT:
+            return DirectResult(solution.status, None)
+        values = {name: solution.primal_vars[var.id] for name, var in self.variables.items()}
+        return DirectResult(solution.status, values)
+
+    def _solve_cvxpy(self) -> DirectResult:
+        """cvxpy's own ``problem.solve(solver=cp.CLARABEL)`` and the variables' values."""
+        with warnings.catch_warnings():  # an inaccurate solution is checked like any other
+            warnings.simplefilter("ignore", UserWarning)
+            self.problem.solve(solver=cp.CLARABEL)
+        status = self.problem.status
+        if status not in cvx_settings.SOLUTION_PRESENT:
+            return DirectResult(status, None)
+        values = {name: var.value for name, var in self.variables.items()}
+        return DirectResult(status, None if any(v is None for v in values.values()) else values)
+
+    @property
+    def direct(self) -> bool | None:
+        """Whether solves take the direct path: None before the first solve, then True when its
+        first result equalled ``problem.solve``'s bit for bit, False when it did not (another
+        cvxpy's internals): then every solve is ``problem.solve``'s."""
+        return self._direct
+
     def solve(self) -> DirectResult:
         """Solve at the parameters' current values, as ``problem.solve(solver=cp.CLARABEL)`` would.
+
+        The first solve takes both paths and keeps the direct one only if it gives cvxpy's own
+        status and values bit for bit (the direct path reads cvxpy internals, which differ
+        between cvxpy versions); every later solve takes the path so chosen.
 
         Returns
         -------
@@ -263,14 +301,28 @@ class DirectProblem:
         cvxpy.error.SolverError
             When Clarabel fails (as cvxpy raises).
         """
-        data = self.solver_data()
-        solution = self._chain.invert(_PrimalOnly(self._clarabel(data)), self._inverse)
-        if solution.status in cvx_settings.ERROR:
-            raise cp.error.SolverError(f"Solver '{self._chain.solver.name()}' failed.")
-        if solution.status not in cvx_settings.SOLUTION_PRESENT:
-            return DirectResult(solution.status, None)
-        values = {name: solution.primal_vars[var.id] for name, var in self.variables.items()}
-        return DirectResult(solution.status, values)
+        if self._direct is None:
+            try:
+                trial = self._solve_direct()
+            except cp.error.SolverError:
+                trial = None
+            except _INTERNALS:  # another cvxpy's internals (or data cvxpy itself refuses: decided below)
+                trial = None
+            reference = self._solve_cvxpy()
+            self._direct = trial is not None and _identical(trial, reference)
+            return reference
+        return self._solve_direct() if self._direct else self._solve_cvxpy()
+
+
+def _identical(a: DirectResult, b: DirectResult) -> bool:
+    """The same status and the same values, bit for bit."""
+    if a.status != b.status or (a.values is None) != (b.values is None):
+        return False
+    if a.values is None:
+        return True
+    return a.values.keys() == b.values.keys() and all(
+        np.asarray(a.values[k], float).tobytes() == np.asarray(b.values[k], float).tobytes()
+        and np.shape(a.values[k]) == np.shape(b.values[k]) for k in a.values)
 
 
 __all__ = ["ACCEPTED", "DirectProblem", "DirectResult", "assign"]

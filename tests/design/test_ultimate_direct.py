@@ -65,6 +65,39 @@ def both_ways(paper_linear):
     return rows
 
 
+def _direct_path_supported() -> bool:
+    """Whether this cvxpy's internals are the ones the direct path reads (its first solve equals
+    ``problem.solve`` bit for bit); otherwise every solve is ``problem.solve``'s."""
+    x = cp.Variable(2, name="x")
+    a = cp.Parameter(2, name="a")
+    direct = DirectProblem(cp.Problem(cp.Minimize(cp.sum(x)), [x >= a]), {"x": x})
+    assign(a, np.array([1.0, -2.0]))
+    direct.solve()
+    return bool(direct.direct)
+
+
+needs_direct = pytest.mark.skipif(not _direct_path_supported(),
+                                  reason=f"cvxpy {cp.__version__}: the direct path does not apply, problem.solve serves")
+
+
+def test_a_cvxpy_whose_internals_differ_gets_problem_solve(monkeypatch):
+    """The direct path fails on another cvxpy (here: its data evaluation raises): the first
+    solve notices, returns cvxpy's own result, and every later solve is cvxpy's."""
+    x = cp.Variable(name="x")
+    a = cp.Parameter(name="a")
+    direct = DirectProblem(cp.Problem(cp.Minimize(x), [x >= a]), {"x": x})
+
+    def broken(self):
+        raise AttributeError("'ParamConeProg' object has no attribute 'q'")
+    monkeypatch.setattr(DirectProblem, "solver_data", broken)
+    assign(a, 1.0)
+    first = direct.solve()
+    assert direct.direct is False and first.accepted and abs(float(first.values["x"]) - 1.0) < 1e-6
+    assign(a, 3.0)
+    assert abs(float(direct.solve().values["x"]) - 3.0) < 1e-6
+
+
+@needs_direct
 def test_every_solve_matches_cvxpy_bit_for_bit(both_ways):
     assert len(both_ways) > 20
     for direct, cvxpy_status, values, data, fast in both_ways:
@@ -74,6 +107,7 @@ def test_every_solve_matches_cvxpy_bit_for_bit(both_ways):
         assert values
 
 
+@needs_direct
 def test_feasible_and_infeasible_solves_are_both_compared(both_ways):
     statuses = {row[0] for row in both_ways}
     assert cp.OPTIMAL in statuses

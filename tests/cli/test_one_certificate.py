@@ -114,8 +114,10 @@ def test_the_wall_limit_stops_with_exit_1_and_no_result(tmp_path, monkeypatch, c
 
     monkeypatch.setenv("GAINBENCH_BOUNDS_STORE", "0")
     clear_caches()
-    code = main(["certify", str(ROOT / "examples" / "three_link_linear.toml"), "--json", "--refine-cells",
-                 "100000000", "--wall-limit", "0.5"])
+    endless = tmp_path / "endless.toml"  # a tolerance no bound reaches: the 10^8 cells are all spent
+    endless.write_text((ROOT / "examples" / "three_link_linear.toml").read_text().replace(
+        "[certificate]\n", "[certificate]\ntolerance = 1e-12\n"))
+    code = main(["certify", str(endless), "--json", "--refine-cells", "100000000", "--wall-limit", "0.5"])
     captured = capsys.readouterr()
     assert code == 1 and captured.out == ""
     assert "--wall-limit 0.5 s" in captured.err

@@ -261,7 +261,9 @@ def test_every_check_has_its_note_and_the_pareto_runs_are_listed(realism_pages):
     assert any(t.startswith("Pareto runs") for t in provenance)
     assert "torque-limit factor" in provenance and "0.8" in provenance
     pareto_runs = [r for r in data.runs if r.variant]
-    assert pareto_runs and provenance.count("0.8") == len(pareto_runs)
+    # the factor column of each Pareto run, and any run whose wall time prints as 0.8 s
+    by_wall = sum(f"{r.wall_s:.1f}" == "0.8" for r in data.runs)
+    assert pareto_runs and provenance.count("0.8") == len(pareto_runs) + by_wall
 
 
 def test_the_gains_table_of_a_six_joint_arm_has_a_row_per_parameter():

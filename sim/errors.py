@@ -25,6 +25,27 @@ def shorten(text: str, limit: int = SHOWN) -> str:
     return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
+def one_line(text: str) -> str:
+    """``text`` with every character that does not print (a newline, a carriage return, a tab, an
+    escape, a line separator, a bidirectional override...) written as its Python escape, so text
+    taken from a file can never start a second line of a message nor redraw the terminal.
+
+    Parameters
+    ----------
+    text : str
+        The text to show.
+
+    Returns
+    -------
+    str
+        ``text`` with each such character as ``repr`` writes it (``\\n``, ``\\x1b``, ``\\u2028``);
+        printable characters, the space included, are kept.
+    """
+    if text.isprintable():
+        return text
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
+
+
 class GainbenchError(Exception):
     """Base of every error the workbench raises on purpose (the CLI maps these to exit 2)."""
 
@@ -36,6 +57,8 @@ class ConfigError(GainbenchError, ValueError):
 
     ``key`` is a dotted path such as ``scenario.dt`` or ``robot.links[1].mass`` (list entries are
     numbered from 1, as links and joints are). The value shown is shortened to ``SHOWN`` characters.
+    The message is one line whatever the key, the expectation or the file name hold: names quoted
+    from a file (a URDF joint's, a file's own) may carry a newline, which is escaped (``one_line``).
     """
 
     def __init__(self, key: str, expected: str, got: Any = _MISSING, file: str | None = None):
@@ -48,7 +71,7 @@ class ConfigError(GainbenchError, ValueError):
     def _text(self) -> str:
         where = f"{self.file}: " if self.file else ""
         found = "" if self.got is _MISSING else f", got {shorten(repr(self.got))}"
-        return f"{where}{self.key}: expected {self.expected}{found}"
+        return one_line(f"{where}{self.key}: expected {self.expected}{found}")
 
     def in_file(self, file: str) -> "ConfigError":
         """The same error, naming the file it came from."""
@@ -75,4 +98,4 @@ class CompileError(EnvironmentFault):
     is required): a fault of the machine's toolchain, not of the input, so exit 1 and never a
     result."""
 
-__all__ = ["shorten", "GainbenchError", "ConfigError", "EnvironmentFault", "CompileError"]
+__all__ = ["shorten", "one_line", "GainbenchError", "ConfigError", "EnvironmentFault", "CompileError"]

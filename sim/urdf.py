@@ -28,7 +28,7 @@ from . import chain
 from .chain import Body, PointLoad
 from .errors import ConfigError
 from .robot import GRAVITY_MAX, LENGTH_MAX, Friction, check_friction
-from .urdf_parse import UrdfJoint, UrdfLink, UrdfModel, quoted, read_urdf
+from .urdf_parse import UrdfJoint, UrdfLink, UrdfModel, breaks_triangle, principal_moments, quoted, read_urdf
 
 ARM_TYPES = ("revolute", "continuous")
 MAX_JOINTS = 12
@@ -330,6 +330,31 @@ def _check_masses(tree: _Tree, bodies: list[Body]) -> None:
                         "mass matrix at q = 0 is singular: a massless body?)", f"eigenvalues {eig.tolist()}")
 
 
+def _check_limits(tree: _Tree, arm: list[UrdfJoint]) -> None:
+    """An arm joint's <limit> states a positive effort and velocity when it states them (a zero
+    would be read as no limit, or would stop the joint; off the arm, fixed and locked joints often
+    carry effort="0", which is ignored)."""
+    for j in arm:
+        for field, unit in (("effort", "N m"), ("velocity", "rad/s")):
+            value = None if j.limits is None else getattr(j.limits, field)
+            if value is not None and not value > 0:
+                raise tree.fail(f"joint {quoted(j.name)} <limit> {field}", f"a positive {field} limit ({unit}) on a "
+                                "joint the arm uses", value)
+
+
+def _check_inertias(tree: _Tree, where: dict[str, tuple[int, np.ndarray]]) -> None:
+    """Every link an arm body carries has an inertia a body can have (the triangle inequality of
+    its principal moments); links fixed to the base or outside the chain are not used."""
+    for link, (body, _) in where.items():
+        inertial = tree.links[link].inertial
+        if body >= 0 and inertial is not None and breaks_triangle(inertial):
+            keys = ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")
+            raise tree.fail(f"link {quoted(link)} <inertial> inertia", "an inertia a body can have: principal "
+                            "moments that satisfy the triangle inequality (each at most the sum of the other two)",
+                            {**dict(zip(keys, inertial.inertia)),
+                             "principal moments": [float(f"{m:.6g}") for m in principal_moments(inertial)]})
+
+
 # ----- the arm ---------------------------------------------------------------------------------
 
 def _limits(arm: list[UrdfJoint], field: str) -> tuple[float, ...] | None:
@@ -416,7 +441,9 @@ def arm_from_model(model: UrdfModel, key: str, name: str | None = None, base_lin
     if not 1 <= len(arm) <= MAX_JOINTS:
         raise ConfigError("robot.tip_link" if tip_link else key, f"1 to {MAX_JOINTS} revolute or continuous joints "
                           f"in the chain below {quoted(base)} of {model.source}", len(arm))
+    _check_limits(tree, arm)
     bodies, where = _bodies(tree, base, arm)
+    _check_inertias(tree, where)
     _check_masses(tree, bodies)
     tip = tip_link or arm[-1].child
     return UrdfArm(

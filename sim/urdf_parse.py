@@ -7,12 +7,21 @@ Visuals, collisions, meshes, transmissions and simulator tags are ignored. Every
 value is a ConfigError under the key that named the file (``robot.urdf`` or ``robot.builtin``),
 naming the element of the URDF.
 
+Robot files are checked as strictly as design files. Every number is an XML Schema double
+(``xsd_double``: ``1_0``, hex, ``inf`` or ``Infinity`` and trailing junk are refused, though
+Python's float() reads some of them) and finite (``INF`` and ``NaN`` are XML Schema doubles,
+but no mass, inertia, origin, axis, limit, damping or friction may be one). Every inertia is
+positive semi-definite, and a revolute joint's limit has lower <= upper. Whether an inertia is
+one a body can have (``breaks_triangle``) is asked of the links an arm moves (sim/urdf.py): real
+files give placeholder inertias to links no arm uses (a quadruped's base, a camera).
+
 Conventions are the URDF specification's: a pose is xyz (m) then fixed-axis roll, pitch, yaw
 (R = Rz(yaw) Ry(pitch) Rx(roll)); an inertia is about the centre of mass, in the inertial
 frame; a joint's axis is in the joint frame (default x).
 """
 from __future__ import annotations
 
+import re
 import xml.etree.ElementTree as ET
 from collections import Counter
 from dataclasses import dataclass
@@ -30,6 +39,40 @@ MAX_URDF_BYTES = 16 * 2**20
 JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed", "floating", "planar")
 """The joint types of the URDF specification."""
 NAME_SHOWN = 80  # characters of a link's or joint's name quoted in a message
+TRIANGLE_RTOL = 1e-4
+"""How far (relative to the sum of the principal moments) the largest principal moment of an
+inertia may exceed the sum of the other two: rounding of a file's 4 to 7 significant digits, not
+a body that cannot exist (the UR5, Panda and Kinova of example-robot-data meet the inequality
+exactly; the issue's ixx = iyy = 0.01, izz = 5 breaks it by 99 %)."""
+INERTIA_FLOOR = 1e-12
+"""kg m^2: an absolute slack of the inertia checks, for inertias that are zero up to round-off."""
+XSD_DOUBLE = re.compile(r"[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?|[+-]?INF|NaN")
+"""The lexical space of XML Schema's double (XSD 1.1, section 3.3.5): ASCII digits with an
+optional sign, fraction and exponent, or INF, +INF, -INF, NaN (spelled exactly so)."""
+XML_SPACE = re.compile(r"[ \t\r\n]+")
+"""XML's white space, which separates the numbers of a list attribute such as xyz."""
+DOUBLE_SPELLING = "XML Schema double(s): digits, an optional sign, fraction and exponent (no underscores or hex)"
+
+
+def xsd_double(text: str) -> float:
+    """The value of one XML Schema double.
+
+    Parameters
+    ----------
+    text : str
+        One number as a file writes it, without surrounding white space.
+
+    Returns
+    -------
+    float
+        Its value, infinite or NaN for INF, -INF and NaN (which callers refuse where a finite
+        number is needed); ValueError when ``text`` is not in XML Schema's lexical space of
+        double (``1_0``, ``0x10``, ``inf``, ``Infinity``, ``nan``, ``1.0abc`` and non-ASCII
+        digits are not, though Python's float() reads several of them).
+    """
+    if XSD_DOUBLE.fullmatch(text) is None:
+        raise ValueError(f"not an XML Schema double: {text!r}")
+    return float(text)
 
 
 def quoted(name: str) -> str:
@@ -79,6 +122,41 @@ class Inertial:
     def matrix(self) -> np.ndarray:
         ixx, ixy, ixz, iyy, iyz, izz = self.inertia
         return np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
+
+
+def principal_moments(inertial: Inertial) -> tuple[float, float, float]:
+    """The principal moments of an inertia, ascending.
+
+    Parameters
+    ----------
+    inertial : Inertial
+        A link's inertial.
+
+    Returns
+    -------
+    tuple of float
+        The eigenvalues of its inertia matrix (kg m^2), smallest first.
+    """
+    return tuple(float(m) for m in np.linalg.eigvalsh(inertial.matrix()))  # type: ignore[return-value]
+
+
+def breaks_triangle(inertial: Inertial) -> bool:
+    """Whether an inertia is one no body can have: its largest principal moment exceeds the sum of
+    the other two by more than rounding (TRIANGLE_RTOL of their sum, and INERTIA_FLOOR).
+
+    Parameters
+    ----------
+    inertial : Inertial
+        A link's inertial (positive semi-definite, as the parser checks).
+
+    Returns
+    -------
+    bool
+        True for an inertia that breaks the triangle inequality (ixx = iyy = 0.01, izz = 5); False
+        for every mass distribution's, a point mass's zero inertia and a thin rod's included.
+    """
+    low, mid, high = principal_moments(inertial)
+    return high > low + mid + TRIANGLE_RTOL * (low + mid + high) + INERTIA_FLOOR
 
 
 @dataclass(frozen=True)
@@ -143,11 +221,13 @@ class _Reader:
         return value
 
     def numbers(self, text: str, count: int, where: str, limit: float = MAGNITUDE) -> tuple[float, ...]:
-        """``count`` finite numbers of magnitude at most ``limit``, separated by white space."""
+        """``count`` finite numbers of magnitude at most ``limit``, XML Schema doubles separated by
+        XML white space (INF and NaN are refused with the numbers too large)."""
+        words = XML_SPACE.split(text.strip(" \t\r\n"))
         try:
-            values = tuple(float(word) for word in text.split())
+            values = tuple(xsd_double(word) for word in words)
         except ValueError:
-            raise self.fail(where, f"{count} number(s)", text) from None
+            raise self.fail(where, f"{count} number(s) written as {DOUBLE_SPELLING}", text) from None
         if len(values) != count or not all(abs(v) <= limit for v in values):  # NaN fails the comparison
             raise self.fail(where, f"{count} finite number(s) of magnitude at most {limit:g}", text)
         return values
@@ -179,7 +259,7 @@ class _Reader:
         inertia = (0.0,) * 6 if inertia_el is None else tuple(
             self.number(inertia_el, k, f"{where} inertia", 0.0, -INERTIA_MAX, INERTIA_MAX) for k in keys)
         result = Inertial(mass, self.pose(element.find("origin"), where), inertia)  # type: ignore[arg-type]
-        if np.linalg.eigvalsh(result.matrix()).min() < -1e-12 * max(1.0, np.abs(inertia).max()):
+        if np.linalg.eigvalsh(result.matrix()).min() < -INERTIA_FLOOR * max(1.0, np.abs(inertia).max()):
             raise self.fail(f"{where} inertia", "a positive semi-definite inertia matrix", dict(zip(keys, inertia)))
         return result
 
@@ -222,9 +302,14 @@ class _Reader:
         damping = 0.0 if dynamics is None else self.number(dynamics, "damping", f"{where} <dynamics>", 0.0, low=0.0)
         friction = 0.0 if dynamics is None else self.number(dynamics, "friction", f"{where} <dynamics>", 0.0, low=0.0)
         follows = None if mimic is None else self.attribute(mimic, "joint", f"{where} <mimic>")
+        limit = element.find("limit")
+        limits = self.limits(limit, where)
+        if kind == "revolute" and limits is not None and limits.lower is not None and limits.upper is not None \
+                and limits.lower > limits.upper:
+            raise self.fail(f"{where} <limit>", "lower at most upper (rad)",
+                            {"lower": limit.get("lower"), "upper": limit.get("upper")})
         return UrdfJoint(name, kind, ends["parent"], ends["child"], self.pose(element.find("origin"), where),
-                         self.axis(element.find("axis"), where, kind == "fixed"),
-                         self.limits(element.find("limit"), where), damping, friction, follows)
+                         self.axis(element.find("axis"), where, kind == "fixed"), limits, damping, friction, follows)
 
     def model(self, root: ET.Element) -> UrdfModel:
         if root.tag != "robot":
@@ -293,4 +378,5 @@ def read_urdf(path: Path, key: str) -> UrdfModel:
         raise ConfigError(key, "a URDF file in UTF-8", str(path)) from None
     return parse_urdf(text, key, path.name)
 
-__all__ = ["quoted", "Pose", "Inertial", "UrdfLink", "Limits", "UrdfJoint", "UrdfModel", "parse_urdf", "read_urdf"]
+__all__ = ["xsd_double", "quoted", "Pose", "Inertial", "principal_moments", "breaks_triangle", "UrdfLink", "Limits",
+           "UrdfJoint", "UrdfModel", "parse_urdf", "read_urdf"]

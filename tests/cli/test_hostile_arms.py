@@ -58,16 +58,18 @@ def _design(tmp_path: Path, urdf: str = "planar_two_link.urdf", trajectory: str 
 
 
 def _guarded(argv: list[str]) -> int:
-    """``main(argv)``, stopped with a TimeoutError if it runs past SECONDS (a hang, not a speed)."""
+    """``main(argv)``, stopped with a TimeoutError if it uses more than SECONDS of CPU (a hang,
+    not a speed: ITIMER_PROF counts this process's CPU time, which a loaded machine does not
+    inflate as it does the wall clock)."""
     def expire(signum, frame):
-        raise TimeoutError(f"{argv[0]} ran past {SECONDS} s")
-    previous = signal.signal(signal.SIGALRM, expire)
-    signal.alarm(SECONDS)
+        raise TimeoutError(f"{argv[0]} ran past {SECONDS} s of CPU")
+    previous = signal.signal(signal.SIGPROF, expire)
+    signal.setitimer(signal.ITIMER_PROF, SECONDS)
     try:
         return main(argv)
     finally:
-        signal.alarm(0)
-        signal.signal(signal.SIGALRM, previous)
+        signal.setitimer(signal.ITIMER_PROF, 0)
+        signal.signal(signal.SIGPROF, previous)
 
 
 def _refused(capsys, argv: list[str], key: str) -> str:

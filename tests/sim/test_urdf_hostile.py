@@ -15,20 +15,22 @@ from gainbench.sim.urdf import load_urdf_arm
 
 PLANAR = Path(__file__).resolve().parents[2] / "examples" / "planar_two_link.urdf"
 TEXT = PLANAR.read_text()
-SECONDS = 10  # any case slower than this is a hang (each takes milliseconds; 100 000 links about 2 s)
+SECONDS = 10  # any case using more CPU than this is a hang (each takes milliseconds; 100 000 links about 3 s)
 
 
 @contextlib.contextmanager
 def time_limit(seconds: int = SECONDS):
+    """A hang guard on the process's CPU time (ITIMER_PROF), not the wall clock: a loop that
+    never ends burns CPU, while a loaded machine only makes the wall clock run ahead."""
     def expire(signum, frame):
-        raise TimeoutError(f"ran past {seconds} s")
-    previous = signal.signal(signal.SIGALRM, expire)
-    signal.alarm(seconds)
+        raise TimeoutError(f"ran past {seconds} s of CPU")
+    previous = signal.signal(signal.SIGPROF, expire)
+    signal.setitimer(signal.ITIMER_PROF, seconds)
     try:
         yield
     finally:
-        signal.alarm(0)
-        signal.signal(signal.SIGALRM, previous)
+        signal.setitimer(signal.ITIMER_PROF, 0)
+        signal.signal(signal.SIGPROF, previous)
 
 
 def _edit(old: str, new: str) -> str:

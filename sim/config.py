@@ -8,13 +8,14 @@ on an existing link, one value per joint, ...) live once, with those objects: ``
 """
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 from typing import Annotated, Literal, Union
 
 from pydantic import AfterValidator, Discriminator, Field, Tag, model_validator
 
-from .robot import (BUILTIN_ROBOTS, Distance, Friction, Gravity, Inertia, Length, Link, Mass, PayloadMount, PointMass,
-                    Robot, RobotSpec, builtin_robot)
+from .robot import (BUILTIN_ROBOTS, Armature, Distance, Friction, Gravity, Inertia, Length, Link, Mass, PayloadMount,
+                    PointMass, Robot, RobotSpec, builtin_robot)
 from .scenario import Disturbance, Noise, SampledVelocity, Sampling, Scenario
 from .schema import INT_MAX, Finite, Fraction, Label, NonNegative, Positive, Seed, Strict
 from .urdf import URDF_BUILTINS, UrdfArm, builtin_arm, load_urdf_arm
@@ -22,6 +23,13 @@ from .trajectory import Expression, Quintic, Sinusoids, Trajectory, Waypoints, p
 
 PerJoint = list[Finite]
 LinkNumber = Annotated[int, Field(ge=1, le=INT_MAX, description="link number, counted from 1 at the base")]
+ArmatureList = Annotated[list[Armature] | None, Field(
+    None, description="reflected rotor inertia per joint, kg m^2 (>= 0, one per joint, at most 1e8): added to M's "
+    "diagonal in the plant and the nominal model alike (MuJoCo's joint armature; default none)")]
+
+
+def _armature(values: list[float] | None) -> tuple[float, ...] | None:
+    return None if values is None else tuple(values)
 
 
 # ----- robot -----------------------------------------------------------------------------------
@@ -79,12 +87,14 @@ def _planar_builtin(name: str) -> str:
 
 
 class BuiltinRobotTable(Strict):
-    """A planar robot by name: ``builtin = "paper_two_link"`` and no other key."""
+    """A planar robot by name: ``builtin = "paper_two_link"``, and optionally its armature."""
 
     builtin: Annotated[str, AfterValidator(_planar_builtin), Field(json_schema_extra={"enum": sorted(BUILTIN_ROBOTS)})]
+    armature: ArmatureList
 
     def build(self, folder: Path | None = None) -> RobotSpec:
-        return builtin_robot(self.builtin)
+        robot = builtin_robot(self.builtin)
+        return robot if self.armature is None else replace(robot, armature=_armature(self.armature))
 
 
 class RobotDataTable(Strict):
@@ -96,12 +106,14 @@ class RobotDataTable(Strict):
     point_masses: list[PointMassTable] = []
     payload: PayloadTable | None = None
     friction: FrictionTable | None = None
+    armature: ArmatureList
 
     def build(self, folder: Path | None = None) -> RobotSpec:
         return RobotSpec(name=self.name, links=tuple(link.build() for link in self.links),
                          point_masses=tuple(pm.build() for pm in self.point_masses),
                          payload=self.payload.build() if self.payload else None, gravity=self.gravity,
-                         friction=self.friction.build() if self.friction else None)
+                         friction=self.friction.build() if self.friction else None,
+                         armature=_armature(self.armature))
 
 
 Vector3 = Annotated[list[Finite], Field(min_length=3, max_length=3)]
@@ -140,6 +152,7 @@ class UrdfRobotTable(Strict):
     payload: UrdfPayloadTable | None = None
     gravity: Vector3 = Field([0.0, 0.0, -9.81], description="m/s^2, a vector in the base link's frame")
     friction: FrictionTable | None = Field(None, description="replaces the URDF's joint damping and friction")
+    armature: ArmatureList
 
     _source = model_validator(mode="after")(_one_source)
 
@@ -149,7 +162,7 @@ class UrdfRobotTable(Strict):
         options = dict(name=self.name, base_link=self.base_link, tip_link=self.tip_link,
                        locked=tuple(self.locked_joints), gravity=tuple(self.gravity),
                        payload=None if self.payload is None else (self.payload.link, tuple(self.payload.offset)),
-                       friction=self.friction.build() if self.friction else None)
+                       friction=self.friction.build() if self.friction else None, armature=_armature(self.armature))
         if self.builtin is not None:
             return builtin_arm(self.builtin, **options)
         path = Path(self.urdf)

@@ -15,6 +15,10 @@ so Property 1 (dM/dt = C + C^T) holds by construction. Every quantity takes the 
 an argument, so the actual and the nominal model are the same expressions evaluated at two
 masses, and their payload coefficients depend on run-time parameters only (computed once per
 block of the compiled loop).
+
+A robot's armature (reflected rotor inertia, ``robot.armature``) is added to M's diagonal here,
+once for every type (``with_armature``), so the plant, the nominal model and every bound see it.
+C is unchanged: its Christoffel symbols come from dM/dq, and a constant diagonal has none.
 """
 from __future__ import annotations
 
@@ -159,6 +163,31 @@ def gravity_vector(robot: RobotSpec, q, payload_mass):
     phi = [sum(q[j] for j in range(a + 1)) for a in range(n)]
     terms = [_affine(*w, payload_mass) * ca.cos(phi[a]) for a, w in enumerate(gravity_coefficients(robot))]
     return ca.vertcat(*[sum(terms[i:], 0) for i in range(n)])
+
+
+def with_armature(M, armature: tuple[float, ...] | None):
+    """M + diag(armature): the reflected rotor inertias on the diagonal (the expression itself
+    when there are none, so an arm without armature gets the same generated code as before).
+
+    Parameters
+    ----------
+    M : casadi.SX
+        The rigid-body inertia matrix, n x n.
+    armature : tuple of float or None
+        One rotor inertia per joint (kg m^2), or None for none.
+
+    Returns
+    -------
+    casadi.SX
+        M with the armature on its diagonal (kg m^2).
+    """
+    if armature is None or not any(armature):
+        return M
+    out = ca.SX(M)
+    for i, a in enumerate(armature):
+        if a != 0:
+            out[i, i] = out[i, i] + float(a)
+    return out
 
 
 def christoffel(M, q) -> list[list[list]]:
@@ -316,6 +345,7 @@ def build_dynamics(robot: Robot) -> Dynamics:
     v = ca.SX.sym("v", n)
     m = ca.SX.sym("payload")
     M, g = model_terms(robot, q, m)
+    M = with_armature(M, robot.armature)
     c = christoffel(M, q)
     C = coriolis_matrix(c, v)
     w = ca.SX.sym("w", n)
@@ -331,5 +361,5 @@ def build_dynamics(robot: Robot) -> Dynamics:
         Cw=ca.Function("Cw", [q, v, w, m], [Cw], ["q", "v", "w", "payload"], ["Cw"]),
     )
 
-__all__ = ["inertia_coefficients", "inertia_matrix", "gravity_coefficients", "gravity_vector", "christoffel",
-           "coriolis_matrix", "Dynamics", "model_terms", "velocity_terms", "build_dynamics"]
+__all__ = ["inertia_coefficients", "inertia_matrix", "gravity_coefficients", "gravity_vector", "with_armature",
+           "christoffel", "coriolis_matrix", "Dynamics", "model_terms", "velocity_terms", "build_dynamics"]

@@ -27,6 +27,8 @@ Distance = at_most(NonNegative, LENGTH_MAX)
 Mass = at_most(NonNegative, MASS_MAX)
 Inertia = at_most(NonNegative, INERTIA_MAX)
 Gravity = at_most(NonNegative, GRAVITY_MAX)
+Armature = at_most(NonNegative, INERTIA_MAX)
+"""kg m^2: a joint's reflected rotor inertia (armature), added to M's diagonal."""
 
 
 @dataclass(frozen=True)
@@ -72,7 +74,11 @@ class Friction:
 
 @dataclass(frozen=True)
 class RobotSpec:
-    """A planar n-link revolute arm in a vertical plane."""
+    """A planar n-link revolute arm in a vertical plane.
+
+    ``armature``: the reflected rotor inertia of each joint (kg m^2), added to M's diagonal in
+    the plant and the nominal model alike; None for none.
+    """
 
     name: str
     links: tuple[Link, ...]
@@ -80,6 +86,7 @@ class RobotSpec:
     payload: PayloadMount | None = None
     gravity: float = 9.81
     friction: Friction | None = None
+    armature: tuple[float, ...] | None = None
 
     @property
     def n(self) -> int:
@@ -127,6 +134,10 @@ class Robot(Protocol):
     def effort_limits(self) -> tuple[float, ...] | None:
         """Torque limits per joint (N m) when the robot's data states them."""
 
+    @property
+    def armature(self) -> tuple[float, ...] | None:
+        """Reflected rotor inertia per joint (kg m^2) added to M's diagonal; None for none."""
+
 
 def validate_robot(robot: RobotSpec) -> None:
     """Check physical sense: finite non-negative data within the plausibility limits (LENGTH_MAX,
@@ -156,6 +167,23 @@ def validate_robot(robot: RobotSpec) -> None:
     require("robot.gravity", Gravity, robot.gravity)
     if robot.friction is not None:
         check_friction(robot.friction, robot.n)
+    check_armature(robot.armature, robot.n)
+
+
+def check_armature(armature: tuple[float, ...] | None, n: int) -> None:
+    """None, or one finite rotor inertia per joint in [0, INERTIA_MAX] kg m^2.
+
+    Parameters
+    ----------
+    armature : tuple of float or None
+        The reflected rotor inertias (kg m^2); raises ConfigError on a wrong length or value.
+    n : int
+        The number of joints.
+    """
+    if armature is None:
+        return
+    check_length("robot.armature", armature, n, "rotor inertias (kg m^2, one per joint)")
+    require("robot.armature", list[Armature], list(armature))
 
 
 def check_friction(friction: Friction, n: int) -> None:
@@ -226,5 +254,5 @@ def builtin_robot(name: str) -> RobotSpec:
         raise ConfigError("robot.builtin", f"one of {sorted(BUILTIN_ROBOTS)}", name) from None
 
 __all__ = ["LENGTH_MAX", "MASS_MAX", "INERTIA_MAX", "GRAVITY_MAX", "Length", "Distance", "Mass", "Inertia",
-           "Gravity", "Link", "PointMass", "PayloadMount", "Friction", "RobotSpec", "Robot", "validate_robot",
-           "check_friction", "paper_two_link", "BUILTIN_ROBOTS", "builtin_robot"]
+           "Gravity", "Armature", "Link", "PointMass", "PayloadMount", "Friction", "RobotSpec", "Robot",
+           "validate_robot", "check_friction", "check_armature", "paper_two_link", "BUILTIN_ROBOTS", "builtin_robot"]

@@ -27,7 +27,7 @@ import numpy as np
 from . import chain
 from .chain import Body, PointLoad
 from .errors import ConfigError
-from .robot import GRAVITY_MAX, LENGTH_MAX, Friction, check_friction
+from .robot import GRAVITY_MAX, LENGTH_MAX, Friction, check_armature, check_friction
 from .urdf_parse import UrdfJoint, UrdfLink, UrdfModel, quoted, read_urdf
 
 ARM_TYPES = ("revolute", "continuous")
@@ -57,7 +57,9 @@ class UrdfArm:
     (m/s^2); ``effort_limits`` (N m) and ``velocity_limits`` (rad/s) are the URDF's when every
     joint states one, else None; ``position_limits``: (lower, upper) per joint, rad (infinite
     for continuous joints); ``friction``: the URDF's damping and friction as viscous and
-    Coulomb friction (None when all are zero).
+    Coulomb friction (None when all are zero); ``armature``: the reflected rotor inertia of
+    each joint (kg m^2), added to M's diagonal in the plant and the nominal model alike, None
+    for none (URDF has no element for it: the design file's ``robot.armature``).
     """
 
     name: str
@@ -73,6 +75,7 @@ class UrdfArm:
     position_limits: tuple[tuple[float, float], ...] = ()
     friction: Friction | None = None
     locked: tuple[str, ...] = ()
+    armature: tuple[float, ...] | None = None
 
     @property
     def n(self) -> int:
@@ -94,6 +97,8 @@ class UrdfArm:
                                                                 numbers(self.friction.coulomb),
                                                                 float(self.friction.smooth_velocity)],
                 "locked": list(self.locked)}
+        if self.armature is not None:  # absent when none: an arm without armature keeps its fingerprint
+            data["armature"] = numbers(self.armature)
         return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()
 
     def describe(self) -> list[str]:
@@ -109,6 +114,8 @@ class UrdfArm:
             lines.append(f"  payload on {self.payload.link} at {list(self.payload.offset)} m")
         if self.friction is not None:
             lines.append(f"  friction: viscous {list(self.friction.viscous)}, Coulomb {list(self.friction.coulomb)}")
+        if self.armature is not None:
+            lines.append(f"  armature (rotor inertia on M's diagonal): {list(self.armature)} kg m^2")
         return lines
 
     def __post_init__(self) -> None:
@@ -121,6 +128,7 @@ class UrdfArm:
                               list(self.gravity))
         if self.friction is not None:
             check_friction(self.friction, self.n)
+        check_armature(self.armature, self.n)
 
 
 # ----- the tree --------------------------------------------------------------------------------
@@ -368,11 +376,13 @@ def _payload(tree: _Tree, where: dict, link: str, offset) -> UrdfPayload:
 
 def arm_from_model(model: UrdfModel, key: str, name: str | None = None, base_link: str | None = None,
                    tip_link: str | None = None, locked: tuple[str, ...] = (), payload: tuple | None = None,
-                   gravity=(0.0, 0.0, -9.81), friction: Friction | None = None) -> UrdfArm:
+                   gravity=(0.0, 0.0, -9.81), friction: Friction | None = None,
+                   armature: tuple[float, ...] | None = None) -> UrdfArm:
     """The UrdfArm of a parsed URDF: the chain from ``base_link`` (default: the root) to
     ``tip_link`` (default: the end of the only chain of movable joints), ``locked`` joints held
     at 0, the payload mount ``(link, offset)``, gravity in the base frame, and ``friction``
-    replacing the URDF's damping and friction when given.
+    replacing the URDF's damping and friction when given, and ``armature`` (kg m^2 per joint)
+    on M's diagonal.
 
     Parameters
     ----------
@@ -394,6 +404,8 @@ def arm_from_model(model: UrdfModel, key: str, name: str | None = None, base_lin
         Gravity's acceleration in the base frame (m/s^2).
     friction : Friction or None
         The joints' friction; None for the URDF's damping and friction.
+    armature : tuple of float or None
+        The reflected rotor inertia per joint (kg m^2); None for none.
 
     Returns
     -------
@@ -425,7 +437,7 @@ def arm_from_model(model: UrdfModel, key: str, name: str | None = None, base_lin
         payload=None if payload is None else _payload(tree, where, *payload), gravity=tuple(float(x) for x in gravity),
         effort_limits=_limits(arm, "effort"), velocity_limits=_limits(arm, "velocity"),
         position_limits=_position_limits(arm), friction=friction if friction is not None else _friction(arm),
-        locked=tuple(locked))
+        locked=tuple(locked), armature=None if armature is None else tuple(float(a) for a in armature))
 
 
 def _label(model: UrdfModel) -> str:

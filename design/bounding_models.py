@@ -5,6 +5,9 @@ inertia can be replaced by the nearest one symmetric about that axis, from below
 (``bounding_model``): M then does not depend on the last joint, so a bound of M is refined over one
 angle fewer, and M_low <= M <= M_high. ``split_last_body`` writes M exactly as a symmetric part
 and the rest, for the Coriolis bounds. Every other robot gets its own model, unchanged.
+
+A robot's armature stays in every bounding model (it is M's, known, and cancels in each gap) and
+out of the split's asymmetric part; ``armature_floor`` is the floor it puts under m1.
 """
 from __future__ import annotations
 
@@ -16,6 +19,7 @@ import numpy as np
 
 from ..sim.chain import PointLoad
 from ..sim.dynamics import Dynamics, build_dynamics
+from ..sim.robot import RobotSpec
 from ..sim.urdf import UrdfArm
 
 
@@ -226,7 +230,7 @@ def split_last_body(robot) -> tuple[UrdfArm, UrdfArm] | None:
     delta = replace(last, mass=0.0, first_moment=tuple(float(v) for v in h_off), inertia=as_tuple(I - I_avg))
     zero = [replace(b, mass=0.0, first_moment=(0.0, 0.0, 0.0), inertia=((0.0,) * 3,) * 3) for b in robot.chain[:-1]]
     return (replace(robot, chain=robot.chain[:-1] + (sym,)),
-            replace(robot, chain=tuple(zero) + (delta,), payload=None))
+            replace(robot, chain=tuple(zero) + (delta,), payload=None, armature=None))
 
 
 def asymmetry_coriolis_bound(robot, delta_arm) -> float:
@@ -254,6 +258,47 @@ def asymmetry_coriolis_bound(robot, delta_arm) -> float:
     h = float(np.linalg.norm(last.first_moment))
     R = reach(robot)
     return 3.0 * (dI + 2 * h * (1 + R) ** 2) * n**1.5 * (1 + 1e-9)
+
+
+def _spatial_inertia(mass: float, first_moment, inertia) -> np.ndarray:
+    """The 6 x 6 inertia of a body about its frame's origin, acting on (omega, v): its kinetic
+    energy is 1/2 (omega^T I omega + 2 omega^T [h]x v + m v^T v)."""
+    h = np.asarray(first_moment, float)
+    H = np.array([[0.0, -h[2], h[1]], [h[2], 0.0, -h[0]], [-h[1], h[0], 0.0]])
+    return np.block([[np.asarray(inertia, float), H], [H.T, mass * np.eye(3)]])
+
+
+def armature_floor(robot) -> float:
+    """A lower bound on lambda_min(M(q, m)) from the armature alone, at every q and payload m >= 0.
+
+    M = M_rigid(q) + m B(q) + diag(armature) with B = J_p^T J_p >= 0 and M_rigid = sum over
+    bodies of J_b^T S_b J_b, S_b a body's 6 x 6 inertia about its frame's origin. When every S_b
+    is positive semidefinite (a physical body) M_rigid >= 0 and lambda_min(M) >= min(armature).
+    A body whose S_b is not (a round-off, or data no rigid body has) costs its most negative
+    eigenvalue times ||J_b||^2 <= n (1 + R^2), R = ``reach``: the floor stays a guarantee. A planar
+    arm's bodies (masses and inertias >= 0, as validated) are all physical.
+
+    Parameters
+    ----------
+    robot : sim.robot.Robot
+        The arm.
+
+    Returns
+    -------
+    float
+        The floor, kg m^2 (0 without armature, or for a robot type it does not know).
+    """
+    if robot.armature is None:
+        return 0.0
+    floor = float(min(robot.armature))
+    if isinstance(robot, RobotSpec):
+        return floor
+    if not isinstance(robot, UrdfArm):
+        return 0.0
+    negative = sum(max(0.0, -float(np.linalg.eigvalsh(_spatial_inertia(b.mass, b.first_moment, b.inertia))[0]))
+                   for b in robot.chain)
+    R = reach(robot)
+    return max(0.0, floor - negative * robot.n * (1 + R * R) * (1 + 1e-9))
 
 
 def payload_coriolis_eps(robot, model: BoundingModel) -> float:
@@ -284,5 +329,5 @@ def payload_coriolis_eps(robot, model: BoundingModel) -> float:
 
 
 
-__all__ = ["BoundingModel", "OFF_AXIS", "asymmetry_coriolis_bound", "bounding_model", "payload_coriolis_eps", "reach",
+__all__ = ["BoundingModel", "OFF_AXIS", "armature_floor", "asymmetry_coriolis_bound", "bounding_model", "payload_coriolis_eps", "reach",
            "split_last_body"]

@@ -37,7 +37,7 @@ from ..sim.scenario import Scenario, plant_friction
 from ..sim.trajectory import Trajectory
 
 from .bound_types import MODES, ModelBounds, UncertaintySet
-from .bounding_models import (asymmetry_coriolis_bound, bounding_model, payload_coriolis_eps,
+from .bounding_models import (armature_floor, asymmetry_coriolis_bound, bounding_model, payload_coriolis_eps,
                               split_last_body)
 from .bounds_store import BoundsPart, stored
 from .budgets import MODEL_REFINE_CELLS
@@ -325,6 +325,13 @@ def _inertia_bounds(robot, uncertainty: UncertaintySet, tolerance: float, refine
     m1 = refined("m1", lambda q: low.dynamics.M(low.q(q), lo_m), _over_q(n), "min", n, shift=low.eps(lo_m))
     m2 = refined("m2", lambda q: high.dynamics.M(high.q(q), hi_m), _over_q(n), "max", n, shift=high.eps(hi_m))
     methods["m1"] = f"lambda_min of M(q) at the lightest payload: {HOW}" + (f"; {low.note}" if low.note else "")
+    floor = armature_floor(robot)  # M = M_rigid + m B + diag(armature), the first two >= 0
+    if floor > m1:
+        refinement["m1"] = replace(refinement["m1"], bound=floor)
+        m1 = floor
+        methods["m1"] = (f"the armature floor {floor:.6g} kg m^2 (lambda_min(M) >= min(armature) as M - "
+                         "diag(armature) >= 0, design.bounding_models.armature_floor), above lambda_min of M(q) at "
+                         f"the lightest payload by {HOW}" + (f"; {low.note}" if low.note else ""))
     methods["m2"] = f"lambda_max of M(q) at the heaviest payload: {HOW}" + (f"; {high.note}" if high.note else "")
 
     # (10), (12): M - M_n = (m - m_n) B(q), g - g_n = (m - m_n) g_B(q)

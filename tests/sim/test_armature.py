@@ -1,0 +1,214 @@
+"""Armature (reflected rotor inertia on M's diagonal) against Pinocchio's ``model.armature``: M,
+C and its products, g and a PD+ closed loop of the UR5 and the Panda, and the planar arm; the
+[robot] armature key and its refusals."""
+from __future__ import annotations
+
+import subprocess
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gainbench.sim.config import RobotTable
+from gainbench.sim.dynamics import build_dynamics
+from gainbench.sim.errors import ConfigError
+from gainbench.sim.robot import paper_two_link
+from gainbench.sim.scenario import plant_friction
+from gainbench.sim.schema import validate
+from gainbench.sim.urdf import builtin_arm, builtin_arm_path, load_urdf_arm
+
+from test_urdf import OFFSET, PLANAR, STATES, TIPS, needs_robots, pin_model, pin_q, relative  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[2]
+EXAMPLES = ROOT / "examples"
+ARMATURE = {"ur5": (0.1, 0.2, 0.15, 0.05, 0.03, 0.01), "panda": (0.1,) * 7}
+"""Unequal per joint for the UR5, so a value on the wrong joint shows."""
+
+
+@pytest.fixture(scope="module")
+def pin():
+    return pytest.importorskip("pinocchio")
+
+
+def _pin_with_armature(pin, arm, path: Path, payload: float):
+    model = pin_model(pin, arm, path, payload)
+    model.armature = np.zeros(arm.n) if arm.armature is None else np.array(arm.armature, float)
+    return model
+
+
+def _worst_against_pinocchio(pin, arm, model, payload: float, seed: int) -> dict:
+    dyn = build_dynamics(arm)
+    data = model.createData()
+    rng = np.random.default_rng(seed)
+    worst = {"M": 0.0, "C": 0.0, "g": 0.0, "h": 0.0, "Cw": 0.0}
+    for _ in range(STATES):
+        q, v, w = rng.uniform(-np.pi, np.pi, arm.n), rng.uniform(-2, 2, arm.n), rng.uniform(-2, 2, arm.n)
+        pq = pin_q(model, q)
+        C = pin.computeCoriolisMatrix(model, data, pq, v)
+        M = pin.crba(model, data, pq)
+        want = {"M": np.triu(M) + np.triu(M, 1).T, "C": C, "g": pin.computeGeneralizedGravity(model, data, pq),
+                "h": C @ v, "Cw": C @ w}
+        got = {"M": dyn.M(q, payload), "C": dyn.C(q, v, payload), "g": dyn.g(q, payload), "h": dyn.h(q, v, payload),
+               "Cw": dyn.Cw(q, v, w, payload)}
+        for key in worst:
+            worst[key] = max(worst[key], relative(got[key], want[key]))
+    return worst
+
+
+@needs_robots
+@pytest.mark.parametrize("name", ["ur5", "panda"])
+@pytest.mark.parametrize("payload", [0.0, 2.5])
+def test_armature_matches_pinocchio(pin, name, payload):
+    arm = builtin_arm(name, payload=(TIPS[name], OFFSET), armature=ARMATURE[name])
+    model = _pin_with_armature(pin, arm, builtin_arm_path(name), payload)
+    worst = _worst_against_pinocchio(pin, arm, model, payload, 17)
+    assert max(worst.values()) < 1e-10, worst
+    # and the check can fail: Pinocchio without the armature is another M
+    model.armature = np.zeros(arm.n)
+    assert _worst_against_pinocchio(pin, arm, model, payload, 17)["M"] > 1e-3
+
+
+def test_the_planar_arm_with_armature_matches_pinocchio(pin):
+    armature = (0.3, 0.07)
+    planar = replace(paper_two_link(), armature=armature)
+    as_urdf = load_urdf_arm(PLANAR, payload=("tip", (0.0, 0.0, 0.0)), armature=armature)
+    for payload in (0.0, 1.5):
+        model = _pin_with_armature(pin, as_urdf, PLANAR, payload)
+        for arm in (planar, as_urdf):
+            worst = _worst_against_pinocchio(pin, arm, model, payload, 3)
+            assert max(worst.values()) < 1e-10, (arm.name, worst)
+
+
+def test_armature_adds_its_diagonal_and_leaves_c_and_g_alone():
+    rigid, geared = paper_two_link(), replace(paper_two_link(), armature=(0.25, 0.5))
+    a, b = build_dynamics(rigid), build_dynamics(geared)
+    rng = np.random.default_rng(0)
+    for _ in range(10):
+        q, v, m = rng.uniform(-np.pi, np.pi, 2), rng.uniform(-3, 3, 2), rng.uniform(0, 2)
+        np.testing.assert_allclose(np.array(b.M(q, m)) - np.array(a.M(q, m)), np.diag([0.25, 0.5]), atol=1e-14)
+        for name, args in (("C", (q, v, m)), ("g", (q, m)), ("christoffel", (q, m)), ("h", (q, v, m))):
+            np.testing.assert_array_equal(np.array(getattr(b, name)(*args)), np.array(getattr(a, name)(*args)))
+
+
+# ----- a PD+ run with armature against Pinocchio ------------------------------------------------
+
+def _pinocchio_rk4(pin, design, path: Path, horizon: float) -> np.ndarray:
+    """The closed loop in numpy and Pinocchio, both models with the armature: feedforward (9)
+    from the nominal (crba, computeCoriolisMatrix, computeGeneralizedGravity), linear PD, the
+    plant by aba with the actual payload and the plant's friction (the Panda's URDF damping),
+    classic RK4."""
+    sc, traj, arm = design.scenario, design.trajectory, design.robot
+    n = arm.n
+    friction = plant_friction(arm, sc)
+    viscous = np.zeros(n) if friction is None else np.array(friction.viscous, float)
+    coulomb = np.zeros(n) if friction is None else np.array(friction.coulomb, float)
+    assert friction is None or friction.smooth_velocity == 0
+    nominal = _pin_with_armature(pin, arm, path, sc.payload_nominal)
+    actual = _pin_with_armature(pin, arm, path, sc.payload)
+    dn, da = nominal.createData(), actual.createData()
+    kp, kd = np.split(np.asarray(design.theta, float), 2)
+    offset, amp, freq, phase = (np.array(x, float).ravel() for x in (traj.offset, traj.amplitude, traj.frequency,
+                                                                       traj.phase))
+
+    def reference(t):
+        c, s = np.cos(freq * t + phase), np.sin(freq * t + phase)
+        return offset + amp * c, -amp * freq * s, -amp * freq**2 * c
+
+    def f(t, x):
+        q, v = x[:n], x[n:]
+        qd, vd, ad = reference(t)
+        M = pin.crba(nominal, dn, q)
+        u = ((np.triu(M) + np.triu(M, 1).T) @ ad + pin.computeCoriolisMatrix(nominal, dn, q, v) @ vd
+             + pin.computeGeneralizedGravity(nominal, dn, q) + kp * (qd - q) + kd * (vd - v))
+        return np.concatenate([v, pin.aba(actual, da, q, v, u - viscous * v - coulomb * np.sign(v))])
+
+    h, x = sc.dt, np.concatenate([sc.q0, np.zeros(n)])
+    for k in range(round(horizon / h)):
+        t = k * h
+        k1 = f(t, x)
+        k2 = f(t + h / 2, x + h / 2 * k1)
+        k3 = f(t + h / 2, x + h / 2 * k2)
+        k4 = f(t + h, x + h * k3)
+        x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return x
+
+
+@needs_robots
+@pytest.mark.parametrize("name, example", [("ur5", "ur5_linear_armature.toml"), ("panda", "panda_linear.toml")])
+def test_a_pd_plus_run_with_armature_matches_a_pinocchio_rk4_loop(pin, name, example):
+    """3 s of each example (the Panda's with 0.1 kg m^2 per joint added), feedforward and plant alike."""
+    from gainbench.design.files import load_design
+    from gainbench.sim.simulator import Simulator
+
+    design = load_design(EXAMPLES / example)
+    if design.robot.armature is None:
+        design = replace(design, robot=replace(design.robot, armature=ARMATURE[name]))
+    assert design.robot.armature is not None
+    scenario = replace(design.scenario, horizon=3.0)
+    design = replace(design, scenario=scenario)
+    result = Simulator(design.closed_loop()).run(design.theta)
+    want = _pinocchio_rk4(pin, design, builtin_arm_path(name), scenario.horizon)
+    assert np.abs(np.array(result.final_state) - want).max() < 1e-8
+    rigid = _pinocchio_rk4(pin, replace(design, robot=replace(design.robot, armature=None)),
+                           builtin_arm_path(name), scenario.horizon)
+    assert np.abs(np.array(result.final_state) - rigid).max() > 1e-6  # the armature shows in the run
+
+
+# ----- the [robot] key --------------------------------------------------------------------------
+
+PLANAR_DATA = {"links": [{"length": 1.0, "mass": 1.0, "com": 0.5, "inertia": 0.1}] * 2}
+
+
+@pytest.mark.parametrize("table", [{"builtin": "paper_two_link", "armature": [0.1, 0.2]},
+                                   {**PLANAR_DATA, "armature": [0.1, 0.2]}])
+def test_the_armature_key_builds_planar_arms(table):
+    robot = validate(RobotTable, table, "robot").build()
+    assert robot.armature == (0.1, 0.2)
+
+
+@needs_robots
+def test_the_armature_key_builds_a_urdf_arm_and_its_fingerprint():
+    plain = validate(RobotTable, {"builtin": "ur5"}, "robot").build()
+    geared = validate(RobotTable, {"builtin": "ur5", "armature": [0.1] * 6}, "robot").build()
+    assert plain.armature is None and geared.armature == (0.1,) * 6
+    assert plain.fingerprint() != geared.fingerprint()
+    assert "  armature (rotor inertia on M's diagonal): [0.1, 0.1, 0.1, 0.1, 0.1, 0.1] kg m^2" in geared.describe()
+
+
+@pytest.mark.parametrize("armature, key, words", [
+    ([0.1], "robot.armature", "a list of 2 rotor inertias"),
+    ([], "robot.armature", "a list of 2 rotor inertias"),
+    ([0.1, 0.2, 0.3], "robot.armature", "a list of 2 rotor inertias"),
+    ([0.1, -0.5], "robot.armature[2]", ">= 0"),
+    ([float("nan"), 0.1], "robot.armature[1]", "finite"),
+    ([0.1, float("inf")], "robot.armature[2]", "finite"),
+    ([0.1, 1e9], "robot.armature[2]", "<= 1e+08"),
+    ("0.1", "robot.armature", "a list"),
+])
+@pytest.mark.parametrize("base", [{"builtin": "paper_two_link"}, PLANAR_DATA])
+def test_a_bad_armature_is_one_clear_error(base, armature, key, words):
+    with pytest.raises(ConfigError) as err:
+        validate(RobotTable, {**base, "armature": armature}, "robot").build()
+    assert err.value.key == key and words in err.value.expected, str(err.value)
+
+
+def test_a_bad_armature_in_python_is_refused_too():
+    with pytest.raises(ConfigError, match=r"robot.armature\[1\]: expected a number >= 0"):
+        replace(paper_two_link(), armature=(-1.0, 0.0))
+
+
+@needs_robots
+def test_a_bad_armature_in_a_design_file_exits_2_with_one_line(tmp_path):
+    text = (EXAMPLES / "ur5_linear_armature.toml").read_text()
+    for bad, words in (("[0.1, 0.1, 0.1, 0.1, 0.1]", "a list of 6 rotor inertias"),
+                       ("[0.1, 0.1, -0.1, 0.1, 0.1, 0.1]", "robot.armature[3]: expected a number >= 0"),
+                       ("[0.1, 0.1, nan, 0.1, 0.1, 0.1]", "robot.armature[3]: expected a finite number")):
+        path = tmp_path / "bad.toml"
+        path.write_text(text.replace("armature = [0.1, 0.1, 0.1, 0.1, 0.1, 0.1]", f"armature = {bad}"))
+        done = subprocess.run([sys.executable, "-m", "gainbench", "simulate", str(path)], capture_output=True,
+                              text=True, cwd=ROOT)
+        assert done.returncode == 2, done.stderr
+        lines = done.stderr.strip().splitlines()
+        assert len(lines) == 1 and str(path) in lines[0] and words in lines[0], done.stderr

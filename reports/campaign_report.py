@@ -26,6 +26,7 @@ from .layout import Flow, Page, plot_page, table_pages, text_pages
 from ..optimize.results import CampaignResult, RunSummary, certificate_summary, load_results
 from ..optimize.store import Damage, Store
 from ..sim.errors import ConfigError, EnvironmentFault
+from ..sim.robot import armature_line
 
 __all__ = ["FIGURES", "FORMULA_SHOWN", "PER_JOINT_ROWS", "report_colours", "gains_rows", "robustness_page",
            "report_pages", "Written", "write_report", "write_campaign_report", "write_pdf"]
@@ -189,7 +190,8 @@ def _trajectory_lines(table: Mapping) -> list[str]:
 
 def _robot_lines(robot) -> list[str]:
     """The robot's description: its own ``describe()`` when it has one (a URDF arm: source,
-    chain, the mass each joint moves, effort limits, payload mount), else the planar arm's links."""
+    chain, the mass each joint moves, effort limits, payload mount, armature), else the planar
+    arm's links, friction and armature."""
     describe = getattr(robot, "describe", None)
     if callable(describe):
         return list(describe())
@@ -203,6 +205,8 @@ def _robot_lines(robot) -> list[str]:
         lines.append(f"  payload on link {robot.payload.link + 1} at {robot.payload.position} m")
     if robot.friction:
         lines.append(f"  friction: viscous {list(robot.friction.viscous)}, Coulomb {list(robot.friction.coulomb)}")
+    if robot.armature is not None:
+        lines.append(armature_line(robot.armature))
     return lines
 
 

@@ -202,6 +202,22 @@ def check_friction(friction: Friction, n: int) -> None:
     require("robot.friction.smooth_velocity", NonNegative, friction.smooth_velocity)
 
 
+def armature_line(armature: tuple[float, ...]) -> str:
+    """The line a robot's description gives its armature (the report's set-up page).
+
+    Parameters
+    ----------
+    armature : tuple of float
+        The rotor inertias, kg m^2 per joint.
+
+    Returns
+    -------
+    str
+        The indented line.
+    """
+    return f"  armature (rotor inertia on M's diagonal): {list(armature)} kg m^2"
+
+
 def _on_a_link(robot: RobotSpec, key: str, link: int, position: float) -> None:
     """A body on link ``link`` (0-based) at ``position``: the link exists and is long enough."""
     if not (isinstance(link, int) and 0 <= link < robot.n):
@@ -255,4 +271,5 @@ def builtin_robot(name: str) -> RobotSpec:
 
 __all__ = ["LENGTH_MAX", "MASS_MAX", "INERTIA_MAX", "GRAVITY_MAX", "Length", "Distance", "Mass", "Inertia",
            "Gravity", "Armature", "Link", "PointMass", "PayloadMount", "Friction", "RobotSpec", "Robot",
-           "validate_robot", "check_friction", "check_armature", "paper_two_link", "BUILTIN_ROBOTS", "builtin_robot"]
+           "validate_robot", "check_friction", "check_armature", "armature_line", "paper_two_link", "BUILTIN_ROBOTS",
+           "builtin_robot"]

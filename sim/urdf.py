@@ -27,7 +27,7 @@ import numpy as np
 from . import chain
 from .chain import Body, PointLoad
 from .errors import ConfigError
-from .robot import GRAVITY_MAX, LENGTH_MAX, Friction, check_armature, check_friction
+from .robot import GRAVITY_MAX, LENGTH_MAX, Friction, armature_line, check_armature, check_friction
 from .urdf_parse import UrdfJoint, UrdfLink, UrdfModel, quoted, read_urdf
 
 ARM_TYPES = ("revolute", "continuous")
@@ -115,7 +115,7 @@ class UrdfArm:
         if self.friction is not None:
             lines.append(f"  friction: viscous {list(self.friction.viscous)}, Coulomb {list(self.friction.coulomb)}")
         if self.armature is not None:
-            lines.append(f"  armature (rotor inertia on M's diagonal): {list(self.armature)} kg m^2")
+            lines.append(armature_line(self.armature))
         return lines
 
     def __post_init__(self) -> None:

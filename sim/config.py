@@ -12,7 +12,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Annotated, Literal, Union
 
-from pydantic import AfterValidator, Discriminator, Field, Tag, model_validator
+from pydantic import AfterValidator, Discriminator, Field, Tag, model_serializer, model_validator
 
 from .robot import (BUILTIN_ROBOTS, Armature, Distance, Friction, Gravity, Inertia, Length, Link, Mass, PayloadMount,
                     PointMass, Robot, RobotSpec, builtin_robot)
@@ -23,13 +23,27 @@ from .trajectory import Expression, Quintic, Sinusoids, Trajectory, Waypoints, p
 
 PerJoint = list[Finite]
 LinkNumber = Annotated[int, Field(ge=1, le=INT_MAX, description="link number, counted from 1 at the base")]
-ArmatureList = Annotated[list[Armature] | None, Field(
-    None, description="reflected rotor inertia per joint, kg m^2 (>= 0, one per joint, at most 1e8): added to M's "
-    "diagonal in the plant and the nominal model alike (MuJoCo's joint armature; default none)")]
 
 
 def _armature(values: list[float] | None) -> tuple[float, ...] | None:
     return None if values is None else tuple(values)
+
+
+class ArmatureKey(Strict):
+    """The ``armature`` key every [robot] table has. Left out of the table's data when absent, so
+    a file without it means (and hashes: a campaign's config_hash, a baseline's content) what it
+    did before the key existed."""
+
+    armature: list[Armature] | None = Field(
+        None, description="reflected rotor inertia per joint, kg m^2 (>= 0, one per joint, at most 1e8): added to "
+        "M's diagonal in the plant and the nominal model alike (MuJoCo's joint armature; default none)")
+
+    @model_serializer(mode="wrap")
+    def _without_absent_armature(self, handler):
+        data = handler(self)
+        if self.armature is None and isinstance(data, dict):
+            data.pop("armature", None)
+        return data
 
 
 # ----- robot -----------------------------------------------------------------------------------
@@ -86,18 +100,17 @@ def _planar_builtin(name: str) -> str:
     return name
 
 
-class BuiltinRobotTable(Strict):
+class BuiltinRobotTable(ArmatureKey):
     """A planar robot by name: ``builtin = "paper_two_link"``, and optionally its armature."""
 
     builtin: Annotated[str, AfterValidator(_planar_builtin), Field(json_schema_extra={"enum": sorted(BUILTIN_ROBOTS)})]
-    armature: ArmatureList
 
     def build(self, folder: Path | None = None) -> RobotSpec:
         robot = builtin_robot(self.builtin)
         return robot if self.armature is None else replace(robot, armature=_armature(self.armature))
 
 
-class RobotDataTable(Strict):
+class RobotDataTable(ArmatureKey):
     """A planar arm as data: links, point masses, payload mount, gravity, friction."""
 
     name: str = "custom"
@@ -106,7 +119,6 @@ class RobotDataTable(Strict):
     point_masses: list[PointMassTable] = []
     payload: PayloadTable | None = None
     friction: FrictionTable | None = None
-    armature: ArmatureList
 
     def build(self, folder: Path | None = None) -> RobotSpec:
         return RobotSpec(name=self.name, links=tuple(link.build() for link in self.links),
@@ -136,7 +148,7 @@ def _exactly_one_source(schema: dict) -> None:
     schema["oneOf"] = [{"required": ["builtin"]}, {"required": ["urdf"]}]
 
 
-class UrdfRobotTable(Strict):
+class UrdfRobotTable(ArmatureKey):
     """A serial arm from URDF: revolute and continuous joints from base_link to tip_link, fixed
     joints merged; ``builtin`` names an arm of the example-robot-data package (extra
     ``gainbench[robots]``), ``urdf`` a file (relative to this file)."""
@@ -152,7 +164,6 @@ class UrdfRobotTable(Strict):
     payload: UrdfPayloadTable | None = None
     gravity: Vector3 = Field([0.0, 0.0, -9.81], description="m/s^2, a vector in the base link's frame")
     friction: FrictionTable | None = Field(None, description="replaces the URDF's joint damping and friction")
-    armature: ArmatureList
 
     _source = model_validator(mode="after")(_one_source)
 
@@ -328,7 +339,7 @@ class ScenarioTable(Strict):
             friction=self.friction.build() if self.friction else None,
         )
 
-__all__ = ["LinkTable", "PointMassTable", "PayloadTable", "FrictionTable", "BuiltinRobotTable", "RobotDataTable",
+__all__ = ["ArmatureKey", "LinkTable", "PointMassTable", "PayloadTable", "FrictionTable", "BuiltinRobotTable", "RobotDataTable",
            "UrdfPayloadTable", "UrdfRobotTable", "RobotTable", "PaperTrajectory", "SinusoidsTrajectory",
            "QuinticTrajectory", "WaypointsTrajectory", "ExpressionTrajectory", "TrajectoryTable",
            "DisturbanceTable", "SamplingTable", "NoiseTable", "ScenarioTable"]

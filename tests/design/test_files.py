@@ -54,7 +54,7 @@ def _edit(old: str, new: str, text: str = LINEAR) -> str:
 BAD = {
     "unknown key (top)": ("naem = 'x'\n" + LINEAR, "naem", "no such key here; known keys are"),
     "unknown key (robot)": (_edit('builtin = "paper_two_link"', 'builtin = "paper_two_link"\ngravity = 9.8'),
-                            "robot.gravity", "known keys are ['builtin']"),
+                            "robot.gravity", "known keys are ['armature', 'builtin']"),
     "unknown key (link)": (_edit("inertia = 0.0833\n[robot.payload]", "inertia = 0.0833\nlenght = 1.0\n[robot.payload]",
                                  DATA), "robot.links[2].lenght", "no such key"),
     "unknown key (trajectory)": (_edit('kind = "paper"', 'kind = "paper"\nscale = 2.0'), "trajectory.scale",

@@ -212,3 +212,14 @@ def test_a_bad_armature_in_a_design_file_exits_2_with_one_line(tmp_path):
         assert done.returncode == 2, done.stderr
         lines = done.stderr.strip().splitlines()
         assert len(lines) == 1 and str(path) in lines[0] and words in lines[0], done.stderr
+
+
+def test_a_file_without_armature_means_what_it_did_before_the_key():
+    """The key is left out of a table's data when absent (a campaign's config_hash and a
+    baseline's content are unchanged), and kept when present (it changes the plant)."""
+    plain = validate(RobotTable, {"builtin": "paper_two_link"}, "robot")
+    geared = validate(RobotTable, {"builtin": "paper_two_link", "armature": [0.1, 0.2]}, "robot")
+    assert plain.model_dump(mode="json") == {"builtin": "paper_two_link"}
+    assert geared.model_dump(mode="json") == {"builtin": "paper_two_link", "armature": [0.1, 0.2]}
+    data = validate(RobotTable, PLANAR_DATA, "robot").model_dump(mode="json")
+    assert "armature" not in data and "links" in data

@@ -70,6 +70,8 @@ def model(robot: RobotSpec, q: np.ndarray, payload: float):
         if inertia:
             w = np.array([1.0 if j <= link else 0.0 for j in range(n)])
             M += inertia * np.outer(w, w)
+    if robot.armature is not None:  # the rotor inertias on the diagonal, constant: dM is unchanged
+        M += np.diag(robot.armature)
     return M, dM, g
 
 

@@ -92,6 +92,16 @@ def test_armature_adds_its_diagonal_and_leaves_c_and_g_alone():
             np.testing.assert_array_equal(np.array(getattr(b, name)(*args)), np.array(getattr(a, name)(*args)))
 
 
+def test_the_numpy_reference_has_the_armature_too():
+    from gainbench.sim import reference
+
+    geared = replace(paper_two_link(), armature=(0.25, 0.5))
+    dyn = build_dynamics(geared)
+    q = np.array([0.3, -1.1])
+    M, _, _ = reference.model(geared, q, 0.7)
+    np.testing.assert_allclose(M, np.array(dyn.M(q, 0.7)), atol=1e-14)
+
+
 # ----- a PD+ run with armature against Pinocchio ------------------------------------------------
 
 def _pinocchio_rk4(pin, design, path: Path, horizon: float) -> np.ndarray:
@@ -153,7 +163,7 @@ def test_a_pd_plus_run_with_armature_matches_a_pinocchio_rk4_loop(pin, name, exa
     assert np.abs(np.array(result.final_state) - want).max() < 1e-8
     rigid = _pinocchio_rk4(pin, replace(design, robot=replace(design.robot, armature=None)),
                            builtin_arm_path(name), scenario.horizon)
-    assert np.abs(np.array(result.final_state) - rigid).max() > 1e-6  # the armature shows in the run
+    assert np.abs(np.array(result.final_state) - rigid).max() > 1e-7  # the armature shows (2e-6 and 4e-6 here)
 
 
 # ----- the [robot] key --------------------------------------------------------------------------

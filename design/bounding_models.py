@@ -329,5 +329,5 @@ def payload_coriolis_eps(robot, model: BoundingModel) -> float:
 
 
 
-__all__ = ["BoundingModel", "OFF_AXIS", "armature_floor", "asymmetry_coriolis_bound", "bounding_model", "payload_coriolis_eps", "reach",
-           "split_last_body"]
+__all__ = ["BoundingModel", "OFF_AXIS", "armature_floor", "asymmetry_coriolis_bound", "bounding_model",
+           "payload_coriolis_eps", "reach", "split_last_body"]

@@ -25,10 +25,6 @@ PerJoint = list[Finite]
 LinkNumber = Annotated[int, Field(ge=1, le=INT_MAX, description="link number, counted from 1 at the base")]
 
 
-def _armature(values: list[float] | None) -> tuple[float, ...] | None:
-    return None if values is None else tuple(values)
-
-
 class ArmatureKey(Strict):
     """The ``armature`` key every [robot] table has. Left out of the table's data when absent, so
     a file without it means (and hashes: a campaign's config_hash, a baseline's content) what it
@@ -37,6 +33,16 @@ class ArmatureKey(Strict):
     armature: list[Armature] | None = Field(
         None, description="reflected rotor inertia per joint, kg m^2 (>= 0, one per joint, at most 1e8): added to "
         "M's diagonal in the plant and the nominal model alike (MuJoCo's joint armature; default none)")
+
+    def rotor_inertias(self) -> tuple[float, ...] | None:
+        """The armature as the robot records it.
+
+        Returns
+        -------
+        tuple of float or None
+            kg m^2 per joint; None when the key is absent.
+        """
+        return None if self.armature is None else tuple(self.armature)
 
     @model_serializer(mode="wrap")
     def _without_absent_armature(self, handler):
@@ -107,11 +113,11 @@ class BuiltinRobotTable(ArmatureKey):
 
     def build(self, folder: Path | None = None) -> RobotSpec:
         robot = builtin_robot(self.builtin)
-        return robot if self.armature is None else replace(robot, armature=_armature(self.armature))
+        return robot if self.armature is None else replace(robot, armature=self.rotor_inertias())
 
 
 class RobotDataTable(ArmatureKey):
-    """A planar arm as data: links, point masses, payload mount, gravity, friction."""
+    """A planar arm as data: links, point masses, payload mount, gravity, friction, armature."""
 
     name: str = "custom"
     gravity: Gravity = Field(9.81, description="m/s^2, acting along -y (at most 1e3)")
@@ -125,7 +131,7 @@ class RobotDataTable(ArmatureKey):
                          point_masses=tuple(pm.build() for pm in self.point_masses),
                          payload=self.payload.build() if self.payload else None, gravity=self.gravity,
                          friction=self.friction.build() if self.friction else None,
-                         armature=_armature(self.armature))
+                         armature=self.rotor_inertias())
 
 
 Vector3 = Annotated[list[Finite], Field(min_length=3, max_length=3)]
@@ -173,7 +179,7 @@ class UrdfRobotTable(ArmatureKey):
         options = dict(name=self.name, base_link=self.base_link, tip_link=self.tip_link,
                        locked=tuple(self.locked_joints), gravity=tuple(self.gravity),
                        payload=None if self.payload is None else (self.payload.link, tuple(self.payload.offset)),
-                       friction=self.friction.build() if self.friction else None, armature=_armature(self.armature))
+                       friction=self.friction.build() if self.friction else None, armature=self.rotor_inertias())
         if self.builtin is not None:
             return builtin_arm(self.builtin, **options)
         path = Path(self.urdf)
@@ -339,7 +345,7 @@ class ScenarioTable(Strict):
             friction=self.friction.build() if self.friction else None,
         )
 
-__all__ = ["ArmatureKey", "LinkTable", "PointMassTable", "PayloadTable", "FrictionTable", "BuiltinRobotTable", "RobotDataTable",
-           "UrdfPayloadTable", "UrdfRobotTable", "RobotTable", "PaperTrajectory", "SinusoidsTrajectory",
-           "QuinticTrajectory", "WaypointsTrajectory", "ExpressionTrajectory", "TrajectoryTable",
+__all__ = ["ArmatureKey", "LinkTable", "PointMassTable", "PayloadTable", "FrictionTable", "BuiltinRobotTable",
+           "RobotDataTable", "UrdfPayloadTable", "UrdfRobotTable", "RobotTable", "PaperTrajectory",
+           "SinusoidsTrajectory", "QuinticTrajectory", "WaypointsTrajectory", "ExpressionTrajectory", "TrajectoryTable",
            "DisturbanceTable", "SamplingTable", "NoiseTable", "ScenarioTable"]

@@ -61,7 +61,8 @@ def test_scenario_defaults_match_the_readme():
 
 BAD_ROBOTS = {
     "unknown key (robot)": (_robot(gravty=9.8), "robot.gravty", "no such key here"),
-    "unknown key (builtin)": ({"builtin": "paper_two_link", "name": "x"}, "robot.name", "known keys are ['armature', 'builtin']"),
+    "unknown key (builtin)": ({"builtin": "paper_two_link", "name": "x"}, "robot.name",
+                              "known keys are ['armature', 'builtin']"),
     "unknown key (link)": (_robot(links=[LINK, {**LINK, "mas": 1.0}]), "robot.links[2].mas", "known keys are"),
     "unknown key (point mass)": (_robot(point_masses=[{"link": 1, "position": 1.0, "mass": 0.5, "pos": 1}]),
                                  "robot.point_masses[1].pos", "no such key"),

@@ -43,7 +43,7 @@ from support.campaign_files import small_campaign_text
 
 ROOT = Path(__file__).resolve().parents[2]
 EXAMPLES = ROOT / "examples"
-CASE_SECONDS = 15.0  # a command slower than this is a hang (a legitimate one takes a second or two)
+CASE_SECONDS = 15.0  # a command using more CPU than this is a hang (a legitimate one takes a second or two)
 REFINE_CELLS = 8192  # certify a design only if it asks for at most this many cells per refined bound (8 bounds)
 MESSAGE_CHARS = 1000  # an error line longer than this floods the terminal
 SHORT = {"horizon": 0.05, "tail_start": 0.02}  # 50 RK4 steps of 1 ms
@@ -355,7 +355,7 @@ def cases(bases: dict[str, dict]) -> st.SearchStrategy:
 # ----- running one case ----------------------------------------------------------------------------
 
 class CaseTimeout(BaseException):
-    """The case ran past CASE_SECONDS (a BaseException, so no handler in the code under test eats it)."""
+    """The case ran past CASE_SECONDS of CPU (a BaseException, so no handler in the code under test eats it)."""
 
 
 @dataclass(frozen=True)
@@ -374,18 +374,20 @@ class Outcome:
 
 @contextlib.contextmanager
 def time_limit(seconds: float):
-    """Raise CaseTimeout in this thread after ``seconds``; as a last resort (stuck in C code),
-    dump every stack and exit the test process."""
+    """Raise CaseTimeout in this thread after ``seconds`` of this process's CPU time (ITIMER_PROF:
+    a loop that never ends burns CPU, while a loaded machine only makes the wall clock run
+    ahead); as a last resort (stuck in C code without using CPU), dump every stack and exit the
+    test process after ten times as long on the wall clock."""
     def expire(signum, frame):
         raise CaseTimeout()
-    previous = signal.signal(signal.SIGALRM, expire)
-    signal.setitimer(signal.ITIMER_REAL, seconds)
-    faulthandler.dump_traceback_later(seconds * 3, exit=True, file=sys.__stderr__)
+    previous = signal.signal(signal.SIGPROF, expire)
+    signal.setitimer(signal.ITIMER_PROF, seconds)
+    faulthandler.dump_traceback_later(seconds * 10, exit=True, file=sys.__stderr__)
     try:
         yield
     finally:
-        signal.setitimer(signal.ITIMER_REAL, 0)
-        signal.signal(signal.SIGALRM, previous)
+        signal.setitimer(signal.ITIMER_PROF, 0)
+        signal.signal(signal.SIGPROF, previous)
         faulthandler.cancel_dump_traceback_later()
 
 

@@ -263,8 +263,8 @@ class _Reader:
                 bodies = set(self.below)
             if self.acts(joints, bodies):
                 name = self.name(self.mj.mjtObj.mjOBJ_EQUALITY, e) or f"equality{e}"
-                raise self.fail(f"equality constraint {quoted(name)}", "no equality constraint on the arm (they "
-                                "are not supported; hold its joints at 0 in robot.locked_joints)", name)
+                raise self.fail(f"equality constraint {quoted(name)}", "no active equality constraint on the arm "
+                                "(not supported; hold its joints at 0 in robot.locked_joints, or make it inactive)", name)
 
     # -- numbers
 

@@ -11,6 +11,7 @@ of which lists its public names in its own ``__all__``:
 - ``robot``: planar serial arms described by data, and the paper's two-link arm;
 - ``urdf_parse``: reading what dynamics needs from a URDF file;
 - ``urdf``: serial arms described by URDF, and the built-in arms;
+- ``mjcf``: serial arms described by MJCF, compiled by MuJoCo (the optional ``[mujoco]`` extra);
 - ``chain``: rigid-body dynamics of a serial chain (composite-rigid-body, Newton-Euler);
 - ``dynamics``: M(q), the Christoffel symbols, C(q, v) and g(q) of any robot type;
 - ``linalg``: small symbolic linear solves that generate lean C;

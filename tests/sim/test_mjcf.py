@@ -270,3 +270,34 @@ def test_without_mujoco_the_extra_is_named(monkeypatch, tmp_path):
     monkeypatch.setattr(mjcf_module.importlib, "import_module", missing)
     with pytest.raises(ConfigError, match=r"pip install 'gainbench\[mujoco\]'"):
         load_mjcf_arm(_write(tmp_path, ARM))
+
+
+# ----- against Pinocchio's MJCF reader ----------------------------------------------------------
+
+@pytest.mark.parametrize("case", ["arm", "panda"])
+def test_m_c_g_match_pinocchios_mjcf_reader(tmp_path, case):
+    """Pinocchio (crba adds its model.armature) reads the same file. Its universe is the first
+    body under the world (that body's placement in the world is dropped), so the arm is taken
+    from that body, with its gravity in that body's frame."""
+    pin = pytest.importorskip("pinocchio")
+    path, base, locked = (_write(tmp_path, ARM), "stand", ()) if case == "arm" else (PANDA, "link0", FINGERS)
+    read = load_mjcf_arm(path, base_link=base, locked=locked)
+    arm, dyn = read.arm, build_dynamics(read.arm)
+    model = pin.buildModelFromMJCF(str(path))
+    lock = [model.getJointId(name) for name in model.names[1:] if name not in arm.joints]
+    if lock:
+        model = pin.buildReducedModel(model, lock, np.zeros(model.nq))
+    assert tuple(model.names[1:]) == arm.joints and tuple(model.armature) == read.armature
+    model.gravity.linear = np.array(arm.gravity)
+    data = model.createData()
+    rng = np.random.default_rng(21)
+    worst = {"M": 0.0, "C": 0.0, "g": 0.0}
+    for _ in range(STATES):
+        q, v = rng.uniform(-np.pi, np.pi, arm.n), rng.uniform(-2, 2, arm.n)
+        M = pin.crba(model, data, q)
+        want = {"M": np.triu(M) + np.triu(M, 1).T, "C": pin.computeCoriolisMatrix(model, data, q, v),
+                "g": pin.computeGeneralizedGravity(model, data, q)}
+        got = {"M": np.asarray(dyn.M(q, 0.0)) + np.diag(read.armature), "C": dyn.C(q, v, 0.0), "g": dyn.g(q, 0.0)}
+        for key in worst:
+            worst[key] = max(worst[key], _relative(got[key], want[key]))
+    assert max(worst.values()) < 1e-10, worst

@@ -8,13 +8,14 @@ on an existing link, one value per joint, ...) live once, with those objects: ``
 """
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 from typing import Annotated, Literal, Union
 
-from pydantic import AfterValidator, Discriminator, Field, Tag, model_validator
+from pydantic import AfterValidator, Discriminator, Field, Tag, model_serializer, model_validator
 
-from .robot import (BUILTIN_ROBOTS, Distance, Friction, Gravity, Inertia, Length, Link, Mass, PayloadMount, PointMass,
-                    Robot, RobotSpec, builtin_robot)
+from .robot import (BUILTIN_ROBOTS, Armature, Distance, Friction, Gravity, Inertia, Length, Link, Mass, PayloadMount,
+                    PointMass, Robot, RobotSpec, builtin_robot)
 from .scenario import Disturbance, Noise, SampledVelocity, Sampling, Scenario
 from .schema import INT_MAX, Finite, Fraction, Label, NonNegative, Positive, Seed, Strict
 from .urdf import URDF_BUILTINS, UrdfArm, builtin_arm, load_urdf_arm
@@ -22,6 +23,33 @@ from .trajectory import Expression, Quintic, Sinusoids, Trajectory, Waypoints, p
 
 PerJoint = list[Finite]
 LinkNumber = Annotated[int, Field(ge=1, le=INT_MAX, description="link number, counted from 1 at the base")]
+
+
+class ArmatureKey(Strict):
+    """The ``armature`` key every [robot] table has. Left out of the table's data when absent, so
+    a file without it means (and hashes: a campaign's config_hash, a baseline's content) what it
+    did before the key existed."""
+
+    armature: list[Armature] | None = Field(
+        None, description="reflected rotor inertia per joint, kg m^2 (>= 0, one per joint, at most 1e8): added to "
+        "M's diagonal in the plant and the nominal model alike (MuJoCo's joint armature; default none)")
+
+    def rotor_inertias(self) -> tuple[float, ...] | None:
+        """The armature as the robot records it.
+
+        Returns
+        -------
+        tuple of float or None
+            kg m^2 per joint; None when the key is absent.
+        """
+        return None if self.armature is None else tuple(self.armature)
+
+    @model_serializer(mode="wrap")
+    def _without_absent_armature(self, handler):
+        data = handler(self)
+        if self.armature is None and isinstance(data, dict):
+            data.pop("armature", None)
+        return data
 
 
 # ----- robot -----------------------------------------------------------------------------------
@@ -78,17 +106,18 @@ def _planar_builtin(name: str) -> str:
     return name
 
 
-class BuiltinRobotTable(Strict):
-    """A planar robot by name: ``builtin = "paper_two_link"`` and no other key."""
+class BuiltinRobotTable(ArmatureKey):
+    """A planar robot by name: ``builtin = "paper_two_link"``, and optionally its armature."""
 
     builtin: Annotated[str, AfterValidator(_planar_builtin), Field(json_schema_extra={"enum": sorted(BUILTIN_ROBOTS)})]
 
     def build(self, folder: Path | None = None) -> RobotSpec:
-        return builtin_robot(self.builtin)
+        robot = builtin_robot(self.builtin)
+        return robot if self.armature is None else replace(robot, armature=self.rotor_inertias())
 
 
-class RobotDataTable(Strict):
-    """A planar arm as data: links, point masses, payload mount, gravity, friction."""
+class RobotDataTable(ArmatureKey):
+    """A planar arm as data: links, point masses, payload mount, gravity, friction, armature."""
 
     name: str = "custom"
     gravity: Gravity = Field(9.81, description="m/s^2, acting along -y (at most 1e3)")
@@ -101,7 +130,8 @@ class RobotDataTable(Strict):
         return RobotSpec(name=self.name, links=tuple(link.build() for link in self.links),
                          point_masses=tuple(pm.build() for pm in self.point_masses),
                          payload=self.payload.build() if self.payload else None, gravity=self.gravity,
-                         friction=self.friction.build() if self.friction else None)
+                         friction=self.friction.build() if self.friction else None,
+                         armature=self.rotor_inertias())
 
 
 Vector3 = Annotated[list[Finite], Field(min_length=3, max_length=3)]
@@ -124,7 +154,7 @@ def _exactly_one_source(schema: dict) -> None:
     schema["oneOf"] = [{"required": ["builtin"]}, {"required": ["urdf"]}]
 
 
-class UrdfRobotTable(Strict):
+class UrdfRobotTable(ArmatureKey):
     """A serial arm from URDF: revolute and continuous joints from base_link to tip_link, fixed
     joints merged; ``builtin`` names an arm of the example-robot-data package (extra
     ``gainbench[robots]``), ``urdf`` a file (relative to this file)."""
@@ -149,7 +179,7 @@ class UrdfRobotTable(Strict):
         options = dict(name=self.name, base_link=self.base_link, tip_link=self.tip_link,
                        locked=tuple(self.locked_joints), gravity=tuple(self.gravity),
                        payload=None if self.payload is None else (self.payload.link, tuple(self.payload.offset)),
-                       friction=self.friction.build() if self.friction else None)
+                       friction=self.friction.build() if self.friction else None, armature=self.rotor_inertias())
         if self.builtin is not None:
             return builtin_arm(self.builtin, **options)
         path = Path(self.urdf)
@@ -315,7 +345,7 @@ class ScenarioTable(Strict):
             friction=self.friction.build() if self.friction else None,
         )
 
-__all__ = ["LinkTable", "PointMassTable", "PayloadTable", "FrictionTable", "BuiltinRobotTable", "RobotDataTable",
-           "UrdfPayloadTable", "UrdfRobotTable", "RobotTable", "PaperTrajectory", "SinusoidsTrajectory",
-           "QuinticTrajectory", "WaypointsTrajectory", "ExpressionTrajectory", "TrajectoryTable",
+__all__ = ["ArmatureKey", "LinkTable", "PointMassTable", "PayloadTable", "FrictionTable", "BuiltinRobotTable",
+           "RobotDataTable", "UrdfPayloadTable", "UrdfRobotTable", "RobotTable", "PaperTrajectory",
+           "SinusoidsTrajectory", "QuinticTrajectory", "WaypointsTrajectory", "ExpressionTrajectory", "TrajectoryTable",
            "DisturbanceTable", "SamplingTable", "NoiseTable", "ScenarioTable"]

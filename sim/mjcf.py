@@ -14,7 +14,8 @@ hinge's angle q is MuJoCo's qpos (a joint ``ref`` rotates the origin by -ref, so
 ranges keep their meaning). A limited hinge is ``revolute`` with its range, an unlimited one
 ``continuous``. A body without a joint is fixed to its parent. The joint's damping is the plant's
 viscous friction and its frictionloss its Coulomb friction (as a URDF's damping and friction
-are); its armature (reflected rotor inertia, kg m^2) is returned beside the model. The torque
+are); its armature (reflected rotor inertia, kg m^2) is the arm's ``armature`` (added to M's
+diagonal by ``sim.dynamics``), unless the caller gives its own. The torque
 limit of a joint is the sum over the actuators that drive it (joint transmission) of |gear| times
 the smaller magnitude of the ends of their forcerange, capped by the joint's
 actuatorfrcrange; a joint with an actuator that is not force-limited, or with no actuator, has
@@ -29,7 +30,7 @@ body below the base; a joint spring (stiffness) or gravity compensation on the a
 from __future__ import annotations
 
 import importlib
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -76,14 +77,6 @@ class MjcfArmData:
         """
         table = dict(self.armature)
         return tuple(table[name] for name in joints)
-
-
-@dataclass(frozen=True)
-class MjcfArm:
-    """An arm read from MJCF: the UrdfArm and each of its joints' armature (kg m^2)."""
-
-    arm: UrdfArm
-    armature: tuple[float, ...]
 
 
 def _mujoco():
@@ -397,8 +390,10 @@ def read_mjcf(path: str | Path, base_link: str | None = None, locked: tuple[str,
 
 def load_mjcf_arm(path: str | Path, name: str | None = None, base_link: str | None = None,
                   tip_link: str | None = None, locked: tuple[str, ...] = (), payload: tuple | None = None,
-                  gravity=None, friction: Friction | None = None) -> MjcfArm:
-    """The arm of an MJCF file and its joints' armature; the options are ``arm_from_model``'s.
+                  gravity=None, friction: Friction | None = None,
+                  armature: tuple[float, ...] | None = None) -> UrdfArm:
+    """The arm of an MJCF file, its joints' armature on M's diagonal; the options are
+    ``arm_from_model``'s, and each None takes the file's value.
 
     Parameters
     ----------
@@ -418,16 +413,20 @@ def load_mjcf_arm(path: str | Path, name: str | None = None, base_link: str | No
         Gravity in the base frame (m/s^2); None for the model's.
     friction : Friction or None
         The joints' friction; None for the model's damping and frictionloss.
+    armature : tuple of float or None
+        The joints' armature (kg m^2 each); None for the model's (none when all of it is 0).
 
     Returns
     -------
-    MjcfArm
-        The arm and its armature (kg m^2 per joint).
+    UrdfArm
+        The arm; its ``armature`` is the file's joint armature unless ``armature`` is given.
     """
     data = read_mjcf(path, base_link, locked)
     arm = arm_from_model(data.model, KEY, name=name, base_link=data.base_link, tip_link=tip_link, locked=locked,
                          payload=payload, gravity=data.gravity if gravity is None else gravity, friction=friction)
-    return MjcfArm(arm, data.armature_of(arm.joints))
+    if armature is None:
+        own = data.armature_of(arm.joints)
+        armature = own if any(own) else None
+    return arm if armature is None else replace(arm, armature=tuple(float(a) for a in armature))
 
-
-__all__ = ["MjcfArmData", "MjcfArm", "read_mjcf", "load_mjcf_arm"]
+__all__ = ["MjcfArmData", "read_mjcf", "load_mjcf_arm"]

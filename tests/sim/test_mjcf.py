@@ -91,10 +91,11 @@ def _relative(got, want) -> float:
 
 
 def _worst_against_mujoco(path: Path, locked: tuple[str, ...] = (), **options) -> dict[str, float]:
-    """The largest relative differences of M + diag(armature) and C v + g against MuJoCo's mass
-    matrix and qfrc_bias (the chain's rows and columns; the locked joints at 0, at rest)."""
-    read = load_mjcf_arm(path, locked=locked, **options)
-    arm, dyn = read.arm, build_dynamics(read.arm)
+    """The largest relative differences of the arm's own M (its armature included) and C v + g
+    against MuJoCo's mass matrix and qfrc_bias (the chain's rows and columns; the locked joints at
+    0, at rest)."""
+    arm = load_mjcf_arm(path, locked=locked, **options)
+    dyn = build_dynamics(arm)
     model = mujoco.MjModel.from_xml_path(str(path))
     data = mujoco.MjData(model)
     ids = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, name) for name in arm.joints]
@@ -106,7 +107,7 @@ def _worst_against_mujoco(path: Path, locked: tuple[str, ...] = (), **options) -
         data.qpos[:], data.qvel[:] = 0.0, 0.0
         data.qpos[qpos], data.qvel[dofs] = q, v
         mujoco.mj_forward(model, data)
-        M = np.asarray(dyn.M(q, 0.0)) + np.diag(read.armature)
+        M = np.asarray(dyn.M(q, 0.0))
         bias = np.asarray(dyn.h(q, v, 0.0)).ravel() + np.asarray(dyn.g(q, 0.0)).ravel()
         worst["M"] = max(worst["M"], _relative(M, _full_mass_matrix(model, data)[np.ix_(dofs, dofs)]))
         worst["bias"] = max(worst["bias"], _relative(bias, data.qfrc_bias[dofs]))
@@ -125,7 +126,7 @@ def test_the_arm_from_the_world_body_matches_too(tmp_path):
     path = _write(tmp_path, ARM)
     worst = _worst_against_mujoco(path)
     assert max(worst.values()) < 1e-10, worst
-    assert load_mjcf_arm(path).arm.gravity == (0.3, -0.2, -9.7)
+    assert load_mjcf_arm(path).gravity == (0.3, -0.2, -9.7)
 
 
 def test_menageries_panda_matches_mujoco_with_its_fingers_held_at_zero():
@@ -134,25 +135,37 @@ def test_menageries_panda_matches_mujoco_with_its_fingers_held_at_zero():
 
 
 def test_the_comparison_can_fail_without_the_armature(tmp_path):
-    """The oracle sees the armature: leaving it out of ours is a visible difference."""
+    """The oracle sees the armature: an arm whose armature is overridden to 0 is visibly off, and
+    the arm's own M carries the file's armature."""
     path = _write(tmp_path, ARM.replace('armature="0.05"', 'armature="0.5"'))
-    read = load_mjcf_arm(path, base_link="base")
+    own = load_mjcf_arm(path, base_link="base")
+    bare = load_mjcf_arm(path, base_link="base", armature=(0.0,) * 4)
     model = mujoco.MjModel.from_xml_path(str(path))
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
     q = np.array([data.qpos[model.jnt_qposadr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, j)]]
-                  for j in read.arm.joints])
-    M = np.asarray(build_dynamics(read.arm).M(q, 0.0))
-    assert _relative(M, _full_mass_matrix(model, data)) > 1e-2
+                  for j in own.joints])
+    want = _full_mass_matrix(model, data)
+    assert _relative(build_dynamics(bare).M(q, 0.0), want) > 1e-2
+    assert _relative(build_dynamics(own).M(q, 0.0), want) < 1e-10
+    assert own.armature == (0.5, 0.5, 0.02, 0.5) and bare.armature == (0.0,) * 4
+
+
+def test_a_given_armature_overrides_the_files_and_none_in_the_file_is_none(tmp_path):
+    path = _write(tmp_path, ARM)
+    assert load_mjcf_arm(path, base_link="base", armature=(1.0, 2.0, 3.0, 4.0)).armature == (1.0, 2.0, 3.0, 4.0)
+    with pytest.raises(ConfigError, match="robot.armature"):
+        load_mjcf_arm(path, base_link="base", armature=(1.0, 2.0))
+    without = _write(tmp_path, ARM.replace('armature="0.05" ', "").replace('armature="0.02" ', ""), "bare.xml")
+    assert load_mjcf_arm(without, base_link="base").armature is None
 
 
 # ----- the numbers read -----------------------------------------------------------------------
 
 def test_the_joints_carry_the_compiled_models_numbers(tmp_path):
-    read = load_mjcf_arm(_write(tmp_path, ARM), base_link="base", tip_link="tool")
-    arm = read.arm
+    arm = load_mjcf_arm(_write(tmp_path, ARM), base_link="base", tip_link="tool")
     assert arm.joints == ("j1", "j2", "j3", "j4")
-    assert read.armature == (0.05, 0.05, 0.02, 0.05)
+    assert arm.armature == (0.05, 0.05, 0.02, 0.05)
     assert arm.friction.viscous == (0.7, 0.7, 0.3, 0.7) and arm.friction.coulomb == (0.2,) * 4
     # j1: 2 x min(40, 50); j2: 3 x 40 + 1 x 5; j3: no actuator; j4: 2 x 30 capped by actuatorfrcrange 8
     assert arm.effort_limits is None
@@ -164,18 +177,18 @@ def test_the_joints_carry_the_compiled_models_numbers(tmp_path):
 
 
 def test_the_panda_reads_menageries_armature_damping_and_force_ranges():
-    read = load_mjcf_arm(PANDA, locked=FINGERS)
-    assert read.arm.joints == tuple(f"joint{i}" for i in range(1, 8))
-    assert read.armature == (0.1,) * 7
-    assert read.arm.friction.viscous == (1.0,) * 7
-    assert read.arm.effort_limits == (87.0,) * 4 + (12.0,) * 3
-    assert read.arm.position_limits[3] == (-3.0718, -0.0698)
-    assert read.arm.gravity == (0.0, 0.0, -9.81)
-    assert read.arm.locked == FINGERS
+    arm = load_mjcf_arm(PANDA, locked=FINGERS)
+    assert arm.joints == tuple(f"joint{i}" for i in range(1, 8))
+    assert arm.armature == (0.1,) * 7
+    assert arm.friction.viscous == (1.0,) * 7
+    assert arm.effort_limits == (87.0,) * 4 + (12.0,) * 3
+    assert arm.position_limits[3] == (-3.0718, -0.0698)
+    assert arm.gravity == (0.0, 0.0, -9.81)
+    assert arm.locked == FINGERS
 
 
 def test_gravity_is_in_the_base_frame(tmp_path):
-    arm = load_mjcf_arm(_write(tmp_path, ARM), base_link="base").arm
+    arm = load_mjcf_arm(_write(tmp_path, ARM), base_link="base")
     model = mujoco.MjModel.from_xml_path(str(_write(tmp_path, ARM)))
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
@@ -183,7 +196,7 @@ def test_gravity_is_in_the_base_frame(tmp_path):
     want = data.xmat[base].reshape(3, 3).T @ model.opt.gravity
     assert np.allclose(arm.gravity, want, rtol=0, atol=1e-14)
     off = load_mjcf_arm(_write(tmp_path, ARM.replace("<option ", '<option><flag gravity="disable"/></option><x ')
-                               .replace('<x gravity="0.3 -0.2 -9.7"/>', "")), base_link="base").arm
+                               .replace('<x gravity="0.3 -0.2 -9.7"/>', "")), base_link="base")
     assert off.gravity == (0.0, 0.0, 0.0)
 
 
@@ -231,7 +244,7 @@ def test_a_spatial_tendon_through_an_arm_body_is_refused(tmp_path):
 def test_constraints_on_joints_held_at_zero_are_accepted():
     """Menagerie's Panda couples its fingers by a tendon and an equality: held at 0, they are
     welded and the constraints act on nothing that moves; moving, they are refused."""
-    assert load_mjcf_arm(PANDA, locked=FINGERS).arm.n == 7
+    assert load_mjcf_arm(PANDA, locked=FINGERS).n == 7
     with pytest.raises(ConfigError, match="joint 'finger_joint1'.*slide joints are not supported"):
         load_mjcf_arm(PANDA)
 
@@ -249,7 +262,7 @@ def test_a_free_body_under_the_world_asks_for_a_base_below_it(tmp_path):
                        '<geom type="box" size="0.1 0.1 0.1"/></body>')
     with pytest.raises(ConfigError, match="joint 'loose'.*choose a base_link below it"):
         load_mjcf_arm(_write(tmp_path, text))
-    assert load_mjcf_arm(_write(tmp_path, text), base_link="base").arm.n == 4
+    assert load_mjcf_arm(_write(tmp_path, text), base_link="base").n == 4
 
 
 def test_a_file_mujoco_cannot_compile_or_read_is_one_line(tmp_path):
@@ -281,13 +294,13 @@ def test_m_c_g_match_pinocchios_mjcf_reader(tmp_path, case):
     from that body, with its gravity in that body's frame."""
     pin = pytest.importorskip("pinocchio")
     path, base, locked = (_write(tmp_path, ARM), "stand", ()) if case == "arm" else (PANDA, "link0", FINGERS)
-    read = load_mjcf_arm(path, base_link=base, locked=locked)
-    arm, dyn = read.arm, build_dynamics(read.arm)
+    arm = load_mjcf_arm(path, base_link=base, locked=locked)
+    dyn = build_dynamics(arm)
     model = pin.buildModelFromMJCF(str(path))
     lock = [model.getJointId(name) for name in model.names[1:] if name not in arm.joints]
     if lock:
         model = pin.buildReducedModel(model, lock, np.zeros(model.nq))
-    assert tuple(model.names[1:]) == arm.joints and tuple(model.armature) == read.armature
+    assert tuple(model.names[1:]) == arm.joints and tuple(model.armature) == arm.armature
     model.gravity.linear = np.array(arm.gravity)
     data = model.createData()
     rng = np.random.default_rng(21)
@@ -297,7 +310,7 @@ def test_m_c_g_match_pinocchios_mjcf_reader(tmp_path, case):
         M = pin.crba(model, data, q)
         want = {"M": np.triu(M) + np.triu(M, 1).T, "C": pin.computeCoriolisMatrix(model, data, q, v),
                 "g": pin.computeGeneralizedGravity(model, data, q)}
-        got = {"M": np.asarray(dyn.M(q, 0.0)) + np.diag(read.armature), "C": dyn.C(q, v, 0.0), "g": dyn.g(q, 0.0)}
+        got = {"M": np.asarray(dyn.M(q, 0.0)), "C": dyn.C(q, v, 0.0), "g": dyn.g(q, 0.0)}
         for key in worst:
             worst[key] = max(worst[key], _relative(got[key], want[key]))
     assert max(worst.values()) < 1e-10, worst

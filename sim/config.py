@@ -18,6 +18,7 @@ from .robot import (BUILTIN_ROBOTS, Armature, Distance, Friction, Gravity, Inert
                     PointMass, Robot, RobotSpec, builtin_robot)
 from .scenario import Disturbance, Noise, SampledVelocity, Sampling, Scenario
 from .schema import INT_MAX, Finite, Fraction, Label, NonNegative, Positive, Seed, Strict
+from .mjcf import load_mjcf_arm
 from .urdf import URDF_BUILTINS, UrdfArm, builtin_arm, load_urdf_arm
 from .trajectory import Expression, Quintic, Sinusoids, Trajectory, Waypoints, paper_trajectory
 
@@ -138,10 +139,43 @@ Vector3 = Annotated[list[Finite], Field(min_length=3, max_length=3)]
 
 
 class UrdfPayloadTable(Strict):
-    """[robot.payload] of a URDF arm: a point mass on a link (its mass is the scenario's)."""
+    """[robot.payload] of a URDF or MJCF arm: a point mass on a link (its mass is the scenario's)."""
 
-    link: str = Field(description="a link of the URDF that the arm's joints move, e.g. tool0")
+    link: str = Field(description="a link of the URDF (a body of the MJCF) that the arm's joints move, e.g. tool0")
     offset: Vector3 = Field([0.0, 0.0, 0.0], description="m, in that link's frame")
+
+
+def _beside(file: str, folder: Path | None) -> Path:
+    """A robot file's path: a relative one is taken from ``folder`` (the TOML file's)."""
+    path = Path(file)
+    return path if path.is_absolute() or folder is None else Path(folder) / path
+
+
+class SerialArmTable(ArmatureKey):
+    """The keys every [robot] table of a serial arm read from a robot file has (URDF, MJCF): the
+    chain from base_link to tip_link, the joints held at 0, the payload mount, the friction and
+    the armature."""
+
+    name: Label | None = Field(None, description="default: the robot file's robot (model) name (the built-in arm's "
+                               "name)")
+    base_link: str | None = Field(None, description="the fixed link the chain starts at (default: the root link)")
+    tip_link: str | None = Field(None, description="the link the chain ends at (default: the end of the only chain)")
+    locked_joints: list[str] = Field([], description="movable joints held at 0 and merged (a gripper's fingers)")
+    payload: UrdfPayloadTable | None = None
+    friction: FrictionTable | None = Field(None, description="replaces the robot file's joint damping and friction")
+
+    def arm_options(self) -> dict:
+        """The keyword options of the arm readers (sim.urdf's arm_from_model) these keys give.
+
+        Returns
+        -------
+        dict
+            name, base_link, tip_link, locked, payload, friction and armature.
+        """
+        return dict(name=self.name, base_link=self.base_link, tip_link=self.tip_link,
+                    locked=tuple(self.locked_joints),
+                    payload=None if self.payload is None else (self.payload.link, tuple(self.payload.offset)),
+                    friction=self.friction.build() if self.friction else None, armature=self.rotor_inertias())
 
 
 def _one_source(table: "UrdfRobotTable") -> "UrdfRobotTable":
@@ -154,7 +188,7 @@ def _exactly_one_source(schema: dict) -> None:
     schema["oneOf"] = [{"required": ["builtin"]}, {"required": ["urdf"]}]
 
 
-class UrdfRobotTable(ArmatureKey):
+class UrdfRobotTable(SerialArmTable):
     """A serial arm from URDF: revolute and continuous joints from base_link to tip_link, fixed
     joints merged; ``builtin`` names an arm of the example-robot-data package (extra
     ``gainbench[robots]``), ``urdf`` a file (relative to this file)."""
@@ -163,34 +197,59 @@ class UrdfRobotTable(ArmatureKey):
 
     builtin: Literal[tuple(URDF_BUILTINS)] | None = None  # type: ignore[valid-type]
     urdf: str | None = Field(None, description="a URDF file, relative to the TOML file that names it")
-    name: Label | None = Field(None, description="default: the URDF's robot name (the built-in arm's name)")
-    base_link: str | None = Field(None, description="the fixed link the chain starts at (default: the root link)")
-    tip_link: str | None = Field(None, description="the link the chain ends at (default: the end of the only chain)")
-    locked_joints: list[str] = Field([], description="movable joints held at 0 and merged (a gripper's fingers)")
-    payload: UrdfPayloadTable | None = None
     gravity: Vector3 = Field([0.0, 0.0, -9.81], description="m/s^2, a vector in the base link's frame")
-    friction: FrictionTable | None = Field(None, description="replaces the URDF's joint damping and friction")
 
     _source = model_validator(mode="after")(_one_source)
 
     def build(self, folder: Path | None = None) -> UrdfArm:
         """The arm; a relative ``urdf`` path is taken from ``folder`` (the TOML file's; default:
         the working directory)."""
-        options = dict(name=self.name, base_link=self.base_link, tip_link=self.tip_link,
-                       locked=tuple(self.locked_joints), gravity=tuple(self.gravity),
-                       payload=None if self.payload is None else (self.payload.link, tuple(self.payload.offset)),
-                       friction=self.friction.build() if self.friction else None, armature=self.rotor_inertias())
+        options = dict(self.arm_options(), gravity=tuple(self.gravity))
         if self.builtin is not None:
             return builtin_arm(self.builtin, **options)
-        path = Path(self.urdf)
-        return load_urdf_arm(path if path.is_absolute() or folder is None else Path(folder) / path, **options)
+        return load_urdf_arm(_beside(self.urdf, folder), **options)
+
+
+class MjcfRobotTable(SerialArmTable):
+    """A serial arm from MJCF (MuJoCo's format, compiled by the ``mujoco`` package: extra
+    ``gainbench[mujoco]``): the hinge joints of the bodies from base_link (a body, default the
+    world) to tip_link, bodies without a joint merged; the joints' damping and frictionloss are
+    the plant's friction, their armature the robot's armature, the actuators' forcerange the
+    torque limits (sim/mjcf.py)."""
+
+    mjcf: str = Field(description="an MJCF file, relative to the TOML file that names it")
+    gravity: Vector3 | None = Field(None, description="m/s^2, a vector in the base body's frame (default: the MJCF's "
+                                    "option gravity)")
+    armature: list[Armature] | None = Field(
+        None, description="reflected rotor inertia per joint, kg m^2 (>= 0, one per joint, at most 1e8), added to "
+        "M's diagonal in the plant and the nominal model alike: replaces the MJCF's joint armature only if given "
+        "(default: the MJCF's)")
+
+    def build(self, folder: Path | None = None) -> UrdfArm:
+        """The arm; a relative ``mjcf`` path is taken from ``folder`` (the TOML file's; default:
+        the working directory).
+
+        Parameters
+        ----------
+        folder : Path or None
+            Where a relative ``mjcf`` path lies.
+
+        Returns
+        -------
+        UrdfArm
+            The arm read from the file.
+        """
+        gravity = None if self.gravity is None else tuple(self.gravity)
+        return load_mjcf_arm(_beside(self.mjcf, folder), gravity=gravity, **self.arm_options())
 
 
 def _robot_kind(value: object) -> str:
     """The member of RobotTable a table (when read) or a model (when written out) belongs to."""
-    tables = {BuiltinRobotTable: "builtin", UrdfRobotTable: "urdf", RobotDataTable: "data"}
+    tables = {BuiltinRobotTable: "builtin", UrdfRobotTable: "urdf", MjcfRobotTable: "mjcf", RobotDataTable: "data"}
     if type(value) in tables:
         return tables[type(value)]
+    if isinstance(value, dict) and "mjcf" in value:
+        return "mjcf"
     builtin = value.get("builtin") if isinstance(value, dict) else None
     if isinstance(value, dict) and ("urdf" in value or (isinstance(builtin, str) and builtin in URDF_BUILTINS)):
         return "urdf"
@@ -198,8 +257,10 @@ def _robot_kind(value: object) -> str:
 
 
 RobotTable = Annotated[Union[Annotated[BuiltinRobotTable, Tag("builtin")], Annotated[UrdfRobotTable, Tag("urdf")],
-                             Annotated[RobotDataTable, Tag("data")]], Discriminator(_robot_kind)]
-"""[robot]: a built-in planar robot by name, a URDF arm (built in or a file), or a planar one as data."""
+                             Annotated[MjcfRobotTable, Tag("mjcf")], Annotated[RobotDataTable, Tag("data")]],
+                       Discriminator(_robot_kind)]
+"""[robot]: a built-in planar robot by name, a URDF arm (built in or a file), an MJCF arm (a file), or a
+planar one as data."""
 
 
 # ----- trajectory ------------------------------------------------------------------------------
@@ -320,7 +381,8 @@ class ScenarioTable(Strict):
     payload: Mass = Field(1.0, description="actual payload, kg (at most 1e5)")
     payload_nominal: Mass = Field(0.5, description="payload the feedforward assumes, kg (at most 1e5)")
     torque_limits: list[Positive] | None = Field(None, description="N m, per joint (default: a URDF arm's "
-                                                                                  "effort limits)")
+                                                                                  "effort limits, an MJCF arm's "
+                                                                                  "actuator forceranges)")
     torque_tolerance: Fraction = Field(0.0, description="relative slack on the torque limits")
     saturate: bool = Field(False, description="clip the applied torque at the limits")
     tail_start: NonNegative | None = Field(None, description="s, start of the ultimate-bound window (default horizon/2)")
@@ -346,6 +408,7 @@ class ScenarioTable(Strict):
         )
 
 __all__ = ["ArmatureKey", "LinkTable", "PointMassTable", "PayloadTable", "FrictionTable", "BuiltinRobotTable",
-           "RobotDataTable", "UrdfPayloadTable", "UrdfRobotTable", "RobotTable", "PaperTrajectory",
+           "RobotDataTable", "UrdfPayloadTable", "SerialArmTable", "UrdfRobotTable", "MjcfRobotTable",
+           "RobotTable", "PaperTrajectory",
            "SinusoidsTrajectory", "QuinticTrajectory", "WaypointsTrajectory", "ExpressionTrajectory", "TrajectoryTable",
            "DisturbanceTable", "SamplingTable", "NoiseTable", "ScenarioTable"]

@@ -2,7 +2,7 @@
 and the bias forces qfrc_bias = C(q, v) v + g(q) of a small arm written here (a defaults class,
 euler / quat / axisangle frames, fullinertia and diaginertia, an off-axis inertial, a joint with
 a jnt_pos offset and one with a ref, a rotated base) and of MuJoCo Menagerie's Panda (meshes
-stripped, tests/fixtures/menagerie_panda), to 1e-10; the joints' numbers read from the compiled
+stripped, examples/menagerie_panda), to 1e-10; the joints' numbers read from the compiled
 model; one clear line for every model the reader refuses. Skipped without mujoco."""
 from __future__ import annotations
 
@@ -18,7 +18,7 @@ from gainbench.sim.mjcf import load_mjcf_arm, read_mjcf
 
 mujoco = pytest.importorskip("mujoco")
 
-PANDA = Path(__file__).resolve().parents[1] / "fixtures" / "menagerie_panda" / "panda.xml"
+PANDA = Path(__file__).resolve().parents[2] / "examples" / "menagerie_panda" / "panda.xml"
 FINGERS = ("finger_joint1", "finger_joint2")
 STATES = 25
 

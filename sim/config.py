@@ -380,9 +380,8 @@ class ScenarioTable(Strict):
     v0: PerJoint | None = Field(None, description="initial velocities, rad/s (default 0)")
     payload: Mass = Field(1.0, description="actual payload, kg (at most 1e5)")
     payload_nominal: Mass = Field(0.5, description="payload the feedforward assumes, kg (at most 1e5)")
-    torque_limits: list[Positive] | None = Field(None, description="N m, per joint (default: a URDF arm's "
-                                                                                  "effort limits, an MJCF arm's "
-                                                                                  "actuator forceranges)")
+    torque_limits: list[Positive] | None = Field(None, description="N m, per joint (default: a URDF arm's effort "
+                                                 "limits, an MJCF arm's actuator forceranges)")
     torque_tolerance: Fraction = Field(0.0, description="relative slack on the torque limits")
     saturate: bool = Field(False, description="clip the applied torque at the limits")
     tail_start: NonNegative | None = Field(None, description="s, start of the ultimate-bound window (default horizon/2)")

@@ -41,7 +41,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from ..sim.compile import find_compiler, load_library
+from ..sim.compile import optional_library
 
 from .affine import UNIT_ROUNDOFF, AffineEnclosure, affine_enclose
 
@@ -780,9 +780,7 @@ def kernel_library() -> ctypes.CDLL | None:
         The loaded library, compiled with ``FLAGS`` and ``isa_flags()``; None without a C
         compiler.
     """
-    if find_compiler() is None:
-        return None
-    return load_library(_LIBRARY, KERNEL_SOURCE, FLAGS + isa_flags())
+    return optional_library(_LIBRARY, KERNEL_SOURCE, FLAGS + isa_flags())
 
 
 def prepare_kernel() -> bool:
@@ -827,9 +825,7 @@ def point_library() -> ctypes.CDLL | None:
         The loaded library, compiled with ``FLAGS`` and ``isa_flags()``; None without a C
         compiler.
     """
-    if find_compiler() is None:
-        return None
-    return load_library(_POINT_LIBRARY, POINT_SOURCE, FLAGS + isa_flags())
+    return optional_library(_POINT_LIBRARY, POINT_SOURCE, FLAGS + isa_flags())
 
 
 @lru_cache(maxsize=1)

@@ -82,7 +82,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from ..sim.compile import find_compiler, load_library
+from ..sim.compile import optional_library
 
 from .affine import AffineEnclosure
 from .affine_compiled import FLAGS, isa_flags
@@ -500,9 +500,7 @@ def cell_test_library() -> ctypes.CDLL | None:
         The loaded library, compiled with ``FLAGS`` and ``isa_flags()``; None without a C
         compiler.
     """
-    if find_compiler() is None:
-        return None
-    return load_library(_LIBRARY, CELL_TEST_SOURCE, CELL_TEST_FLAGS + isa_flags())
+    return optional_library(_LIBRARY, CELL_TEST_SOURCE, CELL_TEST_FLAGS + isa_flags())
 
 
 @lru_cache(maxsize=1)

@@ -275,6 +275,29 @@ def load_library(name: str, source: str, flags: tuple[str, ...]) -> ctypes.CDLL:
     return _cached(name, key, cc, flags, source, _cdll, name).loaded
 
 
+def optional_library(name: str, source: str, flags: tuple[str, ...]) -> ctypes.CDLL | None:
+    """``load_library``'s library, or None on a machine without a C compiler (the caller then
+    falls back to its pure-Python path); a compiler that fails on ``source`` still raises.
+
+    Parameters
+    ----------
+    name : str
+        The library's name in the cache.
+    source : str
+        The C source.
+    flags : tuple of str
+        The compiler flags.
+
+    Returns
+    -------
+    ctypes.CDLL or None
+        The loaded library, or None without a C compiler.
+    """
+    if find_compiler() is None:
+        return None
+    return load_library(name, source, flags)
+
+
 def _key(*parts: str) -> str:
     """The SHA-256 of the parts, one a line: a library's cache key."""
     return hashlib.sha256("\n".join(parts).encode()).hexdigest()
@@ -401,4 +424,4 @@ def _unwritable(folder: Path, exc: OSError) -> EnvironmentFault:
 
 __all__ = ["CompiledFunction", "DEFAULT_FLAGS", "ENV_VAR", "FILE_MODE", "LIBRARY_NAME", "RECORD_SUFFIX", "cache_dir",
            "clear_compiled", "compiled_held", "find_compiler",
-           "generate_source", "load_compiled", "load_library", "use_cache_dir"]
+           "generate_source", "load_compiled", "load_library", "optional_library", "use_cache_dir"]

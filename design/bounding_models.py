@@ -1,10 +1,13 @@
-"""Bounding models of a URDF arm whose last body spins about its own axis.
+"""Bounding models of a URDF arm whose last body spins about (or near) its own axis.
 
-For such an arm (centre of mass and payload on the last joint's axis, to OFF_AXIS) the last body's
-inertia can be replaced by the nearest one symmetric about that axis, from below or from above
-(``bounding_model``): M then does not depend on the last joint, so a bound of M is refined over one
-angle fewer, and M_low <= M <= M_high. ``split_last_body`` writes M exactly as a symmetric part
-and the rest, for the Coriolis bounds. Every other robot gets its own model, unchanged.
+For such an arm (centre of mass and payload on the last joint's axis, or off it by at most
+NEAR_AXIS of the arm's reach, as the Panda's wrist is) the last body's inertia can be replaced by
+the nearest one symmetric about that axis, from below or from above, and its centre of mass moved
+onto the axis (``bounding_model``): M then does not depend on the last joint, so a bound of M is
+refined over one angle fewer, and M_low - eps I <= M <= M_high + eps I, eps the analytic bound of
+what moving the centre of mass changes. ``split_last_body`` writes M exactly as a symmetric part
+and the rest, for the Coriolis bounds (``asymmetry_coriolis_bound`` bounds the rest). Every other
+robot gets its own model, unchanged.
 
 A robot's armature stays in every bounding model (it is M's, known, and cancels in each gap) and
 out of the split's asymmetric part; ``armature_floor`` is the floor it puts under m1.
@@ -74,12 +77,13 @@ def _plain_model(robot) -> BoundingModel:
 def bounding_model(robot, side: int) -> BoundingModel:
     """The model used for a bound: ``side`` -1 for lower bounds of M, +1 for upper bounds, 0 for
     the payload's terms only (which see no body inertia). For a URDF arm whose last body spins
-    about its own axis (centre of mass and payload on the axis, to 1e-9 m), that body's inertia
-    is replaced by the nearest one below (side -1) or above (+1) it that is symmetric about the
-    axis: M then does not depend on the last joint (the body looks the same at every angle), so
-    the refinement has one dimension fewer, and M_low <= M <= M_high (M is linear in each body's
-    inertia, the gap is J^T (I - I_low) J >= 0). A payload a round-off off the axis is moved
-    onto it and the change of M (at most eps_per_kg per kg) is added to the bound.
+    about its own axis (centre of mass and payload on the axis, or within NEAR_AXIS of it), that
+    body's inertia is replaced by the nearest one below (side -1) or above (+1) it that is
+    symmetric about the axis: M then does not depend on the last joint (the body looks the same at
+    every angle), so the refinement has one dimension fewer, and M_low <= M <= M_high (M is linear
+    in each body's inertia, the gap is J^T (I - I_low) J >= 0). A centre of mass or payload off
+    the axis is moved onto it and the change of M (at most eps_fixed + eps_per_kg per kg) is
+    added to the bound.
 
     Parameters
     ----------
@@ -105,9 +109,57 @@ def bounding_model(robot, side: int) -> BoundingModel:
                           f"perturbation bound {eps_fixed:.1e} + {eps_per_kg:.1e} per kg")
 
 
-OFF_AXIS = 1e-9
-"""m (or kg m for a first moment): a centre of mass or payload this close to the last joint's axis
-is moved onto it, and the change bounded (the round-off of a URDF's rpy is about 1e-13)."""
+NEAR_AXIS = 0.01
+"""The last joint is dropped from the bounds when the last body's centre of mass and the payload lie
+within this fraction of the arm's reach (``reach``) of its axis (a round-off of a URDF's rpy, or the
+Panda's wrist, 2.2 mm off for a reach of 1.09 m): they are moved onto the axis and the change of M
+bounded analytically (for the Panda 0.05 kg m^2 against lambda_max(M) of about 7). A refinement
+over one angle more costs several times the cells; further off the axis, it is the better trade."""
+
+
+def near_axis(robot, payload: bool = True) -> bool:
+    """Whether the last body's centre of mass (and, with ``payload``, the payload) lies within
+    NEAR_AXIS of the arm's reach of the last joint's axis (``bounding_model`` and
+    ``split_last_body`` then drop the last joint).
+
+    Parameters
+    ----------
+    robot : sim.robot.Robot
+        The arm.
+    payload : bool
+        Whether the payload must be near the axis too (on the last body).
+
+    Returns
+    -------
+    bool
+        False for a robot that is not a URDF arm, or (with ``payload``) a payload on another body.
+    """
+    if not isinstance(robot, UrdfArm):
+        return False
+    return _body_near_axis(robot) and (not payload or _payload_near_axis(robot))
+
+
+def _body_near_axis(robot: UrdfArm) -> bool:
+    last = robot.chain[-1]
+    h_off = float(np.linalg.norm(_off_axis(np.asarray(last.first_moment, float), last.axis)))
+    # (a first moment without mass, data no rigid body has, keeps the joint)
+    return h_off <= NEAR_AXIS * reach(robot) * max(last.mass, 0.0)
+
+
+def _payload_near_axis(robot: UrdfArm) -> bool:
+    """No payload, or one on the last body within NEAR_AXIS of the reach of its axis."""
+    load = robot.payload.load if robot.payload is not None else None
+    if load is None:
+        return True
+    last = robot.chain[-1]
+    off = float(np.linalg.norm(_off_axis(np.asarray(load.point, float), last.axis)))
+    return load.body == robot.n - 1 and off <= NEAR_AXIS * reach(robot)
+
+
+def _off_axis(vector: np.ndarray, axis) -> np.ndarray:
+    """The part of ``vector`` normal to the axis."""
+    u, _ = _axis_frame(axis)
+    return vector - (vector @ u) * u
 
 
 def _axis_frame(axis) -> tuple[np.ndarray, np.ndarray]:
@@ -161,20 +213,18 @@ class _Axisymmetric:
 
 def _axisymmetric_last_body(robot, side: int) -> _Axisymmetric | None:
     """The arm for ``bounding_model``, or None when the last body's centre of mass or the payload
-    is off its axis (then M depends on the last joint)."""
+    is off its axis by more than NEAR_AXIS (then M depends on the last joint)."""
     n, last = robot.n, robot.chain[-1]
-    u, _ = _axis_frame(last.axis)
+    # the payload's terms (side 0) see no body: only the payload must be near the axis
+    if not (_payload_near_axis(robot) if side == 0 else near_axis(robot)):
+        return None
     h = np.asarray(last.first_moment, float)
-    h_off = h - (h @ u) * u
+    h_off = _off_axis(h, last.axis)
     load = robot.payload.load if robot.payload is not None else None
     p = np.asarray(load.point, float) if load is not None else np.zeros(3)
-    p_off = p - (p @ u) * u if load is not None and load.body == n - 1 else np.zeros(3)
-    if load is not None and load.body != n - 1:
-        return None
+    p_off = _off_axis(p, last.axis) if load is not None else np.zeros(3)
     if side == 0:
-        h_off = np.zeros(3)  # the payload's terms see no body: only the payload must be on the axis
-    if np.linalg.norm(h_off) > OFF_AXIS or np.linalg.norm(p_off) > OFF_AXIS:
-        return None
+        h_off = np.zeros(3)
     R = reach(robot)
     # M is linear in the spatial inertias: moving h onto the axis changes M by J^T [[0, H], [H^T, 0]] J,
     # ||J||^2 <= n (1 + R^2); moving the payload by d changes m J_p^T J_p by at most m (2 n R d + n d^2)
@@ -202,7 +252,8 @@ def split_last_body(robot) -> tuple[UrdfArm, UrdfArm] | None:
     """(arm_sym, arm_delta) with M0 = M_sym + M_delta exactly (M is linear in each body's
     inertia): the last body's inertia averaged about its axis and its centre of mass moved onto
     it in arm_sym (whose M0 does not depend on the last joint), the difference alone in
-    arm_delta (every other body massless).
+    arm_delta (every other body massless): its inertia's asymmetry and its first moment's part
+    off the axis.
 
     Parameters
     ----------
@@ -213,16 +264,13 @@ def split_last_body(robot) -> tuple[UrdfArm, UrdfArm] | None:
     -------
     tuple of two UrdfArm, or None
         (arm_sym, arm_delta); None for other robots, or a centre of mass off the axis by more
-        than OFF_AXIS.
+        than NEAR_AXIS (``near_axis``).
     """
-    if not isinstance(robot, UrdfArm):
+    if not near_axis(robot, payload=False):
         return None
     last = robot.chain[-1]
-    u, _ = _axis_frame(last.axis)
     h = np.asarray(last.first_moment, float)
-    h_off = h - (h @ u) * u
-    if np.linalg.norm(h_off) > OFF_AXIS:
-        return None
+    h_off = _off_axis(h, last.axis)
     I = np.asarray(last.inertia, float)
     I_avg = _orbit_average(I, last.axis)
     as_tuple = lambda A: tuple(tuple(float(v) for v in row) for row in A)  # noqa: E731
@@ -235,7 +283,7 @@ def split_last_body(robot) -> tuple[UrdfArm, UrdfArm] | None:
 
 def asymmetry_coriolis_bound(robot, delta_arm) -> float:
     """A bound on sup ||C(q, y) z|| for M_delta = J^T dI J, the last body's inertia minus its
-    average about the axis (plus a first moment off the axis by at most OFF_AXIS). In the last
+    average about the axis (plus the first moment's part off the axis, within NEAR_AXIS). In the last
     body's frame its joint axes J_a are unit vectors, |d J_a / d q_i| = |u_i x J_a| <= 1, and dI is
     constant, so |dM_kj / dq_i| <= 2 ||dI|| and every Christoffel symbol |c_ijk| <= 3 ||dI||;
     then ||C(q, y) z|| <= ||W||_F <= 3 ||dI|| n^1.5. A first moment h adds
@@ -329,5 +377,5 @@ def payload_coriolis_eps(robot, model: BoundingModel) -> float:
 
 
 
-__all__ = ["BoundingModel", "OFF_AXIS", "armature_floor", "asymmetry_coriolis_bound", "bounding_model",
-           "payload_coriolis_eps", "reach", "split_last_body"]
+__all__ = ["BoundingModel", "NEAR_AXIS", "armature_floor", "asymmetry_coriolis_bound", "bounding_model",
+           "near_axis", "payload_coriolis_eps", "reach", "split_last_body"]

@@ -305,6 +305,11 @@ def _refiner(tolerance: float, cells: int, refinement: dict):
 
 
 HOW = "branch and bound proving S - mu I definite on every cell (design.refine)"
+FLOOR_TOLERANCES = 5
+"""m1 is the armature floor, unrefined, when the floor lies within this many tolerances of the best
+found minimum of lambda_min(M): refining further would mean proving the rigid arm's own lambda_min
+(0.0044 kg m^2 for the Panda, whose armature is 0.1) to within a fraction of itself, millions of
+cells over six angles for a few per cent."""
 
 
 @lru_cache(maxsize=32)
@@ -322,16 +327,26 @@ def _inertia_bounds(robot, uncertainty: UncertaintySet, tolerance: float, refine
     refined = _refiner(tolerance, refine_cells, refinement)
     low, high, payload = bounding_model(robot, -1), bounding_model(robot, 1), bounding_model(robot, 0)
     # Property 3: the payload adds m * J^T J (positive semidefinite), so M(q, m) grows with m.
-    m1 = refined("m1", lambda q: low.dynamics.M(low.q(q), lo_m), _over_q(n), "min", n, shift=low.eps(lo_m))
-    m2 = refined("m2", lambda q: high.dynamics.M(high.q(q), hi_m), _over_q(n), "max", n, shift=high.eps(hi_m))
-    methods["m1"] = f"lambda_min of M(q) at the lightest payload: {HOW}" + (f"; {low.note}" if low.note else "")
     floor = armature_floor(robot)  # M = M_rigid + m B + diag(armature), the first two >= 0
-    if floor > m1:
-        refinement["m1"] = replace(refinement["m1"], bound=floor)
+    how_low = f"; {low.note}" if low.note else ""
+    found = best_found(SymmetricMatrixFunction(lambda q: dyn.M(q, lo_m), n), _over_q(n), "min") if floor > 0 else 0.0
+    if floor > 0 and floor >= found * (1 - FLOOR_TOLERANCES * tolerance):
+        # the rigid arm's own lambda_min (near 0 for a wrist) would have to be proved to a fraction of itself
+        refinement["m1"] = RefinedBound(floor, found, 0, floor >= found * (1 - tolerance), refine_cells)
         m1 = floor
         methods["m1"] = (f"the armature floor {floor:.6g} kg m^2 (lambda_min(M) >= min(armature) as M - "
-                         "diag(armature) >= 0, design.bounding_models.armature_floor), above lambda_min of M(q) at "
-                         f"the lightest payload by {HOW}" + (f"; {low.note}" if low.note else ""))
+                         "diag(armature) >= 0, design.bounding_models.armature_floor), within "
+                         f"{FLOOR_TOLERANCES} tolerances of the best found minimum {found:.6g}: not refined")
+    else:
+        m1 = refined("m1", lambda q: low.dynamics.M(low.q(q), lo_m), _over_q(n), "min", n, shift=low.eps(lo_m))
+        methods["m1"] = f"lambda_min of M(q) at the lightest payload: {HOW}" + how_low
+        if 0 < floor and floor > m1:
+            refinement["m1"] = replace(refinement["m1"], bound=floor)
+            m1 = floor
+            methods["m1"] = (f"the armature floor {floor:.6g} kg m^2 (lambda_min(M) >= min(armature) as M - "
+                             "diag(armature) >= 0, design.bounding_models.armature_floor), above lambda_min of M(q) "
+                             f"at the lightest payload by {HOW}" + how_low)
+    m2 = refined("m2", lambda q: high.dynamics.M(high.q(q), hi_m), _over_q(n), "max", n, shift=high.eps(hi_m))
     methods["m2"] = f"lambda_max of M(q) at the heaviest payload: {HOW}" + (f"; {high.note}" if high.note else "")
 
     # (10), (12): M - M_n = (m - m_n) B(q), g - g_n = (m - m_n) g_B(q)

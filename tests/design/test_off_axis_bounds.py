@@ -1,0 +1,177 @@
+"""Wrists that are not symmetric (the Panda's last body is 2.2 mm off joint 7's axis): the last joint
+is dropped from the bounds by bounding models whose perturbation bound covers the off-axis centre
+of mass, the Coriolis split's asymmetric part is bounded analytically, m1 is the armature floor
+when refining could gain only a few per cent, and both Panda examples are proved with the
+defaults."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gainbench.design.bound_types import UncertaintySet
+from gainbench.design.bounding_models import (NEAR_AXIS, asymmetry_coriolis_bound, bounding_model, near_axis, reach,
+                                              split_last_body)
+from gainbench.design.model_bounds import FLOOR_TOLERANCES, clear_caches, model_bounds
+from gainbench.sim.dynamics import build_dynamics
+from gainbench.sim.scenario import Scenario
+from gainbench.sim.trajectory import Sinusoids
+
+ROOT = Path(__file__).resolve().parents[2]
+EXAMPLES = ROOT / "examples"
+
+
+def _has(package: str) -> bool:
+    import importlib.metadata as metadata
+    try:
+        metadata.distribution(package)
+    except metadata.PackageNotFoundError:
+        return False
+    return True
+
+
+needs_robots = pytest.mark.skipif(not _has("example-robot-data"), reason="example-robot-data (gainbench[robots])")
+needs_mujoco = pytest.mark.skipif(not _has("mujoco"), reason="mujoco (gainbench[mujoco]) not installed")
+
+
+@pytest.fixture(autouse=True)
+def _no_store(monkeypatch):
+    monkeypatch.setenv("GAINBENCH_BOUNDS_STORE", "0")
+    clear_caches()
+    yield
+    clear_caches()
+
+
+def _panda(armature=(0.1,) * 7):
+    from gainbench.sim.urdf import builtin_arm
+    return builtin_arm("panda", payload=("panda_hand", (0.0, 0.0, 0.1034)), armature=armature)
+
+
+def _moved_last_body(arm, offset):
+    """The arm with its last body's centre of mass moved by ``offset`` (m), mass unchanged."""
+    last = arm.chain[-1]
+    h = np.asarray(last.first_moment, float) + last.mass * np.asarray(offset, float)
+    return replace(arm, chain=arm.chain[:-1] + (replace(last, first_moment=tuple(float(v) for v in h)),))
+
+
+@needs_robots
+def test_the_panda_wrist_is_near_its_axis_and_its_last_joint_is_dropped():
+    arm = _panda()
+    last = arm.chain[-1]
+    u = np.asarray(last.axis, float) / np.linalg.norm(last.axis)
+    h = np.asarray(last.first_moment, float)
+    off = np.linalg.norm(h - (h @ u) * u) / last.mass
+    assert 1e-3 < off < NEAR_AXIS * reach(arm)  # 2.2 mm off the axis: not a round-off, but near it
+    assert near_axis(arm)
+    for side in (-1, 0, 1):
+        model = bounding_model(arm, side)
+        assert model.pinned == (arm.n - 1,)
+        assert (model.eps_fixed > 0) == (side != 0)  # the payload's terms see no body
+    assert split_last_body(arm) is not None
+    # 5 cm off the axis is not near it: the joint stays, and so does the body
+    far = _moved_last_body(arm, 0.05 * np.cross(u, [1.0, 0.0, 0.0]) / np.linalg.norm(np.cross(u, [1.0, 0.0, 0.0])))
+    assert not near_axis(far) and bounding_model(far, 1).pinned == () and split_last_body(far) is None
+    assert bounding_model(far, 0).pinned == (arm.n - 1,)  # the payload alone is still on the axis
+
+
+@needs_robots
+def test_the_bounding_models_sandwich_the_panda_mass_matrix():
+    """M_low - eps I <= M(q, m) <= M_high + eps I at random configurations and payloads, and
+    the payload model's B is the arm's own: the perturbation bound covers the off-axis wrist."""
+    arm = _panda()
+    dyn = build_dynamics(arm)
+    low, high, payload = (bounding_model(arm, side) for side in (-1, 1, 0))
+    rng = np.random.default_rng(7)
+    for _ in range(60):
+        q = rng.uniform(-np.pi, np.pi, arm.n)
+        pinned = q.copy()
+        pinned[-1] = 0.0
+        for m in (0.0, 2.0):
+            M = np.array(dyn.M(q, m))
+            below = M - np.array(low.dynamics.M(pinned, m)) + low.eps(m) * np.eye(arm.n)
+            above = np.array(high.dynamics.M(pinned, m)) + high.eps(m) * np.eye(arm.n) - M
+            assert np.linalg.eigvalsh(below)[0] >= -1e-12
+            assert np.linalg.eigvalsh(above)[0] >= -1e-12
+        B = np.array(dyn.M(q, 1.0)) - np.array(dyn.M(q, 0.0))
+        B_model = np.array(payload.dynamics.M(pinned, 1.0)) - np.array(payload.dynamics.M(pinned, 0.0))
+        np.testing.assert_allclose(B_model, B, atol=1e-12)
+    # and the gap is small: about 0.05 kg m^2 against lambda_max(M) of about 7
+    assert 0.0 < high.eps(2.0) < 0.1
+
+
+@needs_robots
+def test_the_asymmetric_coriolis_part_is_bounded():
+    """M = M_sym + M_delta exactly; M_sym does not depend on q7, and ||C_delta(q, y) z|| for unit
+    y, z never exceeds asymmetry_coriolis_bound at random points."""
+    arm = _panda()
+    sym, delta = split_last_body(arm)
+    d_arm, d_sym, d_delta = build_dynamics(arm), build_dynamics(sym), build_dynamics(delta)
+    bound = asymmetry_coriolis_bound(arm, delta)
+    rng = np.random.default_rng(3)
+    worst = 0.0
+    for _ in range(200):
+        q = rng.uniform(-np.pi, np.pi, arm.n)
+        y, z = rng.normal(size=arm.n), rng.normal(size=arm.n)
+        y, z = y / np.linalg.norm(y), z / np.linalg.norm(z)
+        np.testing.assert_allclose(np.array(d_sym.M(q, 0.0)) + np.array(d_delta.M(q, 0.0)), np.array(d_arm.M(q, 0.0)),
+                                   atol=1e-12)
+        turned = q.copy()
+        turned[-1] += 1.0
+        np.testing.assert_allclose(np.array(d_sym.M(turned, 0.0)), np.array(d_sym.M(q, 0.0)), atol=1e-12)
+        worst = max(worst, float(np.linalg.norm(np.array(d_delta.C(q, y, 0.0)) @ z)))
+    assert 0.0 < worst < bound
+
+
+def _slow_panda_scenario():
+    trajectory = Sinusoids(offset=(0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785),
+                           amplitude=((0.5,), (0.3,), (0.4,), (0.4,), (0.5,), (0.4,), (0.6,)),
+                           frequency=((0.4,), (0.5,), (0.55,), (0.6,), (0.65,), (0.7,), (0.75,)),
+                           phase=((0.0,),) * 7)
+    return trajectory, Scenario(horizon=10.0, dt=0.001, payload=2.0, payload_nominal=1.0)
+
+
+@needs_robots
+def test_m1_is_the_armature_floor_when_refining_would_gain_a_few_per_cent():
+    """The Panda's armature (0.1) lies within FLOOR_TOLERANCES tolerances of lambda_min(M)
+    (0.104): m1 is the floor, no cell is spent on it; without armature it is refined."""
+    trajectory, scenario = _slow_panda_scenario()
+    uncertainty = UncertaintySet(0.0, 2.0, 1.0)
+    b = model_bounds(_panda(), trajectory, scenario, uncertainty, "tight", 0.01, refine_cells=2000)
+    record = b.refinement["m1"]
+    assert b.m1 == 0.1 and record.cells == 0 and "not refined" in b.methods["m1"]
+    assert 0.1 <= record.sampled <= 0.1 / (1 - FLOOR_TOLERANCES * 0.01)
+    plain = model_bounds(_panda(None), trajectory, scenario, uncertainty, "tight", 0.01, refine_cells=2000)
+    assert plain.refinement["m1"].cells > 0 and "armature" not in plain.methods["m1"]
+
+
+def _certify(example: str) -> dict:
+    done = subprocess.run([sys.executable, "-m", "gainbench", "certify", str(EXAMPLES / example), "--json"],
+                          capture_output=True, text=True, cwd=ROOT)
+    assert done.returncode == 0, done.stderr + done.stdout[-2000:]
+    return json.loads(done.stdout)
+
+
+@pytest.mark.slow
+@needs_mujoco
+def test_the_mjcf_panda_on_a_slow_cycle_is_proved_with_the_defaults():
+    """About 110 s of CPU cold: four bounds over q2..q6 use their whole budget."""
+    out = _certify("panda_mjcf_slow.toml")
+    assert out["verdict"] == "proved" and out["scope"] == "global"
+    assert out["m1"] == pytest.approx(0.1) and out["k_d1"] > out["delta_C"]
+    for name, record in out["refinement"].items():  # every bound guaranteed against its best found value
+        if name in ("m1",):
+            assert record["bound"] <= record["sampled"]
+        elif record["sampled"] > 0 and name in ("m2", "delta_M", "k_C", "k_C_delta"):
+            assert record["bound"] >= record["sampled"] * (1 - 1e-9)
+
+
+@pytest.mark.slow
+@needs_robots
+def test_the_urdf_panda_with_armature_on_a_slow_cycle_is_proved_with_the_defaults():
+    out = _certify("panda_armature_slow.toml")
+    assert out["verdict"] == "proved" and out["m1"] == pytest.approx(0.1)

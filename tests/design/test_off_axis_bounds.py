@@ -6,6 +6,7 @@ defaults."""
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from dataclasses import replace
@@ -150,8 +151,10 @@ def test_m1_is_the_armature_floor_when_refining_would_gain_a_few_per_cent():
 
 
 def _certify(example: str) -> dict:
+    """certify --json of an example, with the bounds store (the Panda campaign's test reuses it)."""
+    env = {k: v for k, v in os.environ.items() if k != "GAINBENCH_BOUNDS_STORE"}
     done = subprocess.run([sys.executable, "-m", "gainbench", "certify", str(EXAMPLES / example), "--json"],
-                          capture_output=True, text=True, cwd=ROOT)
+                          capture_output=True, text=True, cwd=ROOT, env=env)
     assert done.returncode == 0, done.stderr + done.stdout[-2000:]
     return json.loads(done.stdout)
 

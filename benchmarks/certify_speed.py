@@ -217,6 +217,9 @@ CPU_CASES = (("paper arm", "paper_nonlinear.toml", 1.0, None), ("three-link arm"
              ("UR5", "ur5_linear.toml", 30.0, 1.0))
 """(label, example, cold target, warm target) of ``--cpu``: CPU seconds on a 2-core machine
 (issue 19; the UR5's aim is 10 s cold); None: no target of its own."""
+MORE_CPU_CASES = (("MJCF Panda", "panda_mjcf_slow.toml", None, None),
+                  ("URDF Panda with armature", "panda_armature_slow.toml", None, None))
+"""Cases ``--cpu`` times only when named by ``--example`` (about two minutes cold each)."""
 
 _CHILD = r"""
 import json, resource, sys, time
@@ -335,11 +338,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         help="with --cpu: a [certificate] key for the examples (a TOML value), e.g. refine_cells=8000000")
     parser.add_argument("--example", action="append", default=[], metavar="FILE",
-                        help="with --cpu: only these examples (e.g. ur5_linear.toml); all three by default")
+                        help="with --cpu: only these examples (e.g. ur5_linear.toml, or panda_mjcf_slow.toml, "
+                             "panda_armature_slow.toml); the paper arm, the 3-link arm and the UR5 by default")
     args = parser.parse_args(argv)
     if args.cpu:
         keys = dict(item.split("=", 1) for item in args.set)
-        cases = [c for c in CPU_CASES if not args.example or c[1] in args.example]
+        cases = [c for c in CPU_CASES + MORE_CPU_CASES
+                 if c[1] in args.example or (not args.example and c in CPU_CASES)]
         rows = cpu_rows({k.strip(): v.strip() for k, v in keys.items()}, cases)
         print(json.dumps(rows, indent=2) if args.json else cpu_markdown(rows))
         return 0

@@ -1,7 +1,8 @@
 """Bounding models of a URDF arm whose last body spins about (or near) its own axis.
 
-For such an arm (centre of mass and payload on the last joint's axis, or off it by at most
-NEAR_AXIS of the arm's reach, as the Panda's wrist is) the last body's inertia can be replaced by
+For such an arm (centre of mass and payload on the last joint's axis, or, on an arm with more
+than MAX_ANGLES_KEPT angles to refine over, off it by at most NEAR_AXIS of the arm's reach, as the
+Panda's wrist is) the last body's inertia can be replaced by
 the nearest one symmetric about that axis, from below or from above, and its centre of mass moved
 onto the axis (``bounding_model``): M then does not depend on the last joint, so a bound of M is
 refined over one angle fewer, and M_low - eps I <= M <= M_high + eps I, eps the analytic bound of
@@ -109,18 +110,26 @@ def bounding_model(robot, side: int) -> BoundingModel:
                           f"perturbation bound {eps_fixed:.1e} + {eps_per_kg:.1e} per kg")
 
 
-NEAR_AXIS = 0.01
-"""The last joint is dropped from the bounds when the last body's centre of mass and the payload lie
-within this fraction of the arm's reach (``reach``) of its axis (a round-off of a URDF's rpy, or the
-Panda's wrist, 2.2 mm off for a reach of 1.09 m): they are moved onto the axis and the change of M
-bounded analytically (for the Panda 0.05 kg m^2 against lambda_max(M) of about 7). A refinement
-over one angle more costs several times the cells; further off the axis, it is the better trade."""
+ON_AXIS = 1e-9
+"""m (kg m for a first moment): a centre of mass or payload this close to the last joint's axis is on
+it up to the rounding of a URDF's rpy (about 1e-13): the last joint is always dropped."""
+NEAR_AXIS = 0.05
+"""Further off the axis, but within this fraction of the arm's reach (``reach``), the last joint is
+dropped when keeping it would leave more than MAX_ANGLES_KEPT angles to refine over: the centre of
+mass and the payload are moved onto the axis and the change of M bounded analytically (the Panda's
+wrist, 2.2 mm off for a reach of 1.09 m: 0.05 kg m^2 against lambda_max(M) of about 7), where a
+refinement over one angle more would cost several times the cells and still end far looser (the
+Panda's m2 over six angles: 29.7 against 7.3 found, 14.6 over five)."""
+MAX_ANGLES_KEPT = 4
+"""The most angles (q2..qn: M never depends on the first) over which an arm whose last body is off
+its axis is refined as it is: the UR5's four converge within the default budget."""
 
 
 def near_axis(robot, payload: bool = True) -> bool:
-    """Whether the last body's centre of mass (and, with ``payload``, the payload) lies within
-    NEAR_AXIS of the arm's reach of the last joint's axis (``bounding_model`` and
-    ``split_last_body`` then drop the last joint).
+    """Whether the last body's centre of mass (and, with ``payload``, the payload) lies on the last
+    joint's axis (to ON_AXIS), or within NEAR_AXIS of the arm's reach of it on an arm of more than
+    MAX_ANGLES_KEPT + 1 joints (``bounding_model`` and ``split_last_body`` then drop the last
+    joint).
 
     Parameters
     ----------
@@ -139,21 +148,27 @@ def near_axis(robot, payload: bool = True) -> bool:
     return _body_near_axis(robot) and (not payload or _payload_near_axis(robot))
 
 
+def _within(robot: UrdfArm, off: float, scale: float) -> bool:
+    """Whether an offset ``off`` (m, or kg m with ``scale`` the mass) lets the last joint go."""
+    if off <= ON_AXIS * max(scale, 1.0):
+        return True
+    return robot.n - 1 > MAX_ANGLES_KEPT and off <= NEAR_AXIS * reach(robot) * scale
+
+
 def _body_near_axis(robot: UrdfArm) -> bool:
     last = robot.chain[-1]
     h_off = float(np.linalg.norm(_off_axis(np.asarray(last.first_moment, float), last.axis)))
-    # (a first moment without mass, data no rigid body has, keeps the joint)
-    return h_off <= NEAR_AXIS * reach(robot) * max(last.mass, 0.0)
+    return _within(robot, h_off, max(last.mass, 0.0))  # (a first moment without mass keeps the joint)
 
 
 def _payload_near_axis(robot: UrdfArm) -> bool:
-    """No payload, or one on the last body within NEAR_AXIS of the reach of its axis."""
+    """No payload, or one on the last body near enough to its axis (``_within``)."""
     load = robot.payload.load if robot.payload is not None else None
     if load is None:
         return True
     last = robot.chain[-1]
     off = float(np.linalg.norm(_off_axis(np.asarray(load.point, float), last.axis)))
-    return load.body == robot.n - 1 and off <= NEAR_AXIS * reach(robot)
+    return load.body == robot.n - 1 and _within(robot, off, 1.0)
 
 
 def _off_axis(vector: np.ndarray, axis) -> np.ndarray:
@@ -213,7 +228,7 @@ class _Axisymmetric:
 
 def _axisymmetric_last_body(robot, side: int) -> _Axisymmetric | None:
     """The arm for ``bounding_model``, or None when the last body's centre of mass or the payload
-    is off its axis by more than NEAR_AXIS (then M depends on the last joint)."""
+    is too far off its axis (``near_axis``: then M depends on the last joint)."""
     n, last = robot.n, robot.chain[-1]
     # the payload's terms (side 0) see no body: only the payload must be near the axis
     if not (_payload_near_axis(robot) if side == 0 else near_axis(robot)):
@@ -377,5 +392,5 @@ def payload_coriolis_eps(robot, model: BoundingModel) -> float:
 
 
 
-__all__ = ["BoundingModel", "NEAR_AXIS", "armature_floor", "asymmetry_coriolis_bound", "bounding_model",
-           "near_axis", "payload_coriolis_eps", "reach", "split_last_body"]
+__all__ = ["BoundingModel", "MAX_ANGLES_KEPT", "NEAR_AXIS", "ON_AXIS", "armature_floor", "asymmetry_coriolis_bound",
+           "bounding_model", "near_axis", "payload_coriolis_eps", "reach", "split_last_body"]

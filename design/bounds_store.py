@@ -34,9 +34,10 @@ STORE_FORMAT = 2
 STORE_ENV = "GAINBENCH_BOUNDS_STORE"
 """Set to 0 to compute every bound afresh (the store is on by default)."""
 STORE_MAX_BYTES = 1 << 20
-SOURCES = ("design/affine.py", "design/affine_compiled.py", "design/interval.py", "design/refine.py",
-           "design/model_bounds.py", "design/bounding_models.py", "design/bounds_store.py", "sim/chain.py",
-           "sim/dynamics.py", "sim/robot.py", "sim/urdf.py")
+SOURCES = ("design/affine.py", "design/affine_compiled.py", "design/cell_test_compiled.py", "design/interval.py",
+           "design/refine.py", "design/model_bounds.py", "design/bounding_models.py", "design/bounds_store.py",
+           "design/trajectory_bounds.py", "sim/chain.py", "sim/dynamics.py", "sim/robot.py", "sim/trajectory.py",
+           "sim/urdf.py")
 """The code the stored bounds come from, relative to the package's root (``code_digest``)."""
 
 

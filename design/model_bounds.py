@@ -14,8 +14,11 @@ Two modes:
 
 Every angle a function provably does not depend on is dropped before refining: structurally
 (CasADi's ``depends_on``: M never depends on the first joint), and for a URDF arm whose last
-body spins about its own axis by bounding models that do not depend on the last joint either
-(``bounding_model``, ``split_last_body``): a 6-joint arm's M is refined over 4 angles, not 6.
+body spins about its own axis (or near it, as the Panda's wrist: ``near_axis``) by bounding
+models that do not depend on the last joint either (``bounding_model``, ``split_last_body``, with
+an analytic bound on what moving the centre of mass onto the axis changes): a 6-joint arm's M is
+refined over 4 angles, not 5. m1 is the armature floor, unrefined, when that lies within
+FLOOR_TOLERANCES tolerances of the best found minimum.
 
 m1, m2, delta_M, delta_g and the friction and disturbance bounds do not depend on the mode.
 The ``methods`` field says how each number was obtained, ``refinement`` how close it came to
@@ -458,4 +461,5 @@ def _christoffel_paper_bounds(dyn, n: int, lo_m: float, hi_m: float, dev: float,
 
 
 
-__all__ = ["DIRECT_G_MAX_DIMS", "FACES_MAX_DIMS", "HOW", "clear_caches", "model_bounds", "payload_matrix"]
+__all__ = ["DIRECT_G_MAX_DIMS", "FACES_MAX_DIMS", "FLOOR_TOLERANCES", "HOW", "clear_caches", "model_bounds",
+           "payload_matrix"]

@@ -22,6 +22,7 @@ import numpy as np
 from ..sim.trajectory import Sinusoids, Trajectory, Waypoints
 
 from .affine import affine_enclose
+from .bounds_store import code_digest, stored_record
 from .interval import cells, enclose, upper_abs
 
 
@@ -172,6 +173,15 @@ def trajectory_bounds(trajectory: Trajectory, horizon: float, cells: int = 20000
         ``velocity_componentwise`` (the norm of the vector of sups |q_d,i'|), ``velocity_norm``
         (sup ||q_d'||), and the same two of the acceleration.
     """
+    # kept in the bounds store: a slow cycle's common period spans many horizons (the Panda's
+    # slow sinusoids: 126 s, 3 s of enclosures), the same numbers every time
+    return stored_record("trajectory", (trajectory, float(horizon), int(cells)),
+                         lambda: _computed_trajectory_bounds(trajectory, horizon, cells), dict,
+                         lambda data: {key: float(value) for key, value in data.items()}, code_digest())
+
+
+def _computed_trajectory_bounds(trajectory: Trajectory, horizon: float, cells: int) -> dict[str, float]:
+    """``trajectory_bounds``, computed."""
     span = time_scope(trajectory, horizon).span
     if isinstance(trajectory, Waypoints):
         return _waypoint_bounds(trajectory, span)

@@ -8,10 +8,11 @@ Every number in the README that comes from a run sits between two markers,
   modes), ``ultimate-bound`` (their SDP ultimate bound against their simulated tail errors),
   ``families`` (every family's parameters, from the registry), ``tests`` (how many);
 - computed here, in a minute or two on a cold cache (``--only ur5-certificate``): ``ur5-certificate``
-  (the UR5 example's bounds, guaranteed against best found, with their cells);
+  (the UR5 example's bounds, guaranteed against best found, with their cells), and
+  ``panda-certificate`` (the same for the MJCF Panda on its slow cycle, two minutes cold);
 - from a finished campaign folder (``--campaign DIR``): ``paper-campaign`` (its best designs
   and its report's page count); ``--campaign-block NAME=DIR`` writes the same table of another
-  campaign into block NAME (``ur5-campaign``);
+  campaign into block NAME (``ur5-campaign``, ``panda-campaign``);
 - from a benchmark's markdown output (``--insert NAME=FILE``): ``sim-speed``, ``campaign-speed``,
   ``certify-cpu`` (``benchmarks/certify_speed.py --cpu --markdown``).
 
@@ -120,21 +121,34 @@ def ultimate_bound() -> str:
     return "\n".join(rows) + "\n"
 
 
-def ur5_certificate() -> str:
-    """The UR5 example's certificate under the default work budgets: each bound, guaranteed
-    against the best found (the truth lies between), with the cells it took, from ``certify --json``."""
+def example_certificate(example: str) -> str:
+    """An example's certificate under the default work budgets: each bound, guaranteed against the
+    best found (the truth lies between), with the cells it took, from ``certify --json``."""
     import json
 
-    data = json.loads(_cli("certify", str(EXAMPLES / "ur5_linear.toml"), "--json"))
+    data = json.loads(_cli("certify", str(EXAMPLES / example), "--json"))
     labels = {"k_C (no payload, last body symmetric)": "k_C (the arm without payload, last body symmetric)"}
-    rows = [f"`certify examples/ur5_linear.toml`: {data['verdict']} ({data['scope']}, {data['time_scope']}).", "",
+    rows = [f"`certify examples/{example}`: {data['verdict']} ({data['scope']}, {data['time_scope']}).", "",
             "| bound | guaranteed | best found | tightness | cells |", "| --- | --- | --- | --- | --- |"]
     for name, r in data["refinement"].items():
-        cells = (f"{r['cells']:,}".replace(",", " ") + ("" if r["max_cells"] else " (first cells)")
-                 if r["cells"] else "from the parts")
+        if r["cells"]:
+            cells = f"{r['cells']:,}".replace(",", " ") + ("" if r["max_cells"] else " (first cells)")
+        else:
+            cells = "armature floor" if name == "m1" else "from the parts"
         rows.append(f"| {labels.get(name, name)} | {r['bound']:.4g} | {r['sampled']:.4g} | "
                     f"{100 * r['tightness']:.2g} % | {cells} |")
+    rows.append(f"\nk_d1 {data['k_d1']:.4g} against delta_C {data['delta_C']:.4g} N m s/rad.")
     return "\n".join(rows) + "\n"
+
+
+def ur5_certificate() -> str:
+    """The UR5 example's certificate (``example_certificate``)."""
+    return example_certificate("ur5_linear.toml")
+
+
+def panda_certificate() -> str:
+    """The MJCF Panda's certificate on its slow cycle (``example_certificate``)."""
+    return example_certificate("panda_mjcf_slow.toml")
 
 
 def families() -> str:
@@ -214,6 +228,7 @@ def paper_campaign(folder: Path) -> str:
 def generate(names: list[str], campaign: Path | None, inserts: dict[str, Path]) -> dict[str, str]:
     makers = {"paper-designs": paper_designs, "compare": compare, "certificates": certificates,
               "ultimate-bound": ultimate_bound, "ur5-certificate": ur5_certificate,
+              "panda-certificate": panda_certificate,
               "families": families, "tests": tests}
     out = {}
     for name in names:

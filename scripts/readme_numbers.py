@@ -135,8 +135,10 @@ def example_certificate(example: str) -> str:
             cells = f"{r['cells']:,}".replace(",", " ") + ("" if r["max_cells"] else " (first cells)")
         else:
             cells = "armature floor" if name == "m1" else "from the parts"
+        percent = 100 * r["tightness"]
         rows.append(f"| {labels.get(name, name)} | {r['bound']:.4g} | {r['sampled']:.4g} | "
-                    f"{100 * r['tightness']:.2g} % | {cells} |")
+                    f"{percent:.2g} % | {cells} |" if percent < 10 else
+                    f"| {labels.get(name, name)} | {r['bound']:.4g} | {r['sampled']:.4g} | {percent:.0f} % | {cells} |")
     rows.append(f"\nk_d1 {data['k_d1']:.4g} against delta_C {data['delta_C']:.4g} N m s/rad.")
     return "\n".join(rows) + "\n"
 

@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 
 from gainbench.design.bound_types import UncertaintySet
-from gainbench.design.bounding_models import (NEAR_AXIS, asymmetry_coriolis_bound, bounding_model, near_axis, reach,
-                                              split_last_body)
+from gainbench.design.bounding_models import (MAX_ANGLES_KEPT, NEAR_AXIS, asymmetry_coriolis_bound, bounding_model,
+                                              near_axis, reach, split_last_body)
 from gainbench.design.model_bounds import FLOOR_TOLERANCES, clear_caches, model_bounds
 from gainbench.sim.dynamics import build_dynamics
 from gainbench.sim.scenario import Scenario
@@ -74,10 +74,30 @@ def test_the_panda_wrist_is_near_its_axis_and_its_last_joint_is_dropped():
         assert model.pinned == (arm.n - 1,)
         assert (model.eps_fixed > 0) == (side != 0)  # the payload's terms see no body
     assert split_last_body(arm) is not None
-    # 5 cm off the axis is not near it: the joint stays, and so does the body
-    far = _moved_last_body(arm, 0.05 * np.cross(u, [1.0, 0.0, 0.0]) / np.linalg.norm(np.cross(u, [1.0, 0.0, 0.0])))
+    # 10 cm off the axis (9 % of the reach) is not near it: the joint stays, and so does the body
+    normal = np.cross(u, [1.0, 0.0, 0.0]) / np.linalg.norm(np.cross(u, [1.0, 0.0, 0.0]))
+    assert 0.05 < NEAR_AXIS * reach(arm) < 0.1
+    far = _moved_last_body(arm, 0.1 * normal)
     assert not near_axis(far) and bounding_model(far, 1).pinned == () and split_last_body(far) is None
     assert bounding_model(far, 0).pinned == (arm.n - 1,)  # the payload alone is still on the axis
+
+
+def test_an_arm_with_few_angles_keeps_its_last_joint_unless_the_body_is_on_the_axis():
+    """A 2-joint URDF arm (one angle to refine over, at most MAX_ANGLES_KEPT) is refined as it is
+    when its last body is off the axis, however little: dropping the joint would only add the
+    perturbation bound to a refinement that converges anyway."""
+    from gainbench.sim.urdf import load_urdf_arm
+
+    arm = load_urdf_arm(EXAMPLES / "planar_two_link.urdf", payload=("tip", (0.0, 0.0, 0.0)))
+    assert arm.n - 1 <= MAX_ANGLES_KEPT
+    last = arm.chain[-1]
+    u = np.asarray(last.axis, float) / np.linalg.norm(last.axis)
+    h = np.asarray(last.first_moment, float)
+    if np.linalg.norm(h - (h @ u) * u) <= 1e-9:  # on its axis: dropped exactly, no perturbation
+        assert near_axis(arm) and bounding_model(arm, 1).eps_fixed == 0.0
+    normal = np.cross(u, [0.0, 0.0, 1.0] if abs(u[2]) < 0.9 else [1.0, 0.0, 0.0])
+    nudged = _moved_last_body(arm, 1e-4 * normal / np.linalg.norm(normal))
+    assert not near_axis(nudged, payload=False) and bounding_model(nudged, 1).pinned == ()
 
 
 @needs_robots

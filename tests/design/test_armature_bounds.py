@@ -16,35 +16,22 @@ from gainbench.design.bound_types import UncertaintySet
 from gainbench.design.bounding_models import armature_floor, bounding_model, split_last_body
 from gainbench.design.certificate import certify
 from gainbench.design.files import load_design
-from gainbench.design.model_bounds import clear_caches, model_bounds
+from gainbench.design.model_bounds import model_bounds
 from gainbench.sim.dynamics import build_dynamics
 from gainbench.sim.robot import paper_two_link
 from gainbench.sim.scenario import Scenario
 from gainbench.sim.trajectory import paper_trajectory
+
+from support.optional import needs_robots, no_bounds_store  # noqa: F401 - a fixture
 
 ROOT = Path(__file__).resolve().parents[2]
 EXAMPLES = ROOT / "examples"
 PAPER_SET = UncertaintySet(0.0, 1.0, 0.5)
 
 
-def _has_robots() -> bool:
-    import importlib.metadata as metadata
-    try:
-        metadata.distribution("example-robot-data")
-    except metadata.PackageNotFoundError:
-        return False
-    return True
-
-
-needs_robots = pytest.mark.skipif(not _has_robots(), reason="example-robot-data (gainbench[robots]) not installed")
-
-
 @pytest.fixture(autouse=True)
-def _no_store(monkeypatch):
-    monkeypatch.setenv("GAINBENCH_BOUNDS_STORE", "0")
-    clear_caches()
+def _fresh_bounds(no_bounds_store):
     yield
-    clear_caches()
 
 
 def test_the_armature_floor_is_min_armature_for_a_planar_arm():

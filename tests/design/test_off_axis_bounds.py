@@ -18,34 +18,20 @@ import pytest
 from gainbench.design.bound_types import UncertaintySet
 from gainbench.design.bounding_models import (MAX_ANGLES_KEPT, NEAR_AXIS, asymmetry_coriolis_bound, bounding_model,
                                               near_axis, reach, split_last_body)
-from gainbench.design.model_bounds import FLOOR_TOLERANCES, clear_caches, model_bounds
+from gainbench.design.model_bounds import FLOOR_TOLERANCES, model_bounds
 from gainbench.sim.dynamics import build_dynamics
 from gainbench.sim.scenario import Scenario
 from gainbench.sim.trajectory import Sinusoids
+
+from support.optional import needs_mujoco, needs_robots, no_bounds_store  # noqa: F401 - a fixture
 
 ROOT = Path(__file__).resolve().parents[2]
 EXAMPLES = ROOT / "examples"
 
 
-def _has(package: str) -> bool:
-    import importlib.metadata as metadata
-    try:
-        metadata.distribution(package)
-    except metadata.PackageNotFoundError:
-        return False
-    return True
-
-
-needs_robots = pytest.mark.skipif(not _has("example-robot-data"), reason="example-robot-data (gainbench[robots])")
-needs_mujoco = pytest.mark.skipif(not _has("mujoco"), reason="mujoco (gainbench[mujoco]) not installed")
-
-
 @pytest.fixture(autouse=True)
-def _no_store(monkeypatch):
-    monkeypatch.setenv("GAINBENCH_BOUNDS_STORE", "0")
-    clear_caches()
+def _fresh_bounds(no_bounds_store):
     yield
-    clear_caches()
 
 
 def _panda(armature=(0.1,) * 7):

@@ -3,26 +3,19 @@ PD+ gains for MuJoCo Menagerie's Panda (MJCF, armature, a wrist off its axis) on
 finds a design proved by Theorem 1, inside the actuators' torque limits, and ends in its report."""
 from __future__ import annotations
 
-import importlib.metadata as metadata
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 
+from support.optional import needs_mujoco
+
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def _has_mujoco() -> bool:
-    try:
-        metadata.distribution("mujoco")
-    except metadata.PackageNotFoundError:
-        return False
-    return True
-
-
 @pytest.mark.slow
-@pytest.mark.skipif(not _has_mujoco(), reason="mujoco (gainbench[mujoco]) not installed")
+@needs_mujoco
 def test_the_panda_campaign_finds_a_proved_design(tmp_path):
     from gainbench.optimize.results import load_results
 

@@ -22,23 +22,14 @@ from gainbench.sim.schema import validate
 from gainbench.sim.urdf import URDF_BUILTINS, builtin_arm, builtin_arm_path, load_urdf_arm
 from gainbench.sim.urdf_parse import parse_urdf
 
+from support.optional import needs_robots
+
 ROOT = Path(__file__).resolve().parents[2]
 EXAMPLES = ROOT / "examples"
 PLANAR = EXAMPLES / "planar_two_link.urdf"
 TIPS = {"ur5": "tool0", "panda": "panda_hand_tcp", "kinova": "j2s6s200_end_effector"}
 OFFSET = (0.01, -0.02, 0.05)
 STATES = 25
-
-
-def _has_robots() -> bool:
-    try:
-        metadata.distribution("example-robot-data")
-    except metadata.PackageNotFoundError:
-        return False
-    return True
-
-
-needs_robots = pytest.mark.skipif(not _has_robots(), reason="example-robot-data (gainbench[robots]) not installed")
 
 
 @pytest.fixture(scope="module")

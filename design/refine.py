@@ -125,13 +125,18 @@ class _Cells:
 class _Queue:
     """The cells still to prove, first in first out: taken from the front ``batch`` at a time,
     the halves of those not proved appended at the back. One buffer, taken from by views and
-    appended to in place; when full it is replaced by one twice the size of what is left, the
-    taken front dropped. So a batch costs the copy of its own new cells, not of the whole queue,
-    and the cells come out in the order a stack of the whole queue gave them."""
+    appended to in place; when full, what is left and the new cells move to the buffer's front
+    if they fit below the cells taken last, else into a new buffer twice their size. A take's
+    view stays intact, and writes to it stay out of the queue, until the next take. So a
+    batch costs the copy of its own new cells, not of the whole queue, the buffer's memory is
+    reused rather than allocated afresh (the Panda's queue of millions of cells spent 10 s of
+    135 in fresh allocations), and the cells come out in the order a stack of the whole queue
+    gave them."""
 
     def __init__(self, cells: _Cells):
         self._lo, self._hi, self._plain = cells.lo.copy(), cells.hi.copy(), cells.plain.copy()
         self._start, self._end = 0, len(cells)
+        self._taken = 0  # where the cells taken last begin
 
     def __len__(self) -> int:
         return self._end - self._start
@@ -139,22 +144,27 @@ class _Queue:
     def take(self, count: int) -> _Cells:
         """The first ``count`` cells (all that are left, if fewer), removed from the queue."""
         stop = min(self._start + count, self._end)
-        # views: a push writes only past the end, or into a new buffer
+        # views: until the next take, a push writes only past the end, below these cells, or into a new buffer
         part = _Cells(self._lo[self._start:stop], self._hi[self._start:stop], self._plain[self._start:stop])
-        self._start = stop
+        self._taken, self._start = self._start, stop
         return part
 
     def push(self, cells: _Cells) -> None:
         """Append ``cells`` at the back."""
         count = len(cells)
+        live = self._end - self._start
+        if self._end + count > len(self._lo) and live + count <= self._taken:
+            # to the front, below the cells taken last: neither the move nor this push touches them
+            for buffer in (self._lo, self._hi, self._plain):
+                buffer[:live] = buffer[self._start:self._end]
+            self._start, self._end, self._taken = 0, live, 0
         if self._end + count > len(self._lo):
-            live = self._end - self._start
             size = max(2 * (live + count), 1024)
             lo, hi, plain = (np.empty((size, self._lo.shape[1])), np.empty((size, self._hi.shape[1])),
                              np.empty(size))
             lo[:live], hi[:live], plain[:live] = (self._lo[self._start:self._end], self._hi[self._start:self._end],
                                                   self._plain[self._start:self._end])
-            self._lo, self._hi, self._plain, self._start, self._end = lo, hi, plain, 0, live
+            self._lo, self._hi, self._plain, self._start, self._end, self._taken = lo, hi, plain, 0, live, 0
         self._lo[self._end:self._end + count] = cells.lo
         self._hi[self._end:self._end + count] = cells.hi
         self._plain[self._end:self._end + count] = cells.plain

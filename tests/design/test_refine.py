@@ -174,3 +174,34 @@ def test_the_ur5_bounds_are_compared_with_what_a_local_search_finds():
     assert b.refinement["k_C"].sampled >= 4.55 and b.refinement["k_C_delta"].sampled >= 1.05
     for name, r in b.refinement.items():
         assert (r.bound <= r.sampled) if name == "m1" else (r.bound >= r.sampled), (name, r)
+
+
+def test_the_queue_is_first_in_first_out_and_keeps_the_cells_taken_last_intact():
+    """Random takes and pushes against a plain list: the same cells in the same order, and a
+    push (which may move what is left to the buffer's front, or into a new buffer) never
+    changes the view the last take returned."""
+    from collections import deque
+
+    from gainbench.design.refine import _Cells, _Queue
+
+    rng = np.random.default_rng(11)
+    counter = iter(range(10**9))
+
+    def fresh(count):
+        ids = np.array([next(counter) for _ in range(count)], float)
+        return _Cells(np.tile(ids[:, None], (1, 3)), np.tile(ids[:, None] + 0.5, (1, 3)), ids)
+
+    first = fresh(40)
+    queue, model = _Queue(first), deque(first.plain.tolist())
+    for _ in range(400):
+        part = queue.take(int(rng.integers(1, 64)))
+        expected = [model.popleft() for _ in range(len(part))]
+        assert part.plain.tolist() == expected and part.lo[:, 2].tolist() == expected
+        snapshot = (part.lo.copy(), part.hi.copy(), part.plain.copy())
+        new = fresh(int(rng.integers(0, 2 * len(part) + 2)))
+        queue.push(new)
+        model.extend(new.plain.tolist())
+        assert all(np.array_equal(a, b) for a, b in zip(snapshot, (part.lo, part.hi, part.plain)))
+        assert len(queue) == len(model)
+        if not len(queue):
+            break

@@ -184,3 +184,26 @@ def test_the_mjcf_panda_on_a_slow_cycle_is_proved_with_the_defaults():
 def test_the_urdf_panda_with_armature_on_a_slow_cycle_is_proved_with_the_defaults():
     out = _certify("panda_armature_slow.toml")
     assert out["verdict"] == "proved" and out["m1"] == pytest.approx(0.1)
+
+
+@needs_mujoco
+@needs_robots
+def test_the_mjcf_and_urdf_pandas_carry_the_payload_at_the_same_point():
+    """The MJCF example's payload (10.34 cm along the hand body's z, borrowed from the URDF's
+    panda_hand_tcp) sits where the URDF's does: the same point on the last body, the same
+    B = dM/dm, and M alike (both with armature 0.1) to 1e-10."""
+    from gainbench.design.files import load_design
+
+    mjcf = load_design(EXAMPLES / "panda_mjcf_slow.toml").robot
+    urdf = load_design(EXAMPLES / "panda_armature_slow.toml").robot
+    assert mjcf.payload.load.body == urdf.payload.load.body == 6
+    np.testing.assert_allclose(mjcf.payload.load.point, urdf.payload.load.point, atol=1e-12)
+    d_mjcf, d_urdf = build_dynamics(mjcf), build_dynamics(urdf)
+    rng = np.random.default_rng(5)
+    for _ in range(10):
+        q = rng.uniform(-np.pi, np.pi, 7)
+        B_mjcf = np.array(d_mjcf.M(q, 1.0)) - np.array(d_mjcf.M(q, 0.0))
+        B_urdf = np.array(d_urdf.M(q, 1.0)) - np.array(d_urdf.M(q, 0.0))
+        np.testing.assert_allclose(B_mjcf, B_urdf, atol=1e-12)
+        M_urdf = np.array(d_urdf.M(q, 2.0))
+        assert np.abs(np.array(d_mjcf.M(q, 2.0)) - M_urdf).max() <= 1e-10 * np.abs(M_urdf).max()

@@ -380,6 +380,11 @@ def _sdp_margin(K: np.ndarray) -> tuple[float, str]:
         return -math.inf, f"the SDP solver failed ({type(exc).__name__}: {exc}): no margin"
 
 
+NEAR_SINGULAR = 0.01
+"""A best-found lambda_min(M) below this fraction of m2 is near singular: a failing m1 then says
+what armature would do (the Panda without it: 0.0038 against 14.4)."""
+
+
 def model_conditions(b: ModelBounds) -> list[Condition]:
     """What the model bounds must satisfy before the theorem can be applied: finite numbers,
     and a positive guaranteed m1 (Property 3). When m1 is not positive only because its
@@ -407,6 +412,10 @@ def model_conditions(b: ModelBounds) -> list[Condition]:
         if b.m1 <= 0 < refined.sampled:
             detail += (": the guaranteed bound is too loose to certify; refine it with a smaller "
                        "[certificate] tolerance or a larger refine_cells")
+            if refined.sampled < NEAR_SINGULAR * b.m2 and "armature" not in b.methods.get("m1", ""):
+                detail += (f"; M is near singular (its smallest eigenvalue below {NEAR_SINGULAR:.0%} of m2), as "
+                           "an arm's wrist is without its motors' rotor inertia: [robot] armature (kg m^2 per "
+                           "joint) puts min(armature) under m1")
     out.append(Condition("m1_positive", "Property 3: m1 > 0 (M(q) positive definite, guaranteed)",
                          m1_ok, b.m1 if math.isfinite(b.m1) else -1.0, detail))
     return out
@@ -611,5 +620,5 @@ def certify(design: Design, spec: CertificateSpec | None = None, requirement: Re
                        ball_in_region, tuple(notes), sdp, times.text)
 
 
-__all__ = ["Certificate", "Condition", "LOOSE_HINTS", "Requirement", "VERDICTS", "best_constants", "certify",
+__all__ = ["Certificate", "Condition", "LOOSE_HINTS", "NEAR_SINGULAR", "Requirement", "VERDICTS", "best_constants", "certify",
            "damping_condition", "hypotheses", "meets", "model_conditions", "quality_population"]

@@ -207,3 +207,26 @@ def test_the_mjcf_and_urdf_pandas_carry_the_payload_at_the_same_point():
         np.testing.assert_allclose(B_mjcf, B_urdf, atol=1e-12)
         M_urdf = np.array(d_urdf.M(q, 2.0))
         assert np.abs(np.array(d_mjcf.M(q, 2.0)) - M_urdf).max() <= 1e-10 * np.abs(M_urdf).max()
+
+
+def test_a_near_singular_m1_failure_points_to_the_armature():
+    """m1 fails and the best found lambda_min(M) is below NEAR_SINGULAR of m2: the condition's
+    detail names [robot] armature; with the armature floor already in m1 it does not."""
+    from gainbench.design.certificate import NEAR_SINGULAR, model_conditions
+    from gainbench.design.refine import RefinedBound
+    from gainbench.sim.robot import paper_two_link
+    from gainbench.sim.trajectory import paper_trajectory
+
+    b = model_bounds(paper_two_link(), paper_trajectory(), Scenario(horizon=10.0, dt=0.001),
+                     UncertaintySet(0.0, 1.0, 0.5), "tight")
+    near = 0.5 * NEAR_SINGULAR * b.m2
+    failing = replace(b, m1=-1.0, refinement={**b.refinement, "m1": RefinedBound(-1.0, near, 10, False, 10)})
+    (m1,) = [c for c in model_conditions(failing) if c.key == "m1_positive"]
+    assert not m1.holds and "[robot] armature" in m1.detail
+    geared = replace(failing, methods={**b.methods, "m1": "the armature floor 0.001 kg m^2 ..."})
+    (m1,) = [c for c in model_conditions(geared) if c.key == "m1_positive"]
+    assert not m1.holds and "[robot] armature" not in m1.detail
+    roomy = replace(failing, refinement={**b.refinement, "m1": RefinedBound(-1.0, 2 * NEAR_SINGULAR * b.m2, 10,
+                                                                              False, 10)})
+    (m1,) = [c for c in model_conditions(roomy) if c.key == "m1_positive"]
+    assert "[robot] armature" not in m1.detail

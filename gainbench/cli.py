@@ -89,19 +89,24 @@ def _count_flag(flag: str, value: int | None, most: int) -> int | None:
     return value
 
 
-def _wall_limit(seconds: float | None) -> None:
-    """Arm ``--wall-limit``: past it the command stops with exit 1, never with a result."""
+def _wall_limit(seconds: float | None) -> list[_WallLimit]:
+    """Arm ``--wall-limit``: past it the command stops with exit 1, never with a result. Returns
+    the list the limit's exception is put in when it fires: raised from inside a C call (ctypes,
+    CasADi) it can come back wrapped in another exception, which the caller then replaces."""
+    fired: list[_WallLimit] = []
     if seconds is None:
-        return
+        return fired
     if not (math.isfinite(seconds) and seconds > 0):
         raise ConfigError("--wall-limit", "a positive number of seconds", seconds)
 
     def stop(signum, frame):
-        raise _WallLimit(f"certify stopped: --wall-limit {seconds:g} s reached before the certificate was finished "
-                         "(a guard, not a budget: no result is given; the work budgets are [certificate] "
-                         "refine_cells and sdp_solves)")
+        fired.append(_WallLimit(f"certify stopped: --wall-limit {seconds:g} s reached before the certificate was "
+                                "finished (a guard, not a budget: no result is given; the work budgets are "
+                                "[certificate] refine_cells and sdp_solves)"))
+        raise fired[0]
     signal.signal(signal.SIGALRM, stop)
     signal.setitimer(signal.ITIMER_REAL, seconds)
+    return fired
 
 
 def _certify(args: argparse.Namespace) -> int:
@@ -110,7 +115,7 @@ def _certify(args: argparse.Namespace) -> int:
 
     refine_cells = _count_flag("--refine-cells", args.refine_cells, REFINE_CELLS_MAX)
     sdp_solves = _count_flag("--sdp-solves", args.sdp_solves, SDP_SOLVES_MAX)
-    _wall_limit(args.wall_limit)
+    fired = _wall_limit(args.wall_limit)
     design = load_design(args.file)
     try:
         spec = design.certificate_spec()
@@ -124,6 +129,10 @@ def _certify(args: argparse.Namespace) -> int:
         spec = replace(spec, sdp_solves=sdp_solves)
     try:
         cert = certify(design, spec)
+    except BaseException as exc:
+        if fired and exc is not fired[0]:  # the limit's exception, wrapped by a C call it interrupted
+            raise fired[0] from None
+        raise
     finally:
         if args.wall_limit is not None:
             signal.setitimer(signal.ITIMER_REAL, 0)

@@ -122,3 +122,26 @@ def test_the_wall_limit_stops_with_exit_1_and_no_result(tmp_path, monkeypatch, c
     assert code == 1 and captured.out == ""
     assert "--wall-limit 0.5 s" in captured.err
     assert main(["certify", str(ROOT / "examples" / "paper_linear.toml"), "--wall-limit", "-1"]) == 2
+
+
+def test_the_wall_limit_wrapped_by_a_c_call_still_stops_with_exit_1(monkeypatch, capsys):
+    """The limit's exception raised inside a ctypes call comes back as a ctypes.ArgumentError
+    (seen once in CI): certify still stops with exit 1 and the limit's message, no traceback."""
+    import ctypes
+    import time
+
+    import gainbench.design.certificate as certificate
+    from gainbench import cli
+
+    def interrupted_in_c(design, spec):
+        try:
+            time.sleep(30)  # the alarm fires here
+        except cli._WallLimit as exc:
+            raise ctypes.ArgumentError(f"argument 2: {type(exc).__name__}: {exc}") from None
+        raise AssertionError("the wall limit did not fire")
+
+    monkeypatch.setattr(certificate, "certify", interrupted_in_c)
+    code = cli.main(["certify", str(ROOT / "examples" / "paper_linear.toml"), "--wall-limit", "0.2"])
+    captured = capsys.readouterr()
+    assert code == 1 and captured.out == ""
+    assert "--wall-limit 0.2 s" in captured.err and "ArgumentError" not in captured.err

@@ -35,13 +35,12 @@ import ctypes
 import platform
 from collections import OrderedDict
 from dataclasses import dataclass
-from functools import lru_cache
 from pathlib import Path
 
 import casadi as ca
 import numpy as np
 
-from ..sim.compile import optional_library
+from ..sim.compile import loaded_once, optional_library
 
 from .affine import UNIT_ROUNDOFF, AffineEnclosure, affine_enclose
 
@@ -796,7 +795,7 @@ def prepare_kernel() -> bool:
     return _kernel() is not None and _point_kernel() is not None
 
 
-@lru_cache(maxsize=1)
+@loaded_once
 def _kernel():
     """The kernel's two entry points (walk, finish), typed; None without a C compiler."""
     lib = kernel_library()
@@ -828,7 +827,7 @@ def point_library() -> ctypes.CDLL | None:
     return optional_library(_POINT_LIBRARY, POINT_SOURCE, FLAGS + isa_flags())
 
 
-@lru_cache(maxsize=1)
+@loaded_once
 def _point_kernel():
     """The point evaluator's entry point, typed; None without a C compiler."""
     lib = point_library()

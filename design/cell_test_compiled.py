@@ -78,11 +78,10 @@ from __future__ import annotations
 
 import ctypes
 from dataclasses import dataclass
-from functools import lru_cache
 
 import numpy as np
 
-from ..sim.compile import optional_library
+from ..sim.compile import loaded_once, optional_library
 
 from .affine import AffineEnclosure
 from .affine_compiled import FLAGS, isa_flags
@@ -503,7 +502,7 @@ def cell_test_library() -> ctypes.CDLL | None:
     return optional_library(_LIBRARY, CELL_TEST_SOURCE, CELL_TEST_FLAGS + isa_flags())
 
 
-@lru_cache(maxsize=1)
+@loaded_once
 def _entry():
     """The kernel's entry point, typed; None without a C compiler."""
     lib = cell_test_library()

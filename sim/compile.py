@@ -298,6 +298,34 @@ def optional_library(name: str, source: str, flags: tuple[str, ...]) -> ctypes.C
     return load_library(name, source, flags)
 
 
+def loaded_once(load: Callable[[], object]) -> Callable[[], object]:
+    """``load`` called until it gives something, then that kept: a library's typed entry points,
+    loaded once per process, but a None (no C compiler at that moment, e.g. a test that hid it)
+    never kept, so a compiler found later is used.
+
+    Parameters
+    ----------
+    load : callable
+        Loads the entry points, or returns None without a compiler.
+
+    Returns
+    -------
+    callable
+        The same, remembering its first result that is not None.
+    """
+    kept: list = []
+
+    def once():
+        if not kept:
+            value = load()
+            if value is None:
+                return None
+            kept.append(value)
+        return kept[0]
+    once.__doc__, once.__name__ = load.__doc__, load.__name__
+    return once
+
+
 def _key(*parts: str) -> str:
     """The SHA-256 of the parts, one a line: a library's cache key."""
     return hashlib.sha256("\n".join(parts).encode()).hexdigest()
@@ -424,4 +452,4 @@ def _unwritable(folder: Path, exc: OSError) -> EnvironmentFault:
 
 __all__ = ["CompiledFunction", "DEFAULT_FLAGS", "ENV_VAR", "FILE_MODE", "LIBRARY_NAME", "RECORD_SUFFIX", "cache_dir",
            "clear_compiled", "compiled_held", "find_compiler",
-           "generate_source", "load_compiled", "load_library", "optional_library", "use_cache_dir"]
+           "generate_source", "load_compiled", "load_library", "loaded_once", "optional_library", "use_cache_dir"]

@@ -92,3 +92,23 @@ def test_evaluator_checks_the_points_shape():
     fn = SymmetricMatrixFunction(lambda x: ca.diag(x), 3)
     with pytest.raises(ValueError):
         evaluate_compiled(fn.value, np.zeros((4, 2)))
+
+
+def test_a_moment_without_a_compiler_is_not_remembered(monkeypatch):
+    """With no compiler (CC empty) the evaluator says None; once the compiler is back it
+    evaluates again: a None is never kept for the rest of the process (in one CI run a test that
+    hid the compiler left every later point evaluation in that worker on None)."""
+    from gainbench.sim.compile import loaded_once
+
+    x = ca.SX.sym("x", 2)
+    fn = ca.Function("f", [x], [ca.sin(x[0]) * x[1]])
+    points = np.array([[0.5, 2.0], [1.0, -1.0]])
+    calls = []
+    probe = loaded_once(lambda: calls.append(1) or (None if len(calls) < 3 else "loaded"))
+    assert probe() is None and probe() is None and probe() == "loaded" and probe() == "loaded" and len(calls) == 3
+    with monkeypatch.context() as m:
+        m.setenv("CC", "")
+        hidden = evaluate_compiled(fn, points)  # None if this is the first use in the process
+    found = evaluate_compiled(fn, points)
+    assert found is not None and hidden is None or np.array_equal(hidden, found)
+    np.testing.assert_array_equal(found[:, 0], np.sin(points[:, 0]) * points[:, 1])

@@ -6,6 +6,8 @@ import os
 import stat
 from pathlib import Path
 
+from .errors import ConfigError
+
 
 class UnreadableFile(Exception):
     """Why an input file cannot be read: the message is what was found (for ConfigError's "got");
@@ -54,6 +56,37 @@ def read_regular_file(path: str | Path, limit: int) -> bytes:
             os.close(fd)
 
 
+def read_robot_file(path: str | Path, key: str, kind: str, limit: int) -> bytes:
+    """A robot file's bytes (``kind``: "URDF", "MJCF") for the design key ``key``, or a ConfigError
+    naming the key and what was expected: a regular, readable file of at most ``limit`` bytes.
+
+    Parameters
+    ----------
+    path : str or Path
+        The file.
+    key : str
+        The design key that named it (``robot.urdf``, ``robot.mjcf``).
+    kind : str
+        The format, for the message.
+    limit : int
+        The most bytes accepted.
+
+    Returns
+    -------
+    bytes
+        Its contents.
+    """
+    try:
+        raw = read_regular_file(path, limit)
+    except UnreadableFile as exc:
+        raise ConfigError(key, f"a regular {kind} file" if exc.special else f"a readable {kind} file",
+                          f"{path}: {exc}") from None
+    if len(raw) > limit:
+        raise ConfigError(key, f"a{'n' if kind[0] in 'AEFHILMNORSX' else ''} {kind} file of at most "
+                          f"{limit // 2**20} MiB", str(path))
+    return raw
+
+
 def _kind(mode: int) -> str:
     """What a file that is not regular is, as a message's "got"."""
     if stat.S_ISDIR(mode):
@@ -64,4 +97,4 @@ def _kind(mode: int) -> str:
         return "a device, not a regular file"
     return "not a regular file"
 
-__all__ = ["UnreadableFile", "read_regular_file"]
+__all__ = ["UnreadableFile", "read_regular_file", "read_robot_file"]

@@ -36,7 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import ConfigError
-from .input_files import UnreadableFile, read_regular_file
+from .input_files import read_robot_file
 from .robot import Friction, INERTIA_MAX, LENGTH_MAX, MASS_MAX
 from .urdf import UrdfArm, arm_from_model
 from .urdf_parse import Inertial, Limits, Pose, UrdfJoint, UrdfLink, UrdfModel, quoted
@@ -89,13 +89,7 @@ def _mujoco():
 
 def _compile(path: Path):
     """MuJoCo's compiled model of a regular MJCF file of at most MAX_MJCF_BYTES."""
-    try:
-        raw = read_regular_file(path, MAX_MJCF_BYTES)
-    except UnreadableFile as exc:
-        raise ConfigError(KEY, "a regular MJCF file" if exc.special else "a readable MJCF file",
-                          f"{path}: {exc}") from None
-    if len(raw) > MAX_MJCF_BYTES:
-        raise ConfigError(KEY, f"an MJCF file of at most {MAX_MJCF_BYTES // 2**20} MiB", str(path))
+    raw = read_robot_file(path, KEY, "MJCF", MAX_MJCF_BYTES)
     mujoco = _mujoco()
     try:
         return mujoco.MjModel.from_xml_path(str(path))

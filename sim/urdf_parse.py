@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import ConfigError, shorten
-from .input_files import UnreadableFile, read_regular_file
+from .input_files import read_robot_file
 from .robot import INERTIA_MAX, LENGTH_MAX, MASS_MAX
 from .schema import MAGNITUDE
 
@@ -365,13 +365,7 @@ def read_urdf(path: Path, key: str) -> UrdfModel:
     UrdfModel
         The model.
     """
-    try:
-        raw = read_regular_file(path, MAX_URDF_BYTES)
-    except UnreadableFile as exc:
-        raise ConfigError(key, "a regular URDF file" if exc.special else "a readable URDF file",
-                          f"{path}: {exc}") from None
-    if len(raw) > MAX_URDF_BYTES:
-        raise ConfigError(key, f"a URDF file of at most {MAX_URDF_BYTES // 2**20} MiB", str(path))
+    raw = read_robot_file(path, key, "URDF", MAX_URDF_BYTES)
     try:
         text = raw.decode("utf-8-sig")
     except UnicodeDecodeError:

@@ -61,6 +61,9 @@ class Requirement:
     (rad, per joint): the SDP ultimate bound (``design.ultimate``) proved, from an invariant set
     holding the design's own initial error, and at most this on every joint; it costs an SDP
     solve per design, so a campaign checks it on its finalists, not in the screening.
+    ``position_from_start``: whether that SDP invariant set must hold the design's own initial
+    error (True, the default); False asks only for the ultimate bound (a baseline whose own
+    invariant set misses its initial error asks no more of a candidate than it has itself).
     """
 
     verdict: str | None = None
@@ -68,6 +71,7 @@ class Requirement:
     max_r: float = math.inf
     damping_margin: float = 0.0
     max_position_bound: tuple[float, ...] | None = None
+    position_from_start: bool = True
 
     def __post_init__(self) -> None:
         if self.max_position_bound is not None:  # read back from JSON as a list
@@ -93,10 +97,11 @@ class Requirement:
     def stronger(self, other: "Requirement") -> "Requirement":
         """Both requirements at once."""
         verdict = max((v for v in (self.verdict, other.verdict) if v), key=VERDICTS.index, default=None)
-        bounds = [b for b in (self.max_position_bound, other.max_position_bound) if b is not None]
-        position = tuple(min(pair) for pair in zip(*bounds)) if bounds else None
+        asking = [r for r in (self, other) if r.max_position_bound is not None]
+        position = tuple(min(pair) for pair in zip(*(r.max_position_bound for r in asking))) if asking else None
+        from_start = any(r.position_from_start for r in asking) if asking else True
         return Requirement(verdict, max(self.min_mu, other.min_mu), min(self.max_r, other.max_r),
-                           max(self.damping_margin, other.damping_margin), position)
+                           max(self.damping_margin, other.damping_margin), position, from_start)
 
     def describe(self) -> str:
         parts = [f"verdict {self.verdict} or better"] if self.verdict else []
@@ -107,7 +112,9 @@ class Requirement:
         if self.damping_margin > 0:
             parts.append(f"k_d1 >= {1 + self.damping_margin:g} delta_C")
         if self.max_position_bound is not None:
-            parts.append(f"SDP ultimate bound |q~_i| <= {list(self.max_position_bound)} rad")
+            bound = ", ".join(f"{b:.4g}" for b in self.max_position_bound)
+            parts.append(f"SDP ultimate bound |q~_i| <= ({bound}) rad"
+                         + (", its invariant set holding the initial error" if self.position_from_start else ""))
         return ", ".join(parts) or "none"
 
 
@@ -469,15 +476,16 @@ def meets(cert: "Certificate", requirement: Requirement) -> tuple[bool, list[str
     if requirement.damping_margin > 0 and not cert.gains.k_d1 >= (1 + requirement.damping_margin) * cert.bounds.delta_C:
         misses.append(f"k_d1 {cert.gains.k_d1:.4g} < (1 + {requirement.damping_margin:g}) delta_C")
     if requirement.max_position_bound is not None:
-        misses.extend(_position_misses(cert.ultimate, requirement.max_position_bound))
+        misses.extend(_position_misses(cert.ultimate, requirement.max_position_bound, requirement.position_from_start))
     return not misses, misses
 
 
-def _position_misses(sdp: "UltimateBound | None", limits: tuple[float, ...]) -> list[str]:
-    """Why an SDP ultimate bound does not meet ``limits`` (nothing when it does)."""
+def _position_misses(sdp: "UltimateBound | None", limits: tuple[float, ...], from_start: bool = True) -> list[str]:
+    """Why an SDP ultimate bound does not meet ``limits`` (nothing when it does); ``from_start``:
+    its invariant set must hold the initial error."""
     if sdp is None or not sdp.feasible or sdp.position_bound is None:
         return ["no SDP ultimate bound proved" + (f" ({sdp.notes[0]})" if sdp is not None and sdp.notes else "")]
-    if not sdp.contains_initial_error:
+    if from_start and not sdp.contains_initial_error:
         return ["the SDP invariant set does not hold the initial error"]
     over = [f"joint {i + 1}: {b:.4g} > {m:.4g}" for i, (b, m) in enumerate(zip(sdp.position_bound, limits))
             if not b <= m]

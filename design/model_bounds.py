@@ -138,7 +138,8 @@ def model_bounds(robot: RobotSpec, trajectory: Trajectory, scenario: Scenario, u
 def _bounds_scenario(scenario: Scenario) -> Scenario:
     """Only the horizon, friction and disturbance enter the model bounds: one cache entry for
     scenarios that differ elsewhere (torque limits, payload, sampling)."""
-    return replace(scenario, torque_limits=None, torque_tolerance=0.0, saturate=False, tail_start=None,
+    return replace(scenario, torque_limits=None, torque_tolerance=0.0, torque_margin=0.0,
+                   saturate=False, tail_start=None,
                    sampling=None, noise=None, payload=scenario.payload_nominal, q0=None, v0=None,
                    horizon=scenario.steps * scenario.plant_dt, dt=scenario.plant_dt)
 

@@ -8,6 +8,7 @@ matplotlib (seconds), which ``gainbench --help`` and the other commands should n
 from __future__ import annotations
 
 import argparse
+import ctypes
 import json
 import math
 import os
@@ -68,10 +69,11 @@ def _simulate(args: argparse.Namespace) -> int:
         peaks = [p if math.isfinite(u0) else None for p, u0 in zip(result.peak_torque, result.initial_torque)]
         out = {"design": design.name, "family": design.family.name, **result.to_dict(), "peak_torque": peaks,
                "converged": converged(result, TAIL_TOLERANCE), "tail_tolerance": TAIL_TOLERANCE,
+               "torque_tolerance": design.scenario.torque_tolerance, "torque_allowed": design.scenario.allowed_torque(),
                "wall_ms": wall * 1e3, "compiled": simulator.compiled}
         _say(json.dumps(out, indent=2, allow_nan=False))
     else:
-        _say(_summary(design.name, design.family.name, result, wall, TAIL_TOLERANCE))
+        _say(_summary(design.name, design.family.name, result, wall, TAIL_TOLERANCE, design.scenario))
         if args.plot:
             _say(f"plot written to {args.plot}")
     return 0
@@ -331,10 +333,11 @@ def _fmt(values) -> str:
     return "[" + ", ".join(f"{v:.4g}" for v in values) + "]"
 
 
-def _summary(name: str, family: str, r, wall: float, tail_tolerance: float | None = None) -> str:
+def _summary(name: str, family: str, r, wall: float, tail_tolerance: float | None = None, scenario=None) -> str:
     """The run in words that follow from its numbers: "converged" as ``sim.simulator.converged``
     decides it with ``tail_tolerance`` rad (default ``TAIL_TOLERANCE``); a peak torque after a
-    non-finite one is unknown (nan), never the 0 a NaN-blind maximum gives."""
+    non-finite one is unknown (nan), never the 0 a NaN-blind maximum gives; the torque limits with
+    the tolerance they were held to (``scenario``'s), and by how much a joint exceeds them."""
     from .sim.simulator import TAIL_TOLERANCE, converged  # loaded already: ``r`` is its result
 
     tolerance = TAIL_TOLERANCE if tail_tolerance is None else tail_tolerance
@@ -351,12 +354,27 @@ def _summary(name: str, family: str, r, wall: float, tail_tolerance: float | Non
         f"horizon {r.horizon} s, dt {r.dt} s",
         f"  ISE {r.ise:.6g}   IAE {r.iae:.6g}   ITAE {r.itae:.6g}",
         f"  initial torque {_fmt(r.initial_torque)} N m   peak torque {_fmt(peaks)} N m",
-        f"  torque limits {_fmt(r.torque_limits) if r.torque_limits else 'none'}: "
-        f"{'held' if r.torque_limits_ok else 'EXCEEDED'}",
+        f"  torque limits {_torque_limits_text(r, scenario)}",
         f"  tail max |error| (t >= {r.tail_start} s) {_fmt(r.tail_max_error)} rad   final |error| {_fmt(r.final_error)} rad",
         f"  {state}; simulated in {wall * 1e3:.2f} ms",
     ]
     return "\n".join(lines)
+
+
+def _torque_limits_text(r, scenario) -> str:
+    """The limits, the tolerance they were held to, and held / by how much each joint exceeds."""
+    if not r.torque_limits:
+        return "none"
+    tolerance = scenario.torque_tolerance if scenario is not None else 0.0
+    allowed = (scenario.allowed_torque() if scenario is not None else None) or r.torque_limits
+    text = _fmt(r.torque_limits) + " N m"
+    if tolerance:
+        text += f" (tolerance {tolerance * 100:g} %: at most {_fmt(allowed)} N m)"
+    if r.torque_limits_ok:
+        return text + ": held"
+    over = [f"joint {j}: {p:.6g} > {a:.6g} N m by {(p / a - 1) * 100:.3g} %"
+            for j, (p, a) in enumerate(zip(r.peak_torque, allowed), 1) if not p <= a]
+    return text + ": EXCEEDED" + (f" ({'; '.join(over)})" if over else "")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -460,8 +478,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("gainbench: interrupted", file=sys.stderr)
         return 130
-    except SystemError as exc:  # Ctrl-C inside a CasADi call comes back wrapped
-        if not isinstance(exc.__cause__, KeyboardInterrupt):
+    except (SystemError, ctypes.ArgumentError) as exc:  # Ctrl-C inside a CasADi or ctypes call comes back wrapped
+        if not isinstance(exc.__cause__ or exc.__context__, KeyboardInterrupt):
             raise
         print("gainbench: interrupted", file=sys.stderr)
         return 130

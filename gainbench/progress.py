@@ -4,7 +4,8 @@ from __future__ import annotations
 import sys
 
 from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress as Bars, TextColumn, TimeElapsedColumn
+from rich.progress import (BarColumn, MofNCompleteColumn, Progress as Bars, TextColumn, TimeElapsedColumn,
+                           TimeRemainingColumn)
 
 from .optimize.progress import Lines, Progress, Silent
 
@@ -19,7 +20,8 @@ class RichProgress:
     def __init__(self):
         self.console = Console(stderr=True)
         self.bars = Bars(TextColumn("[bold]{task.description:<18}"), BarColumn(), MofNCompleteColumn(),
-                         TextColumn("{task.fields[unit]}"), TimeElapsedColumn(), console=self.console, transient=False)
+                         TextColumn("{task.fields[unit]}"), TimeElapsedColumn(), TimeRemainingColumn(),
+                         TextColumn("{task.fields[status]}"), console=self.console, transient=False)
         self.started = False
         self.task = None
 
@@ -37,14 +39,26 @@ class RichProgress:
         if not self.started:
             self.bars.start()
             self.started = True
-        self.task = self.bars.add_task(name, total=total, unit=unit)
+        self.task = self.bars.add_task(name, total=total, unit=unit, status="")
 
     def advance(self, amount: int = 1) -> None:
         if self.task is not None:
             self.bars.advance(self.task, amount)
 
+    def status(self, text: str) -> None:
+        if self.task is not None:
+            self.bars.update(self.task, status=text)
+
     def event(self, text: str) -> None:
         self.console.print(f"  {text}", highlight=False)
+
+    def interrupted(self) -> None:
+        if self.task is not None:
+            task = self.bars.tasks[self.task]
+            self.bars.update(self.task, description=f"{task.description} (interrupted)")
+            self.console.print(f"  interrupted after {int(task.completed)} {task.fields.get('unit', '')}",
+                               highlight=False)
+        self.task = None
 
     def close(self) -> None:
         self._end()

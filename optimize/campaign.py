@@ -149,6 +149,7 @@ class _Run:
         self.optimizer = None if self.finished else make_optimizer(campaign.optimizer, search.dim,
                                                                    run_seed(seed, index), x0)
         self.evaluations, self.generation, self.certified_seen = 0, 0, False
+        self.best_objective = math.inf  # the best feasible objective told so far
         self.status, self.message = "done", "budget used"
         self.patience = max(5 * campaign.optimizer.popsize, self.budget // 10)
         self.started = time.perf_counter()
@@ -183,6 +184,7 @@ class _Run:
 
     def _tell(self, U: np.ndarray, records: list[Evaluation], bar: Progress) -> None:
         self.optimizer.tell(U, np.array([r.fitness for r in records]))
+        self.best_objective = min([self.best_objective] + [r.objective for r in records if r.feasible])
         self.evaluations += len(U)
         self.generation += 1
         bar.advance(len(U))
@@ -231,7 +233,7 @@ def _run_all(store: Store, campaign: Campaign, population: _Population, lanes: i
              pairs: list, interrupts: Interrupts) -> None:
     """Advance up to ``lanes`` runs together until every run is finished (or Ctrl-C, between
     two generations)."""
-    waiting, active = list(pairs), []
+    waiting, active, best = list(pairs), [], {}
     try:
         while waiting or active:
             interrupts.check()
@@ -251,6 +253,10 @@ def _run_all(store: Store, campaign: Campaign, population: _Population, lanes: i
                 failed = [records for records in results if isinstance(records, BaseException)]
                 if failed:
                     raise _environment_fault(failed[0])
+            for run in active:
+                best[run.search.name] = min(best.get(run.search.name, math.inf), run.best_objective)
+            progress.status("best so far " + ", ".join(f"{name} {value:.5g}" if math.isfinite(value) else
+                                                       f"{name} none feasible" for name, value in best.items()))
             for run in [r for r in active if r.finished]:
                 active.remove(run)
                 progress.event(run.describe())
@@ -377,6 +383,9 @@ def _run_locked(campaign: Campaign, folder: Path, workers: int | None, backend: 
             sink.phase("re-checks", len(campaign.checks) * len(campaign.families), unit="checks")
             _run_checks(store, campaign, sink)
         store.set_meta("finished_at", repr(time.time()))
+    except KeyboardInterrupt:
+        sink.interrupted()
+        raise
     finally:
         sink.close()
         if pool is not None:
@@ -400,17 +409,25 @@ def _start(search: FamilySearch) -> np.ndarray | None:
     return None
 
 
+ROUNDING = 1e-9
+"""The relative slack on the baseline's rate and radius: the search starts at the baseline, and
+decoding its unit-cube point perturbs the gains at 1e-15, which must not make the baseline miss
+its own requirement."""
+
+
 def _as_strong_as_baseline(campaign: Campaign, search: FamilySearch) -> Requirement:
-    """The baseline's verdict, and its rate and radius as the screening computes them (the same
-    grid and pattern search every candidate is judged by), so the baseline meets its own
-    requirement exactly and a candidate passes only by being at least as good."""
+    """Every claim of the baseline's own certificate: its verdict, its rate and radius as the
+    screening computes them (the same grid and pattern search every candidate is judged by), so
+    the baseline meets its own requirement and a candidate passes only by being at least as
+    good, and its SDP ultimate bound (per joint, its invariant set holding the initial error if
+    the baseline's does), which the campaign checks on its finalists."""
     from ..design.certificate import quality_population
     from ..design.enclosures import potentials_population
     from ..design.gain_bounds import gain_bounds_population
 
     study, theta = campaign.study, np.asarray(search.baseline.theta, float)[None, :]
-    # Theorem 1 alone: the screening judges candidates by it (an SDP-proved baseline would ask
-    # every regional candidate for a proof the screening cannot give)
+    # the screening judges candidates by Theorem 1 alone (an SDP-proved baseline would ask every
+    # regional candidate for a proof the screening cannot give): the verdict without the SDP
     paper = certify(study.design(search.family, theta[0]), study.certificate, ultimate=False)
     if paper.verdict == "failed":
         return Requirement()
@@ -419,13 +436,17 @@ def _as_strong_as_baseline(campaign: Campaign, search: FamilySearch) -> Requirem
     gains = gain_bounds_population(search.family, theta, study.certificate.region)
     quality = quality_population(judge.bounds, gains, potentials_population(search.family, theta, e0), e0, ed0,
                                  Requirement(), study.certificate.region)
-    return Requirement(paper.verdict, float(quality["mu"][0]), float(quality["r"][0]))
+    sdp = certify(study.design(search.family, theta[0]), study.certificate).ultimate
+    proved = sdp is not None and sdp.feasible and sdp.position_bound is not None
+    return Requirement(paper.verdict, float(quality["mu"][0]) * (1 - ROUNDING), float(quality["r"][0]) * (1 + ROUNDING),
+                       max_position_bound=tuple(float(b) for b in sdp.position_bound) if proved else None,
+                       position_from_start=bool(sdp.contains_initial_error) if proved else True)
 
 
 def _requirements(store: Store, campaign: Campaign) -> dict[str, Requirement]:
     """Each family's certificate requirement, resolved once and stored: the explicit
-    [family.require] values, and with ``at_least = "baseline"`` the baseline's own certificate
-    (verdict or better, mu no smaller, r no larger) on top."""
+    [family.require] values, and with ``at_least = "baseline"`` every claim of the baseline's own
+    certificate on top (``_as_strong_as_baseline``)."""
     stored = store.meta("requirements")
     if stored is not None:
         return {name: Requirement(**{k: (math.inf if v is None and k == "max_r" else v) for k, v in values.items()})
@@ -479,15 +500,24 @@ def _run_checks(store: Store, campaign: Campaign, progress: Progress) -> None:
 
 def _export(store: Store, campaign: Campaign, folder: Path, progress: Progress,
             requirements: dict[str, Requirement]) -> None:
+    """Certify each family's finalists, export the best design that meets its requirement (the
+    baseline when no searched design beats it), and store its certificates."""
     from .export import write_design
 
     study = campaign.study
     for search in campaign.families:
         requirement = requirements.get(search.name, Requirement())
-        finalists = store.ranked(search.name, FINALISTS if requirement.max_position_bound is not None else 1)
-        if not finalists:
+        baseline = store.baseline(search.name)
+        finalists = _finalists(store, search.name, requirement, baseline)
+        found = _first_meeting(study, search, requirement, finalists) if finalists else None
+        beaten = found is not None and found[2] and (baseline is None or not baseline.feasible
+                                                     or found[0].record.objective < baseline.objective)
+        if not beaten and _keep_baseline(store, campaign, folder, search, requirement, progress, found):
             continue
-        best, cert, ok, misses, tried = _first_meeting(study, search, requirement, finalists)
+        if found is None:
+            progress.event(f"{search.name}: no feasible design in {store.count(search.name)} evaluations")
+            continue
+        best, cert, ok, misses, tried = found
         theta = np.array(best.record.theta)
         record = {**cert.to_dict(), "requirement": requirement.describe(), "meets_requirement": ok,
                   "requirement_misses": misses, "damping_margin": _damping(cert), "eval_id": best.eval_id,
@@ -500,12 +530,87 @@ def _export(store: Store, campaign: Campaign, folder: Path, progress: Progress,
         write_design(folder / f"best_{search.name}.toml", campaign, search, theta, best, cert.certified)
         progress.advance(1)
         progress.event(f"{search.name}: best design {cert.verdict} ({cert.scope}), mu {cert.mu:.3g}, r {cert.r:.3g}"
+                       + (f" (finalist {tried} of those certified)" if tried > 1 and ok else "")
                        + ("" if ok else f"; misses its requirement: {'; '.join(misses)}"))
 
 
 FINALISTS = 20
-"""How many of a family's best feasible designs are certified, best first, to find one that
+"""How many of a family's feasible designs are certified, best first, to find the best one that
 meets a requirement the screening cannot check (the SDP ultimate bound's max_position_bound)."""
+
+LEADERS = 4
+"""Of the finalists, how many are the very best designs; the others are spread over the range of
+objectives up to the baseline's (``_finalists``)."""
+
+
+def _finalists(store: Store, family: str, requirement: Requirement, baseline: Evaluation | None) -> list:
+    """The designs certified at the end, best first: the best one alone when the screening
+    checked the whole requirement; else ``FINALISTS`` distinct designs, the ``LEADERS`` best and
+    the rest at objectives spread evenly from the best to the baseline's (the best designs of a
+    search are near copies of one another, and a bound the screening did not see, such as the
+    SDP's, is more often met further from the optimum, toward the baseline that meets it)."""
+    if requirement.max_position_bound is None:
+        return store.ranked(family, 1)
+    pool, seen = [], set()
+    for candidate in store.ranked(family, store.count(family, feasible=True)):
+        key = tuple(round(x, 9) for x in candidate.record.theta)
+        if key not in seen:
+            seen.add(key)
+            pool.append(candidate)
+    if baseline is not None and baseline.feasible:
+        pool = [c for c in pool if c.record.objective < baseline.objective] or pool[:1]
+    if len(pool) <= FINALISTS:
+        return pool
+    objectives = np.array([c.record.objective for c in pool])
+    top = objectives[-1] if baseline is None or not baseline.feasible else baseline.objective
+    chosen = set(range(LEADERS))
+    for target in np.linspace(objectives[LEADERS], top, FINALISTS - LEADERS + 1)[:-1]:
+        index = int(np.searchsorted(objectives, target))
+        while index in chosen and index + 1 < len(pool):
+            index += 1
+        chosen.add(min(index, len(pool) - 1))
+    return [pool[i] for i in sorted(chosen)]
+
+
+def _keep_baseline(store: Store, campaign: Campaign, folder: Path, search: FamilySearch, requirement: Requirement,
+                   progress: Progress, found: tuple | None) -> bool:
+    """No searched design beats the baseline under the requirement (none is feasible, none meets
+    the requirement, or the first that does scores worse): the family's exported design is its
+    baseline, when the baseline is feasible (within the scenario's torque tolerance) and meets
+    the requirement itself, so a quick try still hands over a usable design and a search never
+    exports a design worse than the one it started from. Returns whether it was kept."""
+    from .export import write_design
+
+    baseline = store.baseline(search.name)
+    if search.baseline is None or baseline is None or not baseline.feasible:
+        return False
+    theta = np.asarray(search.baseline.theta, float)
+    cert = certify(campaign.study.design(search.family, theta), campaign.study.certificate, requirement)
+    if not meets(cert, requirement)[0]:
+        return False
+    evaluations = store.count(search.name)
+    if found is None:
+        why = f"no searched design was feasible in {evaluations} evaluations"
+    elif not found[2]:
+        why = (f"none of the {found[4]} searched designs certified (of {store.count(search.name, feasible=True)} "
+               "feasible) meets the requirement "
+               f"(the best misses: {'; '.join(found[3])})")
+    else:
+        why = (f"the best searched design that meets the requirement scores {found[0].record.objective:.5g}, "
+               f"no better than the baseline's {baseline.objective:.5g}")
+    store.set_certificate(search.name, None, {
+        **cert.to_dict(), "requirement": requirement.describe(), "meets_requirement": True, "requirement_misses": [],
+        "damping_margin": _damping(cert), "eval_id": None, "finalists_tried": found[4] if found else 0,
+        "kept_baseline": why})
+    store.set_design_certificates(search.name, "best", theta, mode_certificates(
+        campaign.study.design(search.family, theta), campaign.study.certificate,
+        primary=cert if requirement.min_mu == 0 else None))
+    write_design(folder / f"best_{search.name}.toml", campaign, search, theta, None, cert.certified,
+                 note=f"the baseline {search.baseline.name}, kept: {why}")
+    progress.advance(1)
+    progress.event(f"{search.name}: {why}; the baseline {search.baseline.name} (objective {baseline.objective:.5g}, "
+                   f"{cert.verdict}) is kept as the best design")
+    return True
 
 
 def _first_meeting(study, search: FamilySearch, requirement: Requirement, finalists: list):

@@ -28,7 +28,8 @@ from ..sim.scenario import initial_error
 from ..sim.simulator import SimResult, Simulator
 from .spec import Campaign, FamilySearch, Objective, Study, parse_campaign
 
-__all__ = ["STATUSES", "NON_FINITE_VIOLATION", "Evaluation", "Evaluator", "judged", "objective_value", "evaluate_chunk"]
+__all__ = ["STATUSES", "NON_FINITE_VIOLATION", "Evaluation", "Evaluator", "judged", "objective_value",
+           "infeasible_reasons", "evaluate_chunk"]
 
 STATUSES = ("ok", "diverged", "uncertified", "over_cap", "error")  # "error": stores written before 0.3 only
 NON_FINITE_VIOLATION = 1e6  # the violation of a candidate whose numbers are not finite: worse than any measured miss
@@ -141,13 +142,53 @@ def objective_value(objective: Objective, results: list[SimResult]) -> float:
     return float(max(scores))
 
 
-def _torque_violation(r: SimResult, scenario, tolerance: float) -> float:
-    if scenario.torque_limits is None:
+def _torque_violation(r: SimResult, allowed: tuple[float, ...] | None) -> float:
+    """The summed relative excess of the peaks over the allowed torques (0: every joint within)."""
+    if allowed is None:
         return 0.0
     if not all(map(math.isfinite, r.peak_torque)):
         return math.inf  # a NaN peak is no proof the limits held
-    slack = 1.0 + tolerance
-    return float(sum(max(0.0, peak / (limit * slack) - 1.0) for peak, limit in zip(r.peak_torque, scenario.torque_limits)))
+    return float(sum(max(0.0, peak / most - 1.0) for peak, most in zip(r.peak_torque, allowed)))
+
+
+def infeasible_reasons(record: Evaluation) -> tuple[str, ...]:
+    """Why a judged candidate is not feasible, in words: each joint over its allowed torque (its
+    peak, the torque allowed and the limit it comes from, and by how much), each failing
+    certificate condition or requirement, each cap exceeded, a diverged run.
+
+    Parameters
+    ----------
+    record : Evaluation
+        The candidate's record.
+
+    Returns
+    -------
+    tuple of str
+        Empty for a feasible candidate.
+    """
+    if record.feasible:
+        return ()
+    if record.status == "diverged":
+        return ("the simulation diverged (an error passed the divergence limit or became non-finite)",)
+    out = []
+    peaks, allowed = record.metrics.get("peak_torque"), record.metrics.get("torque_allowed")
+    limits = record.metrics.get("torque_limits") or allowed
+    if peaks and allowed:
+        for joint, (peak, most, limit) in enumerate(zip(peaks, allowed, limits), 1):
+            if peak is None or most is None:
+                out.append(f"joint {joint}: peak torque unknown (not finite)")
+            elif peak > most:
+                rule = "" if limit is None or abs(most - limit) <= 1e-12 * limit else \
+                    f" ({most / limit - 1:+.3g} of the limit {limit:.6g} N m)"
+                out.append(f"joint {joint}: peak torque {peak:.6g} N m over the {most:.6g} N m allowed{rule} "
+                           f"by {peak - most:.3g} N m ({(peak / most - 1) * 100:.3g} %)")
+    for key, margin in record.constraints.items():
+        if key in ("torque", "scope", "rate_mu", "radius_r") or not isinstance(margin, (int, float)) or margin >= 0:
+            continue
+        label = {"kp_cap": "over the k_p cap", "kd_cap": "over the k_d cap",
+                 "requirement": "below the required certificate quality"}.get(key, f"condition {key} fails")
+        out.append(f"{label} (margin {margin:.3g})")
+    return tuple(out) or (f"status {record.status}, violation {record.violation:.3g}",)
 
 
 class Evaluator:
@@ -157,11 +198,11 @@ class Evaluator:
                  bounds: ModelBounds | None = None, requirement: Requirement | None = None, baseline: bool = False):
         """``requirement``: the certificate quality every candidate must have (default: the
         family's explicit [family.require]); ``baseline``: judge a published design, whose
-        rounded digits the scenario's torque_tolerance forgives (searched designs meet the
-        limits exactly)."""
+        rounded digits the scenario's torque_tolerance forgives (searched designs keep the
+        scenario's torque_margin free: ``Scenario.allowed_torque``)."""
         self.study, self.search, self.objective = study, search, objective
         self.requirement = search.requirement if requirement is None else requirement
-        self.torque_tolerance = study.scenario.torque_tolerance if baseline else 0.0
+        self.allowed_torque = study.scenario.allowed_torque(searched=not baseline)
         self.threads = threads
         self.payloads = objective.payloads if objective.payloads else (study.scenario.payload,)
         noisy = study.scenario.noise is not None and study.scenario.noise.active
@@ -265,8 +306,10 @@ class Evaluator:
                            "tail_max_error": list(worst.tail_max_error),
                            "peak_torque": [max(r.peak_torque[j] for r in runs) for j in range(len(worst.peak_torque))],
                            "initial_torque": list(worst.initial_torque), "payloads": list(self.payloads),
+                           **({"torque_allowed": list(self.allowed_torque),
+                               "torque_limits": list(self.study.scenario.torque_limits)} if self.allowed_torque else {}),
                            "noise_seeds": [s for s in self.noise_seeds if s is not None]}
-                torque = max(_torque_violation(r, self.study.scenario, self.torque_tolerance) for r in runs)
+                torque = max(_torque_violation(r, self.allowed_torque) for r in runs)
                 margins["torque"] = -torque
                 if any(r.diverged for r in runs) or not math.isfinite(torque):
                     status, violation = "diverged", max(torque, 1.0) if math.isfinite(torque) else 1.0

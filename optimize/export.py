@@ -11,7 +11,7 @@ from .store import StoredEvaluation
 
 
 def write_design(path: Path, campaign: Campaign, search: FamilySearch, theta: np.ndarray,
-                 best: StoredEvaluation, certified: bool) -> None:
+                 best: StoredEvaluation | None, certified: bool, note: str = "") -> None:
     """Write a family's best design as a design file (replacing the file in one step).
 
     The file holds the campaign's robot, trajectory and scenario tables and the family's gains at
@@ -27,15 +27,19 @@ def write_design(path: Path, campaign: Campaign, search: FamilySearch, theta: np
         The family searched.
     theta : numpy.ndarray
         The family's parameters of the best design.
-    best : StoredEvaluation
-        The stored evaluation of that design (its id and objective go into the description).
+    best : StoredEvaluation or None
+        The stored evaluation of that design (its id and objective go into the description);
+        None for a design the search did not evaluate (the baseline kept, ``note`` says why).
     certified : bool
         Whether Theorem 1 certifies it, for the description.
+    note : str
+        The description's first words when ``best`` is None.
     """
     data = {
         "name": f"{campaign.name}_{search.name}",
         "description": (f"best {search.name} design of campaign {campaign.name} (evaluation {best.eval_id}, "
-                        f"objective {best.record.objective:.6g}, certified {certified})"),
+                        f"objective {best.record.objective:.6g}, certified {certified})" if best is not None else
+                        f"{note} (campaign {campaign.name}, certified {certified})"),
         **{key: value for key, value in campaign.study.tables.items()},
         "controller": {"family": search.name, "gains": search.family.as_dict(theta)},
     }

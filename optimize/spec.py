@@ -316,8 +316,10 @@ class RequireTable(Strict):
     max_radius: Positive | None = Field(None, description="the ultimate-bound radius r at most this")
     damping_margin: NonNegative = Field(0.0, description="relative: k_d1 >= (1 + damping_margin) delta_C")
     at_least: Literal["baseline"] | None = Field(
-        None, description='"baseline": at least as strong as the baseline design\'s own certificate (its verdict or '
-                          'better, mu no smaller, r no larger), computed when the campaign starts')
+        None, description='"baseline": no weaker than the baseline design\'s own certificate on any claim it makes '
+                          '(its verdict or better, mu no smaller, r no larger, and, when the baseline has one, the SDP '
+                          'ultimate bound no larger on any joint, its invariant set holding the initial error if the '
+                          'baseline\'s does), computed when the campaign starts')
     max_position_bound: Union[Positive, list[Positive], None] = Field(
         None, description="rad: the SDP ultimate bound on |q~_i| at most this (one number for every joint, or one "
                           "per joint), proved from the design's own initial error; checked on the finalists")

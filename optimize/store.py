@@ -993,6 +993,45 @@ class Store:
             f"AND r.family = ? {_ORDER_BY} LIMIT ?", (variant, family, limit)).fetchall()
         return [self._decoded(row) for row in rows]
 
+    def count(self, family: str, feasible: bool = False, variant: str = "") -> int:
+        """How many evaluations a family's runs of one variant stored (only the feasible ones
+        with ``feasible``).
+
+        Parameters
+        ----------
+        family : str
+            The family.
+        feasible : bool
+            Count only the feasible evaluations.
+        variant : str
+            The variant of the runs ("" the main runs).
+
+        Returns
+        -------
+        int
+            The count.
+        """
+        row = self.db.execute(
+            "SELECT COUNT(*) FROM evaluations e JOIN runs r ON e.run_id = r.run_id WHERE r.variant = ? AND r.family = ?"
+            + (" AND e.feasible = 1" if feasible else ""), (variant, family)).fetchone()
+        return int(row[0])
+
+    def baseline(self, family: str) -> Evaluation | None:
+        """A family's stored baseline evaluation.
+
+        Parameters
+        ----------
+        family : str
+            The family.
+
+        Returns
+        -------
+        Evaluation or None
+            None when the family has no baseline stored.
+        """
+        row = self.db.execute("SELECT record FROM baselines WHERE family = ?", (family,)).fetchone()
+        return None if row is None else _record(json.loads(row["record"]))
+
     def set_baseline(self, family: str, source: str, record: Evaluation) -> None:
         """Store a family's baseline and what it scored.
 

@@ -382,7 +382,10 @@ class ScenarioTable(Strict):
     payload_nominal: Mass = Field(0.5, description="payload the feedforward assumes, kg (at most 1e5)")
     torque_limits: list[Positive] | None = Field(None, description="N m, per joint (default: a URDF arm's effort "
                                                  "limits, an MJCF arm's actuator forceranges)")
-    torque_tolerance: Fraction = Field(0.0, description="relative slack on the torque limits")
+    torque_tolerance: Fraction = Field(0.0, description="relative slack on the torque limits for given designs "
+                                       "(simulated, certified, a campaign's baselines)")
+    torque_margin: Fraction = Field(0.0, description="the fraction of each torque limit a campaign's searched designs "
+                                    "keep free (their peaks at most limit * (1 - torque_margin)); below 1")
     saturate: bool = Field(False, description="clip the applied torque at the limits")
     tail_start: NonNegative | None = Field(None, description="s, start of the ultimate-bound window (default horizon/2)")
     divergence_limit: Positive = Field(100.0, description="rad; a larger error stops the run as diverged")
@@ -399,7 +402,7 @@ class ScenarioTable(Strict):
         return Scenario(
             horizon=self.horizon, dt=self.dt, q0=vec(self.q0), v0=vec(self.v0), payload=self.payload,
             payload_nominal=self.payload_nominal, torque_limits=limits,
-            torque_tolerance=self.torque_tolerance, saturate=self.saturate, tail_start=self.tail_start,
+            torque_tolerance=self.torque_tolerance, torque_margin=self.torque_margin, saturate=self.saturate, tail_start=self.tail_start,
             disturbance=self.disturbance.build(n) if self.disturbance else None,
             divergence_limit=self.divergence_limit, sampling=self.sampling.build() if self.sampling else None,
             noise=self.noise.build(n) if self.noise else None,

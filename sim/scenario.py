@@ -75,7 +75,9 @@ class Scenario:
 
     ``payload`` and ``payload_nominal`` are defaults: both are run-time inputs of the compiled
     simulator, so a payload sweep never recompiles. The limits hold when every peak |u_i| is
-    at most ``torque_limits_i * (1 + torque_tolerance)``. ``tail_start`` (default: half the horizon)
+    at most ``torque_limits_i * (1 + torque_tolerance)``; a campaign holds the designs it searches
+    to ``torque_limits_i * (1 - torque_margin)`` instead (headroom kept free), see
+    ``allowed_torque``. ``tail_start`` (default: half the horizon)
     opens the window over which the ultimate bound is estimated. A run whose position error
     exceeds ``divergence_limit`` rad is stopped there and reported as diverged.
     """
@@ -88,6 +90,7 @@ class Scenario:
     payload_nominal: float = 0.5
     torque_limits: tuple[float, ...] | None = None
     torque_tolerance: float = 0.0
+    torque_margin: float = 0.0
     saturate: bool = False
     tail_start: float | None = None
     disturbance: Disturbance | None = None
@@ -102,6 +105,9 @@ class Scenario:
         for key in ("payload", "payload_nominal"):
             require(f"scenario.{key}", NonNegative, getattr(self, key))
         require("scenario.torque_tolerance", Fraction, self.torque_tolerance)
+        require("scenario.torque_margin", Fraction, self.torque_margin)
+        if not self.torque_margin < 1:
+            raise ConfigError("scenario.torque_margin", "a fraction in [0, 1) of each limit kept free", self.torque_margin)
         if self.torque_limits is not None:
             require("scenario.torque_limits", list[Positive], list(self.torque_limits))
         if self.dt > self.horizon:
@@ -117,6 +123,26 @@ class Scenario:
         if self.sampling is not None:
             self._check_sampling()
         self._check_steps()
+
+    def allowed_torque(self, searched: bool = False) -> tuple[float, ...] | None:
+        """The largest peak |u_i| each joint may reach: its limit times (1 + torque_tolerance) for
+        a given design (simulated, certified, or a campaign's baseline, whose rounded digits the
+        tolerance forgives), times (1 - torque_margin) for a design a campaign searched.
+
+        Parameters
+        ----------
+        searched : bool
+            Whether the design is one a campaign searched.
+
+        Returns
+        -------
+        tuple of float or None
+            N m per joint; None without torque limits.
+        """
+        if self.torque_limits is None:
+            return None
+        factor = 1.0 - self.torque_margin if searched else 1.0 + self.torque_tolerance
+        return tuple(limit * factor for limit in self.torque_limits)
 
     def _check_sampling(self) -> None:
         """A control period of whole plant steps, at least one and at most MAX_SUBSTEPS."""

@@ -459,14 +459,13 @@ class Simulator:
 
     def _limits_ok(self, peak: tuple[float, ...], diverged: bool) -> bool | None:
         """Every peak within its limit (and the run did not diverge); None when peaks were not computed."""
-        limits, sc = self.loop.scenario.torque_limits, self.loop.scenario
+        allowed = self.loop.scenario.allowed_torque()
         if diverged:
             return False
-        if limits is None:
+        if allowed is None:
             return True
         if "peak" not in self.loop.metrics:
             return None
-        slack = 1.0 + sc.torque_tolerance
-        return all(pk <= lim * slack for pk, lim in zip(peak, limits))
+        return all(pk <= most for pk, most in zip(peak, allowed))
 
 __all__ = ["SimResult", "TAIL_TOLERANCE", "converged", "TimeSeries", "direct_call", "ChunkInputs", "Simulator"]

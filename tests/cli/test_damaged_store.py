@@ -130,6 +130,7 @@ def test_the_report_of_damaged_rows_shows_the_intact_parts_and_says_so(campaign,
     assert f"the report of its intact parts is written to {tmp_path / 'r.pdf'}" in line
     assert _files(folder) == before
     text = " ".join(_first_page(tmp_path / "r.pdf").split())
-    for damage in ("evaluations.params of 1 of 64 rows (eval_id 3)", "certificates.certificate of 1 of 1 rows"):
+    # two certificate rows: linear_pd's best, and paper_nonlinear's baseline kept (no searched design was feasible)
+    for damage in ("evaluations.params of 1 of 64 rows (eval_id 3)", "certificates.certificate of 2 of 2 rows"):
         assert f"DAMAGED store, left out: {damage}" in text, text
     assert "linear_pd: objective" in text and "no certificate stored" in text

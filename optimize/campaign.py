@@ -507,12 +507,12 @@ def _export(store: Store, campaign: Campaign, folder: Path, progress: Progress,
     study = campaign.study
     for search in campaign.families:
         requirement = requirements.get(search.name, Requirement())
-        baseline = store.baseline(search.name)
-        finalists = _finalists(store, search.name, requirement, baseline)
+        baseline = _qualified_baseline(store, campaign, search, requirement)
+        finalists = _finalists(store, search.name, requirement, baseline and baseline[0].objective)
         found = _first_meeting(study, search, requirement, finalists) if finalists else None
-        beaten = found is not None and found[2] and (baseline is None or not baseline.feasible
-                                                     or found[0].record.objective < baseline.objective)
-        if not beaten and _keep_baseline(store, campaign, folder, search, requirement, progress, found):
+        beaten = found is not None and found[2] and (baseline is None or found[0].record.objective < baseline[0].objective)
+        if not beaten and baseline is not None:
+            _keep_baseline(store, campaign, folder, search, requirement, progress, found, *baseline)
             continue
         if found is None:
             progress.event(f"{search.name}: no feasible design in {store.count(search.name)} evaluations")
@@ -543,12 +543,14 @@ LEADERS = 4
 objectives up to the baseline's (``_finalists``)."""
 
 
-def _finalists(store: Store, family: str, requirement: Requirement, baseline: Evaluation | None) -> list:
+def _finalists(store: Store, family: str, requirement: Requirement, ceiling: float | None) -> list:
     """The designs certified at the end, best first: the best one alone when the screening
     checked the whole requirement; else ``FINALISTS`` distinct designs, the ``LEADERS`` best and
-    the rest at objectives spread evenly from the best to the baseline's (the best designs of a
-    search are near copies of one another, and a bound the screening did not see, such as the
-    SDP's, is more often met further from the optimum, toward the baseline that meets it)."""
+    the rest at objectives spread evenly from the best to ``ceiling`` (the objective of a
+    baseline that meets the requirement: no design worse than it is tried), or to the worst
+    feasible one (the best designs of a search are near copies of one another, and a bound the
+    screening did not see, such as the SDP's, is more often met further from the optimum, toward
+    a baseline that meets it)."""
     if requirement.max_position_bound is None:
         return store.ranked(family, 1)
     pool, seen = [], set()
@@ -557,12 +559,12 @@ def _finalists(store: Store, family: str, requirement: Requirement, baseline: Ev
         if key not in seen:
             seen.add(key)
             pool.append(candidate)
-    if baseline is not None and baseline.feasible:
-        pool = [c for c in pool if c.record.objective < baseline.objective] or pool[:1]
+    if ceiling is not None:
+        pool = [c for c in pool if c.record.objective < ceiling] or pool[:1]
     if len(pool) <= FINALISTS:
         return pool
     objectives = np.array([c.record.objective for c in pool])
-    top = objectives[-1] if baseline is None or not baseline.feasible else baseline.objective
+    top = objectives[-1] if ceiling is None else ceiling
     chosen = set(range(LEADERS))
     for target in np.linspace(objectives[LEADERS], top, FINALISTS - LEADERS + 1)[:-1]:
         index = int(np.searchsorted(objectives, target))
@@ -572,29 +574,33 @@ def _finalists(store: Store, family: str, requirement: Requirement, baseline: Ev
     return [pool[i] for i in sorted(chosen)]
 
 
-def _keep_baseline(store: Store, campaign: Campaign, folder: Path, search: FamilySearch, requirement: Requirement,
-                   progress: Progress, found: tuple | None) -> bool:
-    """No searched design beats the baseline under the requirement (none is feasible, none meets
-    the requirement, or the first that does scores worse): the family's exported design is its
-    baseline, when the baseline is feasible (within the scenario's torque tolerance) and meets
-    the requirement itself, so a quick try still hands over a usable design and a search never
-    exports a design worse than the one it started from. Returns whether it was kept."""
-    from .export import write_design
-
+def _qualified_baseline(store: Store, campaign: Campaign, search: FamilySearch,
+                        requirement: Requirement) -> tuple[Evaluation, Certificate] | None:
+    """The family's baseline (its evaluation and final certificate) when it is feasible (within
+    the scenario's torque tolerance) and meets the requirement itself; else None."""
     baseline = store.baseline(search.name)
     if search.baseline is None or baseline is None or not baseline.feasible:
-        return False
+        return None
     theta = np.asarray(search.baseline.theta, float)
     cert = certify(campaign.study.design(search.family, theta), campaign.study.certificate, requirement)
-    if not meets(cert, requirement)[0]:
-        return False
+    return (baseline, cert) if meets(cert, requirement)[0] else None
+
+
+def _keep_baseline(store: Store, campaign: Campaign, folder: Path, search: FamilySearch, requirement: Requirement,
+                   progress: Progress, found: tuple | None, baseline: Evaluation, cert: Certificate) -> None:
+    """No searched design beats a qualified baseline under the requirement (none is feasible,
+    none meets the requirement, or the first that does scores worse): the family's exported design
+    is the baseline, so a quick try still hands over a usable design and a search never exports a
+    design worse than the one it started from."""
+    from .export import write_design
+
+    theta = np.asarray(search.baseline.theta, float)
     evaluations = store.count(search.name)
     if found is None:
         why = f"no searched design was feasible in {evaluations} evaluations"
     elif not found[2]:
         why = (f"none of the {found[4]} searched designs certified (of {store.count(search.name, feasible=True)} "
-               "feasible) meets the requirement "
-               f"(the best misses: {'; '.join(found[3])})")
+               f"feasible) meets the requirement (the best misses: {'; '.join(found[3])})")
     else:
         why = (f"the best searched design that meets the requirement scores {found[0].record.objective:.5g}, "
                f"no better than the baseline's {baseline.objective:.5g}")
@@ -610,7 +616,6 @@ def _keep_baseline(store: Store, campaign: Campaign, folder: Path, search: Famil
     progress.advance(1)
     progress.event(f"{search.name}: {why}; the baseline {search.baseline.name} (objective {baseline.objective:.5g}, "
                    f"{cert.verdict}) is kept as the best design")
-    return True
 
 
 def _first_meeting(study, search: FamilySearch, requirement: Requirement, finalists: list):

@@ -56,18 +56,24 @@ class RunSummary:
 class BestDesign:
     """The best feasible design of a family over its main runs, with its stored certificates:
     ``certificate`` the final one (with the requirement it was held to), ``certificates`` the
-    report's, one per bounds mode (empty when the store holds none for this design)."""
+    report's, one per bounds mode (empty when the store holds none for this design).
+    ``kept_baseline``: why the exported design is the family's baseline (no searched design beat
+    it under the requirement; "" when it is a searched one); ``stored`` is then the best searched
+    design (None when none was feasible), what the baseline was preferred to."""
 
     family: str
-    seed: int
-    stored: StoredEvaluation
+    seed: int | None
+    stored: StoredEvaluation | None
     design_file: Path
     certificate: dict
     certificates: Mapping[str, dict] = field(default_factory=dict)
+    kept_baseline: str = ""
+    baseline_record: Evaluation | None = None  # the exported baseline's evaluation, when it was kept
 
     @property
     def record(self) -> Evaluation:
-        return self.stored.record
+        """The exported design's evaluation (the baseline's when it was kept)."""
+        return self.baseline_record if self.kept_baseline else self.stored.record
 
 
 @dataclass(frozen=True)
@@ -258,7 +264,16 @@ def _result(folder: Path, campaign: Campaign, contents: Contents) -> CampaignRes
             # the export chose a later finalist: the best that meets a requirement checked at the end
             stored = next((e for e in contents.evaluations if e.eval_id == chosen), stored)
         best = None
-        if stored is not None:
+        base = contents.baselines.get(search.name)
+        kept = contents.certificates.get(search.name, {}).get("kept_baseline")
+        if kept and base is not None:
+            seed = None if stored is None else next(
+                (r.seed for r in main.values() if r.family == search.name and r.best is not None
+                 and r.best.run_id == stored.run_id), None)
+            best = BestDesign(search.name, seed, stored, folder / f"best_{search.name}.toml",
+                              contents.certificates.get(search.name, {}),
+                              _certificates_of(contents, search.name, "best", base[1].theta), kept, base[1])
+        elif stored is not None:
             seed = next(r.seed for r in main.values() if r.family == search.name and r.best is not None
                         and r.best.run_id == stored.run_id)
             best = BestDesign(search.name, seed, stored, folder / f"best_{search.name}.toml",
@@ -266,7 +281,6 @@ def _result(folder: Path, campaign: Campaign, contents: Contents) -> CampaignRes
                               _certificates_of(contents, search.name, "best", stored.record.theta))
         else:
             notes.append(f"{search.name}: no feasible design was found" + (" among the intact evaluations" if lost else ""))
-        base = contents.baselines.get(search.name)
         family_runs = tuple(main[(search.name, s)] for s in campaign.seeds if (search.name, s) in main)
         families.append(FamilyOutcome(search.name, search.family, best, base[1] if base else None,
                                       base[0] if base else None, family_runs,
@@ -276,7 +290,9 @@ def _result(folder: Path, campaign: Campaign, contents: Contents) -> CampaignRes
     if missing:
         notes.insert(len(contents.damage) + lost, "INCOMPLETE campaign: " + ", ".join(f"{f} seed {s}" for f, s in missing)
                      + " not finished; what is shown is what is stored so far")
-    pareto = pareto_fronts(runs, {f.name: f.best.record for f in families if f.best is not None})
+    searched = {f.name: f.best.stored.record if f.best.kept_baseline else f.best.record
+                for f in families if f.best is not None and f.best.stored is not None}
+    pareto = pareto_fronts(runs, searched)  # the fronts of the searched designs, never of a kept baseline
     return CampaignResult(campaign.name, folder, campaign, meta, tuple(runs), tuple(families),
                           contents.status_counts(), not missing, tuple(notes), contents.checks, pareto,
                           contents.damage)
@@ -398,11 +414,13 @@ def summary_table(result: CampaignResult) -> str:
         if r.variant:
             continue
         rec = r.best.record if r.best else None
-        peak = ", ".join(f"{p:.1f}" for p in rec.metrics.get("peak_torque", [])) if rec else "-"
-        lines.append(f"{r.family:<18} {r.seed:>5} {r.status:<20} {r.evaluations:>6} "
-                     f"{rec.metrics.get('ise', math.nan) if rec else math.nan:>10.5g} "
-                     f"{rec.objective if rec else math.nan:>10.5g} {rec.metrics.get('tail', math.nan) if rec else math.nan:>8.4g} "
-                     f"{peak:>18} {r.wall_s:>7.1f}")
+        head = f"{r.family:<18} {r.seed:>5} {r.status:<20} {r.evaluations:>6} "
+        if rec is None:
+            lines.append(head + f"{f'no feasible design in {r.evaluations} evaluations':<50} {r.wall_s:>7.1f}")
+            continue
+        peak = ", ".join(f"{p:.1f}" for p in rec.metrics.get("peak_torque", []))
+        lines.append(head + f"{rec.metrics.get('ise', math.nan):>10.5g} {rec.objective:>10.5g} "
+                     f"{rec.metrics.get('tail', math.nan):>8.4g} {peak:>18} {r.wall_s:>7.1f}")
     lines.append("")
     for f in result.families:
         if f.best is None:
@@ -410,6 +428,12 @@ def summary_table(result: CampaignResult) -> str:
                 lines.append(f"best {f.name}: none: no evaluated design was feasible (see the evaluations by status)")
             continue
         b, cert, base = f.best, f.best.certificate, f.baseline
+        if b.kept_baseline:
+            searched = (f"; the best searched design scores {b.stored.record.objective:.5g} (seed {b.seed})"
+                        if b.stored is not None else "")
+            lines.append(f"best {f.name}: the baseline {f.baseline_name}, kept: {b.kept_baseline}{searched}; "
+                         f"objective {b.record.objective:.5g}; {certificate_summary(cert)}; {b.design_file}")
+            continue
         versus = ""
         if base is not None and base.feasible:
             versus = f"; paper's gains {base.objective:.5g} ({(b.record.objective / base.objective - 1) * 100:+.1f} %)"

@@ -14,9 +14,11 @@ from gainbench.sim.errors import ConfigError
 from support.campaign_files import small_campaign_text
 
 
-def _linear_only(tmp_path, require: str, budget: int = 32, name: str = "c.toml"):
+def _linear_only(tmp_path, require: str, budget: int = 32, name: str = "c.toml", baseline: bool = True):
     text = small_campaign_text(budget)
     text = text[:text.index('[[family]]\nname = "paper_nonlinear"')] + require
+    if not baseline:  # no baseline to keep: the finalists alone decide
+        text = "\n".join(line for line in text.splitlines() if not line.startswith("baseline = "))
     path = tmp_path / name
     path.write_text(text)
     return load_campaign(path)
@@ -37,11 +39,12 @@ def test_a_bad_max_position_bound_names_its_key(tmp_path, value):
 @pytest.mark.slow
 def test_finalists_are_tried_best_first_until_one_meets_the_bound(tmp_path):
     from gainbench.design.certificate import certify
+    from gainbench.optimize.campaign import LEADERS
 
     campaign = _linear_only(tmp_path, "", name="free.toml")
     free = run_campaign(campaign, out=tmp_path / "free", workers=1)
     with Store(free.folder / Store.FILE, readonly=True) as store:
-        ranked = store.ranked("linear_pd", 6)
+        ranked = store.ranked("linear_pd", LEADERS)  # the first finalists, best first
     study, family = campaign.study, campaign.families[0].family
     bounds = [certify(study.design(family, e.record.theta), study.certificate).ultimate for e in ranked]
     joint2 = [b.position_bound[1] if b.feasible and b.contains_initial_error else float("inf") for b in bounds]
@@ -50,7 +53,7 @@ def test_finalists_are_tried_best_first_until_one_meets_the_bound(tmp_path):
         pytest.skip(f"no finalist after the first has a smaller SDP bound: {joint2}")
     limit = (joint2[later] + min(joint2[:later])) / 2  # the best fails it, finalist `later` meets it
     result = run_campaign(_linear_only(tmp_path, f"[family.require]\nmax_position_bound = [10.0, {limit!r}]\n",
-                                       name="bound.toml"), out=tmp_path / "bound", workers=1)
+                                       name="bound.toml", baseline=False), out=tmp_path / "bound", workers=1)
     chosen = result.best["linear_pd"]
     assert chosen.record.theta == ranked[later].record.theta
     assert chosen.certificate["meets_requirement"] and chosen.certificate["finalists_tried"] == later + 1

@@ -146,7 +146,7 @@ def test_a_killed_campaign_resumes_to_the_same_result(tmp_path):
     out = tmp_path / "killed"
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     proc = subprocess.Popen([sys.executable, "-m", "gainbench", "run", str(campaign.file), "--out", str(out),
-                             "--workers", "1", "--quiet", "--no-report"], env=env,
+                             "--workers", "1", "--no-report"], env=env,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.time() + 120
     while _stored_generations(out / Store.FILE) < 12 and time.time() < deadline and proc.poll() is None:
@@ -232,7 +232,7 @@ def test_ctrl_c_stops_cleanly_and_says_how_to_resume(tmp_path):
     out = tmp_path / "interrupted"
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     proc = subprocess.Popen([sys.executable, "-m", "gainbench", "run", str(campaign.file), "--out", str(out),
-                             "--workers", "1", "--quiet", "--no-report"], env=env,
+                             "--workers", "1", "--no-report"], env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 120
     while _stored_generations(out / Store.FILE) < 6 and time.time() < deadline and proc.poll() is None:
@@ -240,6 +240,8 @@ def test_ctrl_c_stops_cleanly_and_says_how_to_resume(tmp_path):
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130 and "--resume" in err and "Traceback" not in err
+    # log mode (stderr is a pipe): the phase says how far it got, and never that it is done
+    assert "[search] interrupted after " in err and "[search] done" not in err, err
     resumed = run_campaign(campaign, out=out, workers=1, progress=False, resume=True)
     assert all(r.status == "done" for r in resumed.runs)
 

@@ -130,6 +130,7 @@ class FamilySearch:
     requirement: Requirement = Requirement()  # the explicit part of [family.require]
     at_least_baseline: bool = False  # and at least the baseline's own certificate (resolved by the campaign)
     baseline_content: Mapping[str, Any] | None = None  # the baseline file as validated data (for the hash)
+    baseline_file: str | None = None  # the baseline's file name as the campaign names it (read or not)
 
     @property
     def name(self) -> str:
@@ -495,7 +496,8 @@ def _search(table: FamilyTable, key: str, study: Study, base: Path, load_baselin
     if at_least and not table.baseline:
         raise ConfigError(f"{key}.require.at_least", "a baseline design file in this [[family]] to be as strong as",
                           "baseline")
-    return FamilySearch(family, lower, upper, log_scale, kp_cap, kd_cap, baseline, requirement, at_least, content)
+    return FamilySearch(family, lower, upper, log_scale, kp_cap, kd_cap, baseline, requirement, at_least, content,
+                        Path(table.baseline).name if table.baseline else None)
 
 
 def canonical_json(spec: CampaignFile, families: tuple[FamilySearch, ...], robot=None) -> str:

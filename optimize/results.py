@@ -22,11 +22,13 @@ from ..design.files import Design
 from ..sim.errors import ConfigError, GainbenchError, shorten
 from .evaluate import Evaluation
 from .spec import Campaign, parse_campaign, pareto_envelope
+from .tradeoffs import FamilyTradeoffs, baseline_label, family_tradeoffs, say_change, tradeoff_lines
 from .store import (FINISHED, NO_RESUME, READS_NOTHING, Contents, Damage, DesignCertificates, Store, StoreDamaged,
                     StoredEvaluation, damaged, open_existing)
 
 __all__ = ["BestDesign", "CampaignResult", "FamilyOutcome", "RunSummary", "capped", "certificate_summary",
-           "exported_certificates", "family_sizes", "load_results", "pareto_fronts", "summary_table"]
+           "exported_certificates", "family_sizes", "load_results", "pareto_fronts", "summary_table",
+           "baseline_of", "tradeoffs_of", "campaign_tradeoffs"]
 
 
 @dataclass(frozen=True)
@@ -378,6 +380,66 @@ def certificate_summary(cert: dict) -> str:
     return text
 
 
+def baseline_of(result: CampaignResult, outcome: FamilyOutcome) -> str:
+    """A family's baseline named by its file ("the paper's gains (FILE)" only for the paper's
+    published gains on its study; see ``tradeoffs.baseline_label``).
+
+    Parameters
+    ----------
+    result : CampaignResult
+        The campaign read by ``load_results``.
+    outcome : FamilyOutcome
+        One of its families.
+
+    Returns
+    -------
+    str
+        The name ("no baseline" for a family without one).
+    """
+    theta = outcome.baseline.theta if outcome.baseline is not None else None
+    return baseline_label(result.campaign.family(outcome.name), result.campaign.study, theta)
+
+
+def tradeoffs_of(result: CampaignResult, outcome: FamilyOutcome) -> FamilyTradeoffs | None:
+    """A family's best design against its baseline on every axis, from the stored records and
+    certificates (both in the [certificate] table's own bounds mode, the SDP bound included).
+
+    Parameters
+    ----------
+    result : CampaignResult
+        The campaign read by ``load_results``.
+    outcome : FamilyOutcome
+        One of its families.
+
+    Returns
+    -------
+    FamilyTradeoffs or None
+        The comparison (no axes without a baseline); None without a best design.
+    """
+    if outcome.best is None:
+        return None
+    mode = result.campaign.study.certificate.mode
+    best_certificate = outcome.best.certificates.get(mode) or outcome.best.certificate or None
+    return family_tradeoffs(result.campaign.family(outcome.name), result.campaign.study, outcome.best.record,
+                            best_certificate, outcome.baseline, outcome.baseline_certificates.get(mode))
+
+
+def campaign_tradeoffs(result: CampaignResult) -> dict[str, FamilyTradeoffs]:
+    """Every family's best design against its baseline (``tradeoffs_of``).
+
+    Parameters
+    ----------
+    result : CampaignResult
+        The campaign read by ``load_results``.
+
+    Returns
+    -------
+    dict
+        family name -> its comparison, for the families with a best design.
+    """
+    return {f.name: t for f in result.families if (t := tradeoffs_of(result, f)) is not None}
+
+
 def summary_table(result: CampaignResult) -> str:
     """A plain-text table of every main run and the best design of each family, with the
     certificates stored (nothing is certified again).
@@ -412,9 +474,11 @@ def summary_table(result: CampaignResult) -> str:
         b, cert, base = f.best, f.best.certificate, f.baseline
         versus = ""
         if base is not None and base.feasible:
-            versus = f"; paper's gains {base.objective:.5g} ({(b.record.objective / base.objective - 1) * 100:+.1f} %)"
+            versus = (f"; {baseline_of(result, f)} {base.objective:.5g}: "
+                      f"{say_change(b.record.objective, base.objective)}")
         lines.append(f"best {f.name}: objective {b.record.objective:.5g} (seed {b.seed}){versus}; "
                      f"{certificate_summary(cert)}; {b.design_file}")
+        lines.extend(tradeoff_lines(tradeoffs_of(result, f)))
     for r in result.runs:
         if r.status == "no_certified_design":
             lines.append(f"{r.family} seed {r.seed}{f' ({r.variant})' if r.variant else ''}: {r.message}")

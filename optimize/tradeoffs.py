@@ -481,8 +481,8 @@ def tradeoff_lines(tradeoffs: FamilyTradeoffs, indent: str = "  ") -> list[str]:
     rows = axis_rows(tradeoffs)
     lines = []
     if rows:
-        table = [list(AXIS_COLUMNS[:2]) + [tradeoffs.baseline, AXIS_COLUMNS[3]], *rows]
+        table = [list(AXIS_COLUMNS), *rows]
         widths = [max(len(r[i]) for r in table) for i in range(3)]
-        lines.append(f"best {tradeoffs.family} against {tradeoffs.baseline}, every axis:")
-        lines += [indent + "  ".join(c.ljust(w) for c, w in zip(r[:3], widths)) + "  " + r[3] for r in table]
+        lines.append(f"{indent}best {tradeoffs.family} against {tradeoffs.baseline}, every axis:")
+        lines += [2 * indent + "  ".join(c.ljust(w) for c, w in zip(r[:3], widths)) + "  " + r[3] for r in table]
     return lines + list(tradeoffs.warnings)

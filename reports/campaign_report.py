@@ -23,7 +23,9 @@ from .analysis import DesignView, Views, comparison_cells, comparison_rows, fini
 from .figures import (convergence_figure, design_colours, figure1, pareto_figure, rate_sweep_figure,
                       robustness_figure)
 from .layout import Flow, Page, plot_page, table_pages, text_pages
-from ..optimize.results import CampaignResult, RunSummary, certificate_summary, load_results
+from ..optimize.results import (CampaignResult, RunSummary, baseline_of, campaign_tradeoffs, certificate_summary,
+                                load_results)
+from ..optimize.tradeoffs import AXIS_COLUMNS, axis_rows, say_change
 from ..optimize.store import Damage, Store
 from ..sim.errors import ConfigError, EnvironmentFault
 from ..sim.robot import armature_line
@@ -90,17 +92,38 @@ def report_colours(data: CampaignResult) -> dict[str, str]:
 # -- pages ----------------------------------------------------------------------------------
 
 def _title_page(data: CampaignResult) -> list[Page]:
-    """Title, what was optimised, when and by what, the verdict and the campaign's notes."""
+    """Title, what was optimised, when and by what, the verdict, each best design against its
+    baseline on every axis (the axes where it is worse flagged), the warnings and the notes."""
     versions = data.meta["versions"]
-    return text_pages("title", f"gainbench report: {data.campaign.name}", [
-        ("What was optimised", [f"{data.campaign.description or data.campaign.name}",
-                                f"families {[f.name for f in data.families]}, seeds {list(data.campaign.seeds)}, "
-                                f"budget {data.campaign.budget} evaluations per run"]),
-        ("When, and by what", [f"campaign started {data.meta['created']}; report {_report_date()}",
-                               f"gainbench {versions.get('gainbench', '?')}, config hash {data.meta['config_hash']}"]),
-        ("Verdict", _verdict(data) or ["nothing to report yet"]),
-        ("Notes", _notes(data) or ["campaign complete; every run finished"]),
-    ], subtitle=f"run folder {data.folder}")
+    flow = Flow("title", f"gainbench report: {data.campaign.name}", subtitle=f"run folder {data.folder}")
+    _lines(flow, "What was optimised", [f"{data.campaign.description or data.campaign.name}",
+                                        f"families {[f.name for f in data.families]}, seeds {list(data.campaign.seeds)}, "
+                                        f"budget {data.campaign.budget} evaluations per run"])
+    _lines(flow, "When, and by what", [f"campaign started {data.meta['created']}; report {_report_date()}",
+                                       f"gainbench {versions.get('gainbench', '?')}, config hash {data.meta['config_hash']}"])
+    _lines(flow, "Verdict", _verdict(data) or ["nothing to report yet"])
+    compared = campaign_tradeoffs(data)
+    warnings = [w for t in compared.values() for w in t.warnings]
+    if warnings:
+        _lines(flow, "Warnings", warnings, color="darkred")
+    _lines(flow, "Notes", _notes(data) or ["campaign complete; every run finished"])
+    if any(t.axes for t in compared.values()):
+        flow.heading("Best against baseline, every axis")
+        for t in compared.values():
+            if t.axes:
+                flow.text(f"best {t.family} against {t.baseline}", indent=0.2, gap=2, weight="bold")
+                flow.table(AXIS_COLUMNS, axis_rows(t))
+        flow.text("Lower is better on every axis but mu (higher) and the verdict (proved > conditional > failed); "
+                  "tail error: the largest joint's; peak torque: the largest share of a joint's limit; SDP bound: "
+                  "joint by joint, the worst joint's change shown. Certificates in the [certificate] bounds mode.",
+                  indent=0.2, gap=2, color="0.3")
+    return flow.pages
+
+
+def _lines(flow: Flow, heading: str, lines: Sequence[str], **style) -> None:
+    flow.heading(heading)
+    for line in lines:
+        flow.text(line, indent=0.2, mono=True, gap=2, **style)
 
 
 def _verdict(data: CampaignResult) -> list[str]:
@@ -112,7 +135,7 @@ def _verdict(data: CampaignResult) -> list[str]:
         r, cert = f.best.record, f.certificate
         versus = ""
         if f.baseline is not None and f.baseline.feasible:
-            versus = f", {(r.objective / f.baseline.objective - 1) * 100:+.1f} % vs the paper's gains"
+            versus = f", {say_change(r.objective, f.baseline.objective)} than {baseline_of(data, f)}"
         lines.append(f"{f.name}: objective {r.objective:.5g} (seed {f.best.seed}){versus}; "
                      f"{certificate_summary(cert)}")
     linear = next((f for f in data.families if f.name == "linear_pd" and f.best is not None), None)
@@ -120,10 +143,10 @@ def _verdict(data: CampaignResult) -> list[str]:
         if linear is None or f is linear or f.best is None:
             continue
         a, b = f.best.record.metrics, linear.best.record.metrics
-        if finite(a.get("ise")) and finite(b.get("ise")) and a["ise"] > 0:
-            line = f"{f.name} vs linear_pd: ISE {(1 - a['ise'] / b['ise']) * 100:.1f} % lower"
-            if finite(a.get("tail")) and finite(b.get("tail")) and a["tail"] > 0:
-                line += f", tail error {b['tail'] / a['tail']:.1f} x smaller"
+        if finite(a.get("ise")) and finite(b.get("ise")):
+            line = f"best {f.name} against best linear_pd: ISE {say_change(a['ise'], b['ise'])}"
+            if finite(a.get("tail")) and finite(b.get("tail")):
+                line += f", tail error {say_change(a['tail'], b['tail'])}"
             lines.append(line)
     return lines
 

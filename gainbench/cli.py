@@ -304,14 +304,14 @@ def _report(args: argparse.Namespace) -> int:
 
 
 def _compare(args: argparse.Namespace) -> int:
-    from .reports.analysis import format_table, json_ready
-    from .reports.compare import compare_designs
+    from .reports.analysis import json_ready
+    from .reports.compare import compare_designs, comparison_text
 
     rows, pdf = compare_designs(args.files, args.output)
     if args.json:  # non-finite numbers (a diverged design's ISE) are null: JSON has no Infinity
         _say(json.dumps({"designs": json_ready(rows), "pdf": str(pdf) if pdf else None}, indent=2, allow_nan=False))
     else:
-        _say(format_table(rows))
+        _say(comparison_text(rows))
         if pdf:
             _say(f"comparison written to {pdf}")
     return 0

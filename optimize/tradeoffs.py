@@ -73,13 +73,17 @@ class Axis:
 @dataclass(frozen=True)
 class Standing:
     """What one design is on every axis: its objective, its tail error (rad) and peak torque
-    (N m) per joint, and its certificate record in the spec's own bounds mode (None: not
-    certified)."""
+    (N m) per joint, and its certificate's claims in the spec's own bounds mode: Theorem 1's
+    verdict, rate mu (1/s; 0 without the theorem's constants) and radius r (inf without them),
+    and the SDP ultimate bound's record (``UltimateBound.to_dict``); None where not certified."""
 
     objective: float
     tail: tuple[float, ...]
     peak_torque: tuple[float, ...]
-    certificate: Mapping | None = None
+    verdict: str | None = None
+    mu: float | None = None
+    r: float | None = None
+    sdp: Mapping | None = None
 
 
 @dataclass(frozen=True)
@@ -87,6 +91,7 @@ class FamilyTradeoffs:
     """A family's best design against its baseline: every axis, and the gains on their bounds."""
 
     family: str
+    design: str  # the design compared, as the lines name it ("best linear_pd")
     baseline: str  # the baseline as ``baseline_label`` names it ("" without a baseline)
     axes: tuple[Axis, ...]
     on_bounds: tuple[str, ...] = ()  # "kp[2] = 400 on its upper search bound 400"
@@ -105,10 +110,10 @@ class FamilyTradeoffs:
         worse = self.worse
         if worse:
             serious = any(a.certified or a.name == "objective" for a in worse)
-            out.append(f"{'WARNING' if serious else 'note'}: best {self.family} is worse than {self.baseline} on "
+            out.append(f"{'WARNING' if serious else 'note'}: {self.design} is worse than {self.baseline} on "
                        + "; ".join(f"{a.name} ({a.words})" for a in worse))
         if self.on_bounds:
-            out.append(f"WARNING: best {self.family} has gains on their search bounds ([family.bounds]): "
+            out.append(f"WARNING: {self.design} has gains on their search bounds ([family.bounds]): "
                        + "; ".join(self.on_bounds))
         return tuple(out)
 
@@ -192,8 +197,10 @@ def standing(record: Evaluation, certificate: Mapping | None) -> Standing:
     """
     metrics = record.metrics
     tail = metrics.get("tail_max_error") or ([metrics["tail"]] if "tail" in metrics else [])
+    verdict, mu, r = _theorem(certificate or None)
     return Standing(float(record.objective), tuple(float(t) for t in tail),
-                    tuple(float(p) for p in metrics.get("peak_torque", [])), certificate or None)
+                    tuple(float(p) for p in metrics.get("peak_torque", [])), verdict, mu, r,
+                    certificate.get("ultimate_bound") if certificate else None)
 
 
 def _numbers(values: Sequence[float], digits: int = 3) -> str:
@@ -235,13 +242,12 @@ def _verdict_axis(a: str | None, b: str | None) -> Axis:
         way = UNKNOWN
     else:
         way = SAME if a == b else (BETTER if rank[a] > rank[b] else WORSE)
-    words = {SAME: "equal", UNKNOWN: "not known"}.get(way, way)
+    words = {SAME: "equal", UNKNOWN: "not known", BETTER: "stronger", WORSE: "weaker"}[way]
     return Axis("verdict (Theorem 1)", a or "not certified", b or "not certified", way, words, certified=True)
 
 
-def _sdp(cert: Mapping | None) -> tuple[str, Mapping | None]:
+def _sdp(sdp: Mapping | None) -> tuple[str, Mapping | None]:
     """("not computed" | "not proved" | "proved", the SDP record)."""
-    sdp = None if cert is None else cert.get("ultimate_bound")
     if sdp is None:
         return "not computed", None
     if not sdp.get("feasible") or sdp.get("position_bound") is None:
@@ -260,7 +266,7 @@ def _sdp_axes(best: Mapping | None, base: Mapping | None) -> tuple[Axis, Axis]:
     elif state_a != state_b:
         way = BETTER if state_a == "proved" else WORSE
         bound = Axis(name, text(state_a, a), text(state_b, b), way,
-                     "proved, the baseline's not" if way == BETTER else "not proved, the baseline's is", True)
+                     "proved, the other's not" if way == BETTER else "not proved, the other's is", True)
     elif state_a == "not proved":
         bound = Axis(name, "not proved", "not proved", SAME, "neither proved", True)
     else:
@@ -279,7 +285,8 @@ def _sdp_axes(best: Mapping | None, base: Mapping | None) -> tuple[Axis, Axis]:
         way = SAME if ha == hb else (BETTER if ha else WORSE)
     yes = lambda h: "not computed" if h is None else "yes" if h else "no"  # noqa: E731
     held = Axis("SDP set holds q~(0)", yes(ha), yes(hb), way,
-                {SAME: "equal", UNKNOWN: "not known"}.get(way, way), True)
+                {SAME: "equal", UNKNOWN: "not known", BETTER: "holds it, the other's does not",
+                 WORSE: "does not, the other's does"}[way], True)
     return bound, held
 
 
@@ -305,7 +312,7 @@ def compare_standings(best: Standing, baseline: Standing, limits: Sequence[float
         The axes, in that order.
     """
     ta, tb = _largest(best.tail), _largest(baseline.tail)
-    (va, mua, ra), (vb, mub, rb) = _theorem(best.certificate), _theorem(baseline.certificate)
+    (va, mua, ra), (vb, mub, rb) = (best.verdict, best.mu, best.r), (baseline.verdict, baseline.mu, baseline.r)
     number = lambda x, unit="": "-" if x is None else f"{x:.3g}{unit}"  # noqa: E731
     return (
         Axis(objective, f"{best.objective:.5g}", f"{baseline.objective:.5g}",
@@ -316,7 +323,7 @@ def compare_standings(best: Standing, baseline: Standing, limits: Sequence[float
         _verdict_axis(va, vb),
         Axis("mu, 1/s", number(mua), number(mub), direction(mua, mub, True), say_change(mua, mub, True), True),
         Axis("r", number(ra), number(rb), direction(ra, rb), say_change(ra, rb), True),
-        *_sdp_axes(best.certificate, baseline.certificate),
+        *_sdp_axes(best.sdp, baseline.sdp),
     )
 
 
@@ -438,7 +445,7 @@ def family_tradeoffs(search: FamilySearch, study: Study, best: Evaluation, best_
         label = baseline_label(search, study, baseline.theta)
         axes = compare_standings(standing(best, best_certificate), standing(baseline, baseline_certificate),
                                  study.scenario.torque_limits)
-    return FamilyTradeoffs(search.name, label, axes, gains_on_bounds(search, best.theta))
+    return FamilyTradeoffs(search.name, f"best {search.name}", label, axes, gains_on_bounds(search, best.theta))
 
 
 AXIS_COLUMNS = ("axis", "best", "baseline", "the best is")
@@ -462,7 +469,8 @@ def axis_rows(tradeoffs: FamilyTradeoffs) -> list[list[str]]:
     return [[a.name, a.best, a.baseline, f"WORSE: {a.words}" if a.worse else a.words] for a in tradeoffs.axes]
 
 
-def tradeoff_lines(tradeoffs: FamilyTradeoffs, indent: str = "  ") -> list[str]:
+def tradeoff_lines(tradeoffs: FamilyTradeoffs, indent: str = "  ", columns: Sequence[str] = AXIS_COLUMNS
+                   ) -> list[str]:
     """The comparison as aligned plain-text lines (a header naming the baseline, one line per
     axis), then its warnings.
 
@@ -472,6 +480,8 @@ def tradeoff_lines(tradeoffs: FamilyTradeoffs, indent: str = "  ") -> list[str]:
         A family's comparison.
     indent : str
         What each axis line starts with.
+    columns : sequence of str
+        The four column headers.
 
     Returns
     -------
@@ -481,8 +491,8 @@ def tradeoff_lines(tradeoffs: FamilyTradeoffs, indent: str = "  ") -> list[str]:
     rows = axis_rows(tradeoffs)
     lines = []
     if rows:
-        table = [list(AXIS_COLUMNS), *rows]
+        table = [list(columns), *rows]
         widths = [max(len(r[i]) for r in table) for i in range(3)]
-        lines.append(f"{indent}best {tradeoffs.family} against {tradeoffs.baseline}, every axis:")
+        lines.append(f"{indent}{tradeoffs.design} against {tradeoffs.baseline}, every axis:")
         lines += [2 * indent + "  ".join(c.ljust(w) for c, w in zip(r[:3], widths)) + "  " + r[3] for r in table]
     return lines + list(tradeoffs.warnings)

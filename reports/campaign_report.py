@@ -111,7 +111,7 @@ def _title_page(data: CampaignResult) -> list[Page]:
         flow.heading("Best against baseline, every axis")
         for t in compared.values():
             if t.axes:
-                flow.text(f"best {t.family} against {t.baseline}", indent=0.2, gap=2, weight="bold")
+                flow.text(f"{t.design} against {t.baseline}", indent=0.2, gap=2, weight="bold")
                 flow.table(AXIS_COLUMNS, axis_rows(t))
         flow.text("Lower is better on every axis but mu (higher) and the verdict (proved > conditional > failed); "
                   "tail error: the largest joint's; peak torque: the largest share of a joint's limit; SDP bound: "

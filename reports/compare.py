@@ -2,20 +2,26 @@
 from __future__ import annotations
 
 import tomllib
+from dataclasses import asdict
 from pathlib import Path
 from typing import TYPE_CHECKING, Sequence
 
 from ..design.files import Design, check_output_file, load_design
 from ..optimize.results import exported_certificates
+from ..optimize.tradeoffs import Axis, FamilyTradeoffs, Standing, axis_rows, compare_standings, tradeoff_lines
 from ..sim.errors import ConfigError, EnvironmentFault
 
-from .analysis import DesignView, Views, comparison_cells, comparison_rows
+from .analysis import DesignView, Views, comparison_cells, comparison_rows, format_table
 
-__all__ = ["STUDY_TABLES", "compare_designs", "compare_views", "comparison_pages"]
+__all__ = ["COLUMNS", "STUDY_TABLES", "compare_designs", "compare_views", "comparison_pages", "row_standing", "against_first",
+           "comparison_text"]
 
 if TYPE_CHECKING:  # the PDF's modules (matplotlib) load only when a PDF is asked for
     from .layout import Page
 
+
+COLUMNS = ("axis", "design", "first design", "the design is")
+"""The columns of a design against the first one (``tradeoffs.axis_rows``)."""
 
 STUDY_TABLES = ("robot", "trajectory", "scenario", "certificate")
 """The tables of a design file that make its study (what a campaign's exported file repeats)."""
@@ -37,14 +43,15 @@ def compare_designs(paths: Sequence[str | Path], output: str | Path | None = Non
     Returns
     -------
     rows : list of dict
-        The comparison rows, one per design (see ``analysis.comparison_rows``).
+        The comparison rows, one per design (see ``analysis.comparison_rows``), each with the
+        design against the first on every axis (``against_first``).
     pdf : Path or None
         The PDF written, or None.
     """
     if output is not None:
         check_output_file(output, "-o", "PDF")
     views, first = compare_views(paths)
-    rows = comparison_rows(views)
+    rows = against_first(comparison_rows(views), first.scenario.torque_limits)
     pdf = None
     if output is not None:
         pdf = _write_pdf(views, rows, first, Path(output), [str(p) for p in paths])
@@ -80,6 +87,78 @@ def compare_views(paths: Sequence[str | Path]) -> tuple[list[DesignView], Design
     tables = _study_tables(paths[0]) if spec is not None else {}
     return [views_builder.view(label, d.family, d.theta, stored=exported_certificates(p, d, tables) if spec else None)
             for label, d, p in zip(labels, designs, paths)], first
+
+
+def row_standing(row: dict) -> Standing:
+    """A comparison row (``analysis.comparison_rows``) as a Standing: its ISE as the objective.
+
+    Parameters
+    ----------
+    row : dict
+        One design's comparison row.
+
+    Returns
+    -------
+    Standing
+        The design on every axis (no certificate claims when it was not certified).
+    """
+    return Standing(row["ise"], tuple(row["tail_max_error"]), tuple(row["peak_torque"]), row.get("verdict"),
+                    row.get("mu"), row.get("r"), row.get("ultimate_bound"))
+
+
+def against_first(rows: list[dict], limits: Sequence[float] | None) -> list[dict]:
+    """The rows, every one after the first with ``against``: that design against the first on
+    every axis (``tradeoffs.compare_standings``, ISE as the objective), for the JSON and the table.
+
+    Parameters
+    ----------
+    rows : list of dict
+        The comparison rows, the reference design first.
+    limits : sequence of float or None
+        The torque limits of the scenario they ran on, N m.
+
+    Returns
+    -------
+    list of dict
+        The same rows, each with ``against``: None for the first, else {"design": the first's
+        name, "axes": [{name, best, baseline, verdict, words, certified}], "worse": [axis names]}.
+    """
+    out = []
+    for i, row in enumerate(rows):
+        against = None
+        if i > 0:
+            axes = compare_standings(row_standing(row), row_standing(rows[0]), limits, objective="ISE")
+            against = {"design": rows[0]["design"], "axes": [asdict(a) for a in axes],
+                       "worse": [a.name for a in axes if a.worse]}
+        out.append({**row, "against": against})
+    return out
+
+
+def _tradeoffs(row: dict) -> FamilyTradeoffs:
+    against = row["against"]
+    return FamilyTradeoffs(row["family"], row["design"], against["design"],
+                           tuple(Axis(**axis) for axis in against["axes"]))
+
+
+def comparison_text(rows: list[dict]) -> str:
+    """The comparison for the terminal: the table (``analysis.format_table``), then every design
+    after the first against the first on every axis, the axes where it is worse flagged.
+
+    Parameters
+    ----------
+    rows : list of dict
+        The rows ``compare_designs`` returns.
+
+    Returns
+    -------
+    str
+        The text.
+    """
+    lines = [format_table(rows)]
+    for row in rows:
+        if row.get("against"):
+            lines += ["", *tradeoff_lines(_tradeoffs(row), "", COLUMNS)]
+    return "\n".join(lines)
 
 
 def _study_tables(path: str | Path) -> dict:
@@ -128,7 +207,7 @@ def comparison_pages(views: list[DesignView], rows: list[dict], first: Design, p
         The table's pages, then Figure 1 and the robustness page.
     """
     from .figures import design_colours, figure1, robustness_figure
-    from .layout import plot_page, table_pages
+    from .layout import LANDSCAPE, Flow, plot_page
 
     limits = first.scenario.torque_limits
     colours = design_colours([v.label for v in views])
@@ -136,8 +215,21 @@ def comparison_pages(views: list[DesignView], rows: list[dict], first: Design, p
     notes = [f"all designs simulated on the scenario of {paths[0]} (payload {first.scenario.payload} kg, "
              f"nominal {first.scenario.payload_nominal} kg, horizon {first.scenario.horizon} s)",
              "files: " + ", ".join(paths)]
+    flow = Flow("comparison", "Design comparison", LANDSCAPE)
+    flow.table(columns, cells, keep_with=sum(flow.height_of(n, gap=4.0) for n in notes))
+    for note in notes:
+        flow.text(note, gap=4.0)
+    versus = [[row["design"], *cells] for row in rows if row.get("against") for cells in axis_rows(_tradeoffs(row))]
+    if versus:
+        legend = ("Lower is better on every axis but mu (higher) and the verdict (proved > conditional > failed); tail "
+                  "error: the largest joint's; peak torque: the largest share of a joint's limit; SDP bound: joint by "
+                  f"joint, the worst joint's change shown; WORSE: the design is worse than {rows[0]['design']} there.")
+        flow.heading(f"Every design against {rows[0]['design']}, every axis")
+        flow.table(["design", COLUMNS[0], "value", rows[0]["design"], COLUMNS[3]], versus,
+                   keep_with=flow.height_of(legend, gap=4.0))
+        flow.text(legend, gap=4.0)
     return [
-        *table_pages("comparison", "Design comparison", columns, cells, notes=notes),
+        *flow.pages,
         *plot_page("figure1", figure1([(v.label, v.series) for v in views], limits, colours)),
         *plot_page("robustness", robustness_figure(views, limits, colours)),
     ]

@@ -16,7 +16,8 @@ names in its own ``__all__``:
 - ``progress``: how a campaign reports what it is doing;
 - ``export``: best designs written as design files;
 - ``campaign``: running a campaign, resumable (``run_campaign``);
-- ``results``: reading a campaign's results (``load_results``, ``summary_table``).
+- ``results``: reading a campaign's results (``load_results``, ``summary_table``);
+- ``tradeoffs``: a best design against its baseline on every axis, and comparisons in words.
 """
 
 __all__: list[str] = []

@@ -400,7 +400,8 @@ def baseline_of(result: CampaignResult, outcome: FamilyOutcome) -> str:
     return baseline_label(result.campaign.family(outcome.name), result.campaign.study, theta)
 
 
-def tradeoffs_of(result: CampaignResult, outcome: FamilyOutcome) -> FamilyTradeoffs | None:
+def tradeoffs_of(result: CampaignResult, outcome: FamilyOutcome, best_certificate: Mapping | None = None,
+                 baseline_certificate: Mapping | None = None) -> FamilyTradeoffs | None:
     """A family's best design against its baseline on every axis, from the stored records and
     certificates (both in the [certificate] table's own bounds mode, the SDP bound included).
 
@@ -410,6 +411,10 @@ def tradeoffs_of(result: CampaignResult, outcome: FamilyOutcome) -> FamilyTradeo
         The campaign read by ``load_results``.
     outcome : FamilyOutcome
         One of its families.
+    best_certificate, baseline_certificate : mapping, optional
+        The designs' certificate records in the spec's own mode when the caller has them (a
+        report certifies the designs of a store from before they were stored); by default the
+        stored ones.
 
     Returns
     -------
@@ -419,25 +424,36 @@ def tradeoffs_of(result: CampaignResult, outcome: FamilyOutcome) -> FamilyTradeo
     if outcome.best is None:
         return None
     mode = result.campaign.study.certificate.mode
-    best_certificate = outcome.best.certificates.get(mode) or outcome.best.certificate or None
+    best_certificate = best_certificate or outcome.best.certificates.get(mode) or outcome.best.certificate or None
+    baseline_certificate = baseline_certificate or outcome.baseline_certificates.get(mode)
     return family_tradeoffs(result.campaign.family(outcome.name), result.campaign.study, outcome.best.record,
-                            best_certificate, outcome.baseline, outcome.baseline_certificates.get(mode))
+                            best_certificate, outcome.baseline, baseline_certificate)
 
 
-def campaign_tradeoffs(result: CampaignResult) -> dict[str, FamilyTradeoffs]:
+def campaign_tradeoffs(result: CampaignResult, certificates: Mapping[tuple[str, str], Mapping] | None = None
+                       ) -> dict[str, FamilyTradeoffs]:
     """Every family's best design against its baseline (``tradeoffs_of``).
 
     Parameters
     ----------
     result : CampaignResult
         The campaign read by ``load_results``.
+    certificates : mapping, optional
+        (family, "best" or "baseline") -> certificate record in the spec's own mode, where the
+        caller has them (else the stored ones).
 
     Returns
     -------
     dict
         family name -> its comparison, for the families with a best design.
     """
-    return {f.name: t for f in result.families if (t := tradeoffs_of(result, f)) is not None}
+    given = certificates or {}
+    out = {}
+    for f in result.families:
+        t = tradeoffs_of(result, f, given.get((f.name, "best")), given.get((f.name, "baseline")))
+        if t is not None:
+            out[f.name] = t
+    return out
 
 
 def summary_table(result: CampaignResult) -> str:

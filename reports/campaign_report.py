@@ -91,9 +91,10 @@ def report_colours(data: CampaignResult) -> dict[str, str]:
 
 # -- pages ----------------------------------------------------------------------------------
 
-def _title_page(data: CampaignResult) -> list[Page]:
+def _title_page(data: CampaignResult, views: Sequence[DesignView] = ()) -> list[Page]:
     """Title, what was optimised, when and by what, the verdict, each best design against its
-    baseline on every axis (the axes where it is worse flagged), the warnings and the notes."""
+    baseline on every axis (the axes where it is worse flagged, the certificates those of
+    ``views`` where given: the ones the other pages show), the warnings and the notes."""
     versions = data.meta["versions"]
     flow = Flow("title", f"gainbench report: {data.campaign.name}", subtitle=f"run folder {data.folder}")
     _lines(flow, "What was optimised", [f"{data.campaign.description or data.campaign.name}",
@@ -102,7 +103,9 @@ def _title_page(data: CampaignResult) -> list[Page]:
     _lines(flow, "When, and by what", [f"campaign started {data.meta['created']}; report {_report_date()}",
                                        f"gainbench {versions.get('gainbench', '?')}, config hash {data.meta['config_hash']}"])
     _lines(flow, "Verdict", _verdict(data) or ["nothing to report yet"])
-    compared = campaign_tradeoffs(data)
+    shown = {view.label: view.certificate for view in views}
+    compared = campaign_tradeoffs(data, {(f.name, design): shown.get(label(f.name)) for f in data.families
+                                         for design, label in (("best", _best_label), ("baseline", _paper_label))})
     warnings = [w for t in compared.values() for w in t.warnings]
     if warnings:
         _lines(flow, "Warnings", warnings, color="darkred")
@@ -517,7 +520,7 @@ def report_pages(data: CampaignResult) -> list[Page]:
     colours = report_colours(data)
     limits = data.campaign.study.scenario.torque_limits
     return [
-        *_title_page(data),
+        *_title_page(data, views),
         *_setup_page(data),
         *_gains_page(data),
         *_certificates_page(views),

@@ -430,7 +430,8 @@ def family_tradeoffs(search: FamilySearch, study: Study, best: Evaluation, best_
     best_certificate : mapping or None
         Its certificate record in the spec's own bounds mode, SDP bound included.
     baseline : Evaluation or None
-        The baseline's stored evaluation (None: the family has none; no axes then).
+        The baseline's stored evaluation (None: the family has none; no axes then); an
+        infeasible one is named so.
     baseline_certificate : mapping or None
         The baseline's certificate record in the same mode.
 
@@ -442,7 +443,7 @@ def family_tradeoffs(search: FamilySearch, study: Study, best: Evaluation, best_
     axes: tuple[Axis, ...] = ()
     label = ""
     if baseline is not None:
-        label = baseline_label(search, study, baseline.theta)
+        label = baseline_label(search, study, baseline.theta) + ("" if baseline.feasible else " (infeasible)")
         axes = compare_standings(standing(best, best_certificate), standing(baseline, baseline_certificate),
                                  study.scenario.torque_limits)
     return FamilyTradeoffs(search.name, f"best {search.name}", label, axes, gains_on_bounds(search, best.theta))
@@ -469,8 +470,8 @@ def axis_rows(tradeoffs: FamilyTradeoffs) -> list[list[str]]:
     return [[a.name, a.best, a.baseline, f"WORSE: {a.words}" if a.worse else a.words] for a in tradeoffs.axes]
 
 
-def tradeoff_lines(tradeoffs: FamilyTradeoffs, indent: str = "  ", columns: Sequence[str] = AXIS_COLUMNS
-                   ) -> list[str]:
+def tradeoff_lines(tradeoffs: FamilyTradeoffs, indent: str = "  ", columns: Sequence[str] = AXIS_COLUMNS,
+                   warnings: bool = True) -> list[str]:
     """The comparison as aligned plain-text lines (a header naming the baseline, one line per
     axis), then its warnings.
 
@@ -482,6 +483,8 @@ def tradeoff_lines(tradeoffs: FamilyTradeoffs, indent: str = "  ", columns: Sequ
         What each axis line starts with.
     columns : sequence of str
         The four column headers.
+    warnings : bool
+        Add the warnings (else one line naming the axes on which it is worse, if any).
 
     Returns
     -------
@@ -495,4 +498,8 @@ def tradeoff_lines(tradeoffs: FamilyTradeoffs, indent: str = "  ", columns: Sequ
         widths = [max(len(r[i]) for r in table) for i in range(3)]
         lines.append(f"{indent}{tradeoffs.design} against {tradeoffs.baseline}, every axis:")
         lines += [2 * indent + "  ".join(c.ljust(w) for c, w in zip(r[:3], widths)) + "  " + r[3] for r in table]
-    return lines + list(tradeoffs.warnings)
+    if warnings:
+        return lines + list(tradeoffs.warnings)
+    worse = tradeoffs.worse
+    return lines + ([f"{tradeoffs.design} is worse than {tradeoffs.baseline} on: " + "; ".join(a.name for a in worse)]
+                    if worse else [])

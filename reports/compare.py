@@ -157,7 +157,7 @@ def comparison_text(rows: list[dict]) -> str:
     lines = [format_table(rows)]
     for row in rows:
         if row.get("against"):
-            lines += ["", *tradeoff_lines(_tradeoffs(row), "", COLUMNS)]
+            lines += ["", *tradeoff_lines(_tradeoffs(row), "", COLUMNS, warnings=False)]
     return "\n".join(lines)
 
 

@@ -129,6 +129,9 @@ def test_a_best_worse_than_its_baseline_warns(small):
     better = family_tradeoffs(search, small.study, _record(theta, 0.5), _certificate(mu=2e-3),
                               _record(search.baseline.theta, 1.0), _certificate())
     assert better.warnings == () and better.worse == ()
+    infeasible = replace(_record(search.baseline.theta, 1.0), feasible=False, violation=0.01)
+    assert family_tradeoffs(search, small.study, _record(theta, 0.5), None, infeasible, None).baseline == \
+        "the paper's gains (paper_linear.toml) (infeasible)"
     lines = tradeoff_lines(worse)
     assert lines[0] == "  best linear_pd against the paper's gains (paper_linear.toml), every axis:"
     assert any("WORSE: 2.0 x worse" in line for line in lines)

@@ -76,7 +76,8 @@ def test_compare_shows_every_design_against_the_first_on_every_axis(capsys, tmp_
     for axis, words in (("ISE", "35.0 % better"), ("verdict (Theorem 1)", "WORSE: weaker"),
                         ("SDP bound |q~_i|, rad", "6.7 x better (joint 1)")):
         assert re.search(rf"^{re.escape(axis)} .* {re.escape(words)}$", out, re.M), (axis, words)
-    assert "WARNING: paper_nonlinear is worse than paper_linear on verdict (Theorem 1) (weaker)" in out
+    assert ("paper_nonlinear is worse than paper_linear on: verdict (Theorem 1); mu, 1/s; r; SDP set holds q~(0)"
+            in out.splitlines())
     assert not NEGATIVE.search(out)
     assert main(["compare", *files, "--json"]) == 0
     first, second = json.loads(capsys.readouterr().out)["designs"]

@@ -22,7 +22,7 @@ from ..design.files import Design
 from ..sim.errors import ConfigError, GainbenchError, shorten
 from .evaluate import Evaluation
 from .spec import Campaign, parse_campaign, pareto_envelope
-from .tradeoffs import FamilyTradeoffs, baseline_label, family_tradeoffs, say_change, tradeoff_lines
+from .tradeoffs import FamilyTradeoffs, baseline_label, compared_with, family_tradeoffs, tradeoff_lines
 from .store import (FINISHED, NO_RESUME, READS_NOTHING, Contents, Damage, DesignCertificates, Store, StoreDamaged,
                     StoredEvaluation, damaged, open_existing)
 
@@ -490,8 +490,8 @@ def summary_table(result: CampaignResult) -> str:
         b, cert, base = f.best, f.best.certificate, f.baseline
         versus = ""
         if base is not None and base.feasible:
-            versus = (f"; {baseline_of(result, f)} {base.objective:.5g}: "
-                      f"{say_change(b.record.objective, base.objective)}")
+            versus = (f"; {compared_with(b.record.objective, base.objective, baseline_of(result, f))} "
+                      f"({base.objective:.5g})")
         lines.append(f"best {f.name}: objective {b.record.objective:.5g} (seed {b.seed}){versus}; "
                      f"{certificate_summary(cert)}; {b.design_file}")
         lines.extend(tradeoff_lines(tradeoffs_of(result, f)))

@@ -25,8 +25,8 @@ from .evaluate import Evaluation
 from .spec import FamilySearch, Study
 
 __all__ = ["EQUAL", "BOUND_TOLERANCE", "PUBLISHED_GAINS", "VERDICT_ORDER", "Axis", "Standing", "FamilyTradeoffs",
-           "direction", "say_change", "standing", "compare_standings", "gains_on_bounds", "is_paper_study",
-           "baseline_label", "family_tradeoffs", "AXIS_COLUMNS", "axis_rows", "tradeoff_lines"]
+           "direction", "say_change", "compared_with", "standing", "compare_standings", "gains_on_bounds",
+           "is_paper_study", "baseline_label", "family_tradeoffs", "AXIS_COLUMNS", "axis_rows", "tradeoff_lines"]
 
 EQUAL = 5e-4
 """Relative difference under which two values are "equal" (they print alike to 0.1 %)."""
@@ -177,6 +177,29 @@ def say_change(value: float | None, reference: float | None, higher_is_better: b
     if factor >= 2.0:
         return f"{factor:.1f} x {way}"
     return f"{abs(value / reference - 1) * 100:.1f} % {way}"
+
+
+def compared_with(value: float | None, reference: float | None, what: str, higher_is_better: bool = False) -> str:
+    """``say_change`` with what it is compared with: "2.4 x worse than X", "equal to X".
+
+    Parameters
+    ----------
+    value, reference : float or None
+        The value compared and the one it is compared with.
+    what : str
+        What the reference is (e.g. "the paper's gains (paper_linear.toml)").
+    higher_is_better : bool
+        True for a rate (mu), False for an error, a radius or a bound.
+
+    Returns
+    -------
+    str
+        The words.
+    """
+    words = say_change(value, reference, higher_is_better)
+    if words == "not known":
+        return f"not comparable with {what}"
+    return f"equal to {what}" if words == "equal" else f"{words} than {what}"
 
 
 def standing(record: Evaluation, certificate: Mapping | None) -> Standing:

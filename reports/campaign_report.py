@@ -25,7 +25,7 @@ from .figures import (convergence_figure, design_colours, figure1, pareto_figure
 from .layout import Flow, Page, plot_page, table_pages, text_pages
 from ..optimize.results import (CampaignResult, RunSummary, baseline_of, campaign_tradeoffs, certificate_summary,
                                 load_results)
-from ..optimize.tradeoffs import AXIS_COLUMNS, axis_rows, say_change
+from ..optimize.tradeoffs import AXIS_COLUMNS, axis_rows, compared_with, say_change
 from ..optimize.store import Damage, Store
 from ..sim.errors import ConfigError, EnvironmentFault
 from ..sim.robot import armature_line
@@ -97,11 +97,13 @@ def _title_page(data: CampaignResult, views: Sequence[DesignView] = ()) -> list[
     ``views`` where given: the ones the other pages show), the warnings and the notes."""
     versions = data.meta["versions"]
     flow = Flow("title", f"gainbench report: {data.campaign.name}", subtitle=f"run folder {data.folder}")
-    _lines(flow, "What was optimised", [f"{data.campaign.description or data.campaign.name}",
-                                        f"families {[f.name for f in data.families]}, seeds {list(data.campaign.seeds)}, "
-                                        f"budget {data.campaign.budget} evaluations per run"])
+    c = data.campaign
+    _lines(flow, "What was optimised", [f"{c.description or c.name}",
+                                        f"families {[f.name for f in data.families]}, seeds {list(c.seeds)}, "
+                                        f"budget {c.budget} evaluations per run"])
     _lines(flow, "When, and by what", [f"campaign started {data.meta['created']}; report {_report_date()}",
-                                       f"gainbench {versions.get('gainbench', '?')}, config hash {data.meta['config_hash']}"])
+                                       f"gainbench {versions.get('gainbench', '?')}, "
+                                       f"config hash {data.meta['config_hash']}"])
     _lines(flow, "Verdict", _verdict(data) or ["nothing to report yet"])
     shown = {view.label: view.certificate for view in views}
     compared = campaign_tradeoffs(data, {(f.name, design): shown.get(label(f.name)) for f in data.families
@@ -138,7 +140,7 @@ def _verdict(data: CampaignResult) -> list[str]:
         r, cert = f.best.record, f.certificate
         versus = ""
         if f.baseline is not None and f.baseline.feasible:
-            versus = f", {say_change(r.objective, f.baseline.objective)} than {baseline_of(data, f)}"
+            versus = f", {compared_with(r.objective, f.baseline.objective, baseline_of(data, f))}"
         lines.append(f"{f.name}: objective {r.objective:.5g} (seed {f.best.seed}){versus}; "
                      f"{certificate_summary(cert)}")
     linear = next((f for f in data.families if f.name == "linear_pd" and f.best is not None), None)

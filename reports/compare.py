@@ -13,8 +13,8 @@ from ..sim.errors import ConfigError, EnvironmentFault
 
 from .analysis import DesignView, Views, comparison_cells, comparison_rows, format_table
 
-__all__ = ["COLUMNS", "STUDY_TABLES", "compare_designs", "compare_views", "comparison_pages", "row_standing", "against_first",
-           "comparison_text"]
+__all__ = ["COLUMNS", "STUDY_TABLES", "compare_designs", "compare_views", "comparison_pages", "row_standing",
+           "against_first", "comparison_text"]
 
 if TYPE_CHECKING:  # the PDF's modules (matplotlib) load only when a PDF is asked for
     from .layout import Page

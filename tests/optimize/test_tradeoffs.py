@@ -14,8 +14,9 @@ from gainbench.optimize.campaign import run_campaign
 from gainbench.optimize.evaluate import Evaluation
 from gainbench.optimize.results import summary_table
 from gainbench.optimize.spec import load_campaign
-from gainbench.optimize.tradeoffs import (Standing, baseline_label, compare_standings, direction, family_tradeoffs,
-                                          gains_on_bounds, is_paper_study, say_change, tradeoff_lines)
+from gainbench.optimize.tradeoffs import (Standing, baseline_label, compare_standings, compared_with, direction,
+                                          family_tradeoffs, gains_on_bounds, is_paper_study, say_change,
+                                          tradeoff_lines)
 from support.campaign_files import small_campaign_text
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -35,6 +36,8 @@ def test_a_comparison_reads_the_way_people_say_it():
     assert say_change(None, 1.0) == "not known"
     assert say_change(float("inf"), 928.0) == "worse"
     assert direction(0.0, 0.0) == "equal" and direction(1.0, 0.0) == "worse"
+    assert compared_with(2.4, 1.0, "baseline a.toml") == "2.4 x worse than baseline a.toml"
+    assert compared_with(1.0, 1.0, "baseline a.toml") == "equal to baseline a.toml"
 
 
 def test_no_comparison_is_ever_a_negative_number():
@@ -117,7 +120,8 @@ def test_a_best_worse_than_its_baseline_warns(small):
                              _record(search.baseline.theta, 1.0), _certificate())
     assert worse.baseline == "the paper's gains (paper_linear.toml)"
     (warning,) = worse.warnings
-    assert warning.startswith("WARNING: best linear_pd is worse than the paper's gains (paper_linear.toml) on objective")
+    assert warning.startswith("WARNING: best linear_pd is worse than the paper's gains (paper_linear.toml) on "
+                              "objective")
     assert "2.0 x worse" in warning
     weaker = family_tradeoffs(search, small.study, _record(theta, 0.5), _certificate(bound=(0.3, 0.2)),
                               _record(search.baseline.theta, 1.0), _certificate())
@@ -216,7 +220,7 @@ def test_a_ur5_like_summary_prints_no_negative_lower(tiny):
     base = replace(linear.baseline, objective=linear.best.record.objective / 8)
     shown = replace(tiny, families=tuple(replace(f, baseline=base) if f is linear else f for f in tiny.families))
     text = summary_table(shown)
-    assert f"the paper's gains (paper_linear.toml) {base.objective:.5g}: 8.0 x worse" in text
+    assert f"8.0 x worse than the paper's gains (paper_linear.toml) ({base.objective:.5g})" in text
     assert not NEGATIVE.search(text) and "lower" not in text
 
 

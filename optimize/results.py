@@ -22,11 +22,13 @@ from ..design.files import Design
 from ..sim.errors import ConfigError, GainbenchError, shorten
 from .evaluate import Evaluation
 from .spec import Campaign, parse_campaign, pareto_envelope
+from .tradeoffs import FamilyTradeoffs, baseline_label, compared_with, family_tradeoffs, tradeoff_lines
 from .store import (FINISHED, NO_RESUME, READS_NOTHING, Contents, Damage, DesignCertificates, Store, StoreDamaged,
                     StoredEvaluation, damaged, open_existing)
 
 __all__ = ["BestDesign", "CampaignResult", "FamilyOutcome", "RunSummary", "capped", "certificate_summary",
-           "exported_certificates", "family_sizes", "load_results", "pareto_fronts", "summary_table"]
+           "exported_certificates", "family_sizes", "load_results", "pareto_fronts", "summary_table",
+           "baseline_of", "tradeoffs_of", "campaign_tradeoffs"]
 
 
 @dataclass(frozen=True)
@@ -394,6 +396,82 @@ def certificate_summary(cert: dict) -> str:
     return text
 
 
+def baseline_of(result: CampaignResult, outcome: FamilyOutcome) -> str:
+    """A family's baseline named by its file ("the paper's gains (FILE)" only for the paper's
+    published gains on its study; see ``tradeoffs.baseline_label``).
+
+    Parameters
+    ----------
+    result : CampaignResult
+        The campaign read by ``load_results``.
+    outcome : FamilyOutcome
+        One of its families.
+
+    Returns
+    -------
+    str
+        The name ("no baseline" for a family without one).
+    """
+    theta = outcome.baseline.theta if outcome.baseline is not None else None
+    return baseline_label(result.campaign.family(outcome.name), result.campaign.study, theta)
+
+
+def tradeoffs_of(result: CampaignResult, outcome: FamilyOutcome, best_certificate: Mapping | None = None,
+                 baseline_certificate: Mapping | None = None) -> FamilyTradeoffs | None:
+    """A family's best design against its baseline on every axis, from the stored records and
+    certificates (both in the [certificate] table's own bounds mode, the SDP bound included).
+
+    Parameters
+    ----------
+    result : CampaignResult
+        The campaign read by ``load_results``.
+    outcome : FamilyOutcome
+        One of its families.
+    best_certificate, baseline_certificate : mapping, optional
+        The designs' certificate records in the spec's own mode when the caller has them (a
+        report certifies the designs of a store from before they were stored); by default the
+        stored ones.
+
+    Returns
+    -------
+    FamilyTradeoffs or None
+        The comparison (no axes without a baseline); None without a best design.
+    """
+    if outcome.best is None:
+        return None
+    mode = result.campaign.study.certificate.mode
+    best_certificate = best_certificate or outcome.best.certificates.get(mode) or outcome.best.certificate or None
+    baseline_certificate = baseline_certificate or outcome.baseline_certificates.get(mode)
+    return family_tradeoffs(result.campaign.family(outcome.name), result.campaign.study, outcome.best.record,
+                            best_certificate, outcome.baseline, baseline_certificate)
+
+
+def campaign_tradeoffs(result: CampaignResult, certificates: Mapping[tuple[str, str], Mapping] | None = None
+                       ) -> dict[str, FamilyTradeoffs]:
+    """Every family's best design against its baseline (``tradeoffs_of``).
+
+    Parameters
+    ----------
+    result : CampaignResult
+        The campaign read by ``load_results``.
+    certificates : mapping, optional
+        (family, "best" or "baseline") -> certificate record in the spec's own mode, where the
+        caller has them (else the stored ones).
+
+    Returns
+    -------
+    dict
+        family name -> its comparison, for the families with a best design.
+    """
+    given = certificates or {}
+    out = {}
+    for f in result.families:
+        t = tradeoffs_of(result, f, given.get((f.name, "best")), given.get((f.name, "baseline")))
+        if t is not None:
+            out[f.name] = t
+    return out
+
+
 def summary_table(result: CampaignResult) -> str:
     """A plain-text table of every main run and the best design of each family, with the
     certificates stored (nothing is certified again).
@@ -436,9 +514,11 @@ def summary_table(result: CampaignResult) -> str:
             continue
         versus = ""
         if base is not None and base.feasible:
-            versus = f"; paper's gains {base.objective:.5g} ({(b.record.objective / base.objective - 1) * 100:+.1f} %)"
+            versus = (f"; {compared_with(b.record.objective, base.objective, baseline_of(result, f))} "
+                      f"({base.objective:.5g})")
         lines.append(f"best {f.name}: objective {b.record.objective:.5g} (seed {b.seed}){versus}; "
                      f"{certificate_summary(cert)}; {b.design_file}")
+        lines.extend(tradeoff_lines(tradeoffs_of(result, f)))
     for r in result.runs:
         if r.status == "no_certified_design":
             lines.append(f"{r.family} seed {r.seed}{f' ({r.variant})' if r.variant else ''}: {r.message}")

@@ -607,7 +607,9 @@ def _keep_baseline(store: Store, campaign: Campaign, folder: Path, search: Famil
     store.set_certificate(search.name, None, {
         **cert.to_dict(), "requirement": requirement.describe(), "meets_requirement": True, "requirement_misses": [],
         "damping_margin": _damping(cert), "eval_id": None, "finalists_tried": found[4] if found else 0,
-        "kept_baseline": why})
+        "kept_baseline": why,
+        # what the baseline was preferred to: the searched design the summary and report set beside it
+        **({"searched_eval_id": found[0].eval_id, "searched_certificate": found[1].to_dict()} if found else {})})
     store.set_design_certificates(search.name, "best", theta, mode_certificates(
         campaign.study.design(search.family, theta), campaign.study.certificate,
         primary=cert if requirement.min_mu == 0 else None))

@@ -269,6 +269,8 @@ def _result(folder: Path, campaign: Campaign, contents: Contents) -> CampaignRes
         base = contents.baselines.get(search.name)
         kept = contents.certificates.get(search.name, {}).get("kept_baseline")
         if kept and base is not None:
+            searched = contents.certificates[search.name].get("searched_eval_id")
+            stored = next((e for e in contents.evaluations if e.eval_id == searched), stored) if searched else stored
             seed = None if stored is None else next(
                 (r.seed for r in main.values() if r.family == search.name and r.best is not None
                  and r.best.run_id == stored.run_id), None)
@@ -440,9 +442,16 @@ def tradeoffs_of(result: CampaignResult, outcome: FamilyOutcome, best_certificat
     if outcome.best is None:
         return None
     mode = result.campaign.study.certificate.mode
-    best_certificate = best_certificate or outcome.best.certificates.get(mode) or outcome.best.certificate or None
     baseline_certificate = baseline_certificate or outcome.baseline_certificates.get(mode)
-    return family_tradeoffs(result.campaign.family(outcome.name), result.campaign.study, outcome.best.record,
+    search = result.campaign.family(outcome.name)
+    if outcome.best.kept_baseline:  # the baseline was kept: what it was preferred to, beside it
+        if outcome.best.stored is None:
+            return None
+        return family_tradeoffs(search, result.campaign.study, outcome.best.stored.record,
+                                outcome.best.certificate.get("searched_certificate"), outcome.baseline,
+                                baseline_certificate, design=f"best searched {outcome.name}", exported=False)
+    best_certificate = best_certificate or outcome.best.certificates.get(mode) or outcome.best.certificate or None
+    return family_tradeoffs(search, result.campaign.study, outcome.best.record,
                             best_certificate, outcome.baseline, baseline_certificate)
 
 
@@ -509,8 +518,10 @@ def summary_table(result: CampaignResult) -> str:
         if b.kept_baseline:
             searched = (f"; the best searched design scores {b.stored.record.objective:.5g} (seed {b.seed})"
                         if b.stored is not None else "")
-            lines.append(f"best {f.name}: the baseline {f.baseline_name}, kept: {b.kept_baseline}{searched}; "
+            lines.append(f"best {f.name}: {baseline_of(result, f)}, kept: {b.kept_baseline}{searched}; "
                          f"objective {b.record.objective:.5g}; {certificate_summary(cert)}; {b.design_file}")
+            comparison = tradeoffs_of(result, f)
+            lines.extend(tradeoff_lines(comparison) if comparison is not None else [])
             continue
         versus = ""
         if base is not None and base.feasible:

@@ -95,6 +95,7 @@ class FamilyTradeoffs:
     baseline: str  # the baseline as ``baseline_label`` names it ("" without a baseline)
     axes: tuple[Axis, ...]
     on_bounds: tuple[str, ...] = ()  # "kp[2] = 400 on its upper search bound 400"
+    exported: bool = True  # False: the design compared is the best searched one, and the baseline was kept
 
     @property
     def worse(self) -> tuple[Axis, ...]:
@@ -108,7 +109,11 @@ class FamilyTradeoffs:
         error or peak torque only."""
         out = []
         worse = self.worse
-        if worse:
+        if worse and not self.exported:
+            out.append(f"WARNING: the search found no design better than {self.baseline} under the requirement; "
+                       f"{self.design} is worse on " + "; ".join(f"{a.name} ({a.words})" for a in worse)
+                       + "; the baseline is exported instead")
+        elif worse:
             serious = any(a.certified or a.name == "objective" for a in worse)
             out.append(f"{'WARNING' if serious else 'note'}: {self.design} is worse than {self.baseline} on "
                        + "; ".join(f"{a.name} ({a.words})" for a in worse))
@@ -439,7 +444,8 @@ def baseline_label(search: FamilySearch, study: Study, theta: Sequence[float] | 
 
 
 def family_tradeoffs(search: FamilySearch, study: Study, best: Evaluation, best_certificate: Mapping | None,
-                     baseline: Evaluation | None, baseline_certificate: Mapping | None) -> FamilyTradeoffs:
+                     baseline: Evaluation | None, baseline_certificate: Mapping | None,
+                     design: str = "", exported: bool = True) -> FamilyTradeoffs:
     """A family's best design against its baseline on every axis, with its gains on their bounds.
 
     Parameters
@@ -457,6 +463,11 @@ def family_tradeoffs(search: FamilySearch, study: Study, best: Evaluation, best_
         infeasible one is named so.
     baseline_certificate : mapping or None
         The baseline's certificate record in the same mode.
+    design : str
+        How the lines name the design compared (default "best FAMILY").
+    exported : bool
+        Whether the design compared is the one exported; False for the best searched design of a
+        family whose baseline was kept (its warning then says the search found nothing better).
 
     Returns
     -------
@@ -469,7 +480,8 @@ def family_tradeoffs(search: FamilySearch, study: Study, best: Evaluation, best_
         label = baseline_label(search, study, baseline.theta) + ("" if baseline.feasible else " (infeasible)")
         axes = compare_standings(standing(best, best_certificate), standing(baseline, baseline_certificate),
                                  study.scenario.torque_limits)
-    return FamilyTradeoffs(search.name, f"best {search.name}", label, axes, gains_on_bounds(search, best.theta))
+    return FamilyTradeoffs(search.name, design or f"best {search.name}", label, axes, gains_on_bounds(search, best.theta),
+                           exported)
 
 
 AXIS_COLUMNS = ("axis", "best", "baseline", "the best is")

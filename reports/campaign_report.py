@@ -138,6 +138,10 @@ def _verdict(data: CampaignResult) -> list[str]:
             lines.append(f"{f.name}: no feasible design found")
             continue
         r, cert = f.best.record, f.certificate
+        if f.best.kept_baseline:
+            lines.append(f"{f.name}: {baseline_of(data, f)} kept, objective {r.objective:.5g}: {f.best.kept_baseline}; "
+                         f"{certificate_summary(cert)}")
+            continue
         versus = ""
         if f.baseline is not None and f.baseline.feasible:
             versus = f", {compared_with(r.objective, f.baseline.objective, baseline_of(data, f))}"
@@ -149,11 +153,16 @@ def _verdict(data: CampaignResult) -> list[str]:
             continue
         a, b = f.best.record.metrics, linear.best.record.metrics
         if finite(a.get("ise")) and finite(b.get("ise")):
-            line = f"best {f.name} against best linear_pd: ISE {say_change(a['ise'], b['ise'])}"
+            line = f"{_exported(f)} {f.name} against {_exported(linear)} linear_pd: ISE {say_change(a['ise'], b['ise'])}"
             if finite(a.get("tail")) and finite(b.get("tail")):
                 line += f", tail error {say_change(a['tail'], b['tail'])}"
             lines.append(line)
     return lines
+
+
+def _exported(outcome) -> str:
+    """What a family's exported design is, in one word: its best searched design or its baseline."""
+    return "baseline" if outcome.best.kept_baseline else "best"
 
 
 def _notes(data: CampaignResult) -> list[str]:

@@ -205,9 +205,10 @@ def tiny(small, tmp_path_factory):
 
 def test_a_campaign_whose_best_is_worse_than_its_baseline_warns(tiny):
     text = summary_table(tiny)
-    assert "best linear_pd against the paper's gains (paper_linear.toml), every axis:" in text
-    warning = next(line for line in text.splitlines() if line.startswith("WARNING: best linear_pd"))
-    assert "worse than the paper's gains (paper_linear.toml) on objective" in warning
+    assert "best searched linear_pd against the paper's gains (paper_linear.toml), every axis:" in text
+    warning = next(line for line in text.splitlines() if line.startswith("WARNING: the search found no design"))
+    assert ("better than the paper's gains (paper_linear.toml) under the requirement; best searched linear_pd is "
+            "worse on objective" in warning and warning.endswith("the baseline is exported instead"))
     for axis in ("objective", "tail error, rad", "peak torque, N m", "verdict (Theorem 1)", "mu, 1/s", "r ",
                  "SDP bound |q~_i|, rad", "SDP set holds q~(0)"):
         assert f"    {axis}" in text, axis
@@ -217,8 +218,10 @@ def test_a_campaign_whose_best_is_worse_than_its_baseline_warns(tiny):
 def test_a_ur5_like_summary_prints_no_negative_lower(tiny):
     """The baseline scoring 8 times better than the best: "8.0 x worse", never "-697.6 %"."""
     linear = tiny.outcome("linear_pd")
+    linear = replace(linear, best=replace(linear.best, kept_baseline=""))  # its best searched design exported
     base = replace(linear.baseline, objective=linear.best.record.objective / 8)
-    shown = replace(tiny, families=tuple(replace(f, baseline=base) if f is linear else f for f in tiny.families))
+    shown = replace(tiny, families=tuple(replace(linear, baseline=base) if f.name == "linear_pd" else f
+                                         for f in tiny.families))
     text = summary_table(shown)
     assert f"8.0 x worse than the paper's gains (paper_linear.toml) ({base.objective:.5g})" in text
     assert not NEGATIVE.search(text) and "lower" not in text

@@ -30,7 +30,8 @@ def _texts(pages) -> str:
 
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory):
-    """48 evaluations on the paper's arm: the best linear design is worse than the paper's."""
+    """48 evaluations on the paper's arm: the best linear design is worse than the paper's, which
+    the campaign therefore keeps as its exported design."""
     tmp = tmp_path_factory.mktemp("title")
     (tmp / "tiny.toml").write_text(small_campaign_text(48).replace("seeds = [1, 2]", "seeds = [1]"))
     return run_campaign(load_campaign(tmp / "tiny.toml"), out=tmp / "out", workers=1, progress=False)
@@ -40,18 +41,21 @@ def test_the_title_page_names_tail_error_and_the_sdp_bound(tiny):
     pages = _title_page(tiny)
     assert len(pages) == 1
     text = _texts(pages)
-    for needle in ("Best against baseline, every axis", "best linear_pd against the paper's gains (paper_linear.toml)",
+    for needle in ("Best against baseline, every axis",
+                   "best searched linear_pd against the paper's gains (paper_linear.toml)",
                    "tail error, rad", "SDP bound |q~_i|, rad", "SDP set holds q~(0)", "mu, 1/s",
                    "peak torque, N m (% of 200, 80)", "verdict (Theorem 1)", "Warnings"):
         assert needle in text, needle
     assert "WORSE: " in text  # this tiny search's best is worse than the paper's gains
-    assert "WARNING: best linear_pd is worse than the paper's gains (paper_linear.toml) on objective" in text
+    assert ("WARNING: the search found no design better than the paper's gains (paper_linear.toml) under the "
+            "requirement; best searched linear_pd is worse on objective") in " ".join(text.split())
     assert not NEGATIVE.search(text)
 
 
 def test_a_ur5_like_verdict_says_8_x_worse_never_a_negative_lower(tiny):
     """The UR5 campaign's title page read "paper_nonlinear vs linear_pd: ISE -697.6 % lower"."""
     linear = tiny.outcome("linear_pd")
+    linear = replace(linear, best=replace(linear.best, kept_baseline=""))  # its best searched design exported
     record = linear.best.record
     metrics = {**record.metrics, "ise": record.metrics["ise"] * 8, "tail": record.metrics["tail"] * 3}
     worse = replace(linear.best, family="paper_nonlinear",
@@ -65,7 +69,7 @@ def test_a_ur5_like_verdict_says_8_x_worse_never_a_negative_lower(tiny):
 def test_a_non_paper_title_page_never_says_the_paper_s_gains(tiny):
     study = replace(tiny.campaign.study, tables={**tiny.campaign.study.tables, "trajectory": {"kind": "sinusoids"}})
     text = _texts(_title_page(replace(tiny, campaign=replace(tiny.campaign, study=study))))
-    assert "paper's gains" not in text and "best linear_pd against baseline paper_linear.toml" in text
+    assert "paper's gains" not in text and "best searched linear_pd against baseline paper_linear.toml" in text
 
 
 def test_compare_shows_every_design_against_the_first_on_every_axis(capsys, tmp_path):

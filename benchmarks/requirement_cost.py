@@ -1,6 +1,8 @@
 """What a certificate requirement costs in tracking error: the paper campaign's search with each
-family required to be certified at least as strongly as the paper's own design of that family
-(verdict, rate mu, radius r), against the same search with no requirement.
+family required to be no weaker than the paper's own design of that family on any claim of its
+certificate (verdict, rate mu, radius r, the SDP ultimate bound), against the same search with no
+requirement. When no searched design beats the paper's under the requirement, the campaign keeps
+the paper's design, and the table says so.
 
 Both runs are the campaign's main search only (its re-checks and Pareto sweep are left out),
 with the same seeds, budget and optimiser. Run from the repository root:
@@ -42,21 +44,27 @@ def measure(with_requirement: bool, workers: int) -> dict:
         result = run_campaign(load_campaign(file), out=Path(tmp) / "out", workers=workers)
         return {f.name: {"ise": f.best.record.metrics["ise"], "tail": f.best.record.metrics["tail"],
                          "verdict": f.best.certificate.get("verdict"), "mu": f.best.certificate.get("mu"),
-                         "r": f.best.certificate.get("r"),
+                         "r": f.best.certificate.get("r"), "kept": bool(f.best.kept_baseline),
+                         "searched_ise": f.best.stored.record.metrics["ise"] if f.best.stored else None,
                          "baseline_ise": f.baseline.metrics.get("ise") if f.baseline else None}
                 for f in result.families if f.best is not None}
 
 
 def markdown(free: dict, required: dict) -> str:
+    from gainbench.optimize.tradeoffs import say_change
+
     lines = ["| family | the paper's gains: ISE | best ISE, no requirement (verdict, mu, r) | "
-             "best ISE, at least the paper's certificate (verdict, mu, r) | cost of the guarantee |",
+             "best ISE, no weaker than the paper's certificate (verdict, mu, r) | cost of the guarantee |",
              "| --- | --- | --- | --- | --- |"]
     for family in free:
         a, b = free[family], required.get(family)
 
         def cell(x):
-            return f"{x['ise']:.4f} ({x['verdict']}, {x['mu']:.2g}, {x['r']:.3g})"
-        cost = f"{(b['ise'] / a['ise'] - 1) * 100:+.1f} % ISE" if b else "no design met it"
+            searched = (f"best searched {x['searched_ise']:.4f} misses the requirement or scores worse"
+                        if x["searched_ise"] is not None else "none feasible")
+            kept = f"the paper's gains kept: no searched design beat them ({searched}) " if x["kept"] else ""
+            return f"{kept}{x['ise']:.4f} ({x['verdict']}, {x['mu']:.2g}, {x['r']:.3g})"
+        cost = f"ISE {say_change(b['ise'], a['ise'])}" if b else "no design met it"
         lines.append(f"| {family} | {a['baseline_ise']:.4f} | {cell(a)} | {cell(b) if b else '-'} | {cost} |")
     return "\n".join(lines)
 

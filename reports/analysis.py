@@ -250,7 +250,7 @@ def fmt(value, digits: int = 4) -> str:
     return f"{value:.{digits}g}" if isinstance(value, float) else str(value)
 
 
-COMPARISON_COLUMNS = ("design", "ISE", "IAE", "peak torque [N m]", "tail max |error| [rad]",
+COMPARISON_COLUMNS = ("design", "ISE [rad^2 s]", "IAE [rad s]", "peak torque [N m]", "tail max |error| [rad]",
                       f"into {BAND:g} rad (per joint)", "limits", "certificate", "SDP bound |q~_i| [rad]")
 
 

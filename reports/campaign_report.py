@@ -20,15 +20,17 @@ import numpy as np
 
 from ..design.describe import ultimate_cells
 from .analysis import DesignView, Views, comparison_cells, comparison_rows, finite, fmt
-from .figures import (convergence_figure, design_colours, figure1, pareto_figure, rate_sweep_figure,
-                      robustness_figure)
-from .layout import Flow, Page, plot_page, table_pages, text_pages
+from .figures import (convergence_figure, figure1, pareto_figure, rate_sweep_figure, robustness_figure,
+                      role_colours)
+from .layout import (A4, LANDSCAPE, Flow, Page, Section, baseline_label, baselines_phrase, best_label, is_paper_study,
+                     plot_page, put_section, section, section_pages, text_pages)
 from ..optimize.results import CampaignResult, RunSummary, certificate_summary, load_results
 from ..optimize.store import Damage, Store
 from ..sim.errors import ConfigError, EnvironmentFault
 from ..sim.robot import armature_line
 
-__all__ = ["FIGURES", "FORMULA_SHOWN", "PER_JOINT_ROWS", "report_colours", "gains_rows", "robustness_page",
+__all__ = ["FIGURES", "FORMULA_SHOWN", "PER_JOINT_ROWS", "report_colours", "gains_rows", "waypoint_table",
+           "robustness_page",
            "report_pages", "Written", "write_report", "write_campaign_report", "write_pdf"]
 
 FIGURES = ("figure1", "convergence", "robustness")  # the pages --figures writes as PNG files
@@ -54,16 +56,19 @@ def _design_views(data: CampaignResult) -> list[DesignView]:
         if f.best is not None:
             views.append(builder.view(_best_label(f.name), f.family, f.best.record.theta, stored=f.best.certificates))
         if f.baseline is not None:
-            views.append(builder.view(_paper_label(f.name), f.family, f.baseline.theta, stored=f.baseline_certificates))
+            views.append(builder.view(_baseline_of(data, f.name), f.family, f.baseline.theta,
+                                      stored=f.baseline_certificates))
     return views
 
 
 def _best_label(family: str) -> str:
-    return f"best {family}"
+    return best_label(family)
 
 
-def _paper_label(family: str) -> str:
-    return f"paper's {family}"
+def _baseline_of(data: CampaignResult, family: str) -> str:
+    """The label of the family's baseline (``layout.baseline_label`` of its [[family]] search)."""
+    search = next((s for s in data.campaign.families if s.name == family), None)
+    return baseline_label(search, data.campaign.study) if search is not None else f"baseline of {family}"
 
 
 def report_colours(data: CampaignResult) -> dict[str, str]:
@@ -77,14 +82,15 @@ def report_colours(data: CampaignResult) -> dict[str, str]:
     Returns
     -------
     dict of str to str
-        Design label ("best <family>", "paper's <family>") to colour.
+        Design label ("best <family>", and the baseline's label) to colour, as
+        ``figures.role_colours`` gives it (so ``compare`` shows the same design in the same colour).
     """
-    labels = []
+    designs = []
     for f in data.families:
-        labels.append(_best_label(f.name))
+        designs.append((_best_label(f.name), f.name, "best"))
         if f.baseline is not None:
-            labels.append(_paper_label(f.name))
-    return design_colours(labels)
+            designs.append((_baseline_of(data, f.name), f.name, "baseline"))
+    return role_colours(designs)
 
 
 # -- pages ----------------------------------------------------------------------------------
@@ -138,8 +144,45 @@ def _notes(data: CampaignResult) -> list[str]:
 
 
 def _setup_page(data: CampaignResult) -> list[Page]:
-    """Robot data, payloads, uncertainty set, trajectory, limits, region, objective, optimiser."""
-    return text_pages("setup", "Set-up", _setup_blocks(data))
+    """Robot data, payloads, uncertainty set, trajectory (waypoints as a table), limits, region,
+    objective, optimiser; then the best gains beside the baselines' (on the same page when they fit)."""
+    flow = Flow("setup", "Set-up", A4)
+    waypoints = waypoint_table(data.campaign.study.tables.get("trajectory", {}))
+    for heading, lines in _setup_blocks(data):
+        flow.heading(heading)
+        for line in lines:
+            flow.text(line, indent=0.2, mono=True, gap=2)
+        if heading == "Trajectory" and waypoints is not None:
+            put_section(flow, section("", *waypoints, notes=[
+                "at rest at each waypoint at its time; each move a rest-to-rest quintic blend; two equal "
+                "waypoints in a row are a dwell; held at the last one after its time"],
+                dashes={"t [s]": "no time given for the waypoint"}), font=7.5)
+    put_section(flow, _gains_section(data))
+    return flow.pages
+
+
+def waypoint_table(table: Mapping) -> tuple[list[str], list[list[str]]] | None:
+    """A waypoints [trajectory] table as a table: waypoint, its time, then every joint's angle.
+
+    Parameters
+    ----------
+    table : mapping
+        The [trajectory] table as read from the campaign file.
+
+    Returns
+    -------
+    tuple of (list of str, list of list of str) or None
+        The column headings (with units) and the rows, one per waypoint; None for a
+        trajectory of another kind.
+    """
+    if table.get("kind") != "waypoints" or not table.get("points"):
+        return None
+    points, times = table["points"], list(table.get("times") or [])
+    n = max(len(p) for p in points)
+    columns = ["waypoint", "t [s]", *[f"q_d,{j + 1} [rad]" for j in range(n)]]
+    rows = [[str(k + 1), fmt(float(times[k]), 4) if k < len(times) else "-",
+             *[fmt(float(v), 5) for v in point]] for k, point in enumerate(points)]
+    return columns, rows
 
 
 def _setup_blocks(data: CampaignResult) -> list[tuple[str, list[str]]]:
@@ -179,8 +222,10 @@ FORMULA_SHOWN = 90
 
 
 def _trajectory_lines(table: Mapping) -> list[str]:
-    """The [trajectory] table: its scalar keys on one line, a formula or a list per joint on its own."""
-    lines = [", ".join(f"{k} = {v}" for k, v in table.items() if k != "q")]
+    """The [trajectory] table: its scalar keys on one line, a formula or a list per joint on its own
+    (waypoints' times and points are a table of their own: ``waypoint_table``)."""
+    skip = {"q", "times", "points"} if table.get("kind") == "waypoints" else {"q"}
+    lines = [", ".join(f"{k} = {v}" for k, v in table.items() if k not in skip)]
     for joint, formula in enumerate(table.get("q", []) or []):
         text = str(formula)
         shown = text if len(text) <= FORMULA_SHOWN else f"{text[:FORMULA_SHOWN]}... ({len(text)} characters)"
@@ -223,12 +268,17 @@ PER_JOINT_ROWS = 3
 per parameter with every joint's value in it (a 6-joint arm's two families: 17 rows, not 102)."""
 
 
-def _gains_page(data: CampaignResult) -> list[Page]:
-    """The best gains of every family beside the paper's."""
+def _gains_section(data: CampaignResult) -> Section:
+    """The best gains of every family beside its baseline's."""
     wide = any(f.family.n_joints > PER_JOINT_ROWS for f in data.families)
-    best, paper = ("best found (joint 1, 2, ...)", "paper (joint 1, 2, ...)") if wide else ("best found", "paper")
-    return table_pages("gains", "Best gains of each family, and the paper's published gains",
-                       ["family", "parameter", "unit", best, paper], gains_rows(data.families), landscape=wide)
+    paper = is_paper_study(data.campaign.study)
+    other = "paper" if paper else "baseline"
+    best, base = ("best found (joint 1, 2, ...)", f"{other} (joint 1, 2, ...)") if wide else ("best found", other)
+    title = ("Best gains of each family, and the paper's published gains" if paper
+             else "Best gains of each family, and the baseline's")
+    return section(title, ["family", "parameter", "unit", best, base], gains_rows(data.families),
+                   dashes={best: "no feasible design was found for the family",
+                           base: "the family has no baseline design file"})
 
 
 def gains_rows(families) -> list[list[str]]:
@@ -261,15 +311,37 @@ def gains_rows(families) -> list[list[str]]:
     return rows
 
 
-def _certificates_page(views: Sequence[DesignView]) -> list[Page]:
-    """Theorem 1 for every design shown, in every bounds mode (the spec's own mode first)."""
+CERTIFICATE_COLUMNS = {
+    "design": "", "bounds": "",
+    "delta_C\n[N m s/rad]": "not a finite number (a model bound it needs is unbounded on the region)",
+    "k_d1\n[N m s/rad]": "not a finite number",
+    "k_d1 - delta_C\n[N m s/rad]": "not computed, as delta_C or k_d1 is not a finite number",
+    "K_p^m margin\n[N m/rad]": "the certificate has no K_p^m condition, or its margin is not a finite number",
+    "scope": "",
+    "times": "no time scope recorded (a store written before it was)",
+    "rate mu\n[1/s]": "no rate: a condition of Theorem 1 fails, so it guarantees none",
+    "radius r\n[rad, rad/s]": "no radius: a condition of Theorem 1 fails, so it guarantees none",
+    "SDP bound |q~_i|\n[rad]": "not computed: the SDP ultimate bound is computed in the [certificate] table's own "
+                               "bounds mode only",
+    "SDP\ninvariant set": "none, as the SDP bound is not computed in this bounds mode or not proved",
+    "region\ninvariant": "not computed",
+    "verdict": "",
+}
+"""The certificate table's headings (each unit on a line of its own, so the table keeps to the
+page's width) and what a "-" cell means under each."""
+def _certificates_page(data: CampaignResult, views: Sequence[DesignView]) -> list[Page]:
+    """Theorem 1 for every design shown, in every bounds mode (the spec's own mode first), and
+    the designs compared on the study's scenario: one landscape page when both fit."""
     if not views:
         return []
-    return table_pages(
-        "certificates", "Theorem 1 certificates of the best designs and the paper's gains",
-        ["design", "bounds", "delta_C", "k_d1", "k_d1 - delta_C", "K_p^m margin", "scope", "times", "rate mu [1/s]",
-         "radius r", "SDP bound |q~_i| [rad]", "SDP invariant set", "region invariant", "verdict"],
-        _certificate_rows(views),
+    title = f"Theorem 1 certificates of the best designs and {baselines_phrase(data.campaign.study)}, and their runs"
+    return section_pages("certificates", title, [_certificate_section(views), _comparison_section(views)])
+
+
+def _certificate_section(views: Sequence[DesignView]) -> Section:
+    """The certificates' table and what its columns mean."""
+    return section(
+        "Certificates (Theorem 1, and the SDP ultimate bound)", list(CERTIFICATE_COLUMNS), _certificate_rows(views),
         notes=["margin > 0: the condition holds. r is the radius of the ball B(r) the errors converge to "
                "(rad and rad/s together); mu the guaranteed rate.",
                "SDP bound: the ultimate bound on each |q~_i| proved by the SDP certificate (docs/ultimate_bound.md) "
@@ -281,7 +353,22 @@ def _certificates_page(views: Sequence[DesignView]) -> list[Page]:
                "verdict: proved = every condition holds and the conclusion is valid where it is claimed (global, or "
                "the confinement set inside the region); conditional = the conditions hold on the region but the "
                "region is not shown invariant, so the conclusion holds only while the errors stay in it; failed = a "
-               "condition fails."])
+               "condition fails."],
+        dashes=CERTIFICATE_COLUMNS)
+
+
+COMPARISON_DASHES = {
+    "certificate": "not certified (no [certificate] table)",
+    "SDP bound |q~_i| [rad]": "not computed (no [certificate] table, or not in its bounds mode)",
+}
+
+
+def _comparison_section(views: Sequence[DesignView]) -> Section:
+    """ISE, IAE, per-joint peak torque, tail error and time into the band, limits, the certificate's verdict."""
+    columns, cells = comparison_cells(comparison_rows(list(views)))
+    return section("Runs on the study's scenario", columns, cells, dashes=COMPARISON_DASHES,
+                   notes=["tail max |error|: the largest |q~_i| over the tail window (an estimate of the ultimate "
+                          "bound); into the band: when |q~_i| enters it for good ('never': not within the horizon)."])
 
 
 def _certificate_rows(views: Sequence[DesignView]) -> list[list[str]]:
@@ -298,11 +385,26 @@ def _certificate_rows(views: Sequence[DesignView]) -> list[list[str]]:
 
 
 
-def _figure1_page(views: Sequence[DesignView], limits: Sequence[float] | None, colours: Mapping[str, str]) -> list[Page]:
-    """The paper's Figure 1 for every design shown: error norm, every joint's error and torque."""
+def _figure1_page(data: CampaignResult, views: Sequence[DesignView], limits: Sequence[float] | None,
+                  colours: Mapping[str, str]) -> list[Page]:
+    """Tracking performance (the paper's Figure 1 for the paper's study) of every design shown:
+    error norm, every joint's error (log scale, with its tail and SDP bounds) and torque."""
     if not views:
         return []
-    return plot_page("figure1", figure1([(v.label, v.series) for v in views], limits, colours))
+    title = ("Tracking performance (the paper's Figure 1)" if is_paper_study(data.campaign.study)
+             else "Tracking performance")
+    return plot_page("figure1", figure1([(v.label, v.series) for v in views], limits, colours, title=title,
+                                        sdp_bounds=_sdp_bounds(views)))
+
+
+def _sdp_bounds(views: Sequence[DesignView]) -> dict[str, list[float]]:
+    """Design label -> the proved SDP ultimate bound on each |q~_i| (rad), for the designs that have one."""
+    out = {}
+    for v in views:
+        sdp = (v.certificate or {}).get("ultimate_bound")
+        if sdp and sdp.get("feasible") and sdp.get("position_bound") is not None:
+            out[v.label] = [float(b) for b in sdp["position_bound"]]
+    return out
 
 
 def _convergence_page(data: CampaignResult, colours: Mapping[str, str]) -> list[Page]:
@@ -310,9 +412,10 @@ def _convergence_page(data: CampaignResult, colours: Mapping[str, str]) -> list[
     baselines = {f.name: (f.baseline.objective if f.baseline is not None and f.baseline.feasible else None)
                  for f in data.families}
     seeds = {f.name: colours.get(_best_label(f.name)) for f in data.families}
-    paper = {f.name: colours.get(_paper_label(f.name)) for f in data.families}
+    labels = {f.name: _baseline_of(data, f.name) for f in data.families}
+    paper = {f.name: colours.get(labels[f.name]) for f in data.families}
     fig = convergence_figure({f.name: f.runs for f in data.families}, baselines,
-                             {k: v for k, v in seeds.items() if v}, {k: v for k, v in paper.items() if v})
+                             {k: v for k, v in seeds.items() if v}, {k: v for k, v in paper.items() if v}, labels)
     return plot_page("convergence", fig)
 
 
@@ -339,32 +442,32 @@ def robustness_page(views: Sequence[DesignView], limits: Sequence[float] | None,
     return plot_page("robustness", robustness_figure(views, limits, colours))
 
 
-def _comparison_page(views: Sequence[DesignView]) -> list[Page]:
-    """ISE, IAE, per-joint peak torque, tail error and time into the band, limits, the certificate's verdict."""
-    if not views:
-        return []
-    columns, cells = comparison_cells(comparison_rows(list(views)))
-    return table_pages("comparison", "Comparison on the study's scenario", columns, cells)
-
-
 def _checks_page(data: CampaignResult) -> list[Page]:
-    """The best designs and the paper's gains re-run on every [[check]] scenario, with a note
-    on what each scenario changes."""
+    """The best designs and the baselines re-run on every [[check]] scenario, then on the study's
+    scenario sampled at every [sweep] rate: one landscape page when both fit."""
     named = [c for c in data.campaign.checks if c.swept_rate is None]
-    if not named:
-        return []
-    return _checks_table("checks", "Re-checks on other scenarios (realism)", data, named)
-
-
-def _sweep_table_page(data: CampaignResult) -> list[Page]:
-    """The same designs on the study's scenario sampled at every [sweep] rate."""
     swept = [c for c in data.campaign.checks if c.swept_rate is not None]
-    if not swept:
-        return []
-    return _checks_table("sweep", "Control-rate sweep: the study's scenario sampled at each rate", data, swept)
+    parts = []
+    if named:
+        parts.append(_checks_section("Re-checks on other scenarios (realism)", data, named))
+    if swept:
+        parts.append(_checks_section("Control-rate sweep: the study's scenario sampled at each rate", data, swept))
+    title = "Re-checks on other scenarios" if not swept else (
+        "Control-rate sweep" if not named else "Re-checks on other scenarios, and the control-rate sweep")
+    return section_pages("checks", title, parts)
 
 
-def _checks_table(name: str, title: str, data: CampaignResult, checks: Sequence) -> list[Page]:
+CHECK_COLUMNS = ("design", "scenario", "status", "ISE [rad^2 s]", "tail max |error| [rad]", "peak torque [N m]",
+                 "feasible")
+CHECK_DASHES = {
+    "ISE [rad^2 s]": "no value (the run diverged or stopped)",
+    "tail max |error| [rad]": "no value (the run diverged or stopped)",
+    "peak torque [N m]": "no value (the run diverged or stopped)",
+    "feasible": "not judged",
+}
+
+
+def _checks_section(heading: str, data: CampaignResult, checks: Sequence) -> Section:
     """One row per design and check that is stored, and one note per check."""
     wanted = {c.name for c in checks}
     rows = []
@@ -372,21 +475,18 @@ def _checks_table(name: str, title: str, data: CampaignResult, checks: Sequence)
         if check not in wanted:
             continue
         m = record.metrics
-        rows.append([_check_label(family, design), check, record.status, fmt(m.get("ise")), fmt(m.get("tail")),
+        rows.append([_check_label(data, family, design), check, record.status, fmt(m.get("ise")), fmt(m.get("tail")),
                      ", ".join(f"{p:.1f}" for p in m.get("peak_torque", [])) or "-", fmt(record.feasible)])
     notes = [f"study scenario: {_scenario_text(data.campaign.study.scenario)}"]
     notes += [f"{c.name}: {_scenario_text(c.scenario)}" for c in checks]
-    if not rows:
-        notes.append("no re-check is stored yet")
-    return table_pages(name, title, ["design", "scenario", "status", "ISE", "tail max |error|", "peak torque [N m]",
-                                     "feasible"], rows, notes=notes)
+    return section(heading, CHECK_COLUMNS, rows, notes=notes, dashes=CHECK_DASHES, empty="no re-check is stored yet")
 
 
-def _check_label(family: str, design: str) -> str:
+def _check_label(data: CampaignResult, family: str, design: str) -> str:
     """The label of a stored check's design ("best" or "baseline"), as on every other page."""
     if design == "best":
         return _best_label(family)
-    return _paper_label(family) if design == "baseline" else f"{design} {family}"
+    return _baseline_of(data, family) if design == "baseline" else f"{design} {family}"
 
 
 def _scenario_text(sc) -> str:
@@ -409,12 +509,13 @@ def _rate_sweep_page(data: CampaignResult, colours: Mapping[str, str]) -> list[P
     for family, design, check, record in data.checks:
         m = record.metrics
         if check in swept and finite(m.get("ise")):
-            sweep.setdefault(_check_label(family, design), []).append((swept[check], m["ise"], m.get("tail")))
+            sweep.setdefault(_check_label(data, family, design), []).append((swept[check], m["ise"], m.get("tail")))
     if not sweep:
         return []
     reference = {}
     for f in data.families:
-        for label, record in ((_best_label(f.name), f.best.record if f.best else None), (_paper_label(f.name), f.baseline)):
+        for label, record in ((_best_label(f.name), f.best.record if f.best else None),
+                              (_baseline_of(data, f.name), f.baseline)):
             if record is not None and finite(record.metrics.get("ise")):
                 reference[label] = (record.metrics["ise"], record.metrics.get("tail"))
     return plot_page("rate_sweep", rate_sweep_figure(sweep, {k: v for k, v in reference.items() if k in sweep}, colours))
@@ -496,14 +597,11 @@ def report_pages(data: CampaignResult) -> list[Page]:
     return [
         *_title_page(data),
         *_setup_page(data),
-        *_gains_page(data),
-        *_certificates_page(views),
-        *_figure1_page(views, limits, colours),
+        *_certificates_page(data, views),
+        *_figure1_page(data, views, limits, colours),
         *_convergence_page(data, colours),
         *robustness_page(views, limits, colours),
-        *_comparison_page(views),
         *_checks_page(data),
-        *_sweep_table_page(data),
         *_rate_sweep_page(data, colours),
         *_pareto_page(data, colours),
         *_provenance_page(data),

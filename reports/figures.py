@@ -1,4 +1,6 @@
-"""The report's plots, in the style of the paper's Figure 1, for any number of joints.
+"""The report's plots, in the style of the paper's Figure 1, for any number of joints, and the one
+home of the designs' colours (``role_colours``: the same design, the same colour in the report
+and in ``compare``).
 
 Built with matplotlib's object API only (``Figure``, never pyplot), so importing or drawing
 them changes no global state. Every function takes ``colours`` (design label -> colour, from
@@ -8,6 +10,7 @@ from __future__ import annotations
 
 import math
 import warnings
+import zlib
 from typing import Mapping, Sequence
 
 import numpy as np
@@ -17,12 +20,15 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.ticker import FixedLocator, FuncFormatter, NullLocator
 
+from ..design.families import FAMILIES
 from ..sim.simulator import TimeSeries
 from .layout import LANDSCAPE, new_figure
 
 LIMIT_COLOUR = "0.45"
 LIMIT_STYLE = "--"
 TAIL_STYLE = ":"
+SDP_STYLE = "-."
+ERROR_FLOOR = 1e-12  # rad: |q~| drawn no lower on the log axes (an exact zero has no logarithm)
 FALLBACK = "0.35"
 FIGURE1_COLUMNS = {5: 3, 6: 3}
 """Panels per row of Figure 1's error and torque blocks by number of joints (default 4): two
@@ -44,6 +50,62 @@ def design_colours(labels: Sequence[str]) -> dict[str, str]:
     """
     palette = colormaps["tab10"].colors
     return {label: to_hex(palette[i % len(palette)]) for i, label in enumerate(dict.fromkeys(labels))}
+
+
+ROLES = ("best", "baseline")
+"""The roles a design plays in a colour pair of its family: the best design found (the pair's
+first colour), and a baseline or any other design file (its second)."""
+
+
+def family_slot(family: str) -> int:
+    """The colour pair of a family: its place among the known families (linear_pd first), or
+    for a family not known by that name a fixed pair from its name (the same in every process).
+
+    Parameters
+    ----------
+    family : str
+        The family's name.
+
+    Returns
+    -------
+    int
+        The index of the family's pair of colours (0 to 4).
+    """
+    names = list(FAMILIES)
+    index = names.index(family) if family in names else zlib.crc32(family.encode())
+    return index % (len(colormaps["tab10"].colors) // 2)
+
+
+def role_colours(designs: Sequence[tuple[str, str, str]]) -> dict[str, str]:
+    """One colour per design, the same for the same design in every document (the report and
+    ``compare``): the family picks a pair of tab10 colours, the role ("best" or "baseline") one
+    of the pair. Two designs that would share a colour (two baselines of one family) take the
+    next free one, in the order given.
+
+    Parameters
+    ----------
+    designs : sequence of (str, str, str)
+        (label, family name, role) per design; role "best" or anything else (a baseline).
+
+    Returns
+    -------
+    dict
+        Label -> hex colour.
+    """
+    palette = colormaps["tab10"].colors
+    taken: set[int] = set()
+    out: dict[str, str] = {}
+    for label, family, role in designs:
+        if label in out:
+            continue
+        index = 2 * family_slot(family) + (0 if role == ROLES[0] else 1)
+        for step in range(len(palette)):
+            if (index + step) % len(palette) not in taken:
+                index = (index + step) % len(palette)
+                break
+        taken.add(index)
+        out[label] = to_hex(palette[index % len(palette)])
+    return out
 
 
 def _colour(colours: Mapping[str, str], label: str) -> str:
@@ -86,10 +148,12 @@ def _limit_handle() -> Line2D:
 
 
 def figure1(series: Sequence[tuple[str, TimeSeries]], torque_limits: Sequence[float] | None = None,
-            colours: Mapping[str, str] | None = None) -> Figure:
-    """(a) ||q~|| on a log scale, then one panel per joint error with its tail bound (dotted,
-    over the tail window) and one per joint torque with its limit (dashed grey); one colour
-    per labelled time series. The grid grows with the number of joints.
+            colours: Mapping[str, str] | None = None, title: str = "Tracking performance",
+            sdp_bounds: Mapping[str, Sequence[float]] | None = None) -> Figure:
+    """(a) ||q~|| on a log scale, then one panel per joint error |q~_i|, also on a log scale so
+    the tail is as readable as the start, with its tail bound (dotted, over the tail window) and
+    the SDP ultimate bound where proved (dash-dot), and one panel per joint torque with its limit
+    (dashed grey); one colour per labelled time series. The grid grows with the number of joints.
 
     Parameters
     ----------
@@ -99,6 +163,10 @@ def figure1(series: Sequence[tuple[str, TimeSeries]], torque_limits: Sequence[fl
         The joints' torque limits (N m), or None for none drawn.
     colours : mapping or None
         Label -> colour; None for ``design_colours`` of the labels.
+    title : str
+        The figure's title (the paper's wording only for the paper's study).
+    sdp_bounds : mapping or None
+        Label -> the SDP ultimate bound on each |q~_i| (rad) of that design, where proved.
 
     Returns
     -------
@@ -106,6 +174,7 @@ def figure1(series: Sequence[tuple[str, TimeSeries]], torque_limits: Sequence[fl
         The figure.
     """
     colours = colours or design_colours([label for label, _ in series])
+    sdp_bounds = sdp_bounds or {}
     n = max((ts.error.shape[1] for _, ts in series), default=1)
     rows, cols = _grid(n, FIGURE1_COLUMNS.get(n, 4))
     mosaic = [["norm"] * cols]
@@ -113,16 +182,24 @@ def figure1(series: Sequence[tuple[str, TimeSeries]], torque_limits: Sequence[fl
     fig = new_figure((LANDSCAPE[0], max(LANDSCAPE[1], 2.3 * len(mosaic) + 1.0)), layout="constrained")
     axes = fig.subplot_mosaic(mosaic, empty_sentinel=".")
     for label, ts in series:
-        _plot_series(axes, label, ts, _colour(colours, label))
+        _plot_series(axes, label, ts, _colour(colours, label), sdp_bounds.get(label))
+    for joint in range(n):
+        _error_limits(axes[f"e{joint}"], joint, series, sdp_bounds)
     _label_figure1(axes, n, torque_limits)
     tail = next((ts.result.tail_start for _, ts in series), None)
     handles = _design_handles([label for label, _ in series], colours)
     handles.append(Line2D([], [], color="k", ls=TAIL_STYLE, lw=0.9,
-                          label="tail bound ±max |q~i|" + (f", t ≥ {tail:g} s" if tail is not None else "")))
+                          label="tail bound max |q~i|" + (f", t ≥ {tail:g} s" if tail is not None else "")))
+    if any(_positive(b) for b in sdp_bounds.values()):
+        handles.append(Line2D([], [], color="k", ls=SDP_STYLE, lw=0.9, label="SDP ultimate bound on |q~i|"))
     if torque_limits is not None:
         handles.append(_limit_handle())
-    _finish(fig, "Tracking performance (the paper's Figure 1)", handles)
+    _finish(fig, title, handles)
     return fig
+
+
+def _positive(values) -> list[float]:
+    return [float(v) for v in (values or []) if v is not None and np.isfinite(v) and v > 0]
 
 
 def _block(prefix: str, n: int, rows: int, cols: int) -> list[list[str]]:
@@ -130,16 +207,30 @@ def _block(prefix: str, n: int, rows: int, cols: int) -> list[list[str]]:
     return [keys[r * cols:(r + 1) * cols] for r in range(rows)]
 
 
-def _plot_series(axes: dict, label: str, ts: TimeSeries, colour: str) -> None:
+def _plot_series(axes: dict, label: str, ts: TimeSeries, colour: str, sdp: Sequence[float] | None) -> None:
     e = ts.error
-    axes["norm"].semilogy(ts.t, np.maximum(np.linalg.norm(e, axis=1), 1e-12), color=colour, label=label)
+    axes["norm"].semilogy(ts.t, np.maximum(np.linalg.norm(e, axis=1), ERROR_FLOOR), color=colour, label=label)
     for joint in range(e.shape[1]):
         ax = axes[f"e{joint}"]
-        ax.plot(ts.t, e[:, joint], color=colour, lw=1.1, label=label)
+        ax.semilogy(ts.t, np.maximum(np.abs(e[:, joint]), ERROR_FLOOR), color=colour, lw=1.0, label=label)
         bound = ts.result.tail_max_error[joint]
-        if np.isfinite(bound):
-            ax.hlines([bound, -bound], ts.result.tail_start, ts.t[-1], colors=colour, ls=TAIL_STYLE, lw=0.9)
+        if np.isfinite(bound) and bound > 0:
+            ax.hlines([bound], ts.result.tail_start, ts.t[-1], colors=colour, ls=TAIL_STYLE, lw=1.2)
+        if sdp is not None and joint < len(sdp) and _positive([sdp[joint]]):
+            ax.axhline(float(sdp[joint]), color=colour, ls=SDP_STYLE, lw=0.9)
         axes[f"u{joint}"].plot(ts.t, ts.u[:, joint], color=colour, lw=1.1, label=label)
+
+
+def _error_limits(ax, joint: int, series: Sequence[tuple[str, TimeSeries]],
+                  sdp_bounds: Mapping[str, Sequence[float]]) -> None:
+    """The log axis of one joint's |q~_i| from a decade below its smallest tail bound (so the
+    tail and its bounds are readable, the zero crossings not) to above its largest error."""
+    tails = _positive(ts.result.tail_max_error[joint] for _, ts in series if joint < ts.error.shape[1])
+    sdp = _positive(b[joint] for b in sdp_bounds.values() if b is not None and joint < len(b))
+    peaks = _positive(np.nanmax(np.abs(ts.error[:, joint])) for _, ts in series if joint < ts.error.shape[1])
+    top = max(peaks + tails + sdp, default=1.0) * 2.0
+    low = min(tails, default=top * 1e-4) / 10.0
+    ax.set_ylim(max(low, top * 1e-8, ERROR_FLOOR), top)
 
 
 def _label_figure1(axes: dict, n: int, torque_limits: Sequence[float] | None) -> None:
@@ -147,7 +238,7 @@ def _label_figure1(axes: dict, n: int, torque_limits: Sequence[float] | None) ->
     note = " (dotted: tail bound)" if n <= 3 else ""  # beyond, the legend's entry says it (the panels are narrow)
     for joint in range(n):
         axes[f"e{joint}"].set(title=f"({_letter(1 + joint)}) joint {joint + 1} error{note}",
-                              xlabel="t [s]", ylabel=f"q~{joint + 1} [rad]")
+                              xlabel="t [s]", ylabel=f"|q~{joint + 1}| [rad], log")
         ax = axes[f"u{joint}"]
         ax.set(title=f"({_letter(1 + n + joint)}) joint {joint + 1} torque", xlabel="t [s]",
                ylabel=f"u{joint + 1} [N m]")
@@ -158,20 +249,23 @@ def _label_figure1(axes: dict, n: int, torque_limits: Sequence[float] | None) ->
 
 def convergence_figure(histories: Mapping[str, Sequence], baselines: Mapping[str, float | None],
                        family_colours: Mapping[str, str] | None = None,
-                       baseline_colours: Mapping[str, str] | None = None) -> Figure:
+                       baseline_colours: Mapping[str, str] | None = None,
+                       baseline_labels: Mapping[str, str] | None = None) -> Figure:
     """Best feasible objective against evaluations, one line per seed (shades of the family's
-    best-design colour), the spread across seeds, and the paper's gains (their design colour).
+    best-design colour), the spread across seeds, and the baseline (its design colour).
 
     Parameters
     ----------
     histories : mapping
         Family name -> its runs (each with ``seed``, ``counts`` and ``best_so_far``).
     baselines : mapping
-        Family name -> the paper's gains' objective, or None if they have none feasible.
+        Family name -> the baseline's objective, or None if it has none feasible.
     family_colours : mapping or None
         Family name -> the colour of its best design.
     baseline_colours : mapping or None
-        Family name -> the colour of its paper's gains.
+        Family name -> the colour of its baseline.
+    baseline_labels : mapping or None
+        Family name -> the label of its baseline (default "baseline").
 
     Returns
     -------
@@ -179,6 +273,7 @@ def convergence_figure(histories: Mapping[str, Sequence], baselines: Mapping[str
         One panel per family.
     """
     family_colours, baseline_colours = family_colours or {}, baseline_colours or {}
+    baseline_labels = baseline_labels or {}
     fig = new_figure(LANDSCAPE, layout="constrained")
     axes = fig.subplots(1, max(1, len(histories)), squeeze=False)[0]
     for ax, (family, runs) in zip(axes, histories.items()):
@@ -193,7 +288,8 @@ def convergence_figure(histories: Mapping[str, Sequence], baselines: Mapping[str
         _spread(ax, curves)
         target = baselines.get(family)
         if target is not None:
-            ax.axhline(target, color=baseline_colours.get(family, FALLBACK), lw=1.2, ls=":", label="paper's gains")
+            ax.axhline(target, color=baseline_colours.get(family, FALLBACK), lw=1.2, ls=":",
+                       label=baseline_labels.get(family, "baseline"))
         ax.set(title=family, xlabel="evaluations", ylabel="best feasible objective")
         ax.set_yscale("log")
         if ax.get_legend_handles_labels()[0]:
@@ -351,5 +447,5 @@ def pareto_figure(fronts: Mapping[str, list[tuple[float, object]]], limits: Sequ
             _design_handles(shown, family_colours, marker="o"))
     return fig
 
-__all__ = ["design_colours", "figure1", "convergence_figure", "robustness_figure", "rate_sweep_figure",
+__all__ = ["ROLES", "family_slot", "role_colours", "design_colours", "figure1", "convergence_figure", "robustness_figure", "rate_sweep_figure",
            "pareto_figure"]

@@ -1,16 +1,23 @@
 """Report pages without pyplot: every figure has its own Agg canvas, and text and tables are
 placed by measuring them with that canvas's renderer, so nothing overlaps and long content
-flows onto continuation pages instead of running off the page."""
+flows onto continuation pages instead of running off the page. Several small tables share a
+page (``section_pages``), and every "-" cell of a table is explained in a note under it.
+
+It is also the one home of the words a page uses for a design: ``best_label``,
+``baseline_label`` and ``is_paper_study`` (the paper's wording only for the paper's study)."""
 from __future__ import annotations
 
 import textwrap
-from dataclasses import dataclass
-from typing import Sequence
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Mapping, Sequence
 
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.font_manager import FontProperties
 from matplotlib.table import Table
+
+if TYPE_CHECKING:
+    from ..optimize.spec import FamilySearch, Study
 
 A4 = (8.27, 11.69)
 LANDSCAPE = (11.69, 8.27)
@@ -212,11 +219,13 @@ class Flow:
         table.set_fontsize(font)
         table.auto_set_column_width(list(range(len(columns))))
         table.scale(1.0, TABLE_ROW_SCALE)
+        header_lines = max((str(c).count("\n") + 1 for c in columns), default=1)
         for (r, _), cell in table.get_celld().items():
             cell.get_text().set_parse_math(False)
             if r == 0:
                 cell.set_text_props(weight="bold")
                 cell.set_facecolor("0.9")
+                cell.set_height(cell.get_height() * (1 + 0.75 * (header_lines - 1)))  # a unit on its own line
         return table
 
     def _extent(self, table: Table):
@@ -254,8 +263,10 @@ def text_pages(name: str, title: str, blocks: Sequence[tuple[str, Sequence[str]]
 
 
 def table_pages(name: str, title: str, columns: Sequence[str], rows: Sequence[Sequence[str]],
-                notes: Sequence[str] = (), landscape: bool = True, font: float = 8.0) -> list[Page]:
-    """A table (strings already formatted), split over pages if long, and its notes below it.
+                notes: Sequence[str] = (), landscape: bool = True, font: float = 8.0,
+                dashes: Mapping[str, str] | None = None) -> list[Page]:
+    """A table (strings already formatted), split over pages if long, and its notes below it
+    (then a note for every column with a "-" cell).
 
     Parameters
     ----------
@@ -273,6 +284,8 @@ def table_pages(name: str, title: str, columns: Sequence[str], rows: Sequence[Se
         Landscape A4 pages, else portrait.
     font : float
         The table's font size (points).
+    dashes : mapping of str to str or None
+        Column heading -> what a "-" cell means there (see ``dash_notes``).
 
     Returns
     -------
@@ -280,12 +293,7 @@ def table_pages(name: str, title: str, columns: Sequence[str], rows: Sequence[Se
         The pages.
     """
     flow = Flow(name, title, LANDSCAPE if landscape else A4)
-    if rows:
-        flow.table(columns, rows, font, keep_with=sum(flow.height_of(n, gap=NOTE_GAP) for n in notes))
-    else:
-        flow.text("(nothing to show)", size=9, color="0.3")
-    for note in notes:
-        flow.text(note, gap=NOTE_GAP)
+    put_section(flow, section("", columns, rows, notes, dashes), font)
     return flow.pages
 
 
@@ -306,4 +314,214 @@ def plot_page(name: str, figure: Figure) -> list[Page]:
     """
     return [Page(name, figure)]
 
-__all__ = ["LANDSCAPE", "Page", "new_figure", "Flow", "text_pages", "table_pages", "plot_page"]
+
+# -- the words for a design -----------------------------------------------------------------
+
+PAPER_ROBOT = "paper_two_link"
+PAPER_TRAJECTORY = "paper"
+DASH = "-"
+
+
+def is_paper_study(study: Study) -> bool:
+    """Whether the study is the paper's Section V set-up: the built-in robot paper_two_link
+    following the paper's trajectory (eq. (58)). Only then do pages use the paper's wording.
+
+    Parameters
+    ----------
+    study : Study
+        The campaign's study (its raw ``tables`` are read).
+
+    Returns
+    -------
+    bool
+        True for the paper's robot on the paper's trajectory.
+    """
+    tables = study.tables or {}
+    robot, trajectory = tables.get("robot") or {}, tables.get("trajectory") or {}
+    return robot.get("builtin") == PAPER_ROBOT and trajectory.get("kind") == PAPER_TRAJECTORY
+
+
+def best_label(family: str) -> str:
+    """The label of a family's best design on every page ("best linear_pd").
+
+    Parameters
+    ----------
+    family : str
+        The family's name.
+
+    Returns
+    -------
+    str
+        The label.
+    """
+    return f"best {family}"
+
+
+def baseline_label(search: FamilySearch, study: Study) -> str:
+    """The label of a family's baseline on every page: "paper's <family>" for the paper's study,
+    else "baseline <name of the baseline design>".
+
+    Parameters
+    ----------
+    search : FamilySearch
+        The family searched (its ``baseline`` design names it).
+    study : Study
+        The campaign's study.
+
+    Returns
+    -------
+    str
+        The label.
+    """
+    if is_paper_study(study):
+        return f"paper's {search.name}"
+    baseline = getattr(search, "baseline", None)
+    return f"baseline {baseline.name}" if baseline is not None and baseline.name else f"baseline of {search.name}"
+
+
+def baselines_phrase(study: Study) -> str:
+    """What the baselines are called in a page title: "the paper's gains" for the paper's
+    study, else "the baselines".
+
+    Parameters
+    ----------
+    study : Study
+        The campaign's study.
+
+    Returns
+    -------
+    str
+        The phrase.
+    """
+    return "the paper's gains" if is_paper_study(study) else "the baselines"
+
+
+# -- tables with their notes, several to a page ---------------------------------------------
+
+def dash_notes(columns: Sequence[str], rows: Sequence[Sequence[str]], meanings: Mapping[str, str]) -> list[str]:
+    """One note per column that has a "-" cell, saying what "-" means in it.
+
+    Parameters
+    ----------
+    columns : sequence of str
+        The column headings (a unit may be on a line of its own).
+    rows : sequence of sequence of str
+        The table's cells.
+    meanings : mapping of str to str
+        Column heading -> what "-" means there ("not computed", "no feasible design", ...);
+        a column without one says "not computed".
+
+    Returns
+    -------
+    list of str
+        The notes, in column order; empty when no cell is "-".
+    """
+    notes = []
+    for i, column in enumerate(columns):
+        if any(i < len(row) and row[i] == DASH for row in rows):
+            heading = " ".join(column.split())  # a heading's unit on a line of its own
+            notes.append(f"'{DASH}' under {heading}: {meanings.get(column, 'not computed')}.")
+    return notes
+
+
+@dataclass(frozen=True)
+class Section:
+    """A headed table and its notes, one of several on a page; "-" cells are explained in a
+    note below it from ``dashes`` (column heading -> what "-" means there)."""
+
+    heading: str
+    columns: tuple[str, ...]
+    rows: tuple[tuple[str, ...], ...]
+    notes: tuple[str, ...] = ()
+    dashes: Mapping[str, str] = field(default_factory=dict)
+    empty: str = "(nothing to show)"
+
+    def all_notes(self) -> list[str]:
+        """The section's notes, then one per column with a "-" cell."""
+        return [*self.notes, *dash_notes(self.columns, self.rows, self.dashes)]
+
+
+def section(heading: str, columns: Sequence[str], rows: Sequence[Sequence[str]], notes: Sequence[str] = (),
+            dashes: Mapping[str, str] | None = None, empty: str = "(nothing to show)") -> Section:
+    """A Section from lists (cells as given, already formatted).
+
+    Parameters
+    ----------
+    heading : str
+        The bold heading above the table ("" for none).
+    columns : sequence of str
+        The column headings (with their units).
+    rows : sequence of sequence of str
+        The cells.
+    notes : sequence of str
+        Paragraphs under the table.
+    dashes : mapping of str to str or None
+        Column heading -> what a "-" cell means there.
+    empty : str
+        The line shown instead of a table without rows.
+
+    Returns
+    -------
+    Section
+        The section.
+    """
+    return Section(heading, tuple(columns), tuple(tuple(r) for r in rows), tuple(notes), dict(dashes or {}), empty)
+
+
+def put_section(flow: Flow, part: Section, font: float = 8.0) -> None:
+    """A section at the flow's cursor: heading, table (continuing on further pages if long) and
+    its notes kept with the table's last rows.
+
+    Parameters
+    ----------
+    flow : Flow
+        The pages being laid out.
+    part : Section
+        The section.
+    font : float
+        The table's font size (points).
+    """
+    notes = part.all_notes()
+    if part.heading:
+        flow.heading(part.heading)
+    if part.rows:
+        flow.table(part.columns, part.rows, font, keep_with=sum(flow.height_of(n, gap=NOTE_GAP) for n in notes))
+    else:
+        flow.text(part.empty, size=9, color="0.3")
+    for note in notes:
+        flow.text(note, gap=NOTE_GAP)
+
+
+def section_pages(name: str, title: str, sections: Sequence[Section], landscape: bool = True,
+                  font: float = 8.0) -> list[Page]:
+    """Several headed tables one after the other on as few pages as they fit.
+
+    Parameters
+    ----------
+    name : str
+        The pages' name.
+    title : str
+        The title at the top.
+    sections : sequence of Section
+        The tables, in order.
+    landscape : bool
+        Landscape A4 pages, else portrait.
+    font : float
+        The tables' font size (points).
+
+    Returns
+    -------
+    list of Page
+        The pages (none without sections).
+    """
+    if not sections:
+        return []
+    flow = Flow(name, title, LANDSCAPE if landscape else A4)
+    for part in sections:
+        put_section(flow, part, font)
+    return flow.pages
+
+
+__all__ = ["A4", "LANDSCAPE", "DASH", "Page", "new_figure", "Flow", "text_pages", "table_pages", "plot_page",
+           "is_paper_study", "best_label", "baseline_label", "baselines_phrase", "dash_notes", "Section", "section",
+           "put_section", "section_pages"]

@@ -143,9 +143,9 @@ def _notes(data: CampaignResult) -> list[str]:
     return notes
 
 
-def _setup_page(data: CampaignResult) -> list[Page]:
+def _setup_page(data: CampaignResult, gains: bool = True) -> list[Page]:
     """Robot data, payloads, uncertainty set, trajectory (waypoints as a table), limits, region,
-    objective, optimiser; then the best gains beside the baselines' (on the same page when they fit)."""
+    objective, optimiser; then (``gains``) the best gains beside the baselines'."""
     flow = Flow("setup", "Set-up", A4)
     waypoints = waypoint_table(data.campaign.study.tables.get("trajectory", {}))
     for heading, lines in _setup_blocks(data):
@@ -157,8 +157,19 @@ def _setup_page(data: CampaignResult) -> list[Page]:
                 "at rest at each waypoint at its time; each move a rest-to-rest quintic blend; two equal "
                 "waypoints in a row are a dwell; held at the last one after its time"],
                 dashes={"t [s]": "no time given for the waypoint"}), font=7.5)
-    put_section(flow, _gains_section(data))
+    if gains:
+        put_section(flow, _gains_section(data))
     return flow.pages
+
+
+def _setup_and_gains(data: CampaignResult, views: Sequence[DesignView]) -> tuple[list[Page], list[Section]]:
+    """The set-up pages with the gains table under them when it fits on their last page; else
+    the set-up alone, and the gains table to head the certificates page (no page of its own)."""
+    together = _setup_page(data)
+    if not views:
+        return together, []
+    alone = _setup_page(data, gains=False)
+    return (together, []) if len(together) == len(alone) else (alone, [_gains_section(data)])
 
 
 def waypoint_table(table: Mapping) -> tuple[list[str], list[list[str]]] | None:
@@ -329,13 +340,16 @@ CERTIFICATE_COLUMNS = {
 }
 """The certificate table's headings (each unit on a line of its own, so the table keeps to the
 page's width) and what a "-" cell means under each."""
-def _certificates_page(data: CampaignResult, views: Sequence[DesignView]) -> list[Page]:
+def _certificates_page(data: CampaignResult, views: Sequence[DesignView], first: Sequence[Section] = ()) -> list[Page]:
     """Theorem 1 for every design shown, in every bounds mode (the spec's own mode first), and
-    the designs compared on the study's scenario: one landscape page when both fit."""
+    the designs compared on the study's scenario, under the ``first`` sections (the gains table
+    when it did not fit under the set-up): one landscape page when they fit."""
     if not views:
         return []
     title = f"Theorem 1 certificates of the best designs and {baselines_phrase(data.campaign.study)}, and their runs"
-    return section_pages("certificates", title, [_certificate_section(views), _comparison_section(views)])
+    if first:
+        title = f"Best gains, certificates and runs of the best designs and {baselines_phrase(data.campaign.study)}"
+    return section_pages("certificates", title, [*first, _certificate_section(views), _comparison_section(views)])
 
 
 def _certificate_section(views: Sequence[DesignView]) -> Section:
@@ -594,10 +608,11 @@ def report_pages(data: CampaignResult) -> list[Page]:
     views = _design_views(data)
     colours = report_colours(data)
     limits = data.campaign.study.scenario.torque_limits
+    setup, gains = _setup_and_gains(data, views)
     return [
         *_title_page(data),
-        *_setup_page(data),
-        *_certificates_page(data, views),
+        *setup,
+        *_certificates_page(data, views, gains),
         *_figure1_page(data, views, limits, colours),
         *_convergence_page(data, colours),
         *robustness_page(views, limits, colours),

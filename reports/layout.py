@@ -65,6 +65,7 @@ class Flow:
     def __init__(self, name: str, title: str, size: tuple[float, float] = A4, subtitle: str = ""):
         self.name, self.title, self.size = name, title, size
         self.pages: list[Page] = []
+        self.shrink = 1.0  # the smallest factor a table's font was reduced by to fit the page's width
         self._new_page()
         if subtitle:
             self.text(subtitle, size=10, color="0.3", gap=8)
@@ -199,13 +200,17 @@ class Flow:
 
     def _place_table(self, columns, rows, font: float) -> Table:
         """A table whose top left is at the cursor, its font reduced until it fits the width."""
+        requested = font
         for _ in range(4):
             table = self._table_at_cursor(columns, rows, font)
             width = self._extent(table).width / self.fig.bbox.width
             if width <= self.width:
-                return table
+                break
             table.axes.remove()
             font *= 0.97 * self.width / width
+        else:
+            table = self._table_at_cursor(columns, rows, font)
+        self.shrink = min(self.shrink, font / requested)
         return table
 
     def _table_at_cursor(self, columns, rows, font: float) -> Table:
@@ -399,7 +404,7 @@ def baselines_phrase(study: Study) -> str:
 # -- tables with their notes, several to a page ---------------------------------------------
 
 def dash_notes(columns: Sequence[str], rows: Sequence[Sequence[str]], meanings: Mapping[str, str]) -> list[str]:
-    """One note per column that has a "-" cell, saying what "-" means in it.
+    """The note saying what "-" means in each column that has a "-" cell (one paragraph).
 
     Parameters
     ----------
@@ -414,14 +419,14 @@ def dash_notes(columns: Sequence[str], rows: Sequence[Sequence[str]], meanings: 
     Returns
     -------
     list of str
-        The notes, in column order; empty when no cell is "-".
+        One note naming every such column, in column order; empty when no cell is "-".
     """
-    notes = []
+    parts = []
     for i, column in enumerate(columns):
         if any(i < len(row) and row[i] == DASH for row in rows):
             heading = " ".join(column.split())  # a heading's unit on a line of its own
-            notes.append(f"'{DASH}' under {heading}: {meanings.get(column, 'not computed')}.")
-    return notes
+            parts.append(f"under {heading}, {meanings.get(column) or 'not computed'}")
+    return [f"'{DASH}' cells: " + "; ".join(parts) + "."] if parts else []
 
 
 @dataclass(frozen=True)
@@ -468,7 +473,7 @@ def section(heading: str, columns: Sequence[str], rows: Sequence[Sequence[str]],
     return Section(heading, tuple(columns), tuple(tuple(r) for r in rows), tuple(notes), dict(dashes or {}), empty)
 
 
-def put_section(flow: Flow, part: Section, font: float = 8.0) -> None:
+def put_section(flow: Flow, part: Section, font: float = 8.0, note_size: float = 8.5) -> None:
     """A section at the flow's cursor: heading, table (continuing on further pages if long) and
     its notes kept with the table's last rows.
 
@@ -480,19 +485,29 @@ def put_section(flow: Flow, part: Section, font: float = 8.0) -> None:
         The section.
     font : float
         The table's font size (points).
+    note_size : float
+        The notes' font size (points).
     """
     notes = part.all_notes()
     if part.heading:
         flow.heading(part.heading)
     if part.rows:
-        flow.table(part.columns, part.rows, font, keep_with=sum(flow.height_of(n, gap=NOTE_GAP) for n in notes))
+        flow.table(part.columns, part.rows, font,
+                   keep_with=sum(flow.height_of(n, size=note_size, gap=NOTE_GAP) for n in notes))
     else:
         flow.text(part.empty, size=9, color="0.3")
     for note in notes:
-        flow.text(note, gap=NOTE_GAP)
+        flow.text(note, size=note_size, gap=NOTE_GAP)
 
 
-def section_pages(name: str, title: str, sections: Sequence[Section], landscape: bool = True,
+PACKINGS = ((LANDSCAPE, 1.0), (A4, 1.0), (LANDSCAPE, 0.9), (A4, 0.9), (LANDSCAPE, 0.8))
+"""The layouts ``section_pages`` tries (page size, font scale), in order of preference."""
+SMALLEST_FONT = 0.8
+"""Of the font asked for: a packing whose smallest table is smaller than this, and than the
+first packing's smallest table, is not used (the widest table's font is the page's width's)."""
+
+
+def section_pages(name: str, title: str, sections: Sequence[Section], landscape: bool | None = None,
                   font: float = 8.0) -> list[Page]:
     """Several headed tables one after the other on as few pages as they fit.
 
@@ -504,8 +519,11 @@ def section_pages(name: str, title: str, sections: Sequence[Section], landscape:
         The title at the top.
     sections : sequence of Section
         The tables, in order.
-    landscape : bool
-        Landscape A4 pages, else portrait.
+    landscape : bool or None
+        Landscape A4 pages, portrait, or (None) the packing of PACKINGS that takes the fewest
+        pages with no table smaller than SMALLEST_FONT allows; of those, portrait when its tables
+        keep their full font (narrow tables fill a portrait page rather than half a landscape
+        one), else the first.
     font : float
         The tables' font size (points).
 
@@ -516,10 +534,28 @@ def section_pages(name: str, title: str, sections: Sequence[Section], landscape:
     """
     if not sections:
         return []
-    flow = Flow(name, title, LANDSCAPE if landscape else A4)
+    if landscape is not None:
+        return _laid_out(name, title, sections, LANDSCAPE if landscape else A4, font, 1.0).pages
+    best, floor = None, SMALLEST_FONT
+    for i, (size, scale) in enumerate(PACKINGS):
+        flow = _laid_out(name, title, sections, size, font, scale)
+        smallest = scale * flow.shrink
+        if i == 0:
+            floor = min(floor, smallest) - 0.02
+        elif smallest < floor:
+            continue
+        rank = (len(flow.pages), 0 if size == A4 and smallest == 1.0 else 1, i)
+        if best is None or rank < best[0]:
+            best = (rank, flow)
+    return best[1].pages
+
+
+def _laid_out(name: str, title: str, sections: Sequence[Section], size: tuple[float, float], font: float,
+              scale: float) -> Flow:
+    flow = Flow(name, title, size)
     for part in sections:
-        put_section(flow, part, font)
-    return flow.pages
+        put_section(flow, part, font * scale, 8.5 * scale)
+    return flow
 
 
 __all__ = ["A4", "LANDSCAPE", "DASH", "Page", "new_figure", "Flow", "text_pages", "table_pages", "plot_page",

@@ -300,6 +300,8 @@ def _report(args: argparse.Namespace) -> int:
     if written.damage:
         raise damaged(written.store, written.damage, PARTIAL_REPORT.format(pdf=written.pdf))
     _say(f"report written to {written.pdf}")
+    if written.figures is not None:
+        _say(f"figures written to {written.figures}: {', '.join(p.name for p in written.pngs) or 'none (no page to draw)'}")
     return 0
 
 

@@ -44,6 +44,14 @@ class DesignView:
         return self.certificates.get(self.primary_mode) if self.primary_mode else None
 
     @property
+    def sdp_position_bound(self) -> list[float] | None:
+        """The SDP ultimate bound on each |q~_i| (rad) in the spec's own bounds mode, where proved."""
+        sdp = (self.certificate or {}).get("ultimate_bound")
+        if not sdp or not sdp.get("feasible") or sdp.get("position_bound") is None:
+            return None
+        return [float(b) for b in sdp["position_bound"]]
+
+    @property
     def verdict(self) -> str | None:
         """proved / conditional / failed in the spec's own bounds mode (None: no [certificate])."""
         return None if self.certificate is None else self.certificate["verdict"]

@@ -21,7 +21,7 @@ import numpy as np
 from ..design.describe import ultimate_cells
 from .analysis import DesignView, Views, comparison_cells, comparison_rows, finite, fmt
 from .figures import (convergence_figure, figure1, pareto_figure, rate_sweep_figure, robustness_figure,
-                      role_colours)
+                      role_colours, sdp_bounds)
 from .layout import (A4, LANDSCAPE, Flow, Page, Section, baseline_label, baselines_phrase, best_label, is_paper_study,
                      plot_page, put_section, section, section_pages, text_pages)
 from ..optimize.results import CampaignResult, RunSummary, certificate_summary, load_results
@@ -408,17 +408,7 @@ def _figure1_page(data: CampaignResult, views: Sequence[DesignView], limits: Seq
     title = ("Tracking performance (the paper's Figure 1)" if is_paper_study(data.campaign.study)
              else "Tracking performance")
     return plot_page("figure1", figure1([(v.label, v.series) for v in views], limits, colours, title=title,
-                                        sdp_bounds=_sdp_bounds(views)))
-
-
-def _sdp_bounds(views: Sequence[DesignView]) -> dict[str, list[float]]:
-    """Design label -> the proved SDP ultimate bound on each |q~_i| (rad), for the designs that have one."""
-    out = {}
-    for v in views:
-        sdp = (v.certificate or {}).get("ultimate_bound")
-        if sdp and sdp.get("feasible") and sdp.get("position_bound") is not None:
-            out[v.label] = [float(b) for b in sdp["position_bound"]]
-    return out
+                                        sdp_bounds=sdp_bounds(views)))
 
 
 def _convergence_page(data: CampaignResult, colours: Mapping[str, str]) -> list[Page]:
@@ -625,12 +615,14 @@ def report_pages(data: CampaignResult) -> list[Page]:
 
 @dataclass(frozen=True)
 class Written:
-    """What ``write_report`` wrote, and what it left out of a damaged store (``damage``)."""
+    """What ``write_report`` wrote (the PDF, and the PNG files ``pngs`` in the folder
+    ``figures``), and what it left out of a damaged store (``damage``)."""
 
     pdf: Path
     figures: Path | None
     store: Path
     damage: tuple[Damage, ...] = ()
+    pngs: tuple[Path, ...] = ()
 
 
 def write_report(folder: str | Path, output: str | Path | None = None, figures: str | Path | None = None) -> Written:
@@ -659,9 +651,8 @@ def write_report(folder: str | Path, output: str | Path | None = None, figures: 
     pages = report_pages(data)
     write_pdf(pages, pdf, {"Title": f"gainbench report: {data.campaign.name}", "Author": "gainbench",
                            "Subject": f"campaign {data.meta['config_hash']}"})
-    if png_folder is not None:
-        _write_pngs(pages, png_folder, FIGURES)
-    return Written(pdf, png_folder, data.folder / Store.FILE, data.damage)
+    pngs = _write_pngs(pages, png_folder, FIGURES) if png_folder is not None else []
+    return Written(pdf, png_folder, data.folder / Store.FILE, data.damage, tuple(pngs))
 
 
 def write_campaign_report(folder: str | Path, output: str | Path | None = None, figures: str | Path | None = None) -> Path:
@@ -786,12 +777,13 @@ def write_pdf(pages: Sequence[Page], output: Path, metadata: dict) -> Path:
     return output
 
 
-def _write_pngs(pages: Sequence[Page], folder: Path, names: Sequence[str]) -> None:
-    """The pages with the given names as <name>.png (the first page of each name)."""
-    written = set()
+def _write_pngs(pages: Sequence[Page], folder: Path, names: Sequence[str]) -> list[Path]:
+    """The pages with the given names as <name>.png (the first page of each name); the files written."""
+    written: dict[str, Path] = {}
     with _writing(folder):
         folder.mkdir(parents=True, exist_ok=True)
         for page in pages:
             if page.name in names and page.name not in written:
                 page.figure.savefig(folder / f"{page.name}.png", dpi=110)
-                written.add(page.name)
+                written[page.name] = folder / f"{page.name}.png"
+    return list(written.values())

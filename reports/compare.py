@@ -11,7 +11,7 @@ from ..sim.errors import ConfigError, EnvironmentFault
 
 from .analysis import DesignView, Views, comparison_cells, comparison_rows
 
-__all__ = ["STUDY_TABLES", "compare_designs", "compare_views", "comparison_pages"]
+__all__ = ["STUDY_TABLES", "compare_designs", "compare_views", "design_roles", "comparison_pages"]
 
 if TYPE_CHECKING:  # the PDF's modules (matplotlib) load only when a PDF is asked for
     from .layout import Page
@@ -98,6 +98,34 @@ def _labels(designs, paths) -> list[str]:
     return labels
 
 
+def design_roles(paths: Sequence[str | Path], views: Sequence[DesignView]) -> list[str]:
+    """The colour role of each design file (``figures.role_colours``): "best" for a campaign's
+    exported best design (its description as ``optimize.export.write_design`` writes it: "best
+    <family> design of campaign ..."), "baseline" for any other file, so a design has the colour
+    it has in its campaign's report.
+
+    Parameters
+    ----------
+    paths : sequence of str or Path
+        The design files, in the order of ``views``.
+    views : sequence of DesignView
+        Their views (each with its ``family``).
+
+    Returns
+    -------
+    list of str
+        One role per file.
+    """
+    roles = []
+    for path, view in zip(paths, views):
+        try:
+            description = str(tomllib.loads(Path(path).read_text()).get("description", ""))
+        except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
+            description = ""
+        roles.append("best" if description.startswith(f"best {view.family.name} design of campaign ") else "baseline")
+    return roles
+
+
 def _write_pdf(views: list[DesignView], rows: list[dict], first: Design, output: Path, paths: list[str]) -> Path:
     from .campaign_report import write_pdf
 
@@ -127,17 +155,18 @@ def comparison_pages(views: list[DesignView], rows: list[dict], first: Design, p
     list of Page
         The table's pages, then Figure 1 and the robustness page.
     """
-    from .figures import design_colours, figure1, robustness_figure
+    from .figures import figure1, robustness_figure, role_colours, sdp_bounds
     from .layout import plot_page, table_pages
 
     limits = first.scenario.torque_limits
-    colours = design_colours([v.label for v in views])
+    colours = role_colours([(v.label, v.family.name, role) for v, role in zip(views, design_roles(paths, views))])
     columns, cells = comparison_cells(rows, family=True)
     notes = [f"all designs simulated on the scenario of {paths[0]} (payload {first.scenario.payload} kg, "
              f"nominal {first.scenario.payload_nominal} kg, horizon {first.scenario.horizon} s)",
              "files: " + ", ".join(paths)]
     return [
         *table_pages("comparison", "Design comparison", columns, cells, notes=notes),
-        *plot_page("figure1", figure1([(v.label, v.series) for v in views], limits, colours)),
+        *plot_page("figure1", figure1([(v.label, v.series) for v in views], limits, colours,
+                                      sdp_bounds=sdp_bounds(views))),
         *plot_page("robustness", robustness_figure(views, limits, colours)),
     ]

@@ -108,6 +108,22 @@ def role_colours(designs: Sequence[tuple[str, str, str]]) -> dict[str, str]:
     return out
 
 
+def sdp_bounds(views) -> dict[str, list[float]]:
+    """Design label -> its proved SDP ultimate bound on each |q~_i| (rad), what ``figure1`` draws.
+
+    Parameters
+    ----------
+    views : sequence of DesignView
+        The designs (each with ``label`` and ``sdp_position_bound``).
+
+    Returns
+    -------
+    dict
+        Label -> per-joint bound, for the designs that have one.
+    """
+    return {v.label: v.sdp_position_bound for v in views if v.sdp_position_bound is not None}
+
+
 def _colour(colours: Mapping[str, str], label: str) -> str:
     return colours.get(label, FALLBACK)
 
@@ -447,5 +463,5 @@ def pareto_figure(fronts: Mapping[str, list[tuple[float, object]]], limits: Sequ
             _design_handles(shown, family_colours, marker="o"))
     return fig
 
-__all__ = ["ROLES", "family_slot", "role_colours", "design_colours", "figure1", "convergence_figure", "robustness_figure", "rate_sweep_figure",
+__all__ = ["ROLES", "family_slot", "role_colours", "sdp_bounds", "design_colours", "figure1", "convergence_figure", "robustness_figure", "rate_sweep_figure",
            "pareto_figure"]

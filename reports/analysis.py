@@ -259,7 +259,7 @@ def fmt(value, digits: int = 4) -> str:
 
 
 COMPARISON_COLUMNS = ("design", "ISE [rad^2 s]", "IAE [rad s]", "peak torque [N m]", "tail max |error| [rad]",
-                      f"into {BAND:g} rad (per joint)", "limits", "certificate", "SDP bound |q~_i| [rad]")
+                      f"time into {BAND:g} rad [s]", "limits", "certificate", "SDP bound |q~_i| [rad]")
 
 
 def comparison_cells(rows: list[dict], family: bool = False) -> tuple[list[str], list[list[str]]]:

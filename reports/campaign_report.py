@@ -68,7 +68,8 @@ def _best_label(family: str) -> str:
 def _baseline_of(data: CampaignResult, family: str) -> str:
     """The label of the family's baseline (``layout.baseline_label`` of its [[family]] search)."""
     search = next((s for s in data.campaign.families if s.name == family), None)
-    return baseline_label(search, data.campaign.study) if search is not None else f"baseline of {family}"
+    stored = next((f.baseline_name for f in data.families if f.name == family), None)
+    return baseline_label(search, data.campaign.study, stored) if search is not None else f"baseline of {family}"
 
 
 def report_colours(data: CampaignResult) -> dict[str, str]:
@@ -550,26 +551,38 @@ def _provenance_page(data: CampaignResult) -> list[Page]:
         flow.heading(heading)
         for line in lines:
             flow.text(line, indent=0.2, mono=True, gap=2)
-    _runs_table(flow, "Runs", [r for f in data.families for r in f.runs], "no run has started")
+    kind = data.campaign.objective.kind
+    _runs_table(flow, "Runs", [r for f in data.families for r in f.runs], "no run has started", objective_kind=kind)
     if data.campaign.pareto is not None or any(r.variant for r in data.runs):
         pareto = sorted((r for r in data.runs if r.variant), key=lambda r: (r.family, r.torque_scale, r.seed))
         _runs_table(flow, "Pareto runs (the search with the torque limits scaled by the factor)", pareto,
-                    "no Pareto run has started", factor=True)
+                    "no Pareto run has started", factor=True, objective_kind=kind)
     return flow.pages
 
 
-def _runs_table(flow: Flow, heading: str, runs: Sequence[RunSummary], empty: str, factor: bool = False) -> None:
+OBJECTIVE_UNITS = {"ise": "rad^2 s", "iae": "rad s", "itae": "rad s^2", "tail": "rad"}
+"""The unit of each [objective] kind (a weighted sum has none)."""
+
+
+def _objective_unit(kind: str) -> str:
+    """' [unit]' of an objective kind, '' for a weighted sum."""
+    return f" [{OBJECTIVE_UNITS[kind]}]" if kind in OBJECTIVE_UNITS else ""
+
+
+def _runs_table(flow: Flow, heading: str, runs: Sequence[RunSummary], empty: str, factor: bool = False,
+                objective_kind: str = "") -> None:
     """One row per run (family, [limit factor,] seed, status, evaluations, best objective,
     wall time), and the message of every run that did not simply finish."""
     flow.heading(heading)
     if not runs:
         flow.text(empty, indent=0.2, mono=True)
         return
+    objective = f"best objective{_objective_unit(objective_kind)}"
     columns = ["family", *(["torque-limit factor"] if factor else []), "seed", "status", "evaluations",
-               "best objective", "wall [s]"]
+               objective, "wall [s]"]
     rows = [[r.family, *([f"{r.torque_scale:g}"] if factor else []), str(r.seed), r.status, str(r.evaluations),
              _best_objective(r), f"{r.wall_s:.1f}"] for r in runs]
-    flow.table(columns, rows)
+    put_section(flow, section("", columns, rows, dashes={objective: "no feasible design in this run (yet)"}))
     for r in runs:
         if r.status != "done" and r.message:
             where = f" x{r.torque_scale:g}" if factor else ""

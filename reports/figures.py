@@ -307,7 +307,12 @@ def convergence_figure(histories: Mapping[str, Sequence], baselines: Mapping[str
             ax.axhline(target, color=baseline_colours.get(family, FALLBACK), lw=1.2, ls=":",
                        label=baseline_labels.get(family, "baseline"))
         ax.set(title=family, xlabel="evaluations", ylabel="best feasible objective")
-        ax.set_yscale("log")
+        shown = [y[np.isfinite(y)] for _, y in curves] + ([np.array([target])] if target is not None else [])
+        if any((values > 0).any() for values in shown):
+            ax.set_yscale("log")
+        else:  # no feasible design and no feasible baseline: nothing to put on a log axis
+            ax.text(0.5, 0.5, "no feasible design yet", transform=ax.transAxes, ha="center", va="center",
+                    color="0.35")
         if ax.get_legend_handles_labels()[0]:
             ax.legend(fontsize="small")
     _finish(fig, "Optimiser convergence", [])

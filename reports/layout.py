@@ -362,16 +362,19 @@ def best_label(family: str) -> str:
     return f"best {family}"
 
 
-def baseline_label(search: FamilySearch, study: Study) -> str:
+def baseline_label(search: FamilySearch, study: Study, name: str | None = None) -> str:
     """The label of a family's baseline on every page: "paper's <family>" for the paper's study,
     else "baseline <name of the baseline design>".
 
     Parameters
     ----------
     search : FamilySearch
-        The family searched (its ``baseline`` design names it).
+        The family searched (its ``baseline`` design names it when loaded).
     study : Study
         The campaign's study.
+    name : str or None
+        The baseline's name as the store holds it (a stored campaign's searches are read without
+        their baseline files); used when the search has no loaded baseline.
 
     Returns
     -------
@@ -381,7 +384,8 @@ def baseline_label(search: FamilySearch, study: Study) -> str:
     if is_paper_study(study):
         return f"paper's {search.name}"
     baseline = getattr(search, "baseline", None)
-    return f"baseline {baseline.name}" if baseline is not None and baseline.name else f"baseline of {search.name}"
+    name = baseline.name if baseline is not None and baseline.name else name
+    return f"baseline {name}" if name else f"baseline of {search.name}"
 
 
 def baselines_phrase(study: Study) -> str:

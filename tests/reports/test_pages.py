@@ -159,10 +159,13 @@ def test_no_pyplot_is_imported_to_write_a_report(realism, tmp_path):
 
 
 def test_pages_are_named_and_every_page_function_has_its_page(realism_pages):
+    """Small tables share a page: the gains sit under the set-up, the runs under the
+    certificates, the control-rate sweep under the re-checks (issue 21: no half-empty pages)."""
     _, pages = realism_pages
     names = list(dict.fromkeys(p.name for p in pages))
-    assert names == ["title", "setup", "gains", "certificates", "figure1", "convergence", "robustness",
-                     "comparison", "checks", "sweep", "rate_sweep", "pareto", "provenance"]
+    assert names == ["title", "setup", "certificates", "figure1", "convergence", "robustness",
+                     "checks", "rate_sweep", "pareto", "provenance"]
+    assert len(pages) == len(names)
 
 
 def test_no_text_overlaps_on_any_page(realism_pages):

@@ -43,7 +43,7 @@ def finished(tmp_path_factory):
 def test_report_names_families_gains_and_verdicts(finished, tmp_path):
     pdf = write_campaign_report(finished.folder, tmp_path / "r.pdf", figures=tmp_path / "figs")
     pages, text = _text(pdf)
-    assert pages == 9
+    assert pages == 7  # the gains share the set-up's page, the runs the certificates' (issue 21)
     for needle in ("linear_pd", "paper_nonlinear", "Theorem 1 certificates", "paper's gains", "Provenance",
                    "Set-up", "Verdict", finished.config_hash):
         assert needle in text, needle
@@ -56,7 +56,7 @@ def test_report_names_families_gains_and_verdicts(finished, tmp_path):
 
 def test_a_rendered_page_is_not_blank(finished, tmp_path):
     pdf = pdfium.PdfDocument(str(write_campaign_report(finished.folder, tmp_path / "r.pdf")))
-    image = np.asarray(pdf[4].render(scale=1).to_pil().convert("L"), dtype=float)  # the Figure 1 page
+    image = np.asarray(pdf[3].render(scale=1).to_pil().convert("L"), dtype=float)  # the Figure 1 page
     assert image.std() > 20 and (image < 128).mean() > 0.01
 
 

@@ -124,7 +124,7 @@ def test_a_report_into_new_folders_leaves_no_probe_or_partial_file(run, tmp_path
     folder, before = run
     output = tmp_path / "a" / "b" / "report.pdf"
     assert main(["report", str(folder), "-o", str(output), "--figures", str(tmp_path / "figs")]) == 0
-    assert capsys.readouterr().out.strip() == f"report written to {output}"
+    assert capsys.readouterr().out.splitlines()[0] == f"report written to {output}"  # then the figures' line
     assert [p.name for p in output.parent.iterdir()] == ["report.pdf"]
     assert sorted(p.name for p in (tmp_path / "figs").iterdir()) == ["convergence.png", "figure1.png", "robustness.png"]
     assert _files(folder) == before
@@ -142,3 +142,15 @@ def test_a_write_that_fails_is_the_machines_fault(tmp_path, monkeypatch):
         campaign_report.write_pdf([], tmp_path / "r.pdf", {})
     assert list(tmp_path.iterdir()) == []  # no half-written file left behind
     assert EnvironmentFault.exit_code == 1
+
+
+def test_report_with_figures_says_where_it_wrote_the_report_and_each_figure(run, tmp_path, capsys):
+    folder, _ = run
+    figures = tmp_path / "figs"
+    assert main(["report", str(folder), "--figures", str(figures)]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[0] == f"report written to {folder / 'report.pdf'}"
+    assert out[1] == f"figures written to {figures}: figure1.png, convergence.png, robustness.png"
+    assert sorted(p.name for p in figures.iterdir()) == ["convergence.png", "figure1.png", "robustness.png"]
+    assert main(["report", str(folder), "-o", str(tmp_path / "r.pdf")]) == 0
+    assert capsys.readouterr().out.splitlines() == [f"report written to {tmp_path / 'r.pdf'}"]

@@ -1,6 +1,10 @@
-"""The PDF report of a campaign, one function per page: set-up, best gains, certificates,
-Figure 1, convergence, robustness, comparison, realism, Pareto front and provenance. Reads the
-stored campaign (the intact parts of a damaged one, with a note); changes nothing in it.
+"""The PDF report of a campaign, one function per page: title, set-up with the best gains,
+certificates with the runs on the study's scenario, tracking performance (Figure 1), convergence,
+robustness, re-checks with the control-rate sweep, the sweep's plot, Pareto front and provenance.
+Small tables share a page (the gains head the certificates page when they do not fit under the
+set-up); every table's headings carry their units and every "-" cell is explained under its
+table; the paper's wording is used only for the paper's study (``layout.is_paper_study``).
+Reads the stored campaign (the intact parts of a damaged one, with a note); changes nothing in it.
 
 Every page function returns a list of ``Page``s: empty when the campaign has nothing for it,
 more than one when a long table or text continues on further pages.
@@ -22,7 +26,7 @@ from ..design.describe import ultimate_cells
 from .analysis import DesignView, Views, comparison_cells, comparison_rows, finite, fmt
 from .figures import (convergence_figure, figure1, pareto_figure, rate_sweep_figure, robustness_figure,
                       role_colours, sdp_bounds)
-from .layout import (A4, LANDSCAPE, Flow, Page, Section, baseline_label, baselines_phrase, best_label, is_paper_study,
+from .layout import (A4, Flow, Page, Section, baseline_label, baselines_phrase, best_label, is_paper_study,
                      plot_page, put_section, section, section_pages, text_pages)
 from ..optimize.results import CampaignResult, RunSummary, certificate_summary, load_results
 from ..optimize.store import Damage, Store

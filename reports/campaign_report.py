@@ -285,14 +285,19 @@ per parameter with every joint's value in it (a 6-joint arm's two families: 17 r
 
 
 def _gains_section(data: CampaignResult) -> Section:
-    """The best gains of every family beside its baseline's."""
+    """The best gains of every family beside its baseline's (no baseline column when no family
+    has a baseline)."""
     wide = any(f.family.n_joints > PER_JOINT_ROWS for f in data.families)
     paper = is_paper_study(data.campaign.study)
     other = "paper" if paper else "baseline"
     best, base = ("best found (joint 1, 2, ...)", f"{other} (joint 1, 2, ...)") if wide else ("best found", other)
+    rows = gains_rows(data.families)
+    if not any(f.baseline is not None for f in data.families):
+        return section("Best gains of each family", ["family", "parameter", "unit", best], [r[:4] for r in rows],
+                       dashes={best: "no feasible design was found for the family"})
     title = ("Best gains of each family, and the paper's published gains" if paper
              else "Best gains of each family, and the baseline's")
-    return section(title, ["family", "parameter", "unit", best, base], gains_rows(data.families),
+    return section(title, ["family", "parameter", "unit", best, base], rows,
                    dashes={best: "no feasible design was found for the family",
                            base: "the family has no baseline design file"})
 
@@ -351,9 +356,10 @@ def _certificates_page(data: CampaignResult, views: Sequence[DesignView], first:
     when it did not fit under the set-up): one landscape page when they fit."""
     if not views:
         return []
-    title = f"Theorem 1 certificates of the best designs and {baselines_phrase(data.campaign.study)}, and their runs"
+    others = f" and {baselines_phrase(data.campaign.study)}" if any(f.baseline is not None for f in data.families) else ""
+    title = f"Theorem 1 certificates of the best designs{others}, and their runs"
     if first:
-        title = f"Best gains, certificates and runs of the best designs and {baselines_phrase(data.campaign.study)}"
+        title = f"Best gains, certificates and runs of the best designs{others}"
     return section_pages("certificates", title, [*first, _certificate_section(views), _comparison_section(views)])
 
 

@@ -201,6 +201,7 @@ def figure1(series: Sequence[tuple[str, TimeSeries]], torque_limits: Sequence[fl
         _plot_series(axes, label, ts, _colour(colours, label), sdp_bounds.get(label))
     for joint in range(n):
         _error_limits(axes[f"e{joint}"], joint, series, sdp_bounds)
+    _norm_limits(axes["norm"], series)
     _label_figure1(axes, n, torque_limits)
     tail = next((ts.result.tail_start for _, ts in series), None)
     handles = _design_handles([label for label, _ in series], colours)
@@ -247,6 +248,19 @@ def _error_limits(ax, joint: int, series: Sequence[tuple[str, TimeSeries]],
     top = max(peaks + tails + sdp, default=1.0) * 2.0
     low = min(tails, default=top * 1e-4) / 10.0
     ax.set_ylim(max(low, top * 1e-8, ERROR_FLOOR), top)
+
+
+def _norm_limits(ax, series: Sequence[tuple[str, TimeSeries]]) -> None:
+    """The log axis of ||q~|| from a decade below its smallest value over the tail window (an
+    arm that starts on its reference starts at 0, which has no logarithm)."""
+    tails, peaks = [], []
+    for _, ts in series:
+        norm = np.linalg.norm(ts.error, axis=1)
+        window = norm[ts.t >= ts.result.tail_start]
+        tails += _positive([np.nanmin(window)] if window.size else [])
+        peaks += _positive([np.nanmax(norm)])
+    if tails and peaks:
+        ax.set_ylim(max(min(tails) / 10.0, ERROR_FLOOR), max(peaks) * 2.0)
 
 
 def _label_figure1(axes: dict, n: int, torque_limits: Sequence[float] | None) -> None:

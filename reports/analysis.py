@@ -44,6 +44,14 @@ class DesignView:
         return self.certificates.get(self.primary_mode) if self.primary_mode else None
 
     @property
+    def sdp_position_bound(self) -> list[float] | None:
+        """The SDP ultimate bound on each |q~_i| (rad) in the spec's own bounds mode, where proved."""
+        sdp = (self.certificate or {}).get("ultimate_bound")
+        if not sdp or not sdp.get("feasible") or sdp.get("position_bound") is None:
+            return None
+        return [float(b) for b in sdp["position_bound"]]
+
+    @property
     def verdict(self) -> str | None:
         """proved / conditional / failed in the spec's own bounds mode (None: no [certificate])."""
         return None if self.certificate is None else self.certificate["verdict"]
@@ -250,8 +258,8 @@ def fmt(value, digits: int = 4) -> str:
     return f"{value:.{digits}g}" if isinstance(value, float) else str(value)
 
 
-COMPARISON_COLUMNS = ("design", "ISE", "IAE", "peak torque [N m]", "tail max |error| [rad]",
-                      f"into {BAND:g} rad (per joint)", "limits", "certificate", "SDP bound |q~_i| [rad]")
+COMPARISON_COLUMNS = ("design", "ISE [rad^2 s]", "IAE [rad s]", "peak torque [N m]", "tail max |error| [rad]",
+                      f"time into {BAND:g} rad [s]", "limits", "certificate", "SDP bound |q~_i| [rad]")
 
 
 def comparison_cells(rows: list[dict], family: bool = False) -> tuple[list[str], list[list[str]]]:

@@ -1,16 +1,26 @@
 """Report pages without pyplot: every figure has its own Agg canvas, and text and tables are
 placed by measuring them with that canvas's renderer, so nothing overlaps and long content
-flows onto continuation pages instead of running off the page."""
+flows onto continuation pages instead of running off the page. Several small tables share a
+page (``section_pages``), and every "-" cell of a table is explained in a note under it.
+
+It is also the one home of the words a page uses for a design: ``best_label``,
+``baselines_phrase`` (the paper's wording only for the paper's study: ``optimize.tradeoffs.is_paper_study``,
+which also names each baseline, ``baseline_label``)."""
 from __future__ import annotations
 
 import textwrap
-from dataclasses import dataclass
-from typing import Sequence
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Mapping, Sequence
 
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.font_manager import FontProperties
 from matplotlib.table import Table
+
+from ..optimize.tradeoffs import is_paper_study
+
+if TYPE_CHECKING:
+    from ..optimize.spec import Study
 
 A4 = (8.27, 11.69)
 LANDSCAPE = (11.69, 8.27)
@@ -58,6 +68,7 @@ class Flow:
     def __init__(self, name: str, title: str, size: tuple[float, float] = A4, subtitle: str = ""):
         self.name, self.title, self.size = name, title, size
         self.pages: list[Page] = []
+        self.shrink = 1.0  # the smallest factor a table's font was reduced by to fit the page's width
         self._new_page()
         if subtitle:
             self.text(subtitle, size=10, color="0.3", gap=8)
@@ -192,13 +203,17 @@ class Flow:
 
     def _place_table(self, columns, rows, font: float) -> Table:
         """A table whose top left is at the cursor, its font reduced until it fits the width."""
+        requested = font
         for _ in range(4):
             table = self._table_at_cursor(columns, rows, font)
             width = self._extent(table).width / self.fig.bbox.width
             if width <= self.width:
-                return table
+                break
             table.axes.remove()
             font *= 0.97 * self.width / width
+        else:
+            table = self._table_at_cursor(columns, rows, font)
+        self.shrink = min(self.shrink, font / requested)
         return table
 
     def _table_at_cursor(self, columns, rows, font: float) -> Table:
@@ -212,11 +227,13 @@ class Flow:
         table.set_fontsize(font)
         table.auto_set_column_width(list(range(len(columns))))
         table.scale(1.0, TABLE_ROW_SCALE)
+        header_lines = max((str(c).count("\n") + 1 for c in columns), default=1)
         for (r, _), cell in table.get_celld().items():
             cell.get_text().set_parse_math(False)
             if r == 0:
                 cell.set_text_props(weight="bold")
                 cell.set_facecolor("0.9")
+                cell.set_height(cell.get_height() * (1 + 0.75 * (header_lines - 1)))  # a unit on its own line
         return table
 
     def _extent(self, table: Table):
@@ -254,8 +271,10 @@ def text_pages(name: str, title: str, blocks: Sequence[tuple[str, Sequence[str]]
 
 
 def table_pages(name: str, title: str, columns: Sequence[str], rows: Sequence[Sequence[str]],
-                notes: Sequence[str] = (), landscape: bool = True, font: float = 8.0) -> list[Page]:
-    """A table (strings already formatted), split over pages if long, and its notes below it.
+                notes: Sequence[str] = (), landscape: bool = True, font: float = 8.0,
+                dashes: Mapping[str, str] | None = None) -> list[Page]:
+    """A table (strings already formatted), split over pages if long, and its notes below it
+    (then a note for every column with a "-" cell).
 
     Parameters
     ----------
@@ -273,6 +292,8 @@ def table_pages(name: str, title: str, columns: Sequence[str], rows: Sequence[Se
         Landscape A4 pages, else portrait.
     font : float
         The table's font size (points).
+    dashes : mapping of str to str or None
+        Column heading -> what a "-" cell means there (see ``dash_notes``).
 
     Returns
     -------
@@ -280,12 +301,7 @@ def table_pages(name: str, title: str, columns: Sequence[str], rows: Sequence[Se
         The pages.
     """
     flow = Flow(name, title, LANDSCAPE if landscape else A4)
-    if rows:
-        flow.table(columns, rows, font, keep_with=sum(flow.height_of(n, gap=NOTE_GAP) for n in notes))
-    else:
-        flow.text("(nothing to show)", size=9, color="0.3")
-    for note in notes:
-        flow.text(note, gap=NOTE_GAP)
+    put_section(flow, section("", columns, rows, notes, dashes), font)
     return flow.pages
 
 
@@ -306,4 +322,202 @@ def plot_page(name: str, figure: Figure) -> list[Page]:
     """
     return [Page(name, figure)]
 
-__all__ = ["LANDSCAPE", "Page", "new_figure", "Flow", "text_pages", "table_pages", "plot_page"]
+
+# -- the words for a design -----------------------------------------------------------------
+
+DASH = "-"
+
+
+def best_label(family: str) -> str:
+    """The label of a family's best design on every page ("best linear_pd").
+
+    Parameters
+    ----------
+    family : str
+        The family's name.
+
+    Returns
+    -------
+    str
+        The label.
+    """
+    return f"best {family}"
+
+
+def baselines_phrase(study: Study) -> str:
+    """What the baselines are called in a page title: "the paper's gains" for the paper's
+    study, else "the baselines".
+
+    Parameters
+    ----------
+    study : Study
+        The campaign's study.
+
+    Returns
+    -------
+    str
+        The phrase.
+    """
+    return "the paper's gains" if is_paper_study(study) else "the baselines"
+
+
+# -- tables with their notes, several to a page ---------------------------------------------
+
+def dash_notes(columns: Sequence[str], rows: Sequence[Sequence[str]], meanings: Mapping[str, str]) -> list[str]:
+    """The note saying what "-" means in each column that has a "-" cell (one paragraph).
+
+    Parameters
+    ----------
+    columns : sequence of str
+        The column headings (a unit may be on a line of its own).
+    rows : sequence of sequence of str
+        The table's cells.
+    meanings : mapping of str to str
+        Column heading -> what "-" means there ("not computed", "no feasible design", ...);
+        a column without one says "not computed".
+
+    Returns
+    -------
+    list of str
+        One note naming every such column, in column order; empty when no cell is "-".
+    """
+    parts = []
+    for i, column in enumerate(columns):
+        if any(i < len(row) and row[i] == DASH for row in rows):
+            heading = " ".join(column.split())  # a heading's unit on a line of its own
+            parts.append(f"under {heading}, {meanings.get(column) or 'not computed'}")
+    return [f"'{DASH}' cells: " + "; ".join(parts) + "."] if parts else []
+
+
+@dataclass(frozen=True)
+class Section:
+    """A headed table and its notes, one of several on a page; "-" cells are explained in a
+    note below it from ``dashes`` (column heading -> what "-" means there)."""
+
+    heading: str
+    columns: tuple[str, ...]
+    rows: tuple[tuple[str, ...], ...]
+    notes: tuple[str, ...] = ()
+    dashes: Mapping[str, str] = field(default_factory=dict)
+    empty: str = "(nothing to show)"
+
+    def all_notes(self) -> list[str]:
+        """The section's notes, then one per column with a "-" cell."""
+        return [*self.notes, *dash_notes(self.columns, self.rows, self.dashes)]
+
+
+def section(heading: str, columns: Sequence[str], rows: Sequence[Sequence[str]], notes: Sequence[str] = (),
+            dashes: Mapping[str, str] | None = None, empty: str = "(nothing to show)") -> Section:
+    """A Section from lists (cells as given, already formatted).
+
+    Parameters
+    ----------
+    heading : str
+        The bold heading above the table ("" for none).
+    columns : sequence of str
+        The column headings (with their units).
+    rows : sequence of sequence of str
+        The cells.
+    notes : sequence of str
+        Paragraphs under the table.
+    dashes : mapping of str to str or None
+        Column heading -> what a "-" cell means there.
+    empty : str
+        The line shown instead of a table without rows.
+
+    Returns
+    -------
+    Section
+        The section.
+    """
+    return Section(heading, tuple(columns), tuple(tuple(r) for r in rows), tuple(notes), dict(dashes or {}), empty)
+
+
+def put_section(flow: Flow, part: Section, font: float = 8.0, note_size: float = 8.5) -> None:
+    """A section at the flow's cursor: heading, table (continuing on further pages if long) and
+    its notes kept with the table's last rows.
+
+    Parameters
+    ----------
+    flow : Flow
+        The pages being laid out.
+    part : Section
+        The section.
+    font : float
+        The table's font size (points).
+    note_size : float
+        The notes' font size (points).
+    """
+    notes = part.all_notes()
+    if part.heading:
+        flow.heading(part.heading)
+    if part.rows:
+        flow.table(part.columns, part.rows, font,
+                   keep_with=sum(flow.height_of(n, size=note_size, gap=NOTE_GAP) for n in notes))
+    else:
+        flow.text(part.empty, size=9, color="0.3")
+    for note in notes:
+        flow.text(note, size=note_size, gap=NOTE_GAP)
+
+
+PACKINGS = ((LANDSCAPE, 1.0), (A4, 1.0), (LANDSCAPE, 0.9), (A4, 0.9), (LANDSCAPE, 0.8))
+"""The layouts ``section_pages`` tries (page size, font scale), in order of preference."""
+SMALLEST_FONT = 0.8
+"""Of the font asked for: a packing whose smallest table is smaller than this, and than the
+first packing's smallest table, is not used (the widest table's font is the page's width's)."""
+
+
+def section_pages(name: str, title: str, sections: Sequence[Section], landscape: bool | None = None,
+                  font: float = 8.0) -> list[Page]:
+    """Several headed tables one after the other on as few pages as they fit.
+
+    Parameters
+    ----------
+    name : str
+        The pages' name.
+    title : str
+        The title at the top.
+    sections : sequence of Section
+        The tables, in order.
+    landscape : bool or None
+        Landscape A4 pages, portrait, or (None) the packing of PACKINGS that takes the fewest
+        pages with no table smaller than SMALLEST_FONT allows; of those, portrait when its tables
+        keep their full font (narrow tables fill a portrait page rather than half a landscape
+        one), else the first.
+    font : float
+        The tables' font size (points).
+
+    Returns
+    -------
+    list of Page
+        The pages (none without sections).
+    """
+    if not sections:
+        return []
+    if landscape is not None:
+        return _laid_out(name, title, sections, LANDSCAPE if landscape else A4, font, 1.0).pages
+    best, floor = None, SMALLEST_FONT
+    for i, (size, scale) in enumerate(PACKINGS):
+        flow = _laid_out(name, title, sections, size, font, scale)
+        smallest = scale * flow.shrink
+        if i == 0:
+            floor = min(floor, smallest) - 0.02
+        elif smallest < floor:
+            continue
+        rank = (len(flow.pages), 0 if size == A4 and smallest == 1.0 else 1, i)
+        if best is None or rank < best[0]:
+            best = (rank, flow)
+    return best[1].pages
+
+
+def _laid_out(name: str, title: str, sections: Sequence[Section], size: tuple[float, float], font: float,
+              scale: float) -> Flow:
+    flow = Flow(name, title, size)
+    for part in sections:
+        put_section(flow, part, font * scale, 8.5 * scale)
+    return flow
+
+
+__all__ = ["A4", "LANDSCAPE", "DASH", "Page", "new_figure", "Flow", "text_pages", "table_pages", "plot_page",
+           "best_label", "baselines_phrase", "dash_notes", "Section", "section",
+           "put_section", "section_pages"]

@@ -117,7 +117,8 @@ def _title_page(data: CampaignResult, views: Sequence[DesignView] = ()) -> list[
     _lines(flow, "Verdict", _verdict(data) or ["nothing to report yet"])
     shown = {view.label: view.certificate for view in views}
     compared = campaign_tradeoffs(data, {(f.name, design): shown.get(label(f.name)) for f in data.families
-                                         for design, label in (("best", _best_label), ("baseline", _paper_label))})
+                                         for design, label in (("best", _best_label),
+                                                               ("baseline", lambda name: _baseline_of(data, name)))})
     warnings = [w for t in compared.values() for w in t.warnings]
     if warnings:
         _lines(flow, "Warnings", warnings, color="darkred")

@@ -147,7 +147,7 @@ class _Run:
         self.finished = store.run(self.run_id)["status"] in FINISHED
         self.stored = store.generations(self.run_id) if not self.finished else {}
         self.optimizer = None if self.finished else make_optimizer(campaign.optimizer, search.dim,
-                                                                   run_seed(seed, index), x0)
+                                                                   run_seed(seed, index), x0, self.budget)
         self.evaluations, self.generation, self.certified_seen = 0, 0, False
         self.status, self.message = "done", "budget used"
         self.patience = max(5 * campaign.optimizer.popsize, self.budget // 10)

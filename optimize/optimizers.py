@@ -1,7 +1,10 @@
 """Optimisers behind one ask/tell interface, working in the unit cube of a family's parameters.
 
 - ``CMAES``: pycma's CMAEvolutionStrategy with IPOP restarts (the population doubles at each
-  restart, as in Auger and Hansen 2005), bounded to [0, 1] by pycma's own boundary handling.
+  restart, as in Auger and Hansen 2005), bounded to [0, 1] by pycma's own boundary handling;
+  with ``refine = "local"`` (the default) the last fifth of a run's budget goes to a
+  ``CompassSearch`` from the best point found (CMA-ES closes in slowly on an optimum that sits
+  on bounds and active constraints, where the campaigns' optima sit).
 - ``DifferentialEvolution``: scipy's ``differential_evolution`` with ``vectorized=True`` (one
   call per generation for the whole population). scipy drives its own loop, so it runs in a
   background thread and its objective hands each population over to ``ask`` and waits for
@@ -24,7 +27,7 @@ from scipy.optimize import differential_evolution
 
 from .spec import OptimizerSpec
 
-__all__ = ["AskTell", "CMAES", "DifferentialEvolution", "NotAsked", "make_optimizer"]
+__all__ = ["AskTell", "CMAES", "CompassSearch", "DifferentialEvolution", "NotAsked", "make_optimizer"]
 
 
 class NotAsked(ValueError):
@@ -62,14 +65,114 @@ class AskTell(Protocol):
         """Release threads or other resources."""
 
 
-class CMAES:
-    """CMA-ES (pycma) with IPOP restarts."""
+class CompassSearch:
+    """A bounded pattern search in the unit cube (compass polls with Hooke-Jeeves moves).
 
-    def __init__(self, dim: int, seed: int, spec: OptimizerSpec, x0: np.ndarray | None = None):
-        self.dim, self.seed, self.spec = dim, seed, spec
+    Each generation polls the centre's neighbours one step along each coordinate, both ways
+    (clipped to [0, 1]; a neighbour that clipping puts on the centre is left out), plus two
+    pattern points: the centre moved once and twice by the last successful move, and the
+    centre moved along every coordinate whose poll improved at once. The best point that beats
+    the centre becomes the new centre, and the step of each coordinate it moved along doubles;
+    when none does, every step halves. When every step is below ``min_step`` the steps start
+    over from ``steps`` halved, from the centre reached, at most ``restarts`` times. It is
+    deterministic: no random numbers at all.
+
+    Parameters
+    ----------
+    x0 : ndarray
+        The centre to start from, in the unit cube.
+    f0 : float
+        Its fitness (lower is better).
+    steps : ndarray
+        The first step along each coordinate.
+    min_step : float
+        A step below this counts as converged.
+    restarts : int
+        How often the steps start over once converged.
+    """
+
+    def __init__(self, x0: np.ndarray, f0: float, steps: np.ndarray, min_step: float = 1e-5, restarts: int = 8):
+        self.x, self.fx = np.clip(np.asarray(x0, float), 0.0, 1.0), float(f0)
+        self.first_steps = np.maximum(np.asarray(steps, float), min_step)
+        self.steps = self.first_steps.copy()
+        self.min_step, self.restarts, self.restarts_done = min_step, restarts, 0
+        self.move = np.zeros_like(self.x)  # the last successful move
+        self.improving = np.zeros_like(self.x)  # per coordinate: the step that improved in the last poll
+        self._population: np.ndarray | None = None
+
+    def _converged(self) -> bool:
+        return bool(np.all(self.steps < self.min_step))
+
+    def ask(self) -> np.ndarray:
+        """The next poll: the centre's neighbours and the pattern points."""
+        while self._converged() and self.restarts_done < self.restarts:
+            self.restarts_done += 1
+            self.steps = self.first_steps * 0.5 ** self.restarts_done
+        points = []
+        for i in range(len(self.x)):
+            for sign in (1.0, -1.0):
+                y = self.x.copy()
+                y[i] += sign * self.steps[i]
+                points.append(y)
+        for d in (self.move, 2.0 * self.move, self.improving):
+            if np.any(d):
+                points.append(self.x + d)
+        points = [y for y in np.clip(points, 0.0, 1.0) if not np.array_equal(y, self.x)]
+        unique = []
+        for y in points:
+            if not any(np.array_equal(y, u) for u in unique):
+                unique.append(y)
+        self._population = np.array(unique).reshape(-1, len(self.x))
+        return self._population.copy()
+
+    def tell(self, X: np.ndarray, fitness: np.ndarray) -> None:
+        """The poll's fitness: move to its best point if that beats the centre, else shrink."""
+        fitness = _told(self._population, X, fitness)
+        population, self._population = self._population, None
+        self.improving = np.zeros_like(self.x)
+        for y, f in zip(population, fitness):
+            d = y - self.x
+            if f < self.fx and np.count_nonzero(d) == 1:
+                i = int(np.flatnonzero(d)[0])
+                self.improving[i] = d[i]
+        i = int(np.argmin(fitness)) if len(fitness) else -1
+        if i >= 0 and fitness[i] < self.fx:
+            self.move = population[i] - self.x
+            self.x, self.fx = population[i].copy(), float(fitness[i])
+            moved = self.move != 0
+            self.steps[moved] = np.minimum(0.5, 2.0 * self.steps[moved])
+        else:
+            self.move = np.zeros_like(self.x)
+            self.improving = np.zeros_like(self.x)
+            self.steps = self.steps * 0.5
+
+    def stop(self) -> bool:
+        """True when converged after its last restart."""
+        return self._converged() and self.restarts_done >= self.restarts
+
+
+class CMAES:
+    """CMA-ES (pycma) with IPOP restarts, then (``refine = "local"``) a local refinement.
+
+    The refinement is a ``CompassSearch`` from the best point told so far (the incumbent),
+    its first steps the global search's last step sizes per coordinate. It starts when the
+    global search has used its share of the budget (all but ``REFINE_SHARE`` of it) or has
+    stopped after its restarts. Every choice depends on the seed, the spec, the budget and the
+    fitness values told only, so a replay from the seed with the stored fitness values asks
+    for the same points.
+    """
+
+    REFINE_SHARE = 0.2  # of a run's budget, kept for the refinement
+
+    def __init__(self, dim: int, seed: int, spec: OptimizerSpec, x0: np.ndarray | None = None,
+                 budget: int | None = None):
+        self.dim, self.seed, self.spec, self.budget = dim, seed, spec, budget
         self.x0 = np.full(dim, 0.5) if x0 is None else np.clip(np.asarray(x0, float), 0.0, 1.0)
         self.restarts_done = 0
         self.popsize = spec.popsize
+        self.told = 0  # evaluations told
+        self.local: CompassSearch | None = None  # the refinement, once begun
+        self._best: tuple[float, np.ndarray] | None = None  # (fitness, point) of the incumbent
         self._population: np.ndarray | None = None  # the last one asked, until it is told
         self._start()
         self._first = None if x0 is None else self.x0.copy()  # a given start is the first candidate itself
@@ -89,7 +192,22 @@ class CMAES:
             warnings.simplefilter("ignore")
             self.es = cma.CMAEvolutionStrategy(self.x0, self.spec.sigma0, options)
 
+    def _global_done(self) -> bool:
+        """Whether the global search is over: its restarts are done, or (with a budget) its
+        next generation would not fit in its share of the budget."""
+        if self.es.stop() and self.restarts_done >= self.spec.restarts:
+            return True
+        if self.budget is None:
+            return False
+        return self.told + self.popsize > self.budget - int(round(self.REFINE_SHARE * self.budget))
+
     def ask(self) -> np.ndarray:
+        if self.local is None and self.spec.refine == "local" and self._best is not None and self._global_done():
+            steps = np.asarray(self.es.sigma * np.sqrt(np.diag(self.es.C)), float)
+            self.local = CompassSearch(self._best[1], self._best[0], np.clip(steps, 1e-4, self.spec.sigma0))
+        if self.local is not None:
+            self._population = self.local.ask()
+            return self._population.copy()
         if self.es.stop() and self.restarts_done < self.spec.restarts:
             self.restarts_done += 1
             self.popsize *= 2
@@ -103,12 +221,23 @@ class CMAES:
 
     def tell(self, X: np.ndarray, fitness: np.ndarray) -> None:
         fitness = _told(self._population, X, fitness)
-        self._population = None
+        population, self._population = self._population, None
+        self.told += len(fitness)
+        if self.local is not None:
+            self.local.tell(population, fitness)
+            return
+        i = int(np.argmin(fitness))  # the first of equals: ties keep the earliest
+        if self._best is None or fitness[i] < self._best[0]:
+            self._best = (float(fitness[i]), population[i].copy())
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             self.es.tell(self._asked, list(map(float, fitness)))
 
     def stop(self) -> bool:
+        if self.local is not None:
+            return self.local.stop()
+        if self.spec.refine == "local" and self._best is not None:
+            return False  # the refinement is still to come
         return bool(self.es.stop()) and self.restarts_done >= self.spec.restarts
 
     def close(self) -> None:
@@ -175,7 +304,8 @@ class DifferentialEvolution:
             self._thread.join(timeout=30)
 
 
-def make_optimizer(spec: OptimizerSpec, dim: int, seed: int, x0: np.ndarray | None = None) -> AskTell:
+def make_optimizer(spec: OptimizerSpec, dim: int, seed: int, x0: np.ndarray | None = None,
+                   budget: int | None = None) -> AskTell:
     """The optimiser a campaign names, in the unit cube of ``dim`` parameters.
 
     Parameters
@@ -188,6 +318,9 @@ def make_optimizer(spec: OptimizerSpec, dim: int, seed: int, x0: np.ndarray | No
         The run's seed: the same seed and fitness values give the same populations.
     x0 : ndarray or None
         Where to start (a point of the unit cube), or None for the optimiser's default.
+    budget : int or None
+        The evaluations the run may use: CMA-ES keeps the last part of them for its local
+        refinement (None: it refines once its restarts are done).
 
     Returns
     -------
@@ -195,5 +328,5 @@ def make_optimizer(spec: OptimizerSpec, dim: int, seed: int, x0: np.ndarray | No
         A ``CMAES`` or a ``DifferentialEvolution``.
     """
     if spec.name == "cmaes":
-        return CMAES(dim, seed, spec, x0)
+        return CMAES(dim, seed, spec, x0, budget)
     return DifferentialEvolution(dim, seed, spec, x0)

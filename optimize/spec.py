@@ -165,6 +165,7 @@ class OptimizerSpec:
     popsize: int = 16
     sigma0: float = 0.25  # CMA-ES step size in the unit cube
     restarts: int = 3  # CMA-ES IPOP restarts (population doubles each time)
+    refine: str = "local"  # CMA-ES: "local" ends with a local search from the run's best, "none" does not
     mutation: tuple[float, float] = (0.5, 1.0)  # DE
     recombination: float = 0.7  # DE
 
@@ -277,9 +278,13 @@ class CmaesTable(Strict):
     sigma0: Annotated[float, Field(gt=0.0, le=1.0, allow_inf_nan=False)] = Field(
         0.25, description="initial step in the unit cube of the parameters")
     restarts: Restarts = 3
+    refine: Literal["local", "none"] = Field(
+        "local", description='"local": the last part of each run\'s budget refines its best design by a small-step '
+                             'CMA-ES from it; "none": IPOP restarts only, to the end of the budget')
 
     def build(self) -> OptimizerSpec:
-        return OptimizerSpec(name=self.name, popsize=self.popsize, sigma0=self.sigma0, restarts=self.restarts)
+        return OptimizerSpec(name=self.name, popsize=self.popsize, sigma0=self.sigma0, restarts=self.restarts,
+                             refine=self.refine)
 
 
 class DeTable(Strict):

@@ -50,7 +50,7 @@ def test_de_can_be_abandoned_mid_run():
 
 
 def test_cma_restarts_double_the_population():
-    opt = make_optimizer(OptimizerSpec(name="cmaes", popsize=6, restarts=2), 2, 1)
+    opt = make_optimizer(OptimizerSpec(name="cmaes", popsize=6, restarts=2, refine="none"), 2, 1)
     sizes = []
     while not opt.stop() and len(sizes) < 2000:
         X = opt.ask()

@@ -101,7 +101,7 @@ BAD_KEYS = {
     "unknown key (weights)": (_swap('kind = "ise"', 'kind = "weighted"\n[objective.weights]\nise = 1.0\nmse = 1.0'),
                               "objective.weights.mse", "known keys are ['iae', 'ise', 'itae', 'tail']"),
     "unknown key (optimizer)": (_swap("popsize = 8", "popsize = 8\nsigma = 0.3"), "optimizer.sigma",
-                                "known keys are ['name', 'popsize', 'restarts', 'sigma0']"),
+                                "known keys are ['name', 'popsize', 'refine', 'restarts', 'sigma0']"),
     "a DE key for CMA-ES": (_swap("popsize = 8", "popsize = 8\nmutation = [0.5, 1.0]"), "optimizer.mutation",
                             "no such key"),
     "unknown key (family)": (_swap('name = "linear_pd"', 'name = "linear_pd"\nseeds = [1]'), "family[1].seeds",

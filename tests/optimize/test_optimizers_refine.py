@@ -1,0 +1,101 @@
+"""CMA-ES's local refinement (``[optimizer] refine = "local"``): deterministic, replayable from
+the told fitness values, within the run's budget, and better than plain CMA-ES where CMA-ES
+stalls (an optimum on a bound and an active constraint)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from gainbench.optimize.optimizers import CMAES, CompassSearch, make_optimizer
+from gainbench.optimize.spec import OptimizerSpec
+
+TARGET = np.array([1.3, -0.2, 0.4, 1.1, 0.7, -0.3])  # partly outside the cube
+BEST = 0.35 / 1.35  # x = (1, 0.2, 0.4, 1, 0.7, 0): on two bounds and on x_1 + x_2 = 1.2
+
+
+def _fitness(X: np.ndarray) -> np.ndarray:
+    """Feasibility-first like a campaign's: objective / (1 + objective), or 1 + violation."""
+    objective = ((X - TARGET) ** 2).sum(axis=1)
+    violation = np.maximum(0.0, 1.2 - X[:, 0] - X[:, 1])
+    return np.where(violation > 0, 1.0 + violation, objective / (1.0 + objective))
+
+
+def _run(refine: str, seed: int, budget: int = 480, stop_after: int | None = None, replay=()):
+    """A campaign's loop (whole generations within the budget): the populations, the best fitness
+    and the evaluations used. ``replay`` feeds stored fitness values first, as a resume does."""
+    opt = make_optimizer(OptimizerSpec(popsize=16, sigma0=0.25, restarts=3, refine=refine), 6, seed, budget=budget)
+    asked, used, best = [], 0, np.inf
+    stored = list(replay)
+    while not opt.stop() and (stop_after is None or len(asked) < stop_after):
+        X = opt.ask()
+        if len(X) == 0 or used + len(X) > budget:
+            break
+        if stored:
+            assert np.array_equal(X, stored[0][0]), "the replay asked for other points"
+            f = stored.pop(0)[1]
+        else:
+            f = _fitness(X)
+        opt.tell(X, f)
+        asked.append((X, f))
+        used += len(X)
+        best = min(best, float(f.min()))
+    opt.close()
+    return asked, best, used
+
+
+def test_refinement_is_deterministic_and_a_resume_continues_it():
+    whole, best, used = _run("local", seed=4)
+    again, best_again, _ = _run("local", seed=4)
+    assert len(whole) == len(again) and all(np.array_equal(a[0], b[0]) for a, b in zip(whole, again))
+    assert best_again == best
+    # stopped in the refinement, resumed by replaying the stored generations from the seed
+    first = _run("local", seed=4, stop_after=len(whole) - 5)[0]
+    assert sum(len(X) for X, _ in first) > 0.8 * 480  # the stop fell in the refinement
+    resumed, best_resumed, used_resumed = _run("local", seed=4, replay=first)
+    assert all(np.array_equal(a[0], b[0]) for a, b in zip(whole, resumed))
+    assert (best_resumed, used_resumed) == (best, used)
+
+
+@pytest.mark.parametrize("budget", [96, 480, 1500])
+def test_refinement_keeps_to_the_budget_and_begins_at_its_share(budget):
+    opt = CMAES(6, 2, OptimizerSpec(popsize=16, restarts=3, refine="local"), budget=budget)
+    used, began = 0, None
+    while not opt.stop():
+        X = opt.ask()
+        if used + len(X) > budget:
+            break
+        assert np.all((X >= 0) & (X <= 1))
+        if opt.local is not None and began is None:
+            began = used
+        opt.tell(X, _fitness(X))
+        used += len(X)
+    share = budget - round(CMAES.REFINE_SHARE * budget)
+    assert began is not None and share - 16 < began <= share  # the global search used its share, no more
+    assert budget - used < 2 * 6 + 3  # at most one poll of the refinement left unused
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_refinement_improves_where_plain_cmaes_stalls(seed):
+    _, plain, plain_used = _run("none", seed)
+    _, refined, refined_used = _run("local", seed)
+    assert refined_used <= 480 and plain_used <= 480
+    assert refined - BEST < 0.8 * (plain - BEST)
+
+
+def test_refine_none_is_plain_cmaes():
+    """The previous search, kept selectable: no refinement ever, IPOP restarts to the end."""
+    opt = CMAES(2, 1, OptimizerSpec(popsize=6, restarts=2, refine="none"), budget=10**6)
+    sizes = []
+    while not opt.stop() and len(sizes) < 2000:
+        X = opt.ask()
+        sizes.append(len(X))
+        opt.tell(X, np.zeros(len(X)))
+    assert opt.local is None and sorted(set(sizes)) == [6, 12, 24]
+
+
+def test_compass_search_walks_to_a_corner_exactly_and_stops():
+    search = CompassSearch(np.full(3, 0.5), 1.5**2 + 1.5**2 + 0.25**2, np.full(3, 0.1), restarts=1)
+    while not search.stop():
+        X = search.ask()
+        search.tell(X, ((X - np.array([2.0, -1.0, 0.25])) ** 2).sum(axis=1))
+    assert np.allclose(search.x, [1.0, 0.0, 0.25], rtol=0, atol=1e-9)

@@ -68,10 +68,10 @@ class AskTell(Protocol):
 class CompassSearch:
     """A bounded pattern search in the unit cube (compass polls with Hooke-Jeeves moves).
 
-    Each generation polls the centre's neighbours one step along each coordinate, both ways
-    (clipped to [0, 1]; a neighbour that clipping puts on the centre is left out), plus two
-    pattern points: the centre moved once and twice by the last successful move, and the
-    centre moved along every coordinate whose poll improved at once. The best point that beats
+    Each generation polls up to three pattern points first (the centre moved once and twice by
+    the last successful move, and moved along every coordinate whose poll improved, at once),
+    then the centre's neighbours one step along each coordinate, both ways (clipped to [0, 1];
+    a point that clipping puts on the centre, or on another point, is left out). The best point that beats
     the centre becomes the new centre, and the step of each coordinate it moved along doubles;
     when none does, every step halves. When every step is below ``min_step`` the steps start
     over from ``steps`` halved, from the centre reached, at most ``restarts`` times. It is
@@ -103,26 +103,33 @@ class CompassSearch:
     def _converged(self) -> bool:
         return bool(np.all(self.steps < self.min_step))
 
-    def ask(self) -> np.ndarray:
-        """The next poll: the centre's neighbours and the pattern points."""
+    def ask(self, limit: int | None = None) -> np.ndarray:
+        """The next poll: the pattern points first, then the centre's neighbours.
+
+        Parameters
+        ----------
+        limit : int or None
+            At most this many points (the first ones of the poll), e.g. what is left of a budget.
+
+        Returns
+        -------
+        ndarray
+            The points, one per row, in the unit cube.
+        """
         while self._converged() and self.restarts_done < self.restarts:
             self.restarts_done += 1
             self.steps = self.first_steps * 0.5 ** self.restarts_done
-        points = []
+        points = [self.x + d for d in (self.move, 2.0 * self.move, self.improving) if np.any(d)]
         for i in range(len(self.x)):
             for sign in (1.0, -1.0):
                 y = self.x.copy()
                 y[i] += sign * self.steps[i]
                 points.append(y)
-        for d in (self.move, 2.0 * self.move, self.improving):
-            if np.any(d):
-                points.append(self.x + d)
-        points = [y for y in np.clip(points, 0.0, 1.0) if not np.array_equal(y, self.x)]
         unique = []
-        for y in points:
-            if not any(np.array_equal(y, u) for u in unique):
+        for y in np.clip(points, 0.0, 1.0):
+            if not np.array_equal(y, self.x) and not any(np.array_equal(y, u) for u in unique):
                 unique.append(y)
-        self._population = np.array(unique).reshape(-1, len(self.x))
+        self._population = np.array(unique[:limit]).reshape(-1, len(self.x))
         return self._population.copy()
 
     def tell(self, X: np.ndarray, fitness: np.ndarray) -> None:
@@ -155,7 +162,8 @@ class CMAES:
     """CMA-ES (pycma) with IPOP restarts, then (``refine = "local"``) a local refinement.
 
     The refinement is a ``CompassSearch`` from the best point told so far (the incumbent),
-    its first steps the global search's last step sizes per coordinate. It starts when the
+    its first steps the global search's last step sizes per coordinate; its last poll is cut to
+    what is left of the budget, so a run uses its budget to the last evaluation. It starts when the
     global search has used its share of the budget (all but ``REFINE_SHARE`` of it) or has
     stopped after its restarts. Every choice depends on the seed, the spec, the budget and the
     fitness values told only, so a replay from the seed with the stored fitness values asks
@@ -206,7 +214,7 @@ class CMAES:
             steps = np.asarray(self.es.sigma * np.sqrt(np.diag(self.es.C)), float)
             self.local = CompassSearch(self._best[1], self._best[0], np.clip(steps, 1e-4, self.spec.sigma0))
         if self.local is not None:
-            self._population = self.local.ask()
+            self._population = self.local.ask(None if self.budget is None else max(1, self.budget - self.told))
             return self._population.copy()
         if self.es.stop() and self.restarts_done < self.spec.restarts:
             self.restarts_done += 1

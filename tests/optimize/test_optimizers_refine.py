@@ -71,7 +71,7 @@ def test_refinement_keeps_to_the_budget_and_begins_at_its_share(budget):
         used += len(X)
     share = budget - round(CMAES.REFINE_SHARE * budget)
     assert began is not None and share - 16 < began <= share  # the global search used its share, no more
-    assert budget - used < 2 * 6 + 3  # at most one poll of the refinement left unused
+    assert used == budget  # the last poll is cut to what is left: not one evaluation unused
 
 
 @pytest.mark.parametrize("seed", [1, 2, 3])

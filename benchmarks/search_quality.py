@@ -56,7 +56,7 @@ def paper_requirements(campaign_file: Path) -> dict[str, dict]:
     return out
 
 
-def campaign_text(requirements: dict[str, dict] | None, refine: str) -> str:
+def campaign_text(requirements: dict[str, dict] | None, refine: str, seeds: list[int] | None = None) -> str:
     """The paper campaign's main search with explicit requirements and ``[optimizer] refine``.
 
     Parameters
@@ -65,6 +65,8 @@ def campaign_text(requirements: dict[str, dict] | None, refine: str) -> str:
         Family name -> {"verdict", "mu", "r"}; None keeps the file's own [family.require].
     refine : str
         The [optimizer] refine value.
+    seeds : list of int or None
+        Only these of the campaign's seeds (a run's seed does not depend on the others).
 
     Returns
     -------
@@ -76,6 +78,8 @@ def campaign_text(requirements: dict[str, dict] | None, refine: str) -> str:
         text = _drop(header, text)
     text = text.replace('baseline = "paper_', f'baseline = "{ROOT / "examples"}/paper_')
     text = text.replace('name = "cmaes"\n', f'name = "cmaes"\nrefine = "{refine}"\n', 1)
+    if seeds is not None:
+        text = text.replace("seeds = [1, 2, 3]", f"seeds = {list(seeds)}", 1)
     if requirements is not None:
         for family, req in requirements.items():
             block = (f'[family.require]\nverdict = "{req["verdict"]}"\nmin_rate = {req["mu"]!r}\n'

@@ -3,6 +3,10 @@ the told fitness values, within the run's budget, and better than plain CMA-ES w
 stalls (an optimum on a bound and an active constraint)."""
 from __future__ import annotations
 
+import importlib.util
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -99,3 +103,50 @@ def test_compass_search_walks_to_a_corner_exactly_and_stops():
         X = search.ask()
         search.tell(X, ((X - np.array([2.0, -1.0, 0.25])) ** 2).sum(axis=1))
     assert np.allclose(search.x, [1.0, 0.0, 0.25], rtol=0, atol=1e-9)
+
+
+@pytest.mark.slow
+def test_the_paper_campaign_s_search_comes_within_3_percent_of_the_best_known(tmp_path):
+    """benchmarks/search_quality.py's new search, seed 2 (the seed whose nonlinear run is certified
+    from the centre): under the paper designs' own Theorem 1 certificates, within 3 % of the best
+    designs known, linear 0.895 and nonlinear 0.549, at the campaign's budget of 1500."""
+    script = Path(__file__).resolve().parents[2] / "benchmarks" / "search_quality.py"
+    spec = importlib.util.spec_from_file_location("search_quality", script)
+    bench = importlib.util.module_from_spec(spec)
+    sys.modules["search_quality"] = bench
+    try:
+        spec.loader.exec_module(bench)
+        file = tmp_path / "paper_campaign.toml"
+        file.write_text(bench.campaign_text(None, "none"))
+        requirements = bench.paper_requirements(file)
+        result = bench.measure(bench.campaign_text(requirements, "local", seeds=[2]), workers=1)
+    finally:
+        sys.modules.pop("search_quality", None)
+    for family, known in bench.BEST_KNOWN.items():
+        assert result[family]["best"] <= 1.03 * known, (family, result[family])
+        assert result[family]["seeds"][2]["evaluations"] == 1500
+
+
+@pytest.mark.parametrize("value, needle", [('"polish"', "got 'polish'"), ("true", "got True"), ('"Local"', "got 'Local'")])
+def test_a_bad_refine_is_a_config_error_naming_the_key(tmp_path, value, needle):
+    from gainbench.optimize.spec import load_campaign
+    from gainbench.sim.errors import ConfigError
+    from support.campaign_files import small_campaign_text
+
+    path = tmp_path / "bad.toml"
+    path.write_text(small_campaign_text().replace("popsize = 8", f"popsize = 8\nrefine = {value}", 1))
+    with pytest.raises(ConfigError) as info:
+        load_campaign(path)
+    message = str(info.value)
+    assert info.value.key == "optimizer.refine" and "expected one of ['local', 'none']" in message and needle in message
+
+
+def test_refine_defaults_to_local_and_none_is_read(tmp_path):
+    from gainbench.optimize.spec import load_campaign
+    from support.campaign_files import small_campaign_text
+
+    path = tmp_path / "c.toml"
+    path.write_text(small_campaign_text())
+    assert load_campaign(path).optimizer.refine == "local"
+    path.write_text(small_campaign_text().replace("popsize = 8", 'popsize = 8\nrefine = "none"', 1))
+    assert load_campaign(path).optimizer.refine == "none"

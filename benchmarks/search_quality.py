@@ -148,7 +148,7 @@ def measure(text: str, workers: int, budget: int | None = None) -> dict:
 
 
 def _gap(best: float | None, known: float) -> str:
-    return "-" if best is None else f"{(best / known - 1) * 100:+.1f} %"
+    return "-" if best is None else f"{(best / known - 1) * 100:+.2f} %"
 
 
 def markdown(results: dict[str, dict]) -> str:
@@ -170,12 +170,17 @@ def markdown(results: dict[str, dict]) -> str:
     for family in families:
         for label, result in results.items():
             row = result[family]
-            per_seed = ", ".join("-" if s["ise"] is None else f"{s['ise']:.4f}" for s in row["seeds"].values())
+            per_seed = ", ".join("-" if s["ise"] is None else f"{s['ise']:.5f}" for s in row["seeds"].values())
             used = ", ".join(str(s["evaluations"]) for s in row["seeds"].values())
-            best = "-" if row["best"] is None else f"{row['best']:.4f}"
+            best = "-" if row["best"] is None else f"{row['best']:.5f}"
             name = {"old": "CMA-ES, IPOP restarts", "new": "CMA-ES, IPOP restarts + local refinement"}.get(label, label)
             lines.append(f"| {family} | {name} | {per_seed} | {best} | {BEST_KNOWN[family]} | "
                          f"{_gap(row['best'], BEST_KNOWN[family])} | {used} |")
+    missing = sorted({s["status"] for result in results.values() for row in result.values()
+                      for s in row["seeds"].values() if s["ise"] is None})
+    if missing:
+        lines += ["", f'"-": the run found no certified design (it ended {", ".join(missing)}); the gap is '
+                      "the best ISE over the seeds against the best known."]
     return "\n".join(lines)
 
 

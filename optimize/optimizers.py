@@ -164,13 +164,15 @@ class CMAES:
     The refinement is a ``CompassSearch`` from the best point told so far (the incumbent),
     its first steps the global search's last step sizes per coordinate; its last poll is cut to
     what is left of the budget, so a run uses its budget to the last evaluation. It starts when the
-    global search has used its share of the budget (all but ``REFINE_SHARE`` of it) or has
+    global search has used its share of the budget (all but ``REFINE_SHARE`` of it, once it
+    has had ``GLOBAL_GENERATIONS`` generations: a quick try's budget all goes to it) or has
     stopped after its restarts. Every choice depends on the seed, the spec, the budget and the
     fitness values told only, so a replay from the seed with the stored fitness values asks
     for the same points.
     """
 
     REFINE_SHARE = 0.2  # of a run's budget, kept for the refinement
+    GLOBAL_GENERATIONS = 10  # the global search's generations at least, before its share can end it
 
     def __init__(self, dim: int, seed: int, spec: OptimizerSpec, x0: np.ndarray | None = None,
                  budget: int | None = None):
@@ -179,6 +181,7 @@ class CMAES:
         self.restarts_done = 0
         self.popsize = spec.popsize
         self.told = 0  # evaluations told
+        self.generations = 0  # generations of the global search told
         self.local: CompassSearch | None = None  # the refinement, once begun
         self._best: tuple[float, np.ndarray] | None = None  # (fitness, point) of the incumbent
         self._population: np.ndarray | None = None  # the last one asked, until it is told
@@ -205,8 +208,8 @@ class CMAES:
         next generation would not fit in its share of the budget."""
         if self.es.stop() and self.restarts_done >= self.spec.restarts:
             return True
-        if self.budget is None:
-            return False
+        if self.budget is None or self.generations < self.GLOBAL_GENERATIONS:
+            return False  # a quick try's few generations all go to the global search
         return self.told + self.popsize > self.budget - int(round(self.REFINE_SHARE * self.budget))
 
     def ask(self) -> np.ndarray:
@@ -234,6 +237,7 @@ class CMAES:
         if self.local is not None:
             self.local.tell(population, fitness)
             return
+        self.generations += 1
         i = int(np.argmin(fitness))  # the first of equals: ties keep the earliest
         if self._best is None or fitness[i] < self._best[0]:
             self._best = (float(fitness[i]), population[i].copy())

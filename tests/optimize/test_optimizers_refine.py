@@ -60,7 +60,7 @@ def test_refinement_is_deterministic_and_a_resume_continues_it():
     assert (best_resumed, used_resumed) == (best, used)
 
 
-@pytest.mark.parametrize("budget", [96, 480, 1500])
+@pytest.mark.parametrize("budget", [240, 480, 1500])
 def test_refinement_keeps_to_the_budget_and_begins_at_its_share(budget):
     opt = CMAES(6, 2, OptimizerSpec(popsize=16, restarts=3, refine="local"), budget=budget)
     used, began = 0, None
@@ -150,3 +150,12 @@ def test_refine_defaults_to_local_and_none_is_read(tmp_path):
     assert load_campaign(path).optimizer.refine == "local"
     path.write_text(small_campaign_text().replace("popsize = 8", 'popsize = 8\nrefine = "none"', 1))
     assert load_campaign(path).optimizer.refine == "none"
+
+
+def test_a_quick_try_s_few_generations_all_go_to_the_global_search():
+    """With a budget of two generations (run --budget 32) the refinement never takes over: it
+    would poll around the one incumbent the first generation found instead of sampling."""
+    asked, _, used = _run("local", seed=1, budget=32)
+    plain, _, _ = _run("none", seed=1, budget=32)
+    assert used == 32 and len(asked) == 2
+    assert all(np.array_equal(a[0], b[0]) for a, b in zip(asked, plain))

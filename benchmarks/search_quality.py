@@ -10,7 +10,11 @@ seeds; re-checks, sweep and Pareto runs left out) then runs twice at the same bu
 with the default (the budget's last part spent on a local refinement of the run's best). Run
 from the repository root:
 
-    python benchmarks/search_quality.py [--markdown] [--json] [--workers 1]
+    python benchmarks/search_quality.py [--markdown] [--json] [--workers 1] [--search old|new]
+                                        [--file-requirement]
+
+``--file-requirement`` keeps the campaign's own ``at_least = "baseline"`` instead (its runs then
+start at the paper's design rather than at the centre of the parameter box).
 """
 from __future__ import annotations
 

@@ -166,13 +166,17 @@ class CMAES:
     what is left of the budget, so a run uses its budget to the last evaluation. It starts when the
     global search has used its share of the budget (all but ``REFINE_SHARE`` of it, once it
     has had ``GLOBAL_GENERATIONS`` generations: a quick try's budget all goes to it) or has
-    stopped after its restarts. Every choice depends on the seed, the spec, the budget and the
+    stopped after its restarts, and only from a feasible incumbent (a fitness below
+    ``FEASIBLE_BELOW``, as a campaign scores feasible designs): a run that has found none by
+    then keeps sampling globally to its end, where a local search could only polish an
+    infeasible point or the first feasible one it comes upon late. Every choice depends on the seed, the spec, the budget and the
     fitness values told only, so a replay from the seed with the stored fitness values asks
     for the same points.
     """
 
     REFINE_SHARE = 0.2  # of a run's budget, kept for the refinement
     GLOBAL_GENERATIONS = 10  # the global search's generations at least, before its share can end it
+    FEASIBLE_BELOW = 1.0  # a campaign's fitness of a feasible design (evaluate.Evaluation.fitness: [0, 1))
 
     def __init__(self, dim: int, seed: int, spec: OptimizerSpec, x0: np.ndarray | None = None,
                  budget: int | None = None):
@@ -183,6 +187,7 @@ class CMAES:
         self.told = 0  # evaluations told
         self.generations = 0  # generations of the global search told
         self.local: CompassSearch | None = None  # the refinement, once begun
+        self._global_only = False  # True once the refinement is ruled out (no feasible incumbent at its time)
         self._best: tuple[float, np.ndarray] | None = None  # (fitness, point) of the incumbent
         self._population: np.ndarray | None = None  # the last one asked, until it is told
         self._start()
@@ -213,9 +218,13 @@ class CMAES:
         return self.told + self.popsize > self.budget - int(round(self.REFINE_SHARE * self.budget))
 
     def ask(self) -> np.ndarray:
-        if self.local is None and self.spec.refine == "local" and self._best is not None and self._global_done():
-            steps = np.asarray(self.es.sigma * np.sqrt(np.diag(self.es.C)), float)
-            self.local = CompassSearch(self._best[1], self._best[0], np.clip(steps, 1e-4, self.spec.sigma0))
+        if self.local is None and self.spec.refine == "local" and not self._global_only and self._global_done():
+            # decided once, when the global search's share is used: from a feasible incumbent only
+            if self._best is None or self._best[0] >= self.FEASIBLE_BELOW:
+                self._global_only = True
+            else:
+                steps = np.asarray(self.es.sigma * np.sqrt(np.diag(self.es.C)), float)
+                self.local = CompassSearch(self._best[1], self._best[0], np.clip(steps, 1e-4, self.spec.sigma0))
         if self.local is not None:
             self._population = self.local.ask(None if self.budget is None else max(1, self.budget - self.told))
             return self._population.copy()
@@ -248,7 +257,7 @@ class CMAES:
     def stop(self) -> bool:
         if self.local is not None:
             return self.local.stop()
-        if self.spec.refine == "local" and self._best is not None:
+        if self.spec.refine == "local" and not self._global_only and self._best is not None:
             return False  # the refinement is still to come
         return bool(self.es.stop()) and self.restarts_done >= self.spec.restarts
 

@@ -159,3 +159,31 @@ def test_a_quick_try_s_few_generations_all_go_to_the_global_search():
     plain, _, _ = _run("none", seed=1, budget=32)
     assert used == 32 and len(asked) == 2
     assert all(np.array_equal(a[0], b[0]) for a, b in zip(asked, plain))
+
+
+def test_no_refinement_from_an_infeasible_incumbent():
+    """A run that has found no feasible design (every fitness >= 1, as a campaign scores them)
+    when its global share is used (384 of 480) keeps sampling globally to the end of its
+    budget, even when it finds feasible designs later: plain CMA-ES's points, exactly."""
+    def fitness(X, generation):
+        distance = np.abs(X - 0.9).sum(axis=1)
+        return distance / (1 + distance) if generation >= 26 else 1.0 + distance
+
+    refined = CMAES(6, 3, OptimizerSpec(popsize=16, restarts=3, refine="local"), budget=480)
+    plain = CMAES(6, 3, OptimizerSpec(popsize=16, restarts=3, refine="none"), budget=480)
+    for generation in range(30):
+        X, Y = refined.ask(), plain.ask()
+        assert np.array_equal(X, Y), generation
+        refined.tell(X, fitness(X, generation))
+        plain.tell(Y, fitness(Y, generation))
+    assert refined.local is None
+
+
+def test_refinement_from_a_feasible_incumbent_at_the_share():
+    """The same run, feasible from its 20th generation on: refined from the share on."""
+    refined = CMAES(6, 3, OptimizerSpec(popsize=16, restarts=3, refine="local"), budget=480)
+    for generation in range(30):
+        X = refined.ask()
+        distance = np.abs(X - 0.9).sum(axis=1)
+        refined.tell(X, distance / (1 + distance) if generation >= 20 else 1.0 + distance)
+    assert refined.local is not None

@@ -165,7 +165,7 @@ class OptimizerSpec:
     popsize: int = 16
     sigma0: float = 0.25  # CMA-ES step size in the unit cube
     restarts: int = 3  # CMA-ES IPOP restarts (population doubles each time)
-    refine: str = "local"  # CMA-ES: "local" ends with a local search from the run's best, "none" does not
+    refine: str = "local"  # CMA-ES: "local" ends with a pattern search from the run's best, "none" does not
     mutation: tuple[float, float] = (0.5, 1.0)  # DE
     recombination: float = 0.7  # DE
 
@@ -279,8 +279,8 @@ class CmaesTable(Strict):
         0.25, description="initial step in the unit cube of the parameters")
     restarts: Restarts = 3
     refine: Literal["local", "none"] = Field(
-        "local", description='"local": the last part of each run\'s budget refines its best design by a small-step '
-                             'CMA-ES from it; "none": IPOP restarts only, to the end of the budget')
+        "local", description='"local": the last fifth of each run\'s budget refines its best feasible design by a '
+                             'bounded pattern search from it; "none": IPOP restarts only, to the end of the budget')
 
     def build(self) -> OptimizerSpec:
         return OptimizerSpec(name=self.name, popsize=self.popsize, sigma0=self.sigma0, restarts=self.restarts,

@@ -31,8 +31,10 @@ points = [[0.0, 0.0], [0.4, -0.3], [0.2, 0.25]]
 """
 UNITLESS = {"design", "family", "parameter", "unit", "bounds", "scope", "times", "verdict", "scenario", "status",
             "feasible", "limits", "certificate", "SDP invariant set", "region invariant", "waypoint", "seed",
-            "evaluations", "torque-limit factor", "best found", "paper", "baseline"}
-"""Headings that name things rather than quantities (the gains' "unit" column carries theirs)."""
+            "evaluations", "torque-limit factor", "best found", "paper", "baseline",
+            "axis", "best", "the best is"}
+"""Headings that name things rather than quantities (the gains' "unit" column carries theirs; the
+title page's axis table carries each axis's unit in its name)."""
 
 
 def _campaign(tmp, text: str, name: str):
@@ -196,6 +198,7 @@ def test_the_same_design_has_the_same_colour_in_the_report_and_in_compare(paper_
     for page in (p for p in pages if p.name in ("figure1", "robustness")):
         compare = _legend_colours(page.figure)
         assert compare[views[0].label] == colours["best linear_pd"] == report["best linear_pd"]
-        assert compare["paper_linear"] == colours["paper's linear_pd"] == report["paper's linear_pd"]
-    assert colours["best linear_pd"] != colours["paper's linear_pd"]
+        paper = "the paper's gains (paper_linear.toml)"
+        assert compare["paper_linear"] == colours[paper] == report[paper]
+    assert colours["best linear_pd"] != colours["the paper's gains (paper_linear.toml)"]
     assert np.unique(list(colours.values())).size == len(colours)

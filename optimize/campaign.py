@@ -364,8 +364,8 @@ def _run_locked(campaign: Campaign, folder: Path, workers: int | None, backend: 
             store.set_meta("budget_cap", str(budget))
         requirements = _requirements(store, campaign)
         population = _Population(campaign, pool, evaluate_fn, requirements)
-        main = [(i, search, seed, "", campaign.budget, _start(search), 1.0)
-                for i, search in enumerate(campaign.families) for seed in campaign.seeds]
+        main = [(i, search, seed, "", campaign.budget, _start(search, k), 1.0)
+                for i, search in enumerate(campaign.families) for k, seed in enumerate(campaign.seeds)]
         sink.phase("search", sum(p[4] for p in main))
         _run_all(store, campaign, population, pool.workers, sink, main, interrupts)
         if campaign.pareto is not None:
@@ -401,10 +401,13 @@ def _stored_budget(store: Store) -> int | None:
     return int(cap) if cap else None
 
 
-def _start(search: FamilySearch) -> np.ndarray | None:
-    """Where a family's runs start: at its baseline when the family must be at least as well
-    certified as the baseline (the one design known to qualify), else the optimiser's default."""
-    if search.at_least_baseline and search.baseline is not None:
+def _start(search: FamilySearch, position: int) -> np.ndarray | None:
+    """Where the run of a family's ``position``-th seed starts: every run at the baseline when
+    the family must be no weaker than it (the one design known to qualify); else the first
+    seed's run at the baseline, when there is one (a design known to be certifiable, so one run
+    at least starts where candidates pass the screening), and the others at the optimiser's
+    default (the centre of the box), to explore."""
+    if search.baseline is not None and (search.at_least_baseline or position == 0):
         return search.encode(np.asarray(search.baseline.theta, float))[0]
     return None
 

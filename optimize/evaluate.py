@@ -178,8 +178,10 @@ def infeasible_reasons(record: Evaluation) -> tuple[str, ...]:
             if peak is None or most is None:
                 out.append(f"joint {joint}: peak torque unknown (not finite)")
             elif peak > most:
-                rule = "" if limit is None or abs(most - limit) <= 1e-12 * limit else \
-                    f" ({most / limit - 1:+.3g} of the limit {limit:.6g} N m)"
+                share = 0.0 if limit is None else most / limit - 1
+                rule = "" if abs(share) <= 1e-12 else (
+                    f" (the limit {limit:.6g} N m plus its {share * 100:.3g} % tolerance)" if share > 0 else
+                    f" (the limit {limit:.6g} N m less its {-share * 100:.3g} % torque_margin)")
                 out.append(f"joint {joint}: peak torque {peak:.6g} N m over the {most:.6g} N m allowed{rule} "
                            f"by {peak - most:.3g} N m ({(peak / most - 1) * 100:.3g} %)")
     for key, margin in record.constraints.items():

@@ -961,10 +961,13 @@ class Store:
         Returns
         -------
         StoredEvaluation or None
-            None when the family has no feasible design.
+            None when the family has no feasible design, or when its exported design is its
+            baseline, kept (a certificate stored without an evaluation).
         """
         row = self.db.execute("SELECT eval_id FROM certificates WHERE family = ?", (family,)).fetchone()
-        if row is not None and row["eval_id"] is not None:
+        if row is not None and row["eval_id"] is None:
+            return None
+        if row is not None:
             found = self.db.execute("SELECT * FROM evaluations WHERE eval_id = ?", (row["eval_id"],)).fetchone()
             if found is not None:
                 return self._decoded(found)

@@ -31,6 +31,7 @@ from .layout import (A4, Flow, Page, Section, baselines_phrase, best_label,
 from ..optimize.results import (CampaignResult, RunSummary, baseline_of, campaign_tradeoffs, certificate_summary,
                                 load_results)
 from ..optimize.tradeoffs import AXIS_COLUMNS, axis_rows, compared_with, is_paper_study, say_change
+from ..optimize.evaluate import infeasible_reasons
 from ..optimize.store import Damage, Store
 from ..sim.errors import ConfigError, EnvironmentFault
 from ..sim.robot import armature_line
@@ -531,6 +532,8 @@ def _checks_section(heading: str, data: CampaignResult, checks: Sequence) -> Sec
                      ", ".join(f"{p:.1f}" for p in m.get("peak_torque", [])) or "-", fmt(record.feasible)])
     notes = [f"study scenario: {_scenario_text(data.campaign.study.scenario)}"]
     notes += [f"{c.name}: {_scenario_text(c.scenario)}" for c in checks]
+    notes += [f"{_check_label(data, family, design)} not feasible on {check}: {'; '.join(infeasible_reasons(record))}"
+              for family, design, check, record in data.checks if check in wanted and not record.feasible]
     return section(heading, CHECK_COLUMNS, rows, notes=notes, dashes=CHECK_DASHES, empty="no re-check is stored yet")
 
 

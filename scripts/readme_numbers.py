@@ -187,26 +187,33 @@ def _figure(x: float, decimals: int) -> str:
 def paper_campaign(folder: Path) -> str:
     import pypdfium2
 
-    from gainbench.optimize.results import load_results
+    from gainbench.optimize.results import baseline_of, load_results, tradeoffs_of
+    from gainbench.optimize.tradeoffs import axis_rows
 
     result = load_results(folder)
-    baselines = any(f.baseline is not None for f in result.families)  # the paper's gains, when given
-    rows = ["| family | best ISE (seed) | tail max error, rad | peak torque, N m |"
-            + (" the paper's gains |" if baselines else "") + " certificate |",
-            "| --- | --- | --- | --- |" + (" --- |" if baselines else "") + " --- |"]
+    rows = []
     for f in result.families:
         if f.best is None:
-            rows.append(f"| {f.name} | none found | - | - |" + (" - |" if baselines else "") + " - |")
+            rows += [f"**{f.name}**: no feasible design found.", ""]
             continue
-        m, cert = f.best.record.metrics, f.best.certificate
-        base = f.baseline
-        paper = f"ISE {base.metrics['ise']:.4f}, tail {base.metrics['tail']:.3f}" if base and base.metrics else "-"
-        verdict = cert.get("verdict", "-")
-        rows.append(f"| {f.name} | {_figure(m['ise'], 4)} (seed {f.best.seed}) | {_figure(m['tail'], 3)} | "
-                    f"{', '.join(f'{p:.1f}' for p in m['peak_torque'])} |" + (f" {paper} |" if baselines else "")
-                    + f" {verdict}, {cert.get('scope')} |")
+        cert = f.best.certificate
+        if f.best.kept_baseline:
+            rows.append(f"**{f.name}**: exported {baseline_of(result, f)}, kept ({cert.get('verdict')}, "
+                        f"{cert.get('scope')}): {f.best.kept_baseline}.")
+        else:
+            rows.append(f"**{f.name}**: exported its best design, ISE {_figure(f.best.record.metrics['ise'], 4)} "
+                        f"(seed {f.best.seed}), {cert.get('verdict')}, {cert.get('scope')}"
+                        + ("" if cert.get("meets_requirement", True) else
+                           f"; misses its requirement: {'; '.join(cert.get('requirement_misses', []))}") + ".")
+        comparison = tradeoffs_of(result, f)
+        if comparison is not None and comparison.axes:
+            design = "best searched" if f.best.kept_baseline else "best"
+            rows += ["", f"| axis | {design} | {comparison.baseline} | the {design} design is |",
+                     "| --- | --- | --- | --- |"]
+            rows += [f"| {' | '.join(cells)} |" for cells in axis_rows(comparison)]
+        rows.append("")
     pages = len(pypdfium2.PdfDocument(str(folder / "report.pdf")))
-    rows.append(f"\nIts report (`{folder.name}/report.pdf`) has {pages} pages.")
+    rows.append(f"Its report (`runs/{folder.name}/report.pdf`) has {pages} pages.")
     if result.checks:
         names = list(dict.fromkeys(check for _, _, check, _ in result.checks))
         rows += ["", "ISE of each design on the campaign's re-check scenarios (a one-sample delay in every sampled case; "
@@ -214,7 +221,8 @@ def paper_campaign(folder: Path) -> str:
                  "| design | " + " | ".join(names) + " |", "| --- |" + " --- |" * len(names)]
         table: dict[str, dict[str, str]] = {}
         for family, design, check, record in result.checks:
-            label = f"{'paper' if design == 'baseline' else 'optimised'} {family}"
+            outcome = result.outcome(family)
+            label = (baseline_of(result, outcome) + f" ({family})" if design == "baseline" else f"optimised {family}")
             ise = record.metrics.get("ise")
             table.setdefault(label, {})[check] = f"{ise:.4f}" if ise is not None and record.feasible else (
                 f"({ise:.4f})" if ise is not None else "-")

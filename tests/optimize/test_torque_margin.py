@@ -49,7 +49,7 @@ def test_searched_designs_keep_the_margin_free_and_say_which_joint_missed(campai
     assert not searched.feasible and searched.metrics["torque_allowed"] == pytest.approx([180.0, 72.0])
     reasons = infeasible_reasons(searched)
     peak1 = searched.metrics["peak_torque"][0]
-    assert any(r.startswith("joint 1: peak torque") and "180 N m allowed" in r and "-0.1 of the limit 200 N m" in r
+    assert any(r.startswith("joint 1: peak torque") and "180 N m allowed" in r and "(the limit 200 N m less its 10 % torque_margin)" in r
                and f"by {peak1 - 180:.3g} N m" in r for r in reasons), reasons
     # a gentler design keeps 10 % free on both joints and is feasible
     gentle = Evaluator(campaign.study, search, campaign.objective).evaluate([base * np.array([0.5, 0.5, 1, 1])])[0]

@@ -210,7 +210,7 @@ def paper_campaign(folder: Path) -> str:
             design = "best searched" if f.best.kept_baseline else "best"
             rows += ["", f"| axis | {design} | {comparison.baseline} | the {design} design is |",
                      "| --- | --- | --- | --- |"]
-            rows += [f"| {' | '.join(cells)} |" for cells in axis_rows(comparison)]
+            rows += [f"| {' | '.join(c.replace('|', chr(92) + '|') for c in cells)} |" for cells in axis_rows(comparison)]
         rows.append("")
     pages = len(pypdfium2.PdfDocument(str(folder / "report.pdf")))
     rows.append(f"Its report (`runs/{folder.name}/report.pdf`) has {pages} pages.")
@@ -222,7 +222,7 @@ def paper_campaign(folder: Path) -> str:
         table: dict[str, dict[str, str]] = {}
         for family, design, check, record in result.checks:
             outcome = result.outcome(family)
-            label = (baseline_of(result, outcome) + f" ({family})" if design == "baseline" else f"optimised {family}")
+            label = baseline_of(result, outcome) if design == "baseline" else f"optimised {family}"
             ise = record.metrics.get("ise")
             table.setdefault(label, {})[check] = f"{ise:.4f}" if ise is not None and record.feasible else (
                 f"({ise:.4f})" if ise is not None else "-")

@@ -612,7 +612,10 @@ def _keep_baseline(store: Store, campaign: Campaign, folder: Path, search: Famil
         "damping_margin": _damping(cert), "eval_id": None, "finalists_tried": found[4] if found else 0,
         "kept_baseline": why,
         # what the baseline was preferred to: the searched design the summary and report set beside it
-        **({"searched_eval_id": found[0].eval_id, "searched_certificate": found[1].to_dict()} if found else {})})
+        **({"searched_eval_id": found[0].eval_id, "searched_certificate": found[1].to_dict(),
+            "searched_certificates": dict(mode_certificates(
+                campaign.study.design(search.family, np.array(found[0].record.theta)), campaign.study.certificate,
+                primary=found[1] if requirement.min_mu == 0 else None))} if found else {})})
     store.set_design_certificates(search.name, "best", theta, mode_certificates(
         campaign.study.design(search.family, theta), campaign.study.certificate,
         primary=cert if requirement.min_mu == 0 else None))

@@ -53,14 +53,19 @@ def _report_date() -> str:
 # -- the designs shown and their colours ----------------------------------------------------
 
 def _design_views(data: CampaignResult) -> list[DesignView]:
-    """The best design and the paper's gains of every family, simulated on the study's scenario
-    (what the figures plot), with the certificates the campaign stored for them (a store from
-    before they were stored: certified here)."""
+    """The best design and the baseline of every family, simulated on the study's scenario (what
+    the figures plot), with the certificates the campaign stored for them (a store from before
+    they were stored: certified here). When the baseline was kept, "best" is the best searched
+    design, the one the baseline was preferred to, so the pages show the trade-off."""
     study = data.campaign.study
     builder = Views(study.robot, study.trajectory, study.scenario, study.certificate)
     views = []
     for f in data.families:
-        if f.best is not None:
+        if f.best is not None and f.best.kept_baseline:  # the baseline is exported: show what it was preferred to
+            if f.best.stored is not None:
+                views.append(builder.view(_best_label(f.name), f.family, f.best.stored.record.theta,
+                                          stored=f.best.certificate.get("searched_certificates") or {}))
+        elif f.best is not None:
             views.append(builder.view(_best_label(f.name), f.family, f.best.record.theta, stored=f.best.certificates))
         if f.baseline is not None:
             views.append(builder.view(_baseline_of(data, f.name), f.family, f.baseline.theta,

@@ -204,27 +204,36 @@ def test_bounds_that_exclude_every_certified_design_stop_the_run(tmp_path):
     nl = [r for r in result.runs if r.family == "paper_nonlinear"]
     assert all(r.status == "no_certified_design" and r.evaluations < 400 for r in nl)
     assert "exclude every certified design" in nl[0].message and "kd_over_delta_C" in nl[0].message
-    assert "paper_nonlinear" not in result.best
+    kept = result.best["paper_nonlinear"]  # no searched design: the baseline is exported, and says why
+    assert kept.stored is None and "no searched design was feasible" in kept.kept_baseline
 
 
 @pytest.mark.slow
 def test_the_paper_campaign(tmp_path):
-    """Section V redone: the optimised nonlinear design beats the optimised linear one (ISE and
-    tail error), both meet the torque limits exactly (the tolerance is for the published gains only),
-    both are certified at least as strongly as the paper's own design of their family (verdict,
-    rate, radius), and neither is worse than the paper's gains evaluated the same way."""
+    """Section V redone: every searched design the campaign finds is certified at least as strongly
+    as the paper's own design of its family on verdict, rate and radius, meets the torque limits
+    exactly (the tolerance is for the published gains only), and beats the paper's ISE, the
+    nonlinear one the linear one (ISE and tail error); none keeps the paper's SDP ultimate bound,
+    so each family exports the paper's design, saying so, and never one worse than it."""
     campaign = load_campaign(ROOT / "examples" / "paper_campaign.toml")
     result = run_campaign(campaign, out=tmp_path / "paper", progress=False)
     lin, nl = result.best["linear_pd"], result.best["paper_nonlinear"]
-    assert nl.record.metrics["ise"] < lin.record.metrics["ise"]
-    assert nl.record.metrics["tail"] < lin.record.metrics["tail"]
+    assert nl.stored.record.metrics["ise"] < lin.stored.record.metrics["ise"]
+    assert nl.stored.record.metrics["tail"] < lin.stored.record.metrics["tail"]
+    limits = np.array(campaign.study.scenario.torque_limits)
     for best in (lin, nl):
-        assert best.record.feasible and best.certificate["meets_requirement"] is True
-        limits = np.array(campaign.study.scenario.torque_limits)
-        assert np.all(np.array(best.record.metrics["peak_torque"]) <= limits)
         baseline = result.baselines[best.family]
         assert baseline.feasible  # the paper's gains count, within the rounding tolerance
-        assert best.record.objective <= baseline.objective
+        searched = best.stored.record
+        assert searched.feasible and np.all(np.array(searched.metrics["peak_torque"]) <= limits)
+        assert searched.objective < baseline.objective
+        assert best.certificate["meets_requirement"] is True and best.record.objective <= baseline.objective
+        if best.kept_baseline:  # the paper's design exported: the best searched one misses the SDP bound
+            assert "SDP ultimate bound" in best.kept_baseline and best.record.objective == baseline.objective
+            searched_sdp = best.certificate["searched_certificate"]["ultimate_bound"]
+            paper_sdp = best.certificate["ultimate_bound"]
+            assert not searched_sdp["feasible"] or any(
+                a > b for a, b in zip(searched_sdp["position_bound"], paper_sdp["position_bound"]))
 
 
 def test_ctrl_c_stops_cleanly_and_says_how_to_resume(tmp_path):

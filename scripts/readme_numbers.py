@@ -206,7 +206,14 @@ def paper_campaign(folder: Path) -> str:
                         + ("" if cert.get("meets_requirement", True) else
                            f"; misses its requirement: {'; '.join(cert.get('requirement_misses', []))}") + ".")
         comparison = tradeoffs_of(result, f)
-        if comparison is not None and comparison.axes:
+        if f.baseline is None:  # nothing to set it beside: its own numbers
+            m, sdp = f.best.record.metrics, cert.get("ultimate_bound") or {}
+            bound = ", ".join(f"{b:.3g}" for b in sdp["position_bound"]) if sdp.get("feasible") else "not proved"
+            rows += ["", "| ISE | tail max error, rad | peak torque, N m | mu, 1/s | r | SDP bound, rad |",
+                     "| --- | --- | --- | --- | --- | --- |",
+                     f"| {m['ise']:.4g} | {m['tail']:.3g} | {', '.join(f'{p:.1f}' for p in m['peak_torque'])} | "
+                     f"{cert.get('mu', 0):.3g} | {cert.get('r', float('inf')):.3g} | {bound} |"]
+        elif comparison is not None and comparison.axes:
             design = "best searched" if f.best.kept_baseline else "best"
             rows += ["", f"| axis | {design} | {comparison.baseline} | the {design} design is |",
                      "| --- | --- | --- | --- |"]

@@ -107,9 +107,11 @@ def test_compass_search_walks_to_a_corner_exactly_and_stops():
 
 @pytest.mark.slow
 def test_the_paper_campaign_s_search_comes_within_3_percent_of_the_best_known(tmp_path):
-    """benchmarks/search_quality.py's new search, seed 2 (the seed whose nonlinear run is certified
-    from the centre): under the paper designs' own Theorem 1 certificates, within 3 % of the best
-    designs known, linear 0.895 and nonlinear 0.549, at the campaign's budget of 1500."""
+    """benchmarks/search_quality.py's new search, seeds 1 and 2 (seed 1's runs start at the
+    baseline, seed 2's at the centre, the one whose nonlinear run is certified from there, as in
+    the campaign): under the paper designs' own Theorem 1 certificates, the best over the seeds
+    within 3 % of the best designs known, linear 0.895 and nonlinear 0.549, at the campaign's
+    budget of 1500."""
     script = Path(__file__).resolve().parents[2] / "benchmarks" / "search_quality.py"
     spec = importlib.util.spec_from_file_location("search_quality", script)
     bench = importlib.util.module_from_spec(spec)
@@ -119,12 +121,12 @@ def test_the_paper_campaign_s_search_comes_within_3_percent_of_the_best_known(tm
         file = tmp_path / "paper_campaign.toml"
         file.write_text(bench.campaign_text(None, "none"))
         requirements = bench.paper_requirements(file)
-        result = bench.measure(bench.campaign_text(requirements, "local", seeds=[2]), workers=1)
+        result = bench.measure(bench.campaign_text(requirements, "local", seeds=[1, 2]), workers=1)
     finally:
         sys.modules.pop("search_quality", None)
     for family, known in bench.BEST_KNOWN.items():
         assert result[family]["best"] <= 1.03 * known, (family, result[family])
-        assert result[family]["seeds"][2]["evaluations"] == 1500
+        assert all(run["evaluations"] == 1500 for run in result[family]["seeds"].values()), result[family]
 
 
 @pytest.mark.parametrize("value, needle", [('"polish"', "got 'polish'"), ("true", "got True"), ('"Local"', "got 'Local'")])

@@ -27,6 +27,7 @@ from ..sim.compile import use_cache_dir
 from ..sim.errors import EnvironmentFault, GainbenchError
 
 from .evaluate import Evaluation, Evaluator, evaluate_chunk
+from .export import write_design
 from .certificates import mode_certificates
 from .interrupt import Interrupts, deferred_interrupts
 from .lock import FolderLock
@@ -505,8 +506,6 @@ def _export(store: Store, campaign: Campaign, folder: Path, progress: Progress,
             requirements: dict[str, Requirement]) -> None:
     """Certify each family's finalists, export the best design that meets its requirement (the
     baseline when no searched design beats it), and store its certificates."""
-    from .export import write_design
-
     study = campaign.study
     for search in campaign.families:
         requirement = requirements.get(search.name, Requirement())
@@ -595,8 +594,6 @@ def _keep_baseline(store: Store, campaign: Campaign, folder: Path, search: Famil
     none meets the requirement, or the first that does scores worse): the family's exported design
     is the baseline, so a quick try still hands over a usable design and a search never exports a
     design worse than the one it started from."""
-    from .export import write_design
-
     theta = np.asarray(search.baseline.theta, float)
     evaluations = store.count(search.name)
     if found is None:

@@ -6,6 +6,8 @@ designs in the same format. The file is declared once, as the pydantic model ``D
 """
 from __future__ import annotations
 
+import hashlib
+import json
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -32,7 +34,7 @@ __all__ = [
     "MIN_HALF_WIDTH", "REFINE_CELLS_MAX", "SDP_SOLVES_MAX", "TIME_BUDGET_REPLACED", "CertificateSpec", "CertificateTable", "parse_certificate", "family_parameters",
     "family_rules", "ControllerTable", "DesignFile", "design_schema", "Design", "MAX_FILE_BYTES", "read_text",
     "check_output_file", "parse_toml", "read_toml", "parse_design", "check_reference", "content", "read_design",
-    "load_design",
+    "load_design", "design_sha256",
 ]
 
 MIN_HALF_WIDTH = 1e-12
@@ -436,6 +438,30 @@ def read_design(path: str | Path) -> tuple[Design, dict[str, Any]]:
         return _build_design(spec, data, Path(path).parent), content(spec)
     except ConfigError as exc:
         raise exc.in_file(str(path)) from None
+
+
+def design_sha256(design: Design, data: Mapping[str, Any]) -> str:
+    """The SHA-256 that names a design by what it means: its file's ``content`` (every default
+    filled in, comments and spelling left out) and, for an arm read from a robot file, that
+    model's own fingerprint (the file a design names can change under it).
+
+    Parameters
+    ----------
+    design : Design
+        The design (its robot's ``fingerprint``, when it has one).
+    data : Mapping
+        The design file's ``content`` (``read_design``).
+
+    Returns
+    -------
+    str
+        64 hexadecimal digits.
+    """
+    meaning = {"design": dict(data)}
+    if hasattr(design.robot, "fingerprint"):
+        meaning["robot_model_sha256"] = design.robot.fingerprint()
+    text = json.dumps(meaning, sort_keys=True, separators=(",", ":"), allow_nan=False)
+    return hashlib.sha256(text.encode()).hexdigest()
 
 
 def load_design(path: str | Path) -> Design:

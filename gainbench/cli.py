@@ -204,6 +204,28 @@ VERDICT_MEANING = {
 }
 
 
+def _export(args: argparse.Namespace) -> int:
+    from .design.controller_export import export_controller
+
+    done = export_controller(args.file, args.out, certificate=not args.no_certificate)
+    cert = done.certificate
+    files = [done.header, done.source, done.manifest] + ([done.ros2_params] if done.ros2_params else [])
+    lines = [f"exported {args.file} (design sha256 {done.design_sha256[:12]}) to {done.folder}:",
+             *(f"  {path.name}" for path in files)]
+    if cert.verdict is None:
+        lines.append(f"certificate: {cert.note}")
+    else:
+        bound = ("SDP bound |q~| <= (" + ", ".join(f"{b:.4g}" for b in cert.sdp_position_bound) + ") rad"
+                 if cert.sdp_position_bound is not None else "no SDP bound")
+        mu = "-" if cert.mu is None else f"{cert.mu:.4g} 1/s"
+        r = "-" if cert.r is None else f"{cert.r:.4g}"
+        lines.append(f"certificate: {cert.verdict} (mu {mu}, r {r}, {bound}) for payloads "
+                     f"[{cert.payload_interval[0]:g}, {cert.payload_interval[1]:g}] kg")
+    lines.append(f"build: gcc -std=c99 -O2 -c {done.source} -o gainbench_controller.o  (link with -lm)")
+    _say("\n".join(lines))
+    return 0
+
+
 def _run(args: argparse.Namespace) -> int:
     from .optimize.campaign import run_campaign
     from .optimize.results import summary_table
@@ -413,6 +435,13 @@ def build_parser() -> argparse.ArgumentParser:
                       help="stop with exit 1 and no result after SECONDS of wall time (a guard: results never "
                            "depend on time)")
     cert.set_defaults(run=_certify)
+    exp = sub.add_parser("export", help="write a design's controller as C99 (gb_reference, gb_torque), a manifest "
+                         "and ros2_control parameters", parents=[cache])
+    exp.add_argument("file", help="design TOML file")
+    exp.add_argument("--out", required=True, metavar="DIR", help="folder to write into (created if missing)")
+    exp.add_argument("--no-certificate", action="store_true",
+                     help="do not certify the design for the manifest (its certificate then says not computed)")
+    exp.set_defaults(run=_export)
     run = sub.add_parser("run", help="run (or resume) an optimisation campaign", parents=[cache])
     run.add_argument("file", help="campaign TOML file")
     run.add_argument("--out", help="output folder (overrides the campaign's)")

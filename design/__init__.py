@@ -22,6 +22,9 @@ The modules, each with one job (import from them; this package re-exports nothin
 - ``ultimate``: the SDP ultimate bound beside it (``ultimate_bound``, ``UltimateBound``);
 - ``sdp_direct``: the ultimate bound's SDPs solved straight by Clarabel on cvxpy's compiled map, bit for bit;
 - ``describe``: the SDP ultimate bound in words, for the command line, notes and reports;
-- ``sdp``: the SDP margin of a symmetric matrix.
+- ``sdp``: the SDP margin of a symmetric matrix;
+- ``controller_c``: a design's controller as dependency-free C99 (``gb_reference``, ``gb_torque``);
+- ``controller_manifest``: the manifest and ros2_control parameters that travel with it;
+- ``controller_export``: ``gainbench export``, the folder of both (``export_controller``).
 """
 __all__: list[str] = []

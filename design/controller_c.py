@@ -25,7 +25,7 @@ import numpy as np
 
 from ..sim.errors import ConfigError
 
-__all__ = ["HEADER_NAME", "SOURCE_NAME", "CSources", "ControllerTerms", "c_function", "controller_terms",
+__all__ = ["HEADER_NAME", "SOURCE_NAME", "CSources", "ControllerTerms", "c_number", "c_function", "controller_terms",
            "c_sources"]
 
 HEADER_NAME = "gainbench_controller.h"

@@ -12,7 +12,7 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
-from .. import __version__
+from ..sim.version import GAINBENCH_VERSION
 from ..sim.errors import ConfigError, EnvironmentFault
 from .certificate import certify
 from .controller_c import HEADER_NAME, SOURCE_NAME, c_sources, controller_terms
@@ -44,7 +44,7 @@ def _about(design: Design, design_file: str, sha256: str) -> list[str]:
             f"continuous-time, simulated with RK4 steps of {design.scenario.dt:g} s")
     return [f"design {design.name} ({design.family.name}) from {design_file}",
             f"design sha256 {sha256}",
-            f"exported by gainbench {__version__}; designed {rate}",
+            f"exported by gainbench {GAINBENCH_VERSION}; designed {rate}",
             "units: s, rad, rad/s, rad/s^2, N m; arrays in the joint order of manifest.json"]
 
 
@@ -100,7 +100,7 @@ def export_controller(design_file: str | Path, out_dir: str | Path, certificate:
     scenario = loop.scenario
     rate = scenario.sampling.rate if scenario.sampling is not None else 1.0 / scenario.dt
     macros = {"GB_SAMPLE_RATE_HZ": repr(float(rate)), "GB_SATURATES": "1" if scenario.saturate else "0",
-              "GB_DESIGN_SHA256": f'"{sha256}"', "GB_GAINBENCH_VERSION": f'"{__version__}"'}
+              "GB_DESIGN_SHA256": f'"{sha256}"', "GB_GAINBENCH_VERSION": f'"{GAINBENCH_VERSION}"'}
     sources = c_sources(controller_terms(loop, design.theta), _about(design, name, sha256), macros)
     try:
         spec = design.certificate_spec()

@@ -16,7 +16,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from .. import __version__
+from ..sim.version import GAINBENCH_VERSION
 from .certificate import Certificate
 from .controller_c import HEADER_NAME, SOURCE_NAME
 from .files import Design
@@ -124,7 +124,7 @@ def manifest(design: Design, design_file: str, sha256: str, summary: Certificate
                        "position_limits_rad": [_finite(low), _finite(high)]})
     return {
         "format": MANIFEST_FORMAT,
-        "gainbench_version": __version__,
+        "gainbench_version": GAINBENCH_VERSION,
         "design": {"name": design.name, "file": design_file, "sha256": sha256, "family": design.family.name,
                    "description": design.description, "law": design.family.description,
                    "gains": {k: np.asarray(v, float).tolist() for k, v in design.family.as_dict(design.theta).items()}},
@@ -178,7 +178,7 @@ def ros2_params(design: Design, sha256: str, rate: float) -> str | None:
     kp, kd = np.asarray(gains["kp"], float), np.asarray(gains["kd"], float)
     names = design.robot.joints
     lines = [
-        f"# ros2_control parameters of design {design.name} (linear_pd), exported by gainbench {__version__}",
+        f"# ros2_control parameters of design {design.name} (linear_pd), exported by gainbench {GAINBENCH_VERSION}",
         f"# design sha256 {sha256}",
         "# joint_trajectory_controller on the effort interface computes",
         "#   u = p (q_d - q) + d (q_d' - q')   (i = 0, ff_velocity_scale = 0: the design has no integral term)",

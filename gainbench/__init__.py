@@ -17,12 +17,8 @@ a thin shell over them, and ``gainbench.progress`` its live progress display.
 from __future__ import annotations
 
 from importlib import import_module
-from importlib.metadata import PackageNotFoundError, version as _version
 
-try:
-    __version__ = _version("gainbench")
-except PackageNotFoundError:  # pragma: no cover - a source tree that is not installed
-    __version__ = "0+unknown"
+from .sim.version import GAINBENCH_VERSION as __version__
 
 _EXPORTS = {
     "load_design": "gainbench.design.files",

@@ -12,7 +12,6 @@ import math
 import platform
 import time
 from dataclasses import asdict, replace
-from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import Callable
 
@@ -25,6 +24,7 @@ import scipy
 from ..design.certificate import Certificate, Requirement, certify, meets
 from ..sim.compile import use_cache_dir
 from ..sim.errors import EnvironmentFault, GainbenchError
+from ..sim.version import GAINBENCH_VERSION
 
 from .evaluate import Evaluation, Evaluator, evaluate_chunk
 from .export import write_design
@@ -53,11 +53,7 @@ def versions() -> dict:
     dict
         Package name (gainbench, python, numpy, scipy, casadi, cma, cvxpy, platform) to version.
     """
-    try:
-        own = version("gainbench")
-    except PackageNotFoundError:  # running from a source tree that is not installed
-        own = "unknown"
-    return {"gainbench": own, "python": platform.python_version(), "numpy": np.__version__,
+    return {"gainbench": GAINBENCH_VERSION, "python": platform.python_version(), "numpy": np.__version__,
             "scipy": scipy.__version__, "casadi": casadi.__version__, "cma": cma.__version__,
             "cvxpy": cvxpy.__version__, "platform": platform.platform()}
 

@@ -5,6 +5,7 @@ layers. The package itself exports nothing (``__all__`` is empty): import from i
 of which lists its public names in its own ``__all__``:
 
 - ``errors``: the error types every layer raises (``GainbenchError``, ``ConfigError``, ...);
+- ``version``: the installed gainbench's version, read once;
 - ``schema``: the strict base model, the constrained number types, ValidationError as ConfigError;
 - ``input_files``: reading an input file without blocking, at most a given size;
 - ``config``: the robot, trajectory and scenario tables of a TOML file;

@@ -36,6 +36,8 @@ class ExportedController:
     ros2_params: Path | None
     design_sha256: str
     certificate: CertificateSummary
+    sample_rate: float  # Hz: the sampled design's rate, else 1 / dt of its continuous-time simulation
+    sampled: bool
 
 
 def _about(design: Design, design_file: str, sha256: str) -> list[str]:
@@ -123,4 +125,5 @@ def export_controller(design_file: str | Path, out_dir: str | Path, certificate:
         paths["ros2"].unlink()  # an earlier export's gains, which this design's controller is not
     _write(paths["manifest"], text)
     return ExportedController(folder, paths["header"], paths["source"], paths["manifest"],
-                              paths["ros2"] if params is not None else None, sha256, summary)
+                              paths["ros2"] if params is not None else None, sha256, summary, rate,
+                              scenario.sampling is not None)

@@ -19,6 +19,7 @@ import numpy as np
 from ..sim.version import GAINBENCH_VERSION
 from .certificate import Certificate
 from .controller_c import HEADER_NAME, SOURCE_NAME
+from .describe import ultimate_lines
 from .files import Design
 
 __all__ = ["MANIFEST_NAME", "ROS2_PARAMS_NAME", "MANIFEST_FORMAT", "CertificateSummary", "certificate_summary",
@@ -80,7 +81,8 @@ def certificate_summary(cert: Certificate | None, payload_interval: tuple[float,
         cert.verdict, _finite(cert.mu) if cert.constants else None, _finite(cert.r) if cert.constants else None,
         tuple(float(b) for b in ult.position_bound) if proved else None,
         bool(ult.contains_initial_error) if proved else None, cert.bounds.mode, payload_interval,
-        note or ("" if proved else "the SDP ultimate bound was not proved"))
+        note or ("" if proved else ultimate_lines(ult, None)[0].strip() if ult is not None else
+                 "the SDP ultimate bound was not computed"))
 
 
 def _limit_list(values: Sequence[float] | None) -> list[float | None] | None:

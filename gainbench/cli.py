@@ -221,6 +221,9 @@ def _export(args: argparse.Namespace) -> int:
         r = "-" if cert.r is None else f"{cert.r:.4g}"
         lines.append(f"certificate: {cert.verdict} (mu {mu}, r {r}, {bound}) for payloads "
                      f"[{cert.payload_interval[0]:g}, {cert.payload_interval[1]:g}] kg")
+    if not done.sampled:
+        lines.append(f"note: designed in continuous time; a robot samples it: add [scenario.sampling] rate = "
+                     f"{done.sample_rate:g} (Hz) to the design file and simulate it to see the sampled loop")
     lines.append(f"build: gcc -std=c99 -O2 -c {done.source} -o gainbench_controller.o  (link with -lm)")
     _say("\n".join(lines))
     return 0

@@ -44,7 +44,8 @@ def write_design(path: Path, campaign: Campaign, search: FamilySearch, theta: np
         "controller": {"family": search.name, "gains": search.family.as_dict(theta)},
     }
     header = (f"# Exported by gainbench from campaign {campaign.name} (config {campaign.config_hash[:12]}).\n"
-              f"# Simulate: gainbench simulate {path.name}    Certify: gainbench certify {path.name}\n")
+              f"# Simulate: gainbench simulate {path.name}    Certify: gainbench certify {path.name}\n"
+              f"# On the robot: gainbench export {path.name} --out {path.stem}_c  (C99, manifest, ros2_control)\n")
     tmp = path.with_suffix(".toml.tmp")
     tmp.write_text(header + tomli_w.dumps(data))
     tmp.replace(path)

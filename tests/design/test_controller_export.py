@@ -172,3 +172,39 @@ def test_a_bad_design_file_is_refused_before_anything_is_written(tmp_path, capsy
     err = capsys.readouterr().err
     assert "bad.toml" in err and "kp" in err
     assert not out.exists()
+
+
+TRAJECTORIES = {
+    "quintic": 'kind = "quintic"\nstart = [0.1, -0.2]\ngoal = [1.0, 0.5]\nduration = 2.0\nt0 = 0.5',
+    "waypoints": 'kind = "waypoints"\npoints = [[0.0, 0.0], [0.5, -0.4], [1.0, 0.3]]\ntimes = [0.0, 1.0, 2.5]',
+    "expression": 'kind = "expression"\nq = ["0.25*pi + 0.5*(1 - cos(0.5*pi*t))", "sin(t)**2 - 0.1*t"]',
+}
+
+
+@needs_gcc
+@pytest.mark.parametrize("kind", sorted(TRAJECTORIES))
+def test_every_trajectory_kind_gives_the_same_reference_in_c(tmp_path, kind):
+    import ctypes
+
+    text = (EXAMPLES / "paper_linear.toml").read_text()
+    start, end = text.index("[trajectory]"), text.index("[scenario]")
+    design_file = tmp_path / f"{kind}.toml"
+    design_file.write_text(text[:start] + "[trajectory]\n" + TRAJECTORIES[kind] + "\n\n" + text[end:])
+    out = tmp_path / "out"
+    export_controller(design_file, out, certificate=False)
+    library = out / f"reference_{kind}.so"
+    done = subprocess.run([*STRICT, "-fPIC", "-shared", str(out / "gainbench_controller.c"), "-o", str(library), "-lm"],
+                          capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    lib = ctypes.CDLL(str(library))
+    trajectory = load_design(design_file).trajectory
+    times = np.concatenate([np.linspace(-1.0, 12.0, 400), [0.0, 0.5, 1.0, 2.5, 3.0]])
+    expected = trajectory.evaluate(times)
+    got = np.zeros((3, times.size, 2))
+    pointer = ctypes.POINTER(ctypes.c_double)
+    for k, t in enumerate(times):
+        rows = [np.zeros(2) for _ in range(3)]
+        assert lib.gb_reference(ctypes.c_double(t), *(r.ctypes.data_as(pointer) for r in rows)) == 0
+        got[:, k] = rows
+    for which in range(3):
+        np.testing.assert_allclose(got[which], expected[which], rtol=1e-13, atol=1e-13)

@@ -15,11 +15,11 @@ from gainbench.sim.config import RobotTable
 from gainbench.sim.dynamics import build_dynamics
 from gainbench.sim.errors import ConfigError
 from gainbench.sim.robot import paper_two_link
-from gainbench.sim.scenario import plant_friction
 from gainbench.sim.schema import validate
 from gainbench.sim.urdf import builtin_arm, builtin_arm_path, load_urdf_arm
 
-from test_urdf import OFFSET, PLANAR, STATES, TIPS, needs_robots, pin_model, pin_q, relative  # noqa: E402
+from support.plants import pd_plus_pinocchio_run, pin_model, pin_q
+from test_urdf import OFFSET, PLANAR, STATES, TIPS, needs_robots, relative  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
 EXAMPLES = ROOT / "examples"
@@ -30,12 +30,6 @@ ARMATURE = {"ur5": (0.1, 0.2, 0.15, 0.05, 0.03, 0.01), "panda": (0.1,) * 7}
 @pytest.fixture(scope="module")
 def pin():
     return pytest.importorskip("pinocchio")
-
-
-def _pin_with_armature(pin, arm, path: Path, payload: float):
-    model = pin_model(pin, arm, path, payload)
-    model.armature = np.zeros(arm.n) if arm.armature is None else np.array(arm.armature, float)
-    return model
 
 
 def _worst_against_pinocchio(pin, arm, model, payload: float, seed: int) -> dict:
@@ -62,7 +56,7 @@ def _worst_against_pinocchio(pin, arm, model, payload: float, seed: int) -> dict
 @pytest.mark.parametrize("payload", [0.0, 2.5])
 def test_armature_matches_pinocchio(pin, name, payload):
     arm = builtin_arm(name, payload=(TIPS[name], OFFSET), armature=ARMATURE[name])
-    model = _pin_with_armature(pin, arm, builtin_arm_path(name), payload)
+    model = pin_model(pin, arm, builtin_arm_path(name), payload)
     worst = _worst_against_pinocchio(pin, arm, model, payload, 17)
     assert max(worst.values()) < 1e-10, worst
     # and the check can fail: Pinocchio without the armature is another M
@@ -75,7 +69,7 @@ def test_the_planar_arm_with_armature_matches_pinocchio(pin):
     planar = replace(paper_two_link(), armature=armature)
     as_urdf = load_urdf_arm(PLANAR, payload=("tip", (0.0, 0.0, 0.0)), armature=armature)
     for payload in (0.0, 1.5):
-        model = _pin_with_armature(pin, as_urdf, PLANAR, payload)
+        model = pin_model(pin, as_urdf, PLANAR, payload)
         for arm in (planar, as_urdf):
             worst = _worst_against_pinocchio(pin, arm, model, payload, 3)
             assert max(worst.values()) < 1e-10, (arm.name, worst)
@@ -104,47 +98,6 @@ def test_the_numpy_reference_has_the_armature_too():
 
 # ----- a PD+ run with armature against Pinocchio ------------------------------------------------
 
-def _pinocchio_rk4(pin, design, path: Path, horizon: float) -> np.ndarray:
-    """The closed loop in numpy and Pinocchio, both models with the armature: feedforward (9)
-    from the nominal (crba, computeCoriolisMatrix, computeGeneralizedGravity), linear PD, the
-    plant by aba with the actual payload and the plant's friction (the Panda's URDF damping),
-    classic RK4."""
-    sc, traj, arm = design.scenario, design.trajectory, design.robot
-    n = arm.n
-    friction = plant_friction(arm, sc)
-    viscous = np.zeros(n) if friction is None else np.array(friction.viscous, float)
-    coulomb = np.zeros(n) if friction is None else np.array(friction.coulomb, float)
-    assert friction is None or friction.smooth_velocity == 0
-    nominal = _pin_with_armature(pin, arm, path, sc.payload_nominal)
-    actual = _pin_with_armature(pin, arm, path, sc.payload)
-    dn, da = nominal.createData(), actual.createData()
-    kp, kd = np.split(np.asarray(design.theta, float), 2)
-    offset, amp, freq, phase = (np.array(x, float).ravel() for x in (traj.offset, traj.amplitude, traj.frequency,
-                                                                       traj.phase))
-
-    def reference(t):
-        c, s = np.cos(freq * t + phase), np.sin(freq * t + phase)
-        return offset + amp * c, -amp * freq * s, -amp * freq**2 * c
-
-    def f(t, x):
-        q, v = x[:n], x[n:]
-        qd, vd, ad = reference(t)
-        M = pin.crba(nominal, dn, q)
-        u = ((np.triu(M) + np.triu(M, 1).T) @ ad + pin.computeCoriolisMatrix(nominal, dn, q, v) @ vd
-             + pin.computeGeneralizedGravity(nominal, dn, q) + kp * (qd - q) + kd * (vd - v))
-        return np.concatenate([v, pin.aba(actual, da, q, v, u - viscous * v - coulomb * np.sign(v))])
-
-    h, x = sc.dt, np.concatenate([sc.q0, np.zeros(n)])
-    for k in range(round(horizon / h)):
-        t = k * h
-        k1 = f(t, x)
-        k2 = f(t + h / 2, x + h / 2 * k1)
-        k3 = f(t + h / 2, x + h / 2 * k2)
-        k4 = f(t + h, x + h * k3)
-        x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-    return x
-
-
 @needs_robots
 @pytest.mark.parametrize("name, example", [("ur5", "ur5_linear_armature.toml"), ("panda", "panda_linear.toml")])
 def test_a_pd_plus_run_with_armature_matches_a_pinocchio_rk4_loop(pin, name, example):
@@ -159,9 +112,9 @@ def test_a_pd_plus_run_with_armature_matches_a_pinocchio_rk4_loop(pin, name, exa
     scenario = replace(design.scenario, horizon=3.0)
     design = replace(design, scenario=scenario)
     result = Simulator(design.closed_loop()).run(design.theta)
-    want = _pinocchio_rk4(pin, design, builtin_arm_path(name), scenario.horizon)
+    want = pd_plus_pinocchio_run(pin, design, builtin_arm_path(name), scenario.horizon)
     assert np.abs(np.array(result.final_state) - want).max() < 1e-8
-    rigid = _pinocchio_rk4(pin, replace(design, robot=replace(design.robot, armature=None)),
+    rigid = pd_plus_pinocchio_run(pin, replace(design, robot=replace(design.robot, armature=None)),
                            builtin_arm_path(name), scenario.horizon)
     assert np.abs(np.array(result.final_state) - rigid).max() > 1e-7  # the armature shows (2e-6 and 4e-6 here)
 

@@ -23,6 +23,7 @@ from gainbench.sim.urdf import URDF_BUILTINS, builtin_arm, builtin_arm_path, loa
 from gainbench.sim.urdf_parse import parse_urdf
 
 from support.optional import needs_robots
+from support.plants import pd_plus_pinocchio_run, pin_model, pin_q
 
 ROOT = Path(__file__).resolve().parents[2]
 EXAMPLES = ROOT / "examples"
@@ -37,35 +38,7 @@ def pin():
     return pytest.importorskip("pinocchio")
 
 
-# ----- Pinocchio, the oracle ------------------------------------------------------------------
-
-def pin_model(pin, arm, path: Path, payload: float):
-    """Pinocchio's fixed-base model of the arm's joints (the others locked at 0), its gravity,
-    and the payload as a point mass on the body of its link."""
-    model = pin.buildModelFromUrdf(str(path))
-    lock = [model.getJointId(name) for name in model.names[1:] if name not in arm.joints]
-    if lock:
-        model = pin.buildReducedModel(model, lock, pin.neutral(model))
-    assert tuple(model.names[1:]) == arm.joints
-    model.gravity.linear = np.array(arm.gravity)
-    if arm.payload is not None:
-        frame = model.frames[model.getFrameId(arm.payload.link)]
-        point = frame.placement.act(np.array(arm.payload.offset))
-        mass = pin.Inertia(payload, point, np.zeros((3, 3)))
-        model.inertias[frame.parentJoint] = model.inertias[frame.parentJoint] + mass
-    return model
-
-
-def pin_q(model, angles: np.ndarray) -> np.ndarray:
-    """Joint angles as Pinocchio's configuration: a continuous joint is (cos, sin)."""
-    q = np.zeros(model.nq)
-    for joint in model.joints[1:]:
-        if joint.nq == 1:
-            q[joint.idx_q] = angles[joint.idx_v]
-        else:
-            q[joint.idx_q:joint.idx_q + 2] = np.cos(angles[joint.idx_v]), np.sin(angles[joint.idx_v])
-    return q
-
+# ----- Pinocchio, the oracle (tests/support/plants.py: pin_model, pin_q) --------------------------
 
 def relative(got, want) -> float:
     got, want = np.asarray(got, float).reshape(np.shape(want)), np.asarray(want, float)
@@ -331,40 +304,6 @@ def test_bad_urdf_robot_tables_name_the_key(table, key, words):
 
 # ----- a PD+ run of the UR5 against Pinocchio -------------------------------------------------
 
-def _pinocchio_rk4(pin, design, arm, horizon: float) -> np.ndarray:
-    """The same closed loop in numpy and Pinocchio: feedforward (9) from the nominal model
-    (crba, computeCoriolisMatrix, computeGeneralizedGravity), linear PD feedback, the plant by
-    aba with the actual payload, classic RK4 at the scenario's step."""
-    sc, traj, n = design.scenario, design.trajectory, arm.n
-    path = builtin_arm_path("ur5")
-    nominal, actual = pin_model(pin, arm, path, sc.payload_nominal), pin_model(pin, arm, path, sc.payload)
-    dn, da = nominal.createData(), actual.createData()
-    kp, kd = np.split(np.asarray(design.theta, float), 2)
-    offset, amp, freq, phase = (np.array(x, float).ravel() for x in (traj.offset, traj.amplitude, traj.frequency,
-                                                                       traj.phase))
-
-    def reference(t):  # one term per joint
-        c, s = np.cos(freq * t + phase), np.sin(freq * t + phase)
-        return offset + amp * c, -amp * freq * s, -amp * freq**2 * c
-
-    def f(t, x):
-        q, v = x[:n], x[n:]
-        qd, vd, ad = reference(t)
-        u = (pin.crba(nominal, dn, q) @ ad + pin.computeCoriolisMatrix(nominal, dn, q, v) @ vd
-             + pin.computeGeneralizedGravity(nominal, dn, q) + kp * (qd - q) + kd * (vd - v))
-        return np.concatenate([v, pin.aba(actual, da, q, v, u)])
-
-    h, x = sc.dt, np.concatenate([sc.q0, np.zeros(n)])
-    for k in range(round(horizon / h)):
-        t = k * h
-        k1 = f(t, x)
-        k2 = f(t + h / 2, x + h / 2 * k1)
-        k3 = f(t + h / 2, x + h / 2 * k2)
-        k4 = f(t + h, x + h * k3)
-        x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-    return x
-
-
 @needs_robots
 def test_a_ur5_pd_plus_run_matches_a_pinocchio_rk4_loop(pin):
     """The example's 10 s (compiling its loop takes about 3 s, Pinocchio's loop 1 s)."""
@@ -375,5 +314,5 @@ def test_a_ur5_pd_plus_run_matches_a_pinocchio_rk4_loop(pin):
     result = Simulator(design.closed_loop()).run(design.theta)
     assert result.torque_limits == (150.0, 150.0, 150.0, 28.0, 28.0, 28.0) and result.torque_limits_ok
     assert max(result.tail_max_error) < 0.01  # it tracks
-    want = _pinocchio_rk4(pin, design, design.robot, design.scenario.horizon)
+    want = pd_plus_pinocchio_run(pin, design, builtin_arm_path("ur5"), design.scenario.horizon)
     assert np.abs(np.array(result.final_state) - want).max() < 1e-8

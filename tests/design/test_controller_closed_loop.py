@@ -22,8 +22,8 @@ from gainbench.design.files import load_design
 from gainbench.sim.scenario import starting_state
 from gainbench.sim.simulator import Simulator
 
-from support.c_controller import compile_controller, export_folder
-from support.optional import needs_mujoco, needs_robots
+from support.c_controller import compile_controller, design_variant as variant_file, export_folder
+from support.optional import has_package, needs_mujoco, needs_robots
 from support.plants import MujocoArm, PaperArm, PinocchioArm, continuous_run, sampled_run
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -34,26 +34,13 @@ AGREEMENT = 1e-9
 EXAMPLE_FILES = {"paper_linear": "paper_linear.toml", "paper_nonlinear": "paper_nonlinear.toml",
                  "ur5": "ur5_linear.toml", "panda": "panda_linear.toml", "panda_mjcf": "panda_mjcf_linear.toml"}
 SATURATING = {"torque_limits": [150.0, 40.0], "saturate": True}
-"""The paper's linear design under limits its first second exceeds: the export clips."""
+"""The paper's designs under limits their first second exceeds: the export clips."""
 
 
 def design_variant(tmp_path: Path, example: str, label: str, scenario: dict | None = None,
                    controller: dict | None = None) -> Path:
-    """A copy of examples/``example`` with [scenario] keys replaced (and [controller], if given),
-    its robot file's path made absolute, written as ``tmp_path/label.toml``."""
-    data = tomllib.loads((EXAMPLES / EXAMPLE_FILES[example]).read_text())
-    for key in ("urdf", "mjcf"):
-        if key in data["robot"]:
-            data["robot"][key] = str((EXAMPLES / data["robot"][key]).resolve())
-    data["name"] = label
-    data["scenario"].update(scenario or {})
-    if data["scenario"].get("tail_start", 0.0) >= data["scenario"].get("horizon", 10.0):
-        del data["scenario"]["tail_start"]  # a shortened horizon: the tail is its second half
-    if controller is not None:
-        data["controller"] = controller
-    path = tmp_path / f"{label}.toml"
-    path.write_text(tomli_w.dumps(data))
-    return path
+    """``support.c_controller.design_variant`` of the example called ``example``."""
+    return variant_file(EXAMPLES / EXAMPLE_FILES[example], tmp_path / f"{label}.toml", scenario, controller)
 
 
 def plant_of(example: str, design, payload: float):
@@ -203,6 +190,6 @@ def test_the_export_reproduces_gainbench_simulate_json(tmp_path, capsys):
 def test_the_full_horizons_reproduce_simulate(tmp_path, example, scenario):
     if example == "panda_mjcf":
         pytest.importorskip("mujoco")
-    elif not example.startswith("paper"):
-        pytest.importorskip("example_robot_data")
+    elif not example.startswith("paper") and not has_package("example-robot-data"):
+        pytest.skip("example-robot-data (gainbench[robots]) not installed")
     assert_agrees(closed_loop_against_simulate(tmp_path, example, "full", scenario))

@@ -11,15 +11,17 @@ from __future__ import annotations
 import ctypes
 import shutil
 import subprocess
+import tomllib
 import uuid
 from pathlib import Path
 
 import numpy as np
 import pytest
+import tomli_w
 
 from gainbench.design.controller_c import HEADER_NAME, SOURCE_NAME, c_sources, controller_terms
 
-__all__ = ["STRICT_FLAGS", "CController", "compile_controller", "export_folder", "gcc"]
+__all__ = ["STRICT_FLAGS", "CController", "compile_controller", "design_variant", "export_folder", "gcc"]
 
 STRICT_FLAGS = ("-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-O2")
 """What issue 22 requires the export to compile under (plus ``-fPIC -shared`` for a library)."""
@@ -39,6 +41,41 @@ def gcc() -> str:
     if path is None:
         pytest.skip("gcc is not installed: the exported C controller cannot be compiled")
     return path
+
+
+def design_variant(example: Path, out: Path, scenario: dict | None = None, controller: dict | None = None) -> Path:
+    """A copy of the design file ``example`` named after ``out``'s stem, its [scenario] keys
+    replaced by ``scenario`` (a shortened horizon drops a ``tail_start`` past it), its [controller]
+    table by ``controller`` if given, its robot file's path made absolute.
+
+    Parameters
+    ----------
+    example : Path
+        The design file to copy.
+    out : Path
+        The file to write.
+    scenario : dict or None
+        [scenario] keys to set.
+    controller : dict or None
+        The [controller] table to put in place.
+
+    Returns
+    -------
+    Path
+        ``out``.
+    """
+    data = tomllib.loads(example.read_text())
+    for key in ("urdf", "mjcf"):
+        if key in data["robot"]:
+            data["robot"][key] = str((example.parent / data["robot"][key]).resolve())
+    data["name"] = out.stem
+    data["scenario"].update(scenario or {})
+    if data["scenario"].get("tail_start", 0.0) >= data["scenario"].get("horizon", 10.0):
+        del data["scenario"]["tail_start"]
+    if controller is not None:
+        data["controller"] = controller
+    out.write_text(tomli_w.dumps(data))
+    return out
 
 
 def export_folder(design_file: Path, out_dir: Path) -> Path:

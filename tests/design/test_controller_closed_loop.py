@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 import tomli_w
 
+from gainbench.design.controller_c import HEADER_NAME
 from gainbench.design.files import load_design
 from gainbench.sim.scenario import starting_state
 from gainbench.sim.simulator import Simulator
@@ -69,8 +70,11 @@ def closed_loop_against_simulate(tmp_path: Path, example: str, label: str, scena
     the ISE per joint and the peak torque per joint, with the run and the simulator's result."""
     path = design_variant(tmp_path, example, label, scenario)
     design = load_design(path)
-    controller = compile_controller(export_folder(path, tmp_path / f"{label}_export"), design.robot.n)
+    folder = export_folder(path, tmp_path / f"{label}_export")
+    controller = compile_controller(folder, design.robot.n)
     sc = design.closed_loop().scenario  # with the robot's defaults (the URDF's torque limits)
+    rate = sc.sampling.rate if sc.sampling is not None else 1.0 / sc.dt
+    assert f"#define GB_SAMPLE_RATE_HZ {float(rate)!r}\n" in (folder / HEADER_NAME).read_text()  # the rate it runs at
     want = Simulator(design.closed_loop()).run(design.theta)
     assert not want.diverged
     plant = plant_of(example, design, sc.payload)

@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 import tomli_w
 
-from gainbench.design.controller_c import HEADER_NAME, SOURCE_NAME, c_sources, controller_terms
+from gainbench.design.controller_c import HEADER_NAME, SOURCE_NAME
 
 __all__ = ["STRICT_FLAGS", "CController", "compile_controller", "design_variant", "export_folder", "gcc"]
 
@@ -93,14 +93,9 @@ def export_folder(design_file: Path, out_dir: Path) -> Path:
     Path
         The folder, holding at least ``gainbench_controller.h`` and ``.c``.
     """
-    from gainbench.design.files import load_design
+    from gainbench.design.controller_export import export_controller
 
-    design = load_design(design_file)
-    sources = c_sources(controller_terms(design.closed_loop(), design.theta), [f"design {design.name}"], {})
-    out_dir.mkdir(parents=True, exist_ok=True)
-    (out_dir / HEADER_NAME).write_text(sources.header)
-    (out_dir / SOURCE_NAME).write_text(sources.source)
-    return out_dir
+    return Path(export_controller(design_file, out_dir, certificate=False).folder)
 
 
 def _run(command: list[str], cwd: Path) -> None:

@@ -1,0 +1,49 @@
+"""examples/c/main.c, the README's C program, builds beside an export with the command the README
+gives (and the strict flags), runs, and prints what gb_torque returns through ctypes."""
+from __future__ import annotations
+
+import re
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from support.c_controller import STRICT_FLAGS, compile_controller, export_folder, gcc
+from support.optional import needs_robots
+
+ROOT = Path(__file__).resolve().parents[2]
+MAIN = ROOT / "examples" / "c" / "main.c"
+
+
+def build_and_run(folder: Path, flags: tuple[str, ...]) -> str:
+    shutil.copy(MAIN, folder / "main.c")
+    command = [gcc(), *flags, "main.c", "gainbench_controller.c", "-lm", "-o", "controller_demo"]
+    build = subprocess.run(command, cwd=folder, capture_output=True, text=True, check=False)
+    assert build.returncode == 0 and not build.stderr.strip(), f"{' '.join(command)}:\n{build.stderr}"
+    return subprocess.run([str(folder / "controller_demo")], capture_output=True, text=True, check=True).stdout
+
+
+def torques(text: str, heading: str) -> tuple[int, np.ndarray]:
+    block = text.split(f"{heading}: status ")[1]
+    status = int(block.split("\n", 1)[0])
+    values = re.findall(r"^  tau\[\d+\] = (\S+) N m$", block.split(": status ")[0], re.MULTILINE)
+    return status, np.array([float(v) for v in values])
+
+
+@pytest.mark.parametrize("example", ["paper_nonlinear", pytest.param("ur5_linear", marks=needs_robots)])
+def test_the_c_example_prints_the_exported_controllers_torque(tmp_path, example):
+    folder = export_folder(ROOT / "examples" / f"{example}.toml", tmp_path / "export")
+    n = int(re.search(r"#define GB_NUM_JOINTS (\d+)", (folder / "gainbench_controller.h").read_text()).group(1))
+    readme_build = build_and_run(folder, ("-std=c99", "-O2"))  # the README's command
+    assert build_and_run(folder, STRICT_FLAGS) == readme_build
+    assert readme_build.startswith(f"{n} joints, designed for 1000 Hz\n")
+    controller = compile_controller(folder, n)
+    q_d, v_d, a_d = controller.reference(0.5)
+    want_status, want = controller.torque(q_d - 0.01, v_d, q_d, v_d, a_d)
+    status, tau = torques(readme_build, "at t = 0.5 s")
+    assert status == want_status == 0 and tau.shape == (n,)
+    np.testing.assert_array_equal(tau, want)  # %.17g reads back exactly
+    status, tau = torques(readme_build, "with q[0] = NaN")
+    assert status == -1 and (tau == 0.0).all() and tau.shape == (n,)

@@ -2,8 +2,8 @@
  * examples/c/main.c: a controller exported by gainbench, called as a robot program calls it.
  *
  *   gainbench export examples/paper_nonlinear.toml --out exported
- *   cp examples/c/main.c exported/ && cd exported
- *   gcc -std=c99 -O2 main.c gainbench_controller.c -lm -o controller_demo && ./controller_demo
+ *   gcc -std=c99 -O2 -I exported examples/c/main.c exported/gainbench_controller.c -lm -o controller_demo
+ *   ./controller_demo
  *
  * Every control period a robot's loop reads the reference at the period's time, measures q and
  * q', and sends the torque gb_torque returns (here: one period at t = 0.5 s, the arm 0.01 rad

@@ -23,7 +23,7 @@ from gainbench.design.files import load_design
 from gainbench.sim.scenario import starting_state
 from gainbench.sim.simulator import Simulator
 
-from support.c_controller import compile_controller, design_variant as variant_file, export_folder
+from support.c_controller import SATURATING, compile_controller, design_variant, export_folder
 from support.optional import has_package, needs_mujoco, needs_robots
 from support.plants import MujocoArm, PaperArm, PinocchioArm, continuous_run, sampled_run
 
@@ -32,19 +32,8 @@ EXAMPLES = ROOT / "examples"
 AGREEMENT = 1e-9
 """Issue 22: the largest relative difference allowed from ``gainbench simulate``."""
 
-EXAMPLE_FILES = {"paper_linear": "paper_linear.toml", "paper_nonlinear": "paper_nonlinear.toml",
-                 "ur5": "ur5_linear.toml", "panda": "panda_linear.toml", "panda_mjcf": "panda_mjcf_linear.toml"}
-SATURATING = {"torque_limits": [150.0, 40.0], "saturate": True}
-"""The paper's designs under limits their first second exceeds: the export clips."""
 
-
-def design_variant(tmp_path: Path, example: str, label: str, scenario: dict | None = None,
-                   controller: dict | None = None) -> Path:
-    """``support.c_controller.design_variant`` of the example called ``example``."""
-    return variant_file(EXAMPLES / EXAMPLE_FILES[example], tmp_path / f"{label}.toml", scenario, controller)
-
-
-def plant_of(example: str, design, payload: float):
+def _plant_of(example: str, design, payload: float):
     """The independent plant of the example's robot, carrying ``payload`` kg."""
     if example.startswith("paper"):
         return PaperArm(design, payload)
@@ -57,18 +46,18 @@ def plant_of(example: str, design, payload: float):
     return PinocchioArm(pin, design, builtin_arm_path(example), payload)
 
 
-def relative(got, want) -> np.ndarray:
+def _relative(got, want) -> np.ndarray:
     """|got - want| / |want| entry by entry (a zero wanted: the absolute difference)."""
     got, want = np.asarray(got, float), np.asarray(want, float)
     scale = np.where(want == 0.0, 1.0, np.abs(want))
     return np.abs(got - want) / scale
 
 
-def closed_loop_against_simulate(tmp_path: Path, example: str, label: str, scenario: dict) -> dict:
+def _closed_loop_against_simulate(tmp_path: Path, example: str, label: str, scenario: dict) -> dict:
     """Export the variant, drive the independent plant with it as ``gainbench simulate`` integrates,
     and return the largest relative differences of the final state (against its largest entry),
     the ISE per joint and the peak torque per joint, with the run and the simulator's result."""
-    path = design_variant(tmp_path, example, label, scenario)
+    path = design_variant(example, tmp_path / f"{label}.toml", scenario)
     design = load_design(path)
     folder = export_folder(path, tmp_path / f"{label}_export")
     controller = compile_controller(folder, design.robot.n)
@@ -77,7 +66,7 @@ def closed_loop_against_simulate(tmp_path: Path, example: str, label: str, scena
     assert f"#define GB_SAMPLE_RATE_HZ {float(rate)!r}\n" in (folder / HEADER_NAME).read_text()  # the rate it runs at
     want = Simulator(design.closed_loop()).run(design.theta)
     assert not want.diverged
-    plant = plant_of(example, design, sc.payload)
+    plant = _plant_of(example, design, sc.payload)
     x0 = np.concatenate(starting_state(sc, design.robot.n))
     if sc.sampling is None:
         run = continuous_run(plant, controller.torque, controller.reference, x0, sc.dt, sc.steps)
@@ -89,12 +78,12 @@ def closed_loop_against_simulate(tmp_path: Path, example: str, label: str, scena
         peak = np.minimum(peak, np.asarray(sc.torque_limits, float))
     final = np.asarray(want.final_state, float)
     return {"final_state": float(np.abs(run.final_state - final).max() / np.abs(final).max()),
-            "ise": float(relative(run.ise, want.ise_per_joint).max()),
-            "peak_torque": float(relative(run.peak, peak).max()),
+            "ise": float(_relative(run.ise, want.ise_per_joint).max()),
+            "peak_torque": float(_relative(run.peak, peak).max()),
             "run": run, "result": want}
 
 
-def assert_agrees(worst: dict) -> None:
+def _assert_agrees(worst: dict) -> None:
     figures = {key: worst[key] for key in ("final_state", "ise", "peak_torque")}
     print(figures)  # the agreement figures (pytest -s shows them)
     assert max(figures.values()) < AGREEMENT, figures
@@ -104,46 +93,46 @@ def assert_agrees(worst: dict) -> None:
 
 @pytest.mark.parametrize("example, horizon", [("paper_linear", 3.0), ("paper_nonlinear", 3.0)])
 def test_the_paper_designs_run_by_the_export_reproduce_simulate(tmp_path, example, horizon):
-    worst = closed_loop_against_simulate(tmp_path, example, example, {"horizon": horizon})
+    worst = _closed_loop_against_simulate(tmp_path, example, example, {"horizon": horizon})
     assert set(worst["run"].statuses) == {0}
-    assert_agrees(worst)
+    _assert_agrees(worst)
 
 
 def test_a_saturating_design_clips_in_the_export_and_still_reproduces_simulate(tmp_path):
-    worst = closed_loop_against_simulate(tmp_path, "paper_linear", "saturating", {**SATURATING, "horizon": 2.0})
+    worst = _closed_loop_against_simulate(tmp_path, "paper_linear", "saturating", {**SATURATING, "horizon": 2.0})
     statuses = worst["run"].statuses
     assert 1 in statuses and 0 in statuses, sorted(set(statuses))  # it clipped, and not always
     assert max(worst["result"].peak_torque[0] / 150.0, worst["result"].peak_torque[1] / 40.0) > 1.0
-    assert_agrees(worst)
+    _assert_agrees(worst)
 
 
 @needs_robots
 def test_the_ur5_run_by_the_export_under_pinocchio_reproduces_simulate(tmp_path):
-    worst = closed_loop_against_simulate(tmp_path, "ur5", "ur5", {"horizon": 1.0})
-    assert_agrees(worst)
+    worst = _closed_loop_against_simulate(tmp_path, "ur5", "ur5", {"horizon": 1.0})
+    _assert_agrees(worst)
 
 
 @needs_robots
 def test_the_panda_urdf_run_by_the_export_under_pinocchio_reproduces_simulate(tmp_path):
-    worst = closed_loop_against_simulate(tmp_path, "panda", "panda", {"horizon": 0.3})
-    assert_agrees(worst)
+    worst = _closed_loop_against_simulate(tmp_path, "panda", "panda", {"horizon": 0.3})
+    _assert_agrees(worst)
 
 
 @needs_mujoco
 def test_the_panda_mjcf_run_by_the_export_under_mujoco_reproduces_simulate(tmp_path):
-    worst = closed_loop_against_simulate(tmp_path, "panda_mjcf", "panda_mjcf", {"horizon": 0.3})
-    assert_agrees(worst)
+    worst = _closed_loop_against_simulate(tmp_path, "panda_mjcf", "panda_mjcf", {"horizon": 0.3})
+    _assert_agrees(worst)
 
 
 def test_the_comparison_can_fail(tmp_path):
     """Another plant (the actual payload taken for the nominal one) is seen at once."""
-    path = design_variant(tmp_path, "paper_linear", "wrong_plant", {"horizon": 0.5})
+    path = design_variant("paper_linear", tmp_path / "wrong_plant.toml", {"horizon": 0.5})
     design = load_design(path)
     controller = compile_controller(export_folder(path, tmp_path / "export"), 2)
     want = Simulator(design.closed_loop()).run(design.theta)
     run = continuous_run(PaperArm(design, design.scenario.payload_nominal), controller.torque, controller.reference,
                          np.zeros(4), design.scenario.dt, design.scenario.steps)
-    assert relative(run.ise, want.ise_per_joint).max() > 1e-3
+    assert _relative(run.ise, want.ise_per_joint).max() > 1e-3
 
 
 # ----- sampled designs ------------------------------------------------------------------------
@@ -151,21 +140,21 @@ def test_the_comparison_can_fail(tmp_path):
 @pytest.mark.parametrize("delay", [False, True])
 def test_a_sampled_paper_design_run_by_the_export_reproduces_simulate(tmp_path, delay):
     scenario = {"horizon": 2.0, "sampling": {"rate": 250.0, "delay": delay}}
-    worst = closed_loop_against_simulate(tmp_path, "paper_nonlinear", f"sampled_{delay}", scenario)
-    assert_agrees(worst)
+    worst = _closed_loop_against_simulate(tmp_path, "paper_nonlinear", f"sampled_{delay}", scenario)
+    _assert_agrees(worst)
 
 
 def test_a_sampled_saturating_design_reproduces_simulate(tmp_path):
     scenario = {**SATURATING, "horizon": 1.0, "sampling": {"rate": 500.0, "delay": True}}
-    worst = closed_loop_against_simulate(tmp_path, "paper_linear", "sampled_saturating", scenario)
+    worst = _closed_loop_against_simulate(tmp_path, "paper_linear", "sampled_saturating", scenario)
     assert 1 in worst["run"].statuses
-    assert_agrees(worst)
+    _assert_agrees(worst)
 
 
 @needs_robots
 def test_a_sampled_ur5_design_at_500_hz_reproduces_simulate(tmp_path):
     scenario = {"horizon": 0.5, "sampling": {"rate": 500.0, "delay": True}}
-    assert_agrees(closed_loop_against_simulate(tmp_path, "ur5", "ur5_500hz", scenario))
+    _assert_agrees(_closed_loop_against_simulate(tmp_path, "ur5", "ur5_500hz", scenario))
 
 
 # ----- through the command line, and the full horizons (slow) -----------------------------------
@@ -173,7 +162,7 @@ def test_a_sampled_ur5_design_at_500_hz_reproduces_simulate(tmp_path):
 def test_the_export_reproduces_gainbench_simulate_json(tmp_path, capsys):
     from gainbench.cli import main
 
-    path = design_variant(tmp_path, "paper_nonlinear", "cli", {"horizon": 1.0})
+    path = design_variant("paper_nonlinear", tmp_path / "cli.toml", {"horizon": 1.0})
     assert main(["simulate", str(path), "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     design = load_design(path)
@@ -181,8 +170,8 @@ def test_the_export_reproduces_gainbench_simulate_json(tmp_path, capsys):
     run = continuous_run(PaperArm(design, 1.0), controller.torque, controller.reference, np.zeros(4), 1e-3, 1000)
     final = np.asarray(out["final_state"], float)
     assert np.abs(run.final_state - final).max() / np.abs(final).max() < AGREEMENT
-    assert relative(run.ise, out["ise_per_joint"]).max() < AGREEMENT
-    assert relative(run.peak, out["peak_torque"]).max() < AGREEMENT
+    assert _relative(run.ise, out["ise_per_joint"]).max() < AGREEMENT
+    assert _relative(run.peak, out["peak_torque"]).max() < AGREEMENT
 
 
 @pytest.mark.slow
@@ -196,4 +185,4 @@ def test_the_full_horizons_reproduce_simulate(tmp_path, example, scenario):
         pytest.importorskip("mujoco")
     elif not example.startswith("paper") and not has_package("example-robot-data"):
         pytest.skip("example-robot-data (gainbench[robots]) not installed")
-    assert_agrees(closed_loop_against_simulate(tmp_path, example, "full", scenario))
+    _assert_agrees(_closed_loop_against_simulate(tmp_path, example, "full", scenario))

@@ -3,7 +3,6 @@ gives (and the strict flags), runs, and prints what gb_torque returns through ct
 from __future__ import annotations
 
 import re
-import shutil
 import subprocess
 from pathlib import Path
 
@@ -17,15 +16,18 @@ ROOT = Path(__file__).resolve().parents[2]
 MAIN = ROOT / "examples" / "c" / "main.c"
 
 
-def build_and_run(folder: Path, flags: tuple[str, ...]) -> str:
-    shutil.copy(MAIN, folder / "main.c")
-    command = [gcc(), *flags, "main.c", "gainbench_controller.c", "-lm", "-o", "controller_demo"]
-    build = subprocess.run(command, cwd=folder, capture_output=True, text=True, check=False)
+def _build_and_run(folder: Path, flags: tuple[str, ...]) -> str:
+    """``gcc FLAGS -I exported examples/c/main.c exported/gainbench_controller.c -lm -o controller_demo``
+    (the README's command, from the repository root) and the program's output."""
+    program = folder.parent / f"controller_demo{len(flags)}"
+    command = [gcc(), *flags, "-I", str(folder), str(MAIN.relative_to(ROOT)), str(folder / "gainbench_controller.c"),
+               "-lm", "-o", str(program)]
+    build = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, check=False)
     assert build.returncode == 0 and not build.stderr.strip(), f"{' '.join(command)}:\n{build.stderr}"
-    return subprocess.run([str(folder / "controller_demo")], capture_output=True, text=True, check=True).stdout
+    return subprocess.run([str(program)], capture_output=True, text=True, check=True).stdout
 
 
-def torques(text: str, heading: str) -> tuple[int, np.ndarray]:
+def _torques(text: str, heading: str) -> tuple[int, np.ndarray]:
     block = text.split(f"{heading}: status ")[1]
     status = int(block.split("\n", 1)[0])
     values = re.findall(r"^  tau\[\d+\] = (\S+) N m$", block.split(": status ")[0], re.MULTILINE)
@@ -36,14 +38,14 @@ def torques(text: str, heading: str) -> tuple[int, np.ndarray]:
 def test_the_c_example_prints_the_exported_controllers_torque(tmp_path, example):
     folder = export_folder(ROOT / "examples" / f"{example}.toml", tmp_path / "export")
     n = int(re.search(r"#define GB_NUM_JOINTS (\d+)", (folder / "gainbench_controller.h").read_text()).group(1))
-    readme_build = build_and_run(folder, ("-std=c99", "-O2"))  # the README's command
-    assert build_and_run(folder, STRICT_FLAGS) == readme_build
+    readme_build = _build_and_run(folder, ("-std=c99", "-O2"))  # the README's command
+    assert _build_and_run(folder, STRICT_FLAGS) == readme_build
     assert readme_build.startswith(f"{n} joints, designed for 1000 Hz\n")
     controller = compile_controller(folder, n)
     q_d, v_d, a_d = controller.reference(0.5)
     want_status, want = controller.torque(q_d - 0.01, v_d, q_d, v_d, a_d)
-    status, tau = torques(readme_build, "at t = 0.5 s")
+    status, tau = _torques(readme_build, "at t = 0.5 s")
     assert status == want_status == 0 and tau.shape == (n,)
     np.testing.assert_array_equal(tau, want)  # %.17g reads back exactly
-    status, tau = torques(readme_build, "with q[0] = NaN")
+    status, tau = _torques(readme_build, "with q[0] = NaN")
     assert status == -1 and (tau == 0.0).all() and tau.shape == (n,)

@@ -21,10 +21,18 @@ import tomli_w
 
 from gainbench.design.controller_c import HEADER_NAME, SOURCE_NAME
 
-__all__ = ["STRICT_FLAGS", "CController", "compile_controller", "design_variant", "export_folder", "gcc"]
+__all__ = ["STRICT_FLAGS", "EXAMPLE_DESIGNS", "SATURATING", "CController", "compile_controller", "design_variant",
+           "export_folder", "gcc"]
 
 STRICT_FLAGS = ("-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-O2")
 """What issue 22 requires the export to compile under (plus ``-fPIC -shared`` for a library)."""
+
+EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
+EXAMPLE_DESIGNS = {"paper_linear": "paper_linear.toml", "paper_nonlinear": "paper_nonlinear.toml",
+                   "ur5": "ur5_linear.toml", "panda": "panda_linear.toml", "panda_mjcf": "panda_mjcf_linear.toml"}
+"""The examples the export is tested on, by short name."""
+SATURATING = {"torque_limits": [150.0, 40.0], "saturate": True}
+"""[scenario] keys that make the paper's designs saturate: their first second exceeds these limits."""
 
 _DOUBLES = ctypes.POINTER(ctypes.c_double)
 
@@ -43,15 +51,16 @@ def gcc() -> str:
     return path
 
 
-def design_variant(example: Path, out: Path, scenario: dict | None = None, controller: dict | None = None) -> Path:
+def design_variant(example: str | Path, out: Path, scenario: dict | None = None,
+                   controller: dict | None = None) -> Path:
     """A copy of the design file ``example`` named after ``out``'s stem, its [scenario] keys
     replaced by ``scenario`` (a shortened horizon drops a ``tail_start`` past it), its [controller]
     table by ``controller`` if given, its robot file's path made absolute.
 
     Parameters
     ----------
-    example : Path
-        The design file to copy.
+    example : str or Path
+        The design file to copy, or a key of EXAMPLE_DESIGNS.
     out : Path
         The file to write.
     scenario : dict or None
@@ -64,6 +73,8 @@ def design_variant(example: Path, out: Path, scenario: dict | None = None, contr
     Path
         ``out``.
     """
+    if isinstance(example, str):
+        example = EXAMPLES / EXAMPLE_DESIGNS[example]
     data = tomllib.loads(example.read_text())
     for key in ("urdf", "mjcf"):
         if key in data["robot"]:

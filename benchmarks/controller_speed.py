@@ -127,8 +127,8 @@ def _compiler() -> str:
     return cc
 
 
-def _export(design_file: Path, folder: Path) -> int:
-    """Export ``design_file`` into ``folder``; return its joints."""
+def _export(design_file: Path, folder: Path) -> tuple[int, float]:
+    """Export ``design_file`` into ``folder``; return its joints and horizon (s)."""
     from gainbench.design.controller_export import export_controller
     from gainbench.design.files import load_design
     from gainbench.sim.errors import ConfigError
@@ -138,7 +138,7 @@ def _export(design_file: Path, folder: Path) -> int:
         export_controller(design_file, folder, certificate=False)
     except (ConfigError, ImportError) as exc:  # e.g. a builtin arm of a missing optional extra
         raise Skipped(str(exc).splitlines()[0]) from None
-    return design.robot.n
+    return design.robot.n, design.scenario.horizon
 
 
 def _parse(text: str) -> dict[str, float]:
@@ -168,15 +168,12 @@ def measure(design_file: Path, calls: int, repeat: int, work: Path) -> Row:
     try:
         cc = _compiler()
         folder = work / name
-        joints = _export(design_file, folder)
+        joints, horizon = _export(design_file, folder)
         (folder / "harness.c").write_text(HARNESS)
         build = subprocess.run([cc, *FLAGS, "harness.c", "gainbench_controller.c", "-o", "harness", "-lm"],
                                cwd=folder, capture_output=True, text=True, check=False)
         if build.returncode or build.stderr.strip():
             raise RuntimeError(f"gcc failed on {name}:\n{build.stderr}")
-        from gainbench.design.files import load_design
-
-        horizon = load_design(design_file).scenario.horizon
         runs = []
         for _ in range(repeat):
             done = subprocess.run([str(folder / "harness"), str(calls), repr(horizon)], capture_output=True,
@@ -215,8 +212,27 @@ def markdown(rows: list[Row]) -> str:
     load = ", ".join(f"{x:.2f}" for x in os.getloadavg())
     lines.append("")
     lines.append(f"{rows[0].calls if rows else 0} calls per function and run, median of the runs; "
-                 f"{platform.machine()} {platform.processor() or platform.system()}, load average {load}.")
+                 f"{machine()}, load average {load}.")
     return "\n".join(lines)
+
+
+def machine() -> str:
+    """The processor, its count and the compiler, in one line.
+
+    Returns
+    -------
+    str
+        E.g. ``AMD EPYC, nproc 2, gcc 12.2.0``.
+    """
+    cpu = platform.processor() or platform.machine()
+    try:
+        found = re.search(r"^model name\s*:\s*(.+)$", Path("/proc/cpuinfo").read_text(), re.MULTILINE)
+        cpu = found.group(1).strip() if found else cpu
+    except OSError:
+        pass
+    cc = shutil.which("gcc")
+    version = subprocess.run([cc, "-dumpfullversion"], capture_output=True, text=True).stdout.strip() if cc else "none"
+    return f"{cpu}, nproc {os.cpu_count()}, gcc {version}"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -246,7 +262,7 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory(prefix="gainbench-controller-speed-") as tmp:
         rows = [measure(Path(f), args.calls, args.repeat, Path(tmp)) for f in files]
     if args.json:
-        print(json.dumps({"rows": [asdict(r) for r in rows], "periods_ns": PERIODS_NS,
+        print(json.dumps({"rows": [asdict(r) for r in rows], "periods_ns": PERIODS_NS, "machine": machine(),
                           "load_average": os.getloadavg()}, indent=2))
     else:
         print(markdown(rows))

@@ -42,7 +42,22 @@ class Plant(Protocol):
     n: int
 
     def acceleration(self, t: float, q: np.ndarray, v: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """q'' (rad/s^2) under torque u (N m) at (q, v)."""
+        """q'' under the applied torque at (q, v).
+
+        Parameters
+        ----------
+        t : float
+            Time, s (for the disturbance).
+        q, v : numpy.ndarray
+            Joint positions (rad) and velocities (rad/s).
+        u : numpy.ndarray
+            Applied torque, N m.
+
+        Returns
+        -------
+        numpy.ndarray
+            Joint accelerations, rad/s^2.
+        """
 
 
 def paper_loop_module():

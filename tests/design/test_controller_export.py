@@ -16,19 +16,17 @@ from gainbench.design.controller_c import c_number
 from gainbench.design.controller_export import export_controller
 from gainbench.design.files import load_design
 
+from support.c_controller import STRICT_FLAGS, compile_controller, gcc
+
 ROOT = Path(__file__).resolve().parents[2]
 EXAMPLES = ROOT / "examples"
-STRICT = ["gcc", "-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-O2"]
 LIBM = {"sin", "cos", "tan", "sqrt", "fabs", "exp", "log", "pow", "tanh", "atan2", "fmin", "fmax", "floor", "ceil",
         "fmod", "asin", "acos", "atan", "sinh", "cosh", "erf", "log1p", "expm1", "hypot", "copysign", "remainder",
         "asinh", "acosh", "atanh", "sincos"}  # gcc joins sin(x) and cos(x) into glibc libm's sincos
 
-needs_gcc = pytest.mark.skipif(shutil.which("gcc") is None, reason="gcc is not installed")
-
-
 def _compile_object(folder: Path) -> Path:
     obj = folder / "gainbench_controller.o"
-    done = subprocess.run([*STRICT, "-c", str(folder / "gainbench_controller.c"), "-o", str(obj)],
+    done = subprocess.run([gcc(), *STRICT_FLAGS, "-c", str(folder / "gainbench_controller.c"), "-o", str(obj)],
                           capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
     return obj
@@ -71,7 +69,6 @@ def test_both_files_carry_the_design_hash_and_the_version(paper_linear):
         assert f"design sha256 {sha}" in text and f"gainbench {__version__}" in text
 
 
-@needs_gcc
 def test_the_c_compiles_strictly_and_has_no_writable_globals_and_needs_only_libm(paper_linear, tmp_path):
     folder = tmp_path / "c"
     shutil.copytree(paper_linear, folder)
@@ -84,7 +81,6 @@ def test_the_c_compiles_strictly_and_has_no_writable_globals_and_needs_only_libm
     assert undefined <= LIBM, undefined - LIBM  # no malloc, no printf: libm only
 
 
-@needs_gcc
 def test_every_family_and_robot_kind_compiles_strictly(tmp_path):
     for example in ("paper_nonlinear", "three_link_linear"):
         out = tmp_path / example
@@ -181,30 +177,18 @@ TRAJECTORIES = {
 }
 
 
-@needs_gcc
 @pytest.mark.parametrize("kind", sorted(TRAJECTORIES))
 def test_every_trajectory_kind_gives_the_same_reference_in_c(tmp_path, kind):
-    import ctypes
-
     text = (EXAMPLES / "paper_linear.toml").read_text()
     start, end = text.index("[trajectory]"), text.index("[scenario]")
     design_file = tmp_path / f"{kind}.toml"
     design_file.write_text(text[:start] + "[trajectory]\n" + TRAJECTORIES[kind] + "\n\n" + text[end:])
     out = tmp_path / "out"
     export_controller(design_file, out, certificate=False)
-    library = out / f"reference_{kind}.so"
-    done = subprocess.run([*STRICT, "-fPIC", "-shared", str(out / "gainbench_controller.c"), "-o", str(library), "-lm"],
-                          capture_output=True, text=True)
-    assert done.returncode == 0, done.stderr
-    lib = ctypes.CDLL(str(library))
+    controller = compile_controller(out, 2)
     trajectory = load_design(design_file).trajectory
     times = np.concatenate([np.linspace(-1.0, 12.0, 400), [0.0, 0.5, 1.0, 2.5, 3.0]])
     expected = trajectory.evaluate(times)
-    got = np.zeros((3, times.size, 2))
-    pointer = ctypes.POINTER(ctypes.c_double)
-    for k, t in enumerate(times):
-        rows = [np.zeros(2) for _ in range(3)]
-        assert lib.gb_reference(ctypes.c_double(t), *(r.ctypes.data_as(pointer) for r in rows)) == 0
-        got[:, k] = rows
+    got = np.array([controller.reference(t) for t in times]).transpose(1, 0, 2)
     for which in range(3):
         np.testing.assert_allclose(got[which], expected[which], rtol=1e-13, atol=1e-13)

@@ -49,3 +49,10 @@ def test_the_c_example_prints_the_exported_controllers_torque(tmp_path, example)
     np.testing.assert_array_equal(tau, want)  # %.17g reads back exactly
     status, tau = _torques(readme_build, "with q[0] = NaN")
     assert status == -1 and (tau == 0.0).all() and tau.shape == (n,)
+
+
+def test_the_readme_shows_what_the_c_example_prints(tmp_path):
+    folder = export_folder(ROOT / "examples" / "paper_nonlinear.toml", tmp_path / "export")
+    readme = (ROOT / "README.md").read_text()
+    shown = readme.split("<!-- output:controller-demo -->\n```text\n", 1)[1].split("```", 1)[0]
+    assert _build_and_run(folder, ("-std=c99", "-O2")) == shown

@@ -14,14 +14,14 @@ from pathlib import Path
 from typing import Annotated, Any, Literal, Mapping, Optional, Union, get_args
 
 import numpy as np
-from pydantic import AfterValidator, ConfigDict, Field, Tag, create_model
+from pydantic import AfterValidator, ConfigDict, Field, Tag, create_model, model_serializer
 
 from ..design.files import (CertificateSpec, CertificateTable, Design, check_reference, content, family_rules,
                             parse_toml, read_design, read_text)
 from ..design.certificate import Requirement
 from ..design.families import FAMILIES, GainFamily, Parameter, get_family
 from ..sim.closed_loop import ClosedLoop
-from ..sim.config import RobotTable, ScenarioTable, TrajectoryTable
+from ..sim.config import MOTION_LIMIT_KEYS, RobotTable, ScenarioTable, TrajectoryTable
 from ..sim.errors import ConfigError, shorten
 from ..sim.robot import Mass, RobotSpec
 from ..sim.scenario import Scenario
@@ -366,8 +366,23 @@ def _removable_scenario_field(name: str) -> tuple[Any, Any]:
     return Optional[removable(kind)], Field(None, description=field_.description)
 
 
+class _CheckBase(Strict):
+    """A [[check]] table's data leaves out the limits beyond torque it does not state, as
+    [scenario]'s does (``sim.config.MOTION_LIMIT_KEYS``): the hash of a campaign with checks is
+    what it was before those keys existed."""
+
+    @model_serializer(mode="wrap")
+    def _without_absent_motion_limits(self, handler):
+        data = handler(self)
+        if isinstance(data, dict):
+            for key in MOTION_LIMIT_KEYS:
+                if data.get(key, 0) is None:
+                    data.pop(key)
+        return data
+
+
 CheckTable = create_model(
-    "CheckTable", __base__=Strict,
+    "CheckTable", __base__=_CheckBase,
     __doc__='One [[check]] table: a name and [scenario] keys that replace the study\'s ("none" removes one).',
     name=(Label, Field(description="shown in the summary and the report (1 to 100 printable characters)")),
     **{name: _removable_scenario_field(name) for name in ScenarioTable.model_fields},

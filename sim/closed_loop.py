@@ -43,7 +43,10 @@ SERIES_CHUNK = 2_000
 cost CasADi 0.4 kB a number to build, 10 MB for two joints."""
 FOLD_BASE = 10  # calls unrolled per level of ``repeat``
 
-METRICS = ("ise", "iae", "itae", "peak", "tail")  # what a caller may ask for; "all" is all of them
+METRICS = ("ise", "iae", "itae", "peak", "tail", "velocity", "torque_rate", "position")
+"""What a caller may ask for ("all" is all of them): the cost integrals, the peak torque, the tail
+error, and the limits a robot enforces beyond torque: the peak |q'_i| ("velocity"), the peak
+torque rate ("torque_rate"), the position range and first excursion ("position")."""
 INTEGRALS = ("ise", "iae", "itae")  # the metrics RK4 integrates along with the motion
 
 
@@ -77,6 +80,12 @@ class Field:
     size: int
     state: bool = True
     output: bool = True
+    needs: str | None = None  # the metric the block serves when its name is none (None: its own name)
+
+    @property
+    def metric(self) -> str:
+        """The metric whose request keeps the block (blocks of no metric are always kept)."""
+        return self.needs or self.name
 
 
 def fields(n: int, metrics: tuple[str, ...], extra: int, p_size: int) -> tuple[Field, ...]:
@@ -107,6 +116,12 @@ def fields(n: int, metrics: tuple[str, ...], extra: int, p_size: int) -> tuple[F
         Field("k", 1, output=False),  # step (continuous) or period (sampled) counter
         Field("peak", n),  # running max |u_i| of the commanded torque
         Field("tail", n),  # running max |q~_i| over [tail_start, horizon]
+        Field("velocity", n),  # running max |q'_i| at the steps (and t = 0)
+        Field("torque_rate", n),  # running max |u_i(t_k) - u_i(t_(k-1))| / h of the applied torque
+        Field("u_prev", n, output=False, needs="torque_rate"),  # the applied torque of the last step
+        Field("q_min", n, needs="position"),  # running min q_i at the steps (and t = 0)
+        Field("q_max", n, needs="position"),  # running max q_i
+        Field("excursion", 2, needs="position"),  # the first step out of the position limits: (joint + 1, t), 0: none
         Field("max_error", 1),  # running max |q~|: the divergence check
         Field("u0", n, state=False),  # the torque at t = 0
         Field("e_final", n, state=False),  # |q~| at the horizon
@@ -114,7 +129,7 @@ def fields(n: int, metrics: tuple[str, ...], extra: int, p_size: int) -> tuple[F
         Field("extras", extra, output=False),  # sampled-data loop: held torque, last sampled q
         Field("p", p_size, output=False),  # run-time parameters
     )
-    return tuple(f for f in every if f.size and (f.name not in METRICS or f.name in metrics))
+    return tuple(f for f in every if f.size and (f.metric not in METRICS or f.metric in metrics))
 
 
 class Blocks:
@@ -161,9 +176,11 @@ class Layout:
 
     @cached_property
     def params(self) -> Blocks:
-        """p = theta | payload | payload_nominal | tail_start | torque limits."""
+        """p = theta | payload | payload_nominal | tail_start | [position lower | upper] | torque limits;
+        the position limits (rad, infinite for none) only when "position" is computed."""
+        position = (("position_lower", self.n), ("position_upper", self.n)) if "position" in self.metrics else ()
         return Blocks((("theta", self.n_params), ("payload", 1), ("payload_nominal", 1),
-                       ("tail_start", 1), ("torque_limits", self.n)))
+                       ("tail_start", 1), *position, ("torque_limits", self.n)))
 
     @cached_property
     def state(self) -> Blocks:
@@ -356,12 +373,50 @@ def is_running(lay: Layout, z, divergence_limit: float):
     return z[lay.state["max_error"]] <= divergence_limit
 
 
-def advance_state(lay: Layout, z, y_next, u, abs_e, t_next, h: float, live, extras=None):
+def first_excursion(first, q, t, lower, upper):
+    """The record (joint + 1, time) of the first excursion out of the position limits, after
+    the positions q at time t: ``first`` if it holds one (joint > 0), else the lowest joint out
+    of its limits at t (0 for none) and t. Selects, not branches; a NaN position is never out
+    (a run that went non-finite is diverged anyway).
+
+    Parameters
+    ----------
+    first : casadi.MX
+        The record so far (2 entries: z's ``excursion`` block).
+    q : casadi.MX
+        The joint positions at t (rad).
+    t : casadi.MX or float
+        The time (s).
+    lower, upper : casadi.MX
+        The position limits (rad; infinite for none).
+
+    Returns
+    -------
+    casadi.MX
+        The record after t.
+    """
+    joint = 0
+    for i in reversed(range(q.numel())):
+        joint = ca.if_else(ca.logic_or(q[i] < lower[i], q[i] > upper[i]), i + 1, joint)
+    fresh = ca.logic_and(first[0] == 0, joint > 0)
+    return ca.vertcat(ca.if_else(fresh, joint, first[0]), ca.if_else(fresh, t, first[1]))
+
+
+def advance_state(lay: Layout, z, y_next, u, abs_e, t_next, h: float, live, extras=None, u_applied=None):
     """z after one step (or control period) of length h ending at t_next: the one place where
     the running metrics are updated.
 
     ``u`` is the commanded torque of the step (for the peak), ``abs_e`` = |q~(t_next)|,
     ``live`` the running flag of the step. The tail window opens at tail_start, to half a step.
+
+    The limits beyond torque are measured at the steps' ends (and at t = 0, ``initial_state``):
+    the peak |q'_i|, the range of q_i and its first excursion out of the position limits (the
+    parameters ``position_lower`` / ``position_upper``). The torque rate is that of
+    ``u_applied``, the torque sent to the robot (after clipping when the scenario saturates):
+    |u_i(t_k) - u_i(t_(k-1))| / h between consecutive steps (control periods of the sampled
+    loop, h its period), from the second on, since a robot checks the commands it receives
+    against their predecessor (libfranka rejects a change faster than 1000 N m/s per joint);
+    the last torque of a run is that of its last step (none is sent at the horizon).
 
     Parameters
     ----------
@@ -383,13 +438,15 @@ def advance_state(lay: Layout, z, y_next, u, abs_e, t_next, h: float, live, extr
         The running flag of the step.
     extras : casadi.MX or None
         The sampled-data loop's extra states after the step.
+    u_applied : casadi.MX or None
+        The torque applied during the step (N m); needed when the torque rate is computed.
 
     Returns
     -------
     casadi.MX
         z after the step.
     """
-    st = lay.state
+    st, n = lay.state, lay.n
     values = {name: y_next[st[name]] for name in ("x", *lay.integrals)}  # y is the head of z
     values.update(k=z[st["k"]] + 1, p=z[st["p"]], extras=extras, max_error=vector_max(z[st["max_error"]], abs_e))
     if "peak" in st:
@@ -398,11 +455,24 @@ def advance_state(lay: Layout, z, y_next, u, abs_e, t_next, h: float, live, extr
         # outside the window |e| counts as 0, which never raises the maximum: a factor, not a branch
         in_tail = live * (t_next >= lay.param(z, "tail_start") - 0.5 * h)
         values["tail"] = running_max(z[st["tail"]], in_tail * abs_e)
+    q, v = y_next[0:n], y_next[n:2 * n]
+    if "velocity" in st:
+        values["velocity"] = running_max(z[st["velocity"]], ca.fabs(v))
+    if "torque_rate" in st:
+        # the first step has no predecessor: a factor 0, not a branch
+        rate = (z[st["k"]] >= 1) * ca.fabs(u_applied - z[st["u_prev"]]) / h
+        values.update(torque_rate=running_max(z[st["torque_rate"]], rate), u_prev=u_applied)
+    if "q_min" in st:
+        excursion = first_excursion(z[st["excursion"]], q, t_next, lay.param(z, "position_lower"),
+                                    lay.param(z, "position_upper"))
+        values.update(q_min=-running_max(-z[st["q_min"]], -q), q_max=running_max(z[st["q_max"]], q),
+                      excursion=excursion)
     return st.pack(values)
 
 
 def initial_state(lay: Layout, x0, p, extras=None):
-    """z at t = 0: the state x0, zero integrals, counter and maxima, the parameters p.
+    """z at t = 0: the state x0, zero integrals, counter and maxima, the parameters p; the
+    velocity peak, the position range and the first excursion start from x0 (measured at t = 0).
 
     Parameters
     ----------
@@ -420,11 +490,19 @@ def initial_state(lay: Layout, x0, p, extras=None):
     casadi.MX
         z at t = 0.
     """
-    values = {name: ca.MX.zeros(s.stop - s.start) for name, s in lay.state.slices.items()}
+    n, st = lay.n, lay.state
+    values = {name: ca.MX.zeros(s.stop - s.start) for name, s in st.slices.items()}
     values.update(x=x0, p=p)
     if extras is not None:
         values["extras"] = extras
-    return lay.state.pack(values)
+    if "velocity" in st:
+        values["velocity"] = ca.fabs(x0[n:2 * n])
+    if "q_min" in st:
+        params = lay.params
+        values.update(q_min=x0[0:n], q_max=x0[0:n],
+                      excursion=first_excursion(ca.MX.zeros(2), x0[0:n], 0.0, p[params["position_lower"]],
+                                                p[params["position_upper"]]))
+    return st.pack(values)
 
 
 def metrics_vector(lay: Layout, z_final, u0, e0, e_final, steps):
@@ -638,7 +716,7 @@ class ClosedLoop:
         y_next, (u, u_applied, _) = rk4_step(f, z[lay.y()], stages[0], h, z[lay.p()], live=live, times=stages[1:])
         t_end, r_end = stages[2]
         abs_e = ca.fabs(r_end[0:self.n] - y_next[0:self.n])
-        return advance_state(lay, z, y_next, u, abs_e, t_end, h, live), u, u_applied
+        return advance_state(lay, z, y_next, u, abs_e, t_end, h, live, u_applied=u_applied), u, u_applied
 
     def _symbolic_stages(self, t) -> tuple:
         h = self.scenario.dt
@@ -843,12 +921,16 @@ class ClosedLoop:
         if theta.size != self.law.n_params:
             raise ConfigError("controller.gains", f"{self.law.n_params} parameters for {self.law.name}", theta.size)
         limits = self.scenario.torque_limits or (np.inf,) * self.n
-        return np.concatenate([theta, [payload, payload_nominal, self.scenario.tail_time], limits])
+        position = []
+        if "position" in self.metrics:
+            pairs = self.scenario.position_limits or ((-np.inf, np.inf),) * self.n
+            position = [[lo for lo, _ in pairs], [hi for _, hi in pairs]]
+        return np.concatenate([theta, [payload, payload_nominal, self.scenario.tail_time], *position, limits])
 
     def initial_state(self) -> np.ndarray:
         return np.concatenate(starting_state(self.scenario, self.n))
 
 
 __all__ = ["SERIES_CHUNK", "METRICS", "metric_names", "Field", "fields", "Blocks", "Layout", "rk4_step", "repeat",
-           "running_max", "vector_max", "is_running", "advance_state", "initial_state", "metrics_vector",
+           "running_max", "vector_max", "is_running", "first_excursion", "advance_state", "initial_state", "metrics_vector",
            "FeedbackLaw", "SERIES_FIELDS", "default_block", "ClosedLoop"]

@@ -16,8 +16,8 @@ from pydantic import AfterValidator, Discriminator, Field, Tag, model_serializer
 
 from .robot import (BUILTIN_ROBOTS, Armature, Distance, Friction, Gravity, Inertia, Length, Link, Mass, PayloadMount,
                     PointMass, Robot, RobotSpec, builtin_robot)
-from .scenario import Disturbance, Noise, SampledVelocity, Sampling, Scenario
-from .schema import INT_MAX, Finite, Fraction, Label, NonNegative, Positive, Seed, Strict
+from .scenario import FROM_ROBOT, Disturbance, Noise, SampledVelocity, Sampling, Scenario, with_robot_defaults
+from .schema import INT_MAX, Finite, Fraction, Label, NonNegative, Pair, Positive, Seed, Strict
 from .mjcf import load_mjcf_arm
 from .urdf import URDF_BUILTINS, UrdfArm, builtin_arm, load_urdf_arm
 from .trajectory import Expression, Quintic, Sinusoids, Trajectory, Waypoints, paper_trajectory
@@ -371,6 +371,11 @@ class NoiseTable(Strict):
         return Noise(vec(self.position_std), vec(self.velocity_std), self.seed)
 
 
+MOTION_LIMIT_KEYS = ("velocity_limits", "torque_rate_limit", "position_limits")
+"""[scenario] keys of the limits beyond torque: left out of a table's data when absent, so a file
+without them means (and hashes: a campaign's config_hash) what it did before they existed."""
+
+
 class ScenarioTable(Strict):
     """[scenario]: horizon, step, initial state, payloads, limits, disturbance, realism."""
 
@@ -393,24 +398,48 @@ class ScenarioTable(Strict):
     sampling: SamplingTable | None = None
     noise: NoiseTable | None = None
     friction: FrictionTable | None = Field(None, description="the plant's friction, replacing the robot's")
+    velocity_limits: Literal["robot"] | list[Positive] | None = Field(
+        None, description='rad/s per joint, or "robot": the URDF\'s joint velocity limits; a run whose |q\'_i| passes '
+        "one at a step breaks it (a campaign's candidate is then infeasible); default none")
+    torque_rate_limit: list[Positive] | None = Field(
+        None, description="N m/s per joint: the largest change of the applied torque between consecutive steps (control "
+        "periods) over the step (libfranka: 1000); default none")
+    position_limits: Literal["robot"] | list[Pair] | None = Field(
+        None, description='[lower, upper] rad per joint, or "robot": the URDF\'s or MJCF\'s joint ranges (infinite '
+        "for a continuous joint); a run whose q_i leaves them at a step breaks them; default none")
+
+    @model_serializer(mode="wrap")
+    def _without_absent_motion_limits(self, handler):
+        data = handler(self)
+        if isinstance(data, dict):
+            for key in MOTION_LIMIT_KEYS:
+                if getattr(self, key) is None:
+                    data.pop(key, None)
+        return data
 
     def build(self, n: int, robot: Robot | None = None) -> Scenario:
         """The Scenario for an n-joint robot (absent per-joint vectors of sub-tables are zero);
-        absent torque limits are the robot's effort limits when it has them (a URDF arm)."""
+        absent torque limits are the robot's effort limits when it has them (a URDF arm), and
+        ``"robot"`` velocity or position limits the robot file's (``with_robot_defaults``)."""
         vec = lambda v: tuple(v) if v is not None else None  # noqa: E731
-        limits = vec(self.torque_limits) if self.torque_limits is not None or robot is None else robot.effort_limits
-        return Scenario(
+        position = self.position_limits
+        if position is not None and position != FROM_ROBOT:
+            position = tuple((float(lo), float(hi)) for lo, hi in position)
+        velocity = self.velocity_limits if self.velocity_limits == FROM_ROBOT else vec(self.velocity_limits)
+        scenario = Scenario(
             horizon=self.horizon, dt=self.dt, q0=vec(self.q0), v0=vec(self.v0), payload=self.payload,
-            payload_nominal=self.payload_nominal, torque_limits=limits,
+            payload_nominal=self.payload_nominal, torque_limits=vec(self.torque_limits),
             torque_tolerance=self.torque_tolerance, torque_margin=self.torque_margin, saturate=self.saturate, tail_start=self.tail_start,
             disturbance=self.disturbance.build(n) if self.disturbance else None,
             divergence_limit=self.divergence_limit, sampling=self.sampling.build() if self.sampling else None,
             noise=self.noise.build(n) if self.noise else None,
             friction=self.friction.build() if self.friction else None,
+            velocity_limits=velocity, torque_rate_limit=vec(self.torque_rate_limit), position_limits=position,
         )
+        return scenario if robot is None else with_robot_defaults(scenario, robot)
 
 __all__ = ["ArmatureKey", "LinkTable", "PointMassTable", "PayloadTable", "FrictionTable", "BuiltinRobotTable",
            "RobotDataTable", "UrdfPayloadTable", "SerialArmTable", "UrdfRobotTable", "MjcfRobotTable",
            "RobotTable", "PaperTrajectory",
            "SinusoidsTrajectory", "QuinticTrajectory", "WaypointsTrajectory", "ExpressionTrajectory", "TrajectoryTable",
-           "DisturbanceTable", "SamplingTable", "NoiseTable", "ScenarioTable"]
+           "DisturbanceTable", "SamplingTable", "NoiseTable", "MOTION_LIMIT_KEYS", "ScenarioTable"]

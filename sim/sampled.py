@@ -131,18 +131,24 @@ class SampledLoop:
         q_meas, v_meas = self._measure(z, w, Ts)
         u_k, _ = self.loop.controller(t, q_meas, v_meas, z[lay.p()])
         u_cmd = z[lay.state["extras"]][0:n] if sc.sampling.delay else u_k
-        umax = lay.param(z, "torque_limits")
-        u_applied = ca.fmin(ca.fmax(u_cmd, -umax), umax) if sc.saturate else u_cmd
-        return t, u_k, u_cmd, u_applied, q_meas, is_running(lay, z, sc.divergence_limit)
+        return t, u_k, u_cmd, self._applied(z, u_cmd), q_meas, is_running(lay, z, sc.divergence_limit)
+
+    def _applied(self, z, u_cmd):
+        """The torque the actuator holds: u_cmd, clipped to the torque limits when the scenario saturates."""
+        umax = self.layout.param(z, "torque_limits")
+        return ca.fmin(ca.fmax(u_cmd, -umax), umax) if self.loop.scenario.saturate else u_cmd
 
     def _end(self, z, y, u_k, u_cmd, q_meas):
-        """z at the end of the period, the plant having reached y."""
+        """z at the end of the period, the plant having reached y: the limits beyond torque are
+        measured at the period's end (the samples), the torque rate between consecutive
+        periods' held torques over the period (``advance_state``)."""
         sc, lay, n = self.loop.scenario, self.layout, self.n
         Ts = 1.0 / sc.sampling.rate
         t = z[lay.state["k"]] * Ts
         abs_e = ca.fabs(self.loop.trajectory.function(t + Ts)[0] - y[0:n])
         live = is_running(lay, z, sc.divergence_limit)
-        return advance_state(lay, z, y, u_cmd, abs_e, t + Ts, Ts, live, extras=ca.vertcat(u_k, q_meas))
+        return advance_state(lay, z, y, u_cmd, abs_e, t + Ts, Ts, live, extras=ca.vertcat(u_k, q_meas),
+                             u_applied=self._applied(z, u_cmd))
 
     def _series_out(self, z, t, u_cmd, u_applied):
         n = self.n

@@ -1,8 +1,9 @@
 """What a simulation run looks like: horizon, step, initial state, payloads, limits, disturbance."""
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
-from typing import Literal
+from typing import Literal, Sequence
 
 import numpy as np
 
@@ -16,6 +17,9 @@ MAX_PERIODS = 10**8  # control periods of one run
 
 SampledVelocity = Literal["measured", "finite_difference"]
 """What the sampled controller uses as velocity: the measured signal or a finite difference."""
+FROM_ROBOT = "robot"
+"""The value of ``velocity_limits`` / ``position_limits`` that takes them from the robot file
+(``with_robot_defaults`` resolves it)."""
 
 
 @dataclass(frozen=True)
@@ -80,6 +84,16 @@ class Scenario:
     ``allowed_torque``. ``tail_start`` (default: half the horizon)
     opens the window over which the ultimate bound is estimated. A run whose position error
     exceeds ``divergence_limit`` rad is stopped there and reported as diverged.
+
+    The limits a robot enforces beyond torque are requirements when stated (None: none):
+    ``velocity_limits`` (rad/s per joint: every |q'_i| at the steps at most its limit),
+    ``torque_rate_limit`` (N m/s per joint: the applied torque's change between consecutive
+    steps over the step, see ``sim.closed_loop.advance_state``) and ``position_limits``
+    ((lower, upper) rad per joint, infinite for none: q_i within them at every step).
+    ``velocity_limits`` and ``position_limits`` may be ``"robot"`` (FROM_ROBOT): the robot
+    file's, resolved by ``with_robot_defaults``. They are held exactly: the torque's
+    tolerance and margin (which forgive a published design's rounded gains, and keep headroom
+    for a searched one's) do not apply to them.
     """
 
     horizon: float = 10.0
@@ -98,6 +112,9 @@ class Scenario:
     sampling: Sampling | None = None
     noise: Noise | None = None
     friction: Friction | None = None  # the plant's friction, overriding the robot data's
+    velocity_limits: tuple[float, ...] | Literal["robot"] | None = None
+    torque_rate_limit: tuple[float, ...] | None = None
+    position_limits: tuple[tuple[float, float], ...] | Literal["robot"] | None = None
 
     def __post_init__(self) -> None:
         for key in ("horizon", "dt", "divergence_limit"):
@@ -123,6 +140,38 @@ class Scenario:
         if self.sampling is not None:
             self._check_sampling()
         self._check_steps()
+        self._check_motion_limits()
+
+    def _check_motion_limits(self) -> None:
+        """Positive velocity and torque-rate limits; position limits lower < upper (not NaN)."""
+        if self.velocity_limits is not None and self.velocity_limits != FROM_ROBOT:
+            require("scenario.velocity_limits", list[Positive], list(self.velocity_limits),
+                    '"robot" or a list of positive rad/s, one per joint')
+        if self.torque_rate_limit is not None:
+            require("scenario.torque_rate_limit", list[Positive], list(self.torque_rate_limit),
+                    "a list of positive N m/s, one per joint")
+        if self.position_limits is not None and self.position_limits != FROM_ROBOT:
+            expected = '"robot" or a list of [lower, upper] pairs in rad (lower < upper), one per joint'
+            if isinstance(self.position_limits, str):
+                raise ConfigError("scenario.position_limits", expected, self.position_limits)
+            for i, pair in enumerate(self.position_limits, 1):
+                if (isinstance(pair, str) or len(pair) != 2 or any(isinstance(v, bool) or not isinstance(v, (int, float))
+                                                                    for v in pair) or not pair[0] < pair[1]):
+                    raise ConfigError(f"scenario.position_limits[{i}]", "[lower, upper] in rad with lower < upper",
+                                      list(pair) if not isinstance(pair, str) else pair)
+
+    def required_limits(self) -> tuple[str, ...]:
+        """The limits beyond torque the scenario requires, by metric name (``sim.closed_loop.METRICS``):
+        "velocity", "torque_rate", "position".
+
+        Returns
+        -------
+        tuple of str
+            The metrics the requirements need computed.
+        """
+        stated = (("velocity", self.velocity_limits), ("torque_rate", self.torque_rate_limit),
+                  ("position", self.position_limits))
+        return tuple(name for name, value in stated if value is not None)
 
     def allowed_torque(self, searched: bool = False) -> tuple[float, ...] | None:
         """The largest peak |u_i| each joint may reach: its limit times (1 + torque_tolerance) for
@@ -216,7 +265,10 @@ class Scenario:
 
     def check_joints(self, n: int) -> None:
         """Check every per-joint vector has n entries (the one place this is checked)."""
-        vectors = [(key, getattr(self, key)) for key in ("q0", "v0", "torque_limits")]
+        vectors = [(key, getattr(self, key)) for key in ("q0", "v0", "torque_limits", "torque_rate_limit")]
+        for key in ("velocity_limits", "position_limits"):
+            if getattr(self, key) != FROM_ROBOT:
+                vectors.append((key, getattr(self, key)))
         for table, keys in (("noise", ("position_std", "velocity_std")), ("friction", ("viscous", "coulomb")),
                             ("disturbance", ("bias", "amplitude", "frequency", "phase"))):
             part = getattr(self, table)
@@ -247,24 +299,115 @@ def plant_friction(robot, scenario: Scenario) -> Friction | None:
 
 def with_robot_defaults(scenario: Scenario, robot) -> Scenario:
     """The scenario with the torque limits it leaves out taken from the robot (a URDF arm's
-    effort limits); the friction is the robot's unless the scenario states one (plant_friction).
+    effort limits), and ``velocity_limits`` / ``position_limits = "robot"`` replaced by the
+    robot file's; the friction is the robot's unless the scenario states one (plant_friction).
 
     Parameters
     ----------
     scenario : Scenario
         The scenario as read.
     robot : Robot
-        The robot; a URDF arm has ``effort_limits`` (N m).
+        The robot; a URDF or MJCF arm has ``effort_limits`` (N m), ``velocity_limits``
+        (rad/s) and ``position_limits`` ((lower, upper) rad per joint).
 
     Returns
     -------
     Scenario
-        The scenario, with the robot's torque limits when it states none.
+        The scenario, with the robot's torque limits when it states none and the robot's
+        velocity and position limits where it asks for them; a robot without the limits asked
+        for is a ConfigError naming the key.
     """
+    changes: dict = {}
     limits = getattr(robot, "effort_limits", None)
     if scenario.torque_limits is None and limits is not None:
-        return replace(scenario, torque_limits=tuple(limits))
-    return scenario
+        changes["torque_limits"] = tuple(limits)
+    name = getattr(robot, "name", "the robot")
+    if scenario.velocity_limits == FROM_ROBOT:
+        velocity = getattr(robot, "velocity_limits", None)
+        if velocity is None:
+            raise ConfigError("scenario.velocity_limits", f"a list of rad/s per joint: {name} has no joint velocity "
+                              'limits to take ("robot" reads a URDF\'s <limit velocity> on every joint)', FROM_ROBOT)
+        changes["velocity_limits"] = tuple(float(v) for v in velocity)
+    if scenario.position_limits == FROM_ROBOT:
+        position = getattr(robot, "position_limits", None)
+        if not position:
+            raise ConfigError("scenario.position_limits", f"a list of [lower, upper] pairs in rad: {name} has no "
+                              'joint position limits to take ("robot" reads a URDF\'s or MJCF\'s joint ranges)',
+                              FROM_ROBOT)
+        changes["position_limits"] = tuple((float(lo), float(hi)) for lo, hi in position)
+    return replace(scenario, **changes) if changes else scenario
+
+
+@dataclass(frozen=True)
+class LimitMiss:
+    """A joint past its limit: ``joint`` counted from 0, the value it reached, the limit, and the
+    relative miss (0.42: 42 % past it)."""
+
+    joint: int
+    value: float
+    limit: float
+    relative: float
+
+
+def limit_misses(values: Sequence[float], limits: Sequence[float] | None) -> tuple[LimitMiss, ...]:
+    """The joints whose peak passes its limit (a peak that is not a number is no proof the
+    limit held: a miss whose relative size is inf): the one rule for velocity, torque rate
+    and torque alike.
+
+    Parameters
+    ----------
+    values : sequence of float
+        The peaks per joint (|q'_i| in rad/s, |u_i'| in N m/s, ...).
+    limits : sequence of float or None
+        The limit per joint; None for none.
+
+    Returns
+    -------
+    tuple of LimitMiss
+        Empty when every joint held (or there are no limits).
+    """
+    if limits is None:
+        return ()
+    out = []
+    for joint, (value, limit) in enumerate(zip(values, limits)):
+        if math.isnan(value):
+            out.append(LimitMiss(joint, value, limit, math.inf))
+        elif value > limit:
+            out.append(LimitMiss(joint, value, limit, value / limit - 1.0))
+    return tuple(out)
+
+
+def position_misses(lowest: Sequence[float], highest: Sequence[float],
+                    limits: Sequence[tuple[float, float]] | None) -> tuple[LimitMiss, ...]:
+    """The joints whose range [lowest, highest] leaves its position limits: the value is the
+    one past its bound, the relative miss the distance past it over the range's width (over
+    1 rad when a bound is infinite); a NaN range is a miss of relative size inf.
+
+    Parameters
+    ----------
+    lowest, highest : sequence of float
+        min q_i and max q_i over the run (rad).
+    limits : sequence of (float, float) or None
+        (lower, upper) per joint, rad; None for none.
+
+    Returns
+    -------
+    tuple of LimitMiss
+        One per joint out of range (the larger of its two misses); empty when none is.
+    """
+    if limits is None:
+        return ()
+    out = []
+    for joint, (low, high, (lower, upper)) in enumerate(zip(lowest, highest, limits)):
+        width = upper - lower if math.isfinite(upper - lower) else 1.0
+        if math.isnan(low) or math.isnan(high):
+            out.append(LimitMiss(joint, math.nan, lower, math.inf))
+            continue
+        below, above = lower - low, high - upper
+        if below > 0 or above > 0:
+            out.append(LimitMiss(joint, low, lower, below / width) if below >= above else
+                       LimitMiss(joint, high, upper, above / width))
+    return tuple(out)
 
 def starting_state(scenario: Scenario, n: int) -> tuple[np.ndarray, np.ndarray]:
     """Where a run starts: the scenario's q0 and v0, each at rest at 0 when it leaves them out.
@@ -311,5 +454,6 @@ def initial_error(trajectory, scenario: Scenario, n: int) -> tuple[np.ndarray, n
     return qd0[0] - q0, vd0[0] - v0
 
 
-__all__ = ["MAX_STEPS", "SampledVelocity", "Disturbance", "Sampling", "Noise", "Scenario", "plant_friction",
-           "with_robot_defaults", "starting_state", "initial_error"]
+__all__ = ["MAX_STEPS", "SampledVelocity", "FROM_ROBOT", "Disturbance", "Sampling", "Noise", "Scenario",
+           "plant_friction", "with_robot_defaults", "LimitMiss", "limit_misses", "position_misses", "starting_state",
+           "initial_error"]

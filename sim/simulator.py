@@ -18,6 +18,7 @@ from .closed_loop import METRICS, SERIES_FIELDS, ClosedLoop, metric_names
 from .compile import DEFAULT_FLAGS, CompiledFunction, load_compiled
 from .errors import ConfigError
 from .sampled import NoiseStream, SampledLoop
+from .scenario import limit_misses, position_misses
 
 
 @dataclass(frozen=True)
@@ -33,6 +34,17 @@ class SimResult:
     metric that was not computed is NaN (per joint too: a tuple of NaN), and so is its sum;
     ``torque_limits_ok`` is then None when it would need the peaks that were not computed.
     The final state, initial torque, final and max error are always computed.
+
+    The limits beyond torque, measured at the steps (plant steps of the continuous loop,
+    control periods of the sampled one) and at t = 0: ``peak_velocity`` max |q'_i| (rad/s),
+    ``peak_torque_rate`` max |u_i(t_k) - u_i(t_(k-1))| / step of the applied torque (N m/s, see
+    ``sim.closed_loop.advance_state``), ``position_min`` / ``position_max`` the range of q_i
+    (rad) and ``first_excursion`` (joint counted from 0, time in s) the first step out of the
+    scenario's position limits (None: none, or none stated). ``velocity_limits``,
+    ``torque_rate_limit`` and ``position_limits`` are the scenario's requirements (None: none);
+    ``velocity_limits_ok``, ``torque_rate_ok`` and ``position_limits_ok`` say whether the run
+    held them (False for a diverged run), None when none is stated or the metric was not
+    computed; the rules are ``sim.scenario.limit_misses`` and ``position_misses``.
     """
 
     horizon: float
@@ -56,6 +68,17 @@ class SimResult:
     torque_limits_ok: bool | None
     diverged: bool
     metrics: tuple[str, ...] = METRICS
+    peak_velocity: tuple[float, ...] = ()
+    peak_torque_rate: tuple[float, ...] = ()
+    position_min: tuple[float, ...] = ()
+    position_max: tuple[float, ...] = ()
+    first_excursion: tuple[int, float] | None = None
+    velocity_limits: tuple[float, ...] | None = None
+    torque_rate_limit: tuple[float, ...] | None = None
+    position_limits: tuple[tuple[float, float], ...] | None = None
+    velocity_limits_ok: bool | None = None
+    torque_rate_ok: bool | None = None
+    position_limits_ok: bool | None = None
 
     def to_dict(self) -> dict:
         """JSON-friendly: non-finite numbers become None."""
@@ -455,6 +478,31 @@ class Simulator:
             final_error=err("e_final"), max_error=math.inf if diverged else max_error,
             final_state=vec("x"), torque_limits=None if sc.torque_limits is None else tuple(sc.torque_limits),
             torque_limits_ok=self._limits_ok(peak, diverged), diverged=diverged, metrics=self.loop.metrics,
+            **self._motion_limits(vec, diverged),
+        )
+
+    def _motion_limits(self, vec: Callable[[str], tuple[float, ...]], diverged: bool) -> dict:
+        """The SimResult fields of the limits beyond torque, from the metrics read by ``vec``."""
+        sc, metrics = self.loop.scenario, self.loop.metrics
+        excursion = None
+        if "position" in metrics:
+            joint, at = vec("excursion")[:2]
+            excursion = (int(joint) - 1, float(at)) if joint >= 1 else None
+        low, high = vec("q_min"), vec("q_max")
+
+        def held(metric: str, limits, misses) -> bool | None:
+            if limits is None or metric not in metrics:
+                return None
+            return False if diverged else not misses()
+        velocity, rate = vec("velocity"), vec("torque_rate")
+        return dict(
+            peak_velocity=velocity, peak_torque_rate=rate, position_min=low, position_max=high,
+            first_excursion=excursion, velocity_limits=sc.velocity_limits, torque_rate_limit=sc.torque_rate_limit,
+            position_limits=sc.position_limits,
+            velocity_limits_ok=held("velocity", sc.velocity_limits, lambda: limit_misses(velocity, sc.velocity_limits)),
+            torque_rate_ok=held("torque_rate", sc.torque_rate_limit, lambda: limit_misses(rate, sc.torque_rate_limit)),
+            position_limits_ok=held("position", sc.position_limits,
+                                    lambda: position_misses(low, high, sc.position_limits)),
         )
 
     def _limits_ok(self, peak: tuple[float, ...], diverged: bool) -> bool | None:

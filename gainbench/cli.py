@@ -38,6 +38,7 @@ def _say(text: str) -> None:
 def _simulate(args: argparse.Namespace) -> int:
     from .design.files import check_output_file, load_design
     from .sim.robot import Mass
+    from .sim.scenario import shown_limits
     from .sim.schema import require
     from .sim.simulator import TAIL_TOLERANCE, Simulator, converged
 
@@ -48,6 +49,7 @@ def _simulate(args: argparse.Namespace) -> int:
     if args.payload is not None:
         require("--payload", Mass, args.payload, "a mass in kg, 0 to 1e5")
         scenario = replace(scenario, payload=args.payload)
+    scenario, sources = shown_limits(scenario, design.robot)  # the robot file's limits, reported
     simulator = Simulator(design.closed_loop(scenario))
     start = time.perf_counter()
     result = simulator.run(design.theta)
@@ -70,10 +72,16 @@ def _simulate(args: argparse.Namespace) -> int:
         out = {"design": design.name, "family": design.family.name, **result.to_dict(), "peak_torque": peaks,
                "converged": converged(result, TAIL_TOLERANCE), "tail_tolerance": TAIL_TOLERANCE,
                "torque_tolerance": design.scenario.torque_tolerance, "torque_allowed": design.scenario.allowed_torque(),
+               "velocity_limits_from": sources["velocity"], "position_limits_from": sources["position"],
                "wall_ms": wall * 1e3, "compiled": simulator.compiled}
+        excursion = out.pop("first_excursion")  # joint counted from 0: shown by name (number from 1) instead
+        names = getattr(design.robot, "joints", None)
+        out["first_position_excursion"] = None if excursion is None else {
+            "joint": names[excursion[0]] if names else excursion[0] + 1, "time": excursion[1]}
         _say(json.dumps(out, indent=2, allow_nan=False))
     else:
-        _say(_summary(design.name, design.family.name, result, wall, TAIL_TOLERANCE, design.scenario))
+        _say(_summary(design.name, design.family.name, result, wall, TAIL_TOLERANCE, scenario, sources,
+                      getattr(design.robot, "joints", None)))
         if args.plot:
             _say(f"plot written to {args.plot}")
     return 0
@@ -335,12 +343,47 @@ def _fmt(values) -> str:
     return "[" + ", ".join(f"{v:.4g}" for v in values) + "]"
 
 
-def _summary(name: str, family: str, r, wall: float, tail_tolerance: float | None = None, scenario=None) -> str:
+def _summary(name: str, family: str, r, wall: float, tail_tolerance: float | None = None, scenario=None,
+             sources: dict | None = None, joints: Sequence[str] | None = None) -> str:
     """The run in words that follow from its numbers: "converged" as ``sim.simulator.converged``
     decides it with ``tail_tolerance`` rad (default ``TAIL_TOLERANCE``); a peak torque after a
     non-finite one is unknown (nan), never the 0 a NaN-blind maximum gives; the torque limits with
-    the tolerance they were held to (``scenario``'s), and by how much a joint exceeds them."""
-    from .sim.simulator import TAIL_TOLERANCE, converged  # loaded already: ``r`` is its result
+    the tolerance they were held to (``scenario``'s), and by how much a joint exceeds them; the
+    peak velocity and torque rate and the position range against their limits (``sources`` says
+    which limits are the robot file's: shown, not required), the first excursion by joint name
+    (``joints``) or number."""
+    from .sim.scenario import limit_misses  # loaded already: ``r`` is its result
+    from .sim.simulator import TAIL_TOLERANCE, converged
+
+    def joint(i: int) -> str:
+        return f"joint {joints[i]}" if joints else f"joint {i + 1}"
+
+    def verdict(ok, misses, unit: str, source: str | None) -> str:
+        held = "held" if ok else "EXCEEDED" + (" (" + "; ".join(
+            f"{joint(m.joint)}: {m.value:.4g} > {m.limit:.4g} {unit} by {m.relative * 100:.3g} %" for m in misses) + ")"
+            if misses else "")
+        return held + (" (the robot file's limits: shown, not required)" if source == "robot" else "")
+
+    def motion(label: str, peaks, limits, ok, unit: str, source: str | None) -> str:
+        text = f"{label} {_fmt(peaks)} {unit}"
+        if limits is None:
+            return text + " (no limits)"
+        return text + f", limits {_fmt(limits)} {unit}: " + verdict(ok, limit_misses(peaks, limits), unit, source)
+
+    def _position_text() -> str:
+        ranges = ", ".join(f"[{lo:.4g}, {hi:.4g}]" for lo, hi in zip(r.position_min, r.position_max))
+        text = f"position range {ranges} rad"
+        if r.position_limits is None:
+            return text + " (no limits)"
+        text += ", limits " + ", ".join(f"[{lo:.4g}, {hi:.4g}]" for lo, hi in r.position_limits) + " rad: "
+        if r.position_limits_ok:
+            held = "held"
+        elif r.first_excursion is not None:
+            held = f"EXCEEDED ({joint(r.first_excursion[0])} first left them at t = {r.first_excursion[1]:.6g} s)"
+        else:
+            held = "EXCEEDED"
+        return text + held + (" (the robot file's limits: shown, not required)"
+                              if (sources or {}).get("position") == "robot" else "")
 
     tolerance = TAIL_TOLERANCE if tail_tolerance is None else tail_tolerance
     tail = max(r.tail_max_error)
@@ -357,6 +400,11 @@ def _summary(name: str, family: str, r, wall: float, tail_tolerance: float | Non
         f"  ISE {r.ise:.6g}   IAE {r.iae:.6g}   ITAE {r.itae:.6g}",
         f"  initial torque {_fmt(r.initial_torque)} N m   peak torque {_fmt(peaks)} N m",
         f"  torque limits {_torque_limits_text(r, scenario)}",
+        *([] if not r.peak_velocity else [
+            "  " + motion("peak velocity", r.peak_velocity, r.velocity_limits, r.velocity_limits_ok, "rad/s",
+                          (sources or {}).get("velocity")) + "   "
+            + motion("peak torque rate", r.peak_torque_rate, r.torque_rate_limit, r.torque_rate_ok, "N m/s", None)]),
+        *([] if not r.position_min else ["  " + _position_text()]),
         f"  tail max |error| (t >= {r.tail_start} s) {_fmt(r.tail_max_error)} rad   final |error| {_fmt(r.final_error)} rad",
         f"  {state}; simulated in {wall * 1e3:.2f} ms",
     ]

@@ -338,6 +338,43 @@ def with_robot_defaults(scenario: Scenario, robot) -> Scenario:
     return replace(scenario, **changes) if changes else scenario
 
 
+def shown_limits(scenario: Scenario, robot) -> tuple[Scenario, dict[str, str | None]]:
+    """The scenario with the velocity and position limits it leaves out taken from the robot
+    file (a URDF's velocity limits, a URDF's or MJCF's joint ranges when one is finite), so a
+    run reports them (``gainbench simulate``), and where each comes from: informational, for a
+    single run; a campaign requires only what its scenario states.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario as read (its "robot" values resolved).
+    robot : Robot
+        The robot.
+
+    Returns
+    -------
+    scenario : Scenario
+        With the robot's limits where it states none.
+    sources : dict
+        "velocity" and "position": "scenario", "robot" or None (no limits).
+    """
+    scenario = with_robot_defaults(scenario, robot)
+    changes: dict = {}
+    sources: dict[str, str | None] = {"velocity": "scenario", "position": "scenario"}
+    if scenario.velocity_limits is None:
+        velocity = getattr(robot, "velocity_limits", None)
+        sources["velocity"] = None if velocity is None else "robot"
+        if velocity is not None:
+            changes["velocity_limits"] = tuple(float(v) for v in velocity)
+    if scenario.position_limits is None:
+        position = tuple(getattr(robot, "position_limits", None) or ())
+        finite = any(math.isfinite(bound) for pair in position for bound in pair)
+        sources["position"] = "robot" if finite else None
+        if finite:
+            changes["position_limits"] = tuple((float(lo), float(hi)) for lo, hi in position)
+    return (replace(scenario, **changes) if changes else scenario), sources
+
+
 @dataclass(frozen=True)
 class LimitMiss:
     """A joint past its limit: ``joint`` counted from 0, the value it reached, the limit, and the
@@ -455,5 +492,5 @@ def initial_error(trajectory, scenario: Scenario, n: int) -> tuple[np.ndarray, n
 
 
 __all__ = ["MAX_STEPS", "SampledVelocity", "FROM_ROBOT", "Disturbance", "Sampling", "Noise", "Scenario",
-           "plant_friction", "with_robot_defaults", "LimitMiss", "limit_misses", "position_misses", "starting_state",
+           "plant_friction", "with_robot_defaults", "shown_limits", "LimitMiss", "limit_misses", "position_misses", "starting_state",
            "initial_error"]

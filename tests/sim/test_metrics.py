@@ -53,11 +53,15 @@ def test_selected_metrics_are_the_full_ones_with_fewer_states(paper_nonlinear, n
     assert part.max_error == pytest.approx(full.max_error, rel=1e-12)
     assert part.torque_limits_ok is full.torque_limits_ok is True
     # no IAE/ITAE states (2n fewer) and the C differs, so the cache keys differ
-    src_full = generate_source(paper_nonlinear.closed_loop().metrics_function())
+    src_all = generate_source(paper_nonlinear.closed_loop().metrics_function())
+    src_full = generate_source(replace(sim.loop, metrics=("ise", "iae", "itae", "peak", "tail")).metrics_function())
     src_part = generate_source(sim.loop.metrics_function())
     n = paper_nonlinear.robot.n
     assert _state_count(src_part) == _state_count(src_full) - 2 * n
     assert _state_count(generate_source(replace(sim.loop, metrics="ise").metrics_function())) == _state_count(src_full) - 4 * n
+    # the limits beyond torque: peak velocity (n), torque rate and the last applied torque (2n),
+    # position range and first excursion (2n + 2), and the position limits among the parameters (2n)
+    assert _state_count(src_all) == _state_count(src_full) + 7 * n + 2
     assert sim.library != nonlinear_sim.library
 
 

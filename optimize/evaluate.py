@@ -24,15 +24,17 @@ from ..design.gain_bounds import gain_bounds_population
 from ..design.model_bounds import model_bounds
 from ..sim.closed_loop import METRICS, ClosedLoop
 from ..sim.compile import use_cache_dir
-from ..sim.scenario import initial_error
+from ..sim.scenario import Scenario, initial_error, limit_misses, position_misses
 from ..sim.simulator import SimResult, Simulator
 from .spec import Campaign, FamilySearch, Objective, Study, parse_campaign
 
-__all__ = ["STATUSES", "NON_FINITE_VIOLATION", "Evaluation", "Evaluator", "judged", "objective_value",
-           "infeasible_reasons", "evaluate_chunk"]
+__all__ = ["STATUSES", "NON_FINITE_VIOLATION", "MOTION_CONSTRAINTS", "Evaluation", "Evaluator", "judged",
+           "objective_value", "motion_limit_metrics", "motion_violation", "infeasible_reasons", "evaluate_chunk"]
 
 STATUSES = ("ok", "diverged", "uncertified", "over_cap", "error")  # "error": stores written before 0.3 only
 NON_FINITE_VIOLATION = 1e6  # the violation of a candidate whose numbers are not finite: worse than any measured miss
+MOTION_CONSTRAINTS = ("velocity", "torque_rate", "position")
+"""The constraints of the limits beyond torque (``Scenario.required_limits``), by margin key."""
 
 
 @dataclass(frozen=True)
@@ -151,10 +153,114 @@ def _torque_violation(r: SimResult, allowed: tuple[float, ...] | None) -> float:
     return float(sum(max(0.0, peak / most - 1.0) for peak, most in zip(r.peak_torque, allowed)))
 
 
+def motion_limit_metrics(runs: list[SimResult], scenario: Scenario) -> dict:
+    """What a record stores of the limits beyond torque its scenario requires, over a
+    candidate's runs: the peaks per joint (the largest of the runs), the position range (the
+    widest), the earliest first excursion ([joint from 0, time s] or None) and the limits, as
+    flat lists of numbers (what the store keeps: the position limits as ``position_lower`` and
+    ``position_upper``).
+
+    Parameters
+    ----------
+    runs : list of SimResult
+        One candidate's runs.
+    scenario : Scenario
+        The study's scenario (its requirements).
+
+    Returns
+    -------
+    dict
+        Empty when the scenario requires none of these limits.
+    """
+    out: dict = {}
+    n = len(runs[0].final_state) // 2
+    if scenario.velocity_limits is not None:
+        out.update(peak_velocity=[max(r.peak_velocity[j] for r in runs) for j in range(n)],
+                   velocity_limits=list(scenario.velocity_limits))
+    if scenario.torque_rate_limit is not None:
+        out.update(peak_torque_rate=[max(r.peak_torque_rate[j] for r in runs) for j in range(n)],
+                   torque_rate_limit=list(scenario.torque_rate_limit))
+    if scenario.position_limits is not None:
+        firsts = [r.first_excursion for r in runs if r.first_excursion is not None]
+        out.update(position_min=[min(r.position_min[j] for r in runs) for j in range(n)],
+                   position_max=[max(r.position_max[j] for r in runs) for j in range(n)],
+                   position_lower=[lo for lo, _ in scenario.position_limits],
+                   position_upper=[hi for _, hi in scenario.position_limits],
+                   first_excursion=list(min(firsts, key=lambda f: f[1])) if firsts else None)
+    return out
+
+
+def _nan(values) -> list[float]:
+    """Stored values (None where not finite) as floats (NaN)."""
+    return [math.nan if v is None else float(v) for v in values]
+
+
+def motion_violation(metrics: dict) -> dict[str, float]:
+    """The relative miss of each limit beyond torque a record's ``metrics`` hold (0: held), summed
+    over joints as the torque's is: |q'_i| and the torque rate over their limits, a position
+    past a bound over the range's width (``sim.scenario.limit_misses``, ``position_misses``);
+    a value that is not finite is an infinite miss.
+
+    Parameters
+    ----------
+    metrics : dict
+        ``motion_limit_metrics`` of a candidate (or a stored record's metrics).
+
+    Returns
+    -------
+    dict
+        Constraint key (MOTION_CONSTRAINTS) -> violation, for the limits the metrics hold.
+    """
+    out = {}
+    if "velocity_limits" in metrics:
+        out["velocity"] = sum(m.relative for m in limit_misses(_nan(metrics["peak_velocity"]), metrics["velocity_limits"]))
+    if "torque_rate_limit" in metrics:
+        out["torque_rate"] = sum(m.relative for m in limit_misses(_nan(metrics["peak_torque_rate"]),
+                                                                  metrics["torque_rate_limit"]))
+    if "position_lower" in metrics:
+        limits = _position_limits(metrics)
+        out["position"] = sum(m.relative for m in position_misses(_nan(metrics["position_min"]),
+                                                                  _nan(metrics["position_max"]), limits))
+    return out
+
+
+def _position_limits(metrics: dict) -> list[tuple[float, float]]:
+    """The stored (lower, upper) pairs: None is an infinite bound (JSON has no infinity)."""
+    return [(-math.inf if lo is None else float(lo), math.inf if hi is None else float(hi))
+            for lo, hi in zip(metrics["position_lower"], metrics["position_upper"])]
+
+
+def _motion_reasons(metrics: dict) -> list[str]:
+    """Each joint past a limit beyond torque, in words."""
+    out = []
+    for key, unit, word in (("velocity", "rad/s", "velocity"), ("torque_rate", "N m/s", "torque rate")):
+        limits = metrics.get("velocity_limits" if key == "velocity" else "torque_rate_limit")
+        if limits is None:
+            continue
+        peaks = metrics["peak_velocity" if key == "velocity" else "peak_torque_rate"]
+        for m in limit_misses(_nan(peaks), limits):
+            out.append(f"joint {m.joint + 1} {word} unknown (not finite)" if math.isnan(m.value) else
+                       f"joint {m.joint + 1} {word} {m.value:.4g} {unit} > {m.limit:.4g} {unit} by "
+                       f"{m.relative * 100:.3g} %")
+    if "position_lower" in metrics:
+        limits = _position_limits(metrics)
+        first = metrics.get("first_excursion")
+        for m in position_misses(_nan(metrics["position_min"]), _nan(metrics["position_max"]), limits):
+            if math.isnan(m.value):
+                out.append(f"joint {m.joint + 1} position unknown (not finite)")
+                continue
+            side = "<" if m.value < m.limit else ">"
+            when = (f", first out of its limits at t = {first[1]:.4g} s" if first and first[0] == m.joint else "")
+            out.append(f"joint {m.joint + 1} position {m.value:.4g} rad {side} {m.limit:.4g} rad by "
+                       f"{m.relative * 100:.3g} % of its range{when}")
+    return out
+
+
 def infeasible_reasons(record: Evaluation) -> tuple[str, ...]:
     """Why a judged candidate is not feasible, in words: each joint over its allowed torque (its
-    peak, the torque allowed and the limit it comes from, and by how much), each failing
-    certificate condition or requirement, each cap exceeded, a diverged run.
+    peak, the torque allowed and the limit it comes from, and by how much), each joint past its
+    velocity, torque-rate or position limits ("joint 2 velocity 3.1 rad/s > 2.175 rad/s by
+    42 %"), each failing certificate condition or requirement, each cap exceeded, a diverged run.
 
     Parameters
     ----------
@@ -184,8 +290,10 @@ def infeasible_reasons(record: Evaluation) -> tuple[str, ...]:
                     f" (the limit {limit:.6g} N m less its {-share * 100:.3g} % torque_margin)")
                 out.append(f"joint {joint}: peak torque {peak:.6g} N m over the {most:.6g} N m allowed{rule} "
                            f"by {peak - most:.3g} N m ({(peak / most - 1) * 100:.3g} %)")
+    out += _motion_reasons(record.metrics)
     for key, margin in record.constraints.items():
-        if key in ("torque", "scope", "rate_mu", "radius_r") or not isinstance(margin, (int, float)) or margin >= 0:
+        if (key in ("torque", "scope", "rate_mu", "radius_r", *MOTION_CONSTRAINTS) or not isinstance(margin, (int, float))
+                or margin >= 0):
             continue
         label = {"kp_cap": "over the k_p cap", "kd_cap": "over the k_d cap",
                  "requirement": "below the required certificate quality"}.get(key, f"condition {key} fails")
@@ -222,10 +330,11 @@ class Evaluator:
     @property
     def metrics(self) -> tuple[str, ...]:
         """What the compiled loop must integrate: the objective's metrics, the torque peaks (a
-        constraint) and the tail error (every record shows it); an ISE campaign needs no IAE or
-        ITAE states."""
+        constraint), the tail error (every record shows it) and the limits beyond torque the
+        scenario requires; an ISE campaign needs no IAE or ITAE states, nor any of those limits
+        when it requires none."""
         keys = set(self.objective.weights) if self.objective.kind == "weighted" else {self.objective.kind}
-        return tuple(m for m in METRICS if m in keys | {"peak", "tail"})
+        return tuple(m for m in METRICS if m in keys | {"peak", "tail", *self.study.scenario.required_limits()})
 
     @cached_property
     def simulator(self) -> Simulator:
@@ -310,14 +419,18 @@ class Evaluator:
                            "initial_torque": list(worst.initial_torque), "payloads": list(self.payloads),
                            **({"torque_allowed": list(self.allowed_torque),
                                "torque_limits": list(self.study.scenario.torque_limits)} if self.allowed_torque else {}),
-                           "noise_seeds": [s for s in self.noise_seeds if s is not None]}
+                           "noise_seeds": [s for s in self.noise_seeds if s is not None],
+                           **motion_limit_metrics(runs, self.study.scenario)}
                 torque = max(_torque_violation(r, self.allowed_torque) for r in runs)
                 margins["torque"] = -torque
-                if any(r.diverged for r in runs) or not math.isfinite(torque):
-                    status, violation = "diverged", max(torque, 1.0) if math.isfinite(torque) else 1.0
+                motion = motion_violation(metrics)
+                margins.update({key: -miss for key, miss in motion.items()})
+                total = torque + sum(motion.values())
+                if any(r.diverged for r in runs) or not math.isfinite(total):
+                    status, violation = "diverged", max(total, 1.0) if math.isfinite(total) else 1.0
                 else:
                     objective = objective_value(self.objective, runs)
-                    violation = torque
+                    violation = total
             records.append(judged(theta, objective, violation, status, margins, metrics, per))
         return records
 

@@ -13,12 +13,12 @@ from ..design.files import CertificateSpec, Design
 from ..optimize.certificates import REPORT_MODES, mode_certificates, report_modes
 from ..sim.closed_loop import ClosedLoop
 from ..sim.robot import RobotSpec
-from ..sim.scenario import Scenario
+from ..sim.scenario import Scenario, limit_misses, shown_limits
 from ..sim.simulator import SimResult, Simulator, TimeSeries
 from ..sim.trajectory import Trajectory
 
-__all__ = ["BAND", "COMPARISON_COLUMNS", "DesignView", "Views", "comparison_rows", "comparison_cells", "json_ready",
-           "format_table", "finite", "fmt"]
+__all__ = ["BAND", "COMPARISON_COLUMNS", "LIMIT_COLUMNS", "LIMIT_DASHES", "DesignView", "Views", "comparison_rows",
+           "comparison_cells", "motion_limit_cells", "motion_limit_notes", "json_ready", "format_table", "finite", "fmt"]
 
 BAND = 0.01  # rad: the band whose entry time the comparison reports
 
@@ -37,6 +37,7 @@ class DesignView:
     certificates: dict = field(default_factory=dict)  # mode -> certificate record (to_dict), the spec's first
     sweep: dict = field(default_factory=dict)  # payloads, ise, tail, peak (payloads x joints)
     primary_mode: str | None = None  # the bounds mode of the [certificate] table: the verdict that counts
+    limit_sources: dict = field(default_factory=dict)  # velocity / position limits: "scenario", "robot" or None
 
     @property
     def certificate(self) -> dict | None:
@@ -84,10 +85,12 @@ class Views:
         self.robot, self.trajectory, self.scenario = robot, trajectory, scenario
         self.certificate, self.modes = certificate, modes
         self._simulators: dict[str, Simulator] = {}
+        # the runs report the robot file's velocity and position limits too (shown, not required)
+        self._shown, self.limit_sources = shown_limits(scenario, robot)
 
     def simulator(self, family: GainFamily) -> Simulator:
         if family.name not in self._simulators:
-            self._simulators[family.name] = Simulator(ClosedLoop(self.robot, self.trajectory, family, self.scenario))
+            self._simulators[family.name] = Simulator(ClosedLoop(self.robot, self.trajectory, family, self._shown))
         return self._simulators[family.name]
 
     def view(self, label: str, family: GainFamily, theta, sweep_points: int = 11,
@@ -118,7 +121,8 @@ class Views:
         sweep = {"payloads": payloads, "ise": np.array([r.ise for r in runs]),
                  "tail": np.array([max(r.tail_max_error) for r in runs]),
                  "peak": np.array([r.peak_torque for r in runs])}
-        return DesignView(label, family, theta, ts, ts.result, _settle_time(ts), certificates, sweep, primary)
+        return DesignView(label, family, theta, ts, ts.result, _settle_time(ts), certificates, sweep, primary,
+                          dict(self.limit_sources))
 
 
 def _ultimate_cell(sdp: dict | None) -> str:
@@ -128,7 +132,8 @@ def _ultimate_cell(sdp: dict | None) -> str:
 
 def comparison_rows(views: list[DesignView]) -> list[dict]:
     """ISE, IAE, peak torque per joint, tail error, time into the band, the certificate's verdict,
-    rate and radius: one dict per design.
+    rate and radius, and the limits beyond torque (peak velocity, peak torque rate, position
+    range and first excursion, with whether their limits held): one dict per design.
 
     Parameters
     ----------
@@ -150,6 +155,11 @@ def comparison_rows(views: list[DesignView]) -> list[dict]:
             "verdict": v.verdict, "diverged": r.diverged,
             "mu": _rate(v.certificate), "r": _radius(v.certificate),
             "ultimate_bound": v.certificate.get("ultimate_bound") if v.certificate else None,
+            "peak_velocity": list(r.peak_velocity), "velocity_limits_ok": r.velocity_limits_ok,
+            "peak_torque_rate": list(r.peak_torque_rate), "torque_rate_ok": r.torque_rate_ok,
+            "position_min": list(r.position_min), "position_max": list(r.position_max),
+            "position_limits_ok": r.position_limits_ok,
+            "first_excursion": None if r.first_excursion is None else list(r.first_excursion),
         })
     return rows
 
@@ -292,3 +302,93 @@ def comparison_cells(rows: list[dict], family: bool = False) -> tuple[list[str],
             cell.insert(1, r["family"])
         cells.append(cell)
     return columns, cells
+
+
+LIMIT_COLUMNS = ("design", "peak |q'_i| [rad/s]", "velocity limits", "peak torque rate [N m/s]", "torque rate limit",
+                 "range of q_i [rad]", "position limits")
+"""The columns of the limits beyond torque (``motion_limit_cells``)."""
+LIMIT_DASHES = {"velocity limits": "no velocity limits (none in the scenario nor in the robot file)",
+                "torque rate limit": "no torque-rate limit in the scenario",
+                "position limits": "no position limits (none in the scenario nor in the robot file)"}
+"""What a "-" cell of those columns means."""
+
+
+def _held(ok: bool | None, misses) -> str:
+    if ok is None:
+        return "-"
+    if ok:
+        return "held"
+    worst = max(misses, key=lambda m: m.relative, default=None)
+    return "EXCEEDED" + ("" if worst is None else f" (joint {worst.joint + 1}: +{worst.relative * 100:.3g} %)")
+
+
+def _position_held(r: SimResult) -> str:
+    if r.position_limits_ok is None:
+        return "-"
+    if r.position_limits_ok:
+        return "held"
+    if r.first_excursion is None:
+        return "EXCEEDED"
+    return f"EXCEEDED (joint {r.first_excursion[0] + 1} first, t = {r.first_excursion[1]:.3g} s)"
+
+
+def motion_limit_cells(views: list[DesignView]) -> tuple[list[str], list[list[str]]] | None:
+    """The limits beyond torque of every design's run: peak |q'_i| and peak torque rate per
+    joint, each joint's position range, and whether each limit held (the first excursion out
+    of the position limits); None when no design has any such limit (the scenario states none
+    and the robot file has none).
+
+    Parameters
+    ----------
+    views : list of DesignView
+        The designs, in the order of the rows.
+
+    Returns
+    -------
+    tuple of (list of str, list of list of str) or None
+        The column headers (LIMIT_COLUMNS) and one row of cells per design.
+    """
+    results = [v.result for v in views]
+    if not any(r.velocity_limits or r.torque_rate_limit or r.position_limits for r in results):
+        return None
+    cells = []
+    for v, r in zip(views, results):
+        ranges = ", ".join(f"[{lo:.3g}, {hi:.3g}]" for lo, hi in zip(r.position_min, r.position_max))
+        cells.append([v.label, ", ".join(f"{x:.3g}" for x in r.peak_velocity),
+                      _held(r.velocity_limits_ok, limit_misses(r.peak_velocity, r.velocity_limits)),
+                      ", ".join(f"{x:.4g}" for x in r.peak_torque_rate),
+                      _held(r.torque_rate_ok, limit_misses(r.peak_torque_rate, r.torque_rate_limit)),
+                      ranges, _position_held(r)])
+    return list(LIMIT_COLUMNS), cells
+
+
+def motion_limit_notes(views: list[DesignView]) -> list[str]:
+    """The limits the table of ``motion_limit_cells`` holds the runs to, and where they come from.
+
+    Parameters
+    ----------
+    views : list of DesignView
+        The designs (their runs carry the limits; the first view's sources are shown).
+
+    Returns
+    -------
+    list of str
+        One line per kind of limit there is, then how the quantities are measured.
+    """
+    if not views:
+        return []
+    r, sources = views[0].result, views[0].limit_sources
+    def whose(kind: str) -> str:
+        return " (the robot file's: shown, not required)" if sources.get(kind) == "robot" else " (required)"
+    lines = []
+    if r.velocity_limits:
+        lines.append(f"velocity limits {', '.join(f'{x:.4g}' for x in r.velocity_limits)} rad/s{whose('velocity')}")
+    if r.torque_rate_limit:
+        lines.append(f"torque-rate limit {', '.join(f'{x:.4g}' for x in r.torque_rate_limit)} N m/s (required)")
+    if r.position_limits:
+        pairs = ", ".join(f"[{lo:.4g}, {hi:.4g}]" for lo, hi in r.position_limits)
+        lines.append(f"position limits {pairs} rad{whose('position')}")
+    lines.append("measured at every step and at t = 0; torque rate: the change of the applied torque between "
+                 "consecutive steps (control periods) over the step; EXCEEDED: the joint furthest past its limit and "
+                 "by how much, or the joint that left its position limits first and when.")
+    return lines

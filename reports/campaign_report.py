@@ -23,7 +23,8 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from ..design.describe import ultimate_cells
-from .analysis import DesignView, Views, comparison_cells, comparison_rows, finite, fmt
+from .analysis import (LIMIT_DASHES, DesignView, Views, comparison_cells, comparison_rows, finite, fmt,
+                       motion_limit_cells, motion_limit_notes)
 from .figures import (convergence_figure, figure1, pareto_figure, rate_sweep_figure, robustness_figure,
                       role_colours, sdp_bounds)
 from .layout import (A4, Flow, Page, Section, baselines_phrase, best_label,
@@ -263,7 +264,8 @@ def _setup_blocks(data: CampaignResult) -> list[tuple[str, list[str]]]:
         ("Trajectory", traj_lines),
         ("Scenario", [f"horizon {sc.horizon} s, RK4 step {sc.dt} s, start q0 = {list(sc.q0 or [0.0] * robot.n)} rad at rest",
                       f"{_torque_limit_text(sc, robot)} (tolerance {sc.torque_tolerance * 100:g} %), "
-                      f"saturation {'on' if sc.saturate else 'off'}, tail window from {sc.tail_time} s"]),
+                      f"saturation {'on' if sc.saturate else 'off'}, tail window from {sc.tail_time} s",
+                      *_motion_limit_lines(sc)]),
         ("Operating region and bounds", [f"|q~_i| <= {list(cert.region.error)} rad, |q~'_i| <= "
                                          f"{list(cert.region.velocity_error)} rad/s; bounds mode {cert.mode}"]),
         ("Objective and search", [f"minimise {objective}",
@@ -311,6 +313,19 @@ def _robot_lines(robot) -> list[str]:
         lines.append(f"  friction: viscous {list(robot.friction.viscous)}, Coulomb {list(robot.friction.coulomb)}")
     if robot.armature is not None:
         lines.append(armature_line(robot.armature))
+    return lines
+
+
+def _motion_limit_lines(scenario) -> list[str]:
+    """The limits beyond torque the campaign requires (its searched designs must hold them)."""
+    lines = []
+    if scenario.velocity_limits is not None:
+        lines.append(f"required velocity limits {list(scenario.velocity_limits)} rad/s")
+    if scenario.torque_rate_limit is not None:
+        lines.append(f"required torque-rate limit {list(scenario.torque_rate_limit)} N m/s")
+    if scenario.position_limits is not None:
+        lines.append("required position limits " + ", ".join(f"[{lo:.4g}, {hi:.4g}]" for lo, hi in scenario.position_limits)
+                     + " rad")
     return lines
 
 
@@ -403,7 +418,8 @@ def _certificates_page(data: CampaignResult, views: Sequence[DesignView], first:
     title = f"Theorem 1 certificates of the best designs{others}, and their runs"
     if first:
         title = f"Best gains, certificates and runs of the best designs{others}"
-    return section_pages("certificates", title, [*first, _certificate_section(views), _comparison_section(views)])
+    return section_pages("certificates", title, [*first, _certificate_section(views), _comparison_section(views),
+                                                 *_limits_section(views)])
 
 
 def _certificate_section(views: Sequence[DesignView]) -> Section:
@@ -437,6 +453,16 @@ def _comparison_section(views: Sequence[DesignView]) -> Section:
     return section("Runs on the study's scenario", columns, cells, dashes=COMPARISON_DASHES,
                    notes=["tail max |error|: the largest |q~_i| over the tail window (an estimate of the ultimate "
                           "bound); into the band: when |q~_i| enters it for good ('never': not within the horizon)."])
+
+
+def _limits_section(views: Sequence[DesignView]) -> list[Section]:
+    """The limits beyond torque of the runs (peak velocity, torque rate, position range), when
+    the scenario states them or the robot file has them."""
+    table = motion_limit_cells(list(views))
+    if table is None:
+        return []
+    return [section("Limits beyond torque on the study's scenario", *table, notes=motion_limit_notes(list(views)),
+                    dashes=LIMIT_DASHES)]
 
 
 def _certificate_rows(views: Sequence[DesignView]) -> list[list[str]]:

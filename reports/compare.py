@@ -11,7 +11,8 @@ from ..optimize.results import exported_certificates
 from ..optimize.tradeoffs import Axis, FamilyTradeoffs, Standing, axis_rows, compare_standings, tradeoff_lines
 from ..sim.errors import ConfigError, EnvironmentFault
 
-from .analysis import DesignView, Views, comparison_cells, comparison_rows, format_table
+from .analysis import (DesignView, Views, comparison_cells, comparison_rows, format_table, motion_limit_cells,
+                       motion_limit_notes)
 
 __all__ = ["COLUMNS", "STUDY_TABLES", "compare_designs", "compare_views", "design_roles", "comparison_pages",
            "row_standing", "against_first", "comparison_text"]
@@ -247,6 +248,13 @@ def comparison_pages(views: list[DesignView], rows: list[dict], first: Design, p
     flow.table(columns, cells, keep_with=sum(flow.height_of(n, gap=4.0) for n in notes))
     for note in notes:
         flow.text(note, gap=4.0)
+    limits_table = motion_limit_cells(views)
+    if limits_table is not None:
+        limit_notes = motion_limit_notes(views)
+        flow.heading("Limits beyond torque")
+        flow.table(*limits_table, keep_with=sum(flow.height_of(n, gap=4.0) for n in limit_notes))
+        for note in limit_notes:
+            flow.text(note, gap=4.0)
     versus = [[row["design"], *cells] for row in rows if row.get("against") for cells in axis_rows(_tradeoffs(row))]
     if versus:
         legend = ("Lower is better on every axis but mu (higher) and the verdict (proved > conditional > failed); tail "

@@ -371,6 +371,13 @@ class NoiseTable(Strict):
         return Noise(vec(self.position_std), vec(self.velocity_std), self.seed)
 
 
+def _or_robot(kind):
+    """``kind`` or the string "robot" (the robot file's limits): a string is read as the latter,
+    so a bad list is reported entry by entry and a bad string as not "robot"."""
+    return Annotated[Union[Annotated[Literal["robot"], Tag("robot")], Annotated[kind, Tag("value")]],
+                     Discriminator(lambda v: "robot" if isinstance(v, str) else "value")]
+
+
 MOTION_LIMIT_KEYS = ("velocity_limits", "torque_rate_limit", "position_limits")
 """[scenario] keys of the limits beyond torque: left out of a table's data when absent, so a file
 without them means (and hashes: a campaign's config_hash) what it did before they existed."""
@@ -398,13 +405,13 @@ class ScenarioTable(Strict):
     sampling: SamplingTable | None = None
     noise: NoiseTable | None = None
     friction: FrictionTable | None = Field(None, description="the plant's friction, replacing the robot's")
-    velocity_limits: Literal["robot"] | list[Positive] | None = Field(
+    velocity_limits: _or_robot(list[Positive]) | None = Field(
         None, description='rad/s per joint, or "robot": the URDF\'s joint velocity limits; a run whose |q\'_i| passes '
         "one at a step breaks it (a campaign's candidate is then infeasible); default none")
     torque_rate_limit: list[Positive] | None = Field(
         None, description="N m/s per joint: the largest change of the applied torque between consecutive steps (control "
         "periods) over the step (libfranka: 1000); default none")
-    position_limits: Literal["robot"] | list[Pair] | None = Field(
+    position_limits: _or_robot(list[Pair]) | None = Field(
         None, description='[lower, upper] rad per joint, or "robot": the URDF\'s or MJCF\'s joint ranges (infinite '
         "for a continuous joint); a run whose q_i leaves them at a step breaks them; default none")
 

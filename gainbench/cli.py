@@ -371,7 +371,7 @@ def _summary(name: str, family: str, r, wall: float, tail_tolerance: float | Non
         return text + f", limits {_fmt(limits)} {unit}: " + verdict(ok, limit_misses(peaks, limits), unit, source)
 
     def _position_text() -> str:
-        ranges = ", ".join(f"[{lo:.4g}, {hi:.4g}]" for lo, hi in zip(r.position_min, r.position_max))
+        ranges = ", ".join(f"[{lo + 0.0:.4g}, {hi + 0.0:.4g}]" for lo, hi in zip(r.position_min, r.position_max))
         text = f"position range {ranges} rad"
         if r.position_limits is None:
             return text + " (no limits)"

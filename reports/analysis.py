@@ -353,7 +353,7 @@ def motion_limit_cells(views: list[DesignView]) -> tuple[list[str], list[list[st
         return None
     cells = []
     for v, r in zip(views, results):
-        ranges = ", ".join(f"[{lo:.3g}, {hi:.3g}]" for lo, hi in zip(r.position_min, r.position_max))
+        ranges = ", ".join(f"[{lo + 0.0:.3g}, {hi + 0.0:.3g}]" for lo, hi in zip(r.position_min, r.position_max))
         cells.append([v.label, ", ".join(f"{x:.3g}" for x in r.peak_velocity),
                       _held(r.velocity_limits_ok, limit_misses(r.peak_velocity, r.velocity_limits)),
                       ", ".join(f"{x:.4g}" for x in r.peak_torque_rate),
@@ -373,22 +373,23 @@ def motion_limit_notes(views: list[DesignView]) -> list[str]:
     Returns
     -------
     list of str
-        One line per kind of limit there is, then how the quantities are measured.
+        The limits there are (one line), then how the quantities are measured.
     """
     if not views:
         return []
     r, sources = views[0].result, views[0].limit_sources
     def whose(kind: str) -> str:
         return " (the robot file's: shown, not required)" if sources.get(kind) == "robot" else " (required)"
-    lines = []
+    kinds = []
     if r.velocity_limits:
-        lines.append(f"velocity limits {', '.join(f'{x:.4g}' for x in r.velocity_limits)} rad/s{whose('velocity')}")
+        kinds.append(f"velocity {', '.join(f'{x:.4g}' for x in r.velocity_limits)} rad/s{whose('velocity')}")
     if r.torque_rate_limit:
-        lines.append(f"torque-rate limit {', '.join(f'{x:.4g}' for x in r.torque_rate_limit)} N m/s (required)")
+        kinds.append(f"torque rate {', '.join(f'{x:.4g}' for x in r.torque_rate_limit)} N m/s (required)")
     if r.position_limits:
         pairs = ", ".join(f"[{lo:.4g}, {hi:.4g}]" for lo, hi in r.position_limits)
-        lines.append(f"position limits {pairs} rad{whose('position')}")
-    lines.append("measured at every step and at t = 0; torque rate: the change of the applied torque between "
-                 "consecutive steps (control periods) over the step; EXCEEDED: the joint furthest past its limit and "
-                 "by how much, or the joint that left its position limits first and when.")
+        kinds.append(f"position {pairs} rad{whose('position')}")
+    lines = ["limits: " + "; ".join(kinds) + "."]
+    lines.append("measured at every step (control period) and at t = 0; torque rate: the change of the applied "
+                 "torque between consecutive commands over the step; EXCEEDED: the joint furthest past its limit "
+                 "and by how much, or the joint that left its position limits first and when.")
     return lines

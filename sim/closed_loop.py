@@ -402,7 +402,8 @@ def first_excursion(first, q, t, lower, upper):
     return ca.vertcat(ca.if_else(fresh, joint, first[0]), ca.if_else(fresh, t, first[1]))
 
 
-def advance_state(lay: Layout, z, y_next, u, abs_e, t_next, h: float, live, extras=None, u_applied=None):
+def advance_state(lay: Layout, z, y_next, u, abs_e, t_next, h: float, live, extras=None, u_applied=None,
+                  first_command: int = 0):
     """z after one step (or control period) of length h ending at t_next: the one place where
     the running metrics are updated.
 
@@ -414,9 +415,12 @@ def advance_state(lay: Layout, z, y_next, u, abs_e, t_next, h: float, live, extr
     parameters ``position_lower`` / ``position_upper``). The torque rate is that of
     ``u_applied``, the torque sent to the robot (after clipping when the scenario saturates):
     |u_i(t_k) - u_i(t_(k-1))| / h between consecutive steps (control periods of the sampled
-    loop, h its period), from the second on, since a robot checks the commands it receives
-    against their predecessor (libfranka rejects a change faster than 1000 N m/s per joint);
-    the last torque of a run is that of its last step (none is sent at the horizon).
+    loop, h its period) from the controller's first command on (step ``first_command``: 1 for
+    a loop with a one-sample delay, whose actuator holds zero before it; the zero is no
+    command, and neither is whatever the robot held before t = 0), since a robot checks each
+    command it receives against the one before (libfranka rejects a change faster than
+    1000 N m/s per joint); the last torque of a run is that of its last step (none is sent at
+    the horizon).
 
     Parameters
     ----------
@@ -440,6 +444,8 @@ def advance_state(lay: Layout, z, y_next, u, abs_e, t_next, h: float, live, extr
         The sampled-data loop's extra states after the step.
     u_applied : casadi.MX or None
         The torque applied during the step (N m); needed when the torque rate is computed.
+    first_command : int
+        The step (period) whose torque is the controller's first command.
 
     Returns
     -------
@@ -459,8 +465,8 @@ def advance_state(lay: Layout, z, y_next, u, abs_e, t_next, h: float, live, extr
     if "velocity" in st:
         values["velocity"] = running_max(z[st["velocity"]], ca.fabs(v))
     if "torque_rate" in st:
-        # the first step has no predecessor: a factor 0, not a branch
-        rate = (z[st["k"]] >= 1) * ca.fabs(u_applied - z[st["u_prev"]]) / h
+        # the first command has no predecessor: a factor 0, not a branch
+        rate = (z[st["k"]] >= first_command + 1) * ca.fabs(u_applied - z[st["u_prev"]]) / h
         values.update(torque_rate=running_max(z[st["torque_rate"]], rate), u_prev=u_applied)
     if "q_min" in st:
         excursion = first_excursion(z[st["excursion"]], q, t_next, lay.param(z, "position_lower"),

@@ -148,7 +148,7 @@ class SampledLoop:
         abs_e = ca.fabs(self.loop.trajectory.function(t + Ts)[0] - y[0:n])
         live = is_running(lay, z, sc.divergence_limit)
         return advance_state(lay, z, y, u_cmd, abs_e, t + Ts, Ts, live, extras=ca.vertcat(u_k, q_meas),
-                             u_applied=self._applied(z, u_cmd))
+                             u_applied=self._applied(z, u_cmd), first_command=int(sc.sampling.delay))
 
     def _series_out(self, z, t, u_cmd, u_applied):
         n = self.n

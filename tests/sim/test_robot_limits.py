@@ -34,9 +34,10 @@ def _close(got, want, tol=1e-12):
     np.testing.assert_allclose(np.asarray(got, float), np.asarray(want, float), rtol=tol, atol=tol)
 
 
-def _recomputed(ts, step: float, limits) -> dict:
-    """The limits' quantities from the time series (what each step saw, and the horizon)."""
-    q, v, u = ts.q, ts.v, ts.u_applied
+def _recomputed(ts, step: float, limits, first_command: int = 0) -> dict:
+    """The limits' quantities from the time series (what each step saw, and the horizon); the
+    torque rate from the controller's first command (row ``first_command``) on."""
+    q, v, u = ts.q, ts.v, ts.u_applied[first_command:]
     outside = (q < np.array([lo for lo, _ in limits])) | (q > np.array([hi for _, hi in limits]))
     rows = np.nonzero(outside.any(axis=1))[0]
     first = None
@@ -80,7 +81,9 @@ def test_the_sampled_loop_measures_at_its_control_periods(design, delay):
     sc = replace(design.scenario, **SHORT, sampling=Sampling(250.0, delay=delay), position_limits=POSITION)
     ts = Simulator(design.closed_loop(sc)).series(design.theta)
     assert len(ts.t) == sc.periods + 1
-    _check(ts.result, _recomputed(ts, 1.0 / 250.0, POSITION))
+    _check(ts.result, _recomputed(ts, 1.0 / 250.0, POSITION, first_command=int(delay)))
+    if delay:  # the actuator holds zero in the first period: the step to the first command is no rate
+        assert np.all(ts.u_applied[0] == 0) and ts.result.peak_torque_rate[0] < np.abs(ts.u_applied[1]).max() * 250.0
 
 
 def test_a_chunked_run_measures_what_one_call_does(design):

@@ -433,9 +433,11 @@ class ScenarioTable(Strict):
         if position is not None and position != FROM_ROBOT:
             position = tuple((float(lo), float(hi)) for lo, hi in position)
         velocity = self.velocity_limits if self.velocity_limits == FROM_ROBOT else vec(self.velocity_limits)
+        # the effort limits before the Scenario checks ``saturate`` against them
+        limits = vec(self.torque_limits) if self.torque_limits is not None or robot is None else robot.effort_limits
         scenario = Scenario(
             horizon=self.horizon, dt=self.dt, q0=vec(self.q0), v0=vec(self.v0), payload=self.payload,
-            payload_nominal=self.payload_nominal, torque_limits=vec(self.torque_limits),
+            payload_nominal=self.payload_nominal, torque_limits=limits,
             torque_tolerance=self.torque_tolerance, torque_margin=self.torque_margin, saturate=self.saturate, tail_start=self.tail_start,
             disturbance=self.disturbance.build(n) if self.disturbance else None,
             divergence_limit=self.divergence_limit, sampling=self.sampling.build() if self.sampling else None,

@@ -370,7 +370,7 @@ def _summary(name: str, family: str, r, wall: float, tail_tolerance: float | Non
             return text + " (no limits)"
         return text + f", limits {_fmt(limits)} {unit}: " + verdict(ok, limit_misses(peaks, limits), unit, source)
 
-    def _position_text() -> str:
+    def position() -> str:
         ranges = ", ".join(f"[{lo + 0.0:.4g}, {hi + 0.0:.4g}]" for lo, hi in zip(r.position_min, r.position_max))
         text = f"position range {ranges} rad"
         if r.position_limits is None:
@@ -404,7 +404,7 @@ def _summary(name: str, family: str, r, wall: float, tail_tolerance: float | Non
             "  " + motion("peak velocity", r.peak_velocity, r.velocity_limits, r.velocity_limits_ok, "rad/s",
                           (sources or {}).get("velocity")) + "   "
             + motion("peak torque rate", r.peak_torque_rate, r.torque_rate_limit, r.torque_rate_ok, "N m/s", None)]),
-        *([] if not r.position_min else ["  " + _position_text()]),
+        *([] if not r.position_min else ["  " + position()]),
         f"  tail max |error| (t >= {r.tail_start} s) {_fmt(r.tail_max_error)} rad   final |error| {_fmt(r.final_error)} rad",
         f"  {state}; simulated in {wall * 1e3:.2f} ms",
     ]

@@ -12,17 +12,18 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
+from ..sim.scenario import shown_limits
 from ..sim.version import GAINBENCH_VERSION
 from .certificate import Certificate
 from .controller_c import HEADER_NAME, SOURCE_NAME
 from .describe import ultimate_lines
 from .files import Design
 
-__all__ = ["MANIFEST_NAME", "ROS2_PARAMS_NAME", "MANIFEST_FORMAT", "CertificateSummary", "certificate_summary",
+__all__ = ["MANIFEST_NAME", "ROS2_PARAMS_NAME", "MANIFEST_FORMAT", "CertificateSummary", "certificate_summary", "joint_names",
            "manifest", "ros2_params"]
 
 MANIFEST_NAME = "manifest.json"
@@ -49,6 +50,24 @@ class CertificateSummary:
                 "sdp_position_bound_rad": None if self.sdp_position_bound is None else list(self.sdp_position_bound),
                 "sdp_set_holds_initial_error": self.sdp_set_holds_initial_error, "bounds_mode": self.bounds_mode,
                 "payload_interval_kg": list(self.payload_interval), "note": self.note}
+
+
+def joint_names(robot) -> tuple[str, ...]:
+    """The joints' names in the order of the C arrays: a robot file's, else joint1, joint2, ...
+    (a planar arm's data names none).
+
+    Parameters
+    ----------
+    robot : sim.robot.Robot
+        The robot.
+
+    Returns
+    -------
+    tuple of str
+        One name per joint.
+    """
+    names = getattr(robot, "joints", None)
+    return tuple(names) if names else tuple(f"joint{i + 1}" for i in range(robot.n))
 
 
 def _finite(value: float) -> float | None:
@@ -85,10 +104,6 @@ def certificate_summary(cert: Certificate | None, payload_interval: tuple[float,
                  "the SDP ultimate bound was not computed"))
 
 
-def _limit_list(values: Sequence[float] | None) -> list[float | None] | None:
-    return None if values is None else [_finite(v) for v in values]
-
-
 def manifest(design: Design, design_file: str, sha256: str, summary: CertificateSummary,
              ros2: bool) -> dict[str, Any]:
     """The manifest of one exported controller (JSON-ready: no NaN or infinity, null instead).
@@ -111,19 +126,31 @@ def manifest(design: Design, design_file: str, sha256: str, summary: Certificate
     dict
         The manifest.
     """
-    scenario, robot = design.closed_loop().scenario, design.robot  # the closed loop fills in the robot's limits
+    robot = design.robot
+    scenario, sources = shown_limits(design.scenario, robot)  # required ones, else the robot file's (shown)
     n = robot.n
-    velocity = getattr(robot, "velocity_limits", None)
-    positions = getattr(robot, "position_limits", ()) or ()
     sampling = scenario.sampling
     rate = sampling.rate if sampling is not None else 1.0 / scenario.dt
+    positions = scenario.position_limits or ((-math.inf, math.inf),) * n
     joints = []
-    for i, name in enumerate(robot.joints):
-        low, high = positions[i] if i < len(positions) else (-math.inf, math.inf)
+    for i, name in enumerate(joint_names(robot)):
         joints.append({"index": i, "name": name,
                        "torque_limit_nm": None if scenario.torque_limits is None else scenario.torque_limits[i],
-                       "velocity_limit_rad_s": None if velocity is None else _finite(velocity[i]),
-                       "position_limits_rad": [_finite(low), _finite(high)]})
+                       "velocity_limit_rad_s": (None if scenario.velocity_limits is None
+                                                else _finite(scenario.velocity_limits[i])),
+                       "torque_rate_limit_nm_s": (None if scenario.torque_rate_limit is None
+                                                  else scenario.torque_rate_limit[i]),
+                       "position_limits_rad": [_finite(positions[i][0]), _finite(positions[i][1])]})
+    required = set(design.scenario.required_limits())
+    limits = {"torque": "scenario" if design.scenario.torque_limits is not None else
+              ("robot" if scenario.torque_limits is not None else None),
+              "torque_held_as": ("clipped by gb_torque (the design saturates)" if scenario.saturate else
+                                 "not clipped by gb_torque (the design does not saturate)"),
+              **{f"{kind}_from": sources[kind] for kind in ("velocity", "position")},
+              "torque_rate_from": "scenario" if scenario.torque_rate_limit is not None else None,
+              "required_in_the_design": sorted(required),
+              "note": "limits from the robot file are shown, not required by the design; gb_torque enforces "
+                      "none but torque (and that only when the design saturates)"}
     return {
         "format": MANIFEST_FORMAT,
         "gainbench_version": GAINBENCH_VERSION,
@@ -149,6 +176,7 @@ def manifest(design: Design, design_file: str, sha256: str, summary: Certificate
                     "velocity_input": sampling.velocity if sampling is not None else "measured",
                     "saturates": bool(scenario.saturate), "simulation_step_s": scenario.plant_dt},
         "joints": joints,
+        "limits": limits,
         "payload": {"nominal_kg": scenario.payload_nominal, "simulated_kg": scenario.payload,
                     "certified_interval_kg": list(summary.payload_interval),
                     "note": "the feedforward uses the nominal payload; the certificate covers the interval"},
@@ -178,7 +206,7 @@ def ros2_params(design: Design, sha256: str, rate: float) -> str | None:
         return None
     gains = design.family.as_dict(design.theta)
     kp, kd = np.asarray(gains["kp"], float), np.asarray(gains["kd"], float)
-    names = design.robot.joints
+    names = joint_names(design.robot)
     lines = [
         f"# ros2_control parameters of design {design.name} (linear_pd), exported by gainbench {GAINBENCH_VERSION}",
         f"# design sha256 {sha256}",

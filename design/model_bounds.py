@@ -137,9 +137,9 @@ def model_bounds(robot: RobotSpec, trajectory: Trajectory, scenario: Scenario, u
 
 def _bounds_scenario(scenario: Scenario) -> Scenario:
     """Only the horizon, friction and disturbance enter the model bounds: one cache entry for
-    scenarios that differ elsewhere (torque limits, payload, sampling)."""
+    scenarios that differ elsewhere (torque, velocity and position limits, payload, sampling)."""
     return replace(scenario, torque_limits=None, torque_tolerance=0.0, torque_margin=0.0,
-                   saturate=False, tail_start=None,
+                   saturate=False, tail_start=None, velocity_limits=None, torque_rate_limit=None, position_limits=None,
                    sampling=None, noise=None, payload=scenario.payload_nominal, q0=None, v0=None,
                    horizon=scenario.steps * scenario.plant_dt, dt=scenario.plant_dt)
 

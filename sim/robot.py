@@ -97,11 +97,6 @@ class RobotSpec:
         """A planar arm's data has no actuator limits: the scenario states them."""
         return None
 
-    @property
-    def joints(self) -> tuple[str, ...]:
-        """The joints' names, base to tip: a planar arm's data names none, so joint1, joint2, ..."""
-        return tuple(f"joint{i + 1}" for i in range(self.n))
-
     def bodies(self, payload_mass):
         """(mass, link index, distance along link, inertia) of every body, the payload included
         with the given mass (a number or a CasADi symbol)."""
@@ -134,10 +129,6 @@ class Robot(Protocol):
     @property
     def friction(self) -> Friction | None:
         """The plant's joint friction, unless the scenario states its own."""
-
-    @property
-    def joints(self) -> tuple[str, ...]:
-        """The joints' names, base to tip."""
 
     @property
     def effort_limits(self) -> tuple[float, ...] | None:

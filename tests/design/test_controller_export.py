@@ -192,3 +192,17 @@ def test_every_trajectory_kind_gives_the_same_reference_in_c(tmp_path, kind):
     got = np.array([controller.reference(t) for t in times]).transpose(1, 0, 2)
     for which in range(3):
         np.testing.assert_allclose(got[which], expected[which], rtol=1e-13, atol=1e-13)
+
+
+def test_the_manifest_gives_the_required_limits_and_the_robot_files_shown(tmp_path):
+    required = tmp_path / "required.toml"
+    text = (EXAMPLES / "paper_linear.toml").read_text()
+    required.write_text(text.replace("[scenario]\n", "[scenario]\nvelocity_limits = [3.0, 4.0]\n"
+                                     "torque_rate_limit = [1000.0, 900.0]\nposition_limits = [[-1.0, 2.0], [-3.0, 3.0]]\n"))
+    export_controller(required, tmp_path / "out", certificate=False)
+    data = json.loads((tmp_path / "out" / "manifest.json").read_text())
+    assert [j["velocity_limit_rad_s"] for j in data["joints"]] == [3.0, 4.0]
+    assert [j["torque_rate_limit_nm_s"] for j in data["joints"]] == [1000.0, 900.0]
+    assert [j["position_limits_rad"] for j in data["joints"]] == [[-1.0, 2.0], [-3.0, 3.0]]
+    assert data["limits"]["required_in_the_design"] == ["position", "torque_rate", "velocity"]
+    assert data["limits"]["velocity_from"] == "scenario"

@@ -31,12 +31,14 @@ import tempfile
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+from gainbench.design.controller_c import STRICT_C_FLAGS
+
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = ROOT / "examples"
 DESIGNS = ("paper_nonlinear.toml", "paper_linear.toml", "ur5_linear.toml", "panda_linear.toml",
            "panda_mjcf_linear.toml")
 """The paper's arm (both families), the UR5 and the Panda (URDF and MJCF)."""
-FLAGS = ("-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-O2")
+FLAGS = STRICT_C_FLAGS  # the flags the export is written for (design.controller_c)
 PERIODS_NS = {"1 kHz": 1e6, "500 Hz": 2e6}
 STATES = 64
 

@@ -25,11 +25,14 @@ import numpy as np
 
 from ..sim.errors import ConfigError
 
-__all__ = ["HEADER_NAME", "SOURCE_NAME", "CSources", "ControllerTerms", "c_number", "c_function", "controller_terms",
+__all__ = ["HEADER_NAME", "SOURCE_NAME", "STRICT_C_FLAGS", "CSources", "ControllerTerms", "c_number", "c_function", "controller_terms",
            "c_sources"]
 
 HEADER_NAME = "gainbench_controller.h"
 SOURCE_NAME = "gainbench_controller.c"
+STRICT_C_FLAGS = ("-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-O2")
+"""The flags the exported C is written to compile under without a warning (the tests and the
+benchmark build it with them)."""
 
 _UNARY = {
     "OP_ASSIGN": "{0}", "OP_NEG": "(-{0})", "OP_TWICE": "(2.*{0})", "OP_SQ": "({0}*{0})", "OP_INV": "(1./{0})",

@@ -16,13 +16,11 @@ from ..sim.version import GAINBENCH_VERSION
 from ..sim.errors import ConfigError, EnvironmentFault
 from .certificate import certify
 from .controller_c import HEADER_NAME, SOURCE_NAME, c_sources, controller_terms
-from .controller_manifest import (MANIFEST_NAME, ROS2_PARAMS_NAME, CertificateSummary, certificate_summary,
+from .controller_manifest import (MANIFEST_NAME, ROS2_HEADER, ROS2_PARAMS_NAME, CertificateSummary, certificate_summary,
                                   manifest, ros2_params)
 from .files import Design, design_sha256, read_design
 
 __all__ = ["ExportedController", "export_controller"]
-
-_ROS2_SIGNATURE = "# ros2_control parameters of design "
 
 
 @dataclass(frozen=True)
@@ -121,7 +119,7 @@ def export_controller(design_file: str | Path, out_dir: str | Path, certificate:
     _write(paths["source"], sources.source)
     if params is not None:
         _write(paths["ros2"], params)
-    elif paths["ros2"].is_file() and paths["ros2"].read_text(errors="replace").startswith(_ROS2_SIGNATURE):
+    elif paths["ros2"].is_file() and paths["ros2"].read_text(errors="replace").startswith(ROS2_HEADER):
         paths["ros2"].unlink()  # an earlier export's gains, which this design's controller is not
     _write(paths["manifest"], text)
     return ExportedController(folder, paths["header"], paths["source"], paths["manifest"],

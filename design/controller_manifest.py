@@ -23,11 +23,13 @@ from .controller_c import HEADER_NAME, SOURCE_NAME
 from .describe import ultimate_lines
 from .files import Design
 
-__all__ = ["MANIFEST_NAME", "ROS2_PARAMS_NAME", "MANIFEST_FORMAT", "CertificateSummary", "certificate_summary", "joint_names",
+__all__ = ["MANIFEST_NAME", "ROS2_PARAMS_NAME", "ROS2_HEADER", "MANIFEST_FORMAT", "CertificateSummary", "certificate_summary", "joint_names",
            "manifest", "ros2_params"]
 
 MANIFEST_NAME = "manifest.json"
 ROS2_PARAMS_NAME = "ros2_control_params.yaml"
+ROS2_HEADER = "# ros2_control parameters of design "
+"""How the ros2_control file gainbench writes begins: an export recognises its own earlier file by it."""
 MANIFEST_FORMAT = 1
 """The manifest's layout version: raised when a key changes meaning or goes."""
 
@@ -142,9 +144,7 @@ def manifest(design: Design, design_file: str, sha256: str, summary: Certificate
                                                   else scenario.torque_rate_limit[i]),
                        "position_limits_rad": [_finite(positions[i][0]), _finite(positions[i][1])]})
     required = set(design.scenario.required_limits())
-    limits = {"torque": "scenario" if design.scenario.torque_limits is not None else
-              ("robot" if scenario.torque_limits is not None else None),
-              "torque_held_as": ("clipped by gb_torque (the design saturates)" if scenario.saturate else
+    limits = {"torque_held_as": ("clipped by gb_torque (the design saturates)" if scenario.saturate else
                                  "not clipped by gb_torque (the design does not saturate)"),
               **{f"{kind}_from": sources[kind] for kind in ("velocity", "position")},
               "torque_rate_from": "scenario" if scenario.torque_rate_limit is not None else None,
@@ -208,7 +208,7 @@ def ros2_params(design: Design, sha256: str, rate: float) -> str | None:
     kp, kd = np.asarray(gains["kp"], float), np.asarray(gains["kd"], float)
     names = joint_names(design.robot)
     lines = [
-        f"# ros2_control parameters of design {design.name} (linear_pd), exported by gainbench {GAINBENCH_VERSION}",
+        f"{ROS2_HEADER}{design.name} (linear_pd), exported by gainbench {GAINBENCH_VERSION}",
         f"# design sha256 {sha256}",
         "# joint_trajectory_controller on the effort interface computes",
         "#   u = p (q_d - q) + d (q_d' - q')   (i = 0, ff_velocity_scale = 0: the design has no integral term)",

@@ -19,12 +19,12 @@ import numpy as np
 import pytest
 import tomli_w
 
-from gainbench.design.controller_c import HEADER_NAME, SOURCE_NAME
+from gainbench.design.controller_c import HEADER_NAME, SOURCE_NAME, STRICT_C_FLAGS
 
 __all__ = ["STRICT_FLAGS", "EXAMPLE_DESIGNS", "SATURATING", "CController", "compile_controller", "design_variant",
            "export_folder", "gcc"]
 
-STRICT_FLAGS = ("-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-O2")
+STRICT_FLAGS = STRICT_C_FLAGS
 """What issue 22 requires the export to compile under (plus ``-fPIC -shared`` for a library)."""
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"

@@ -188,9 +188,10 @@ class GainFamily:
         """(K_p, K_d) at errors (e, ed)."""
         return self.gains(e, ed, self.split(theta), ops)
 
-    def feedback(self, e, ed, theta):
-        """CasADi u_fb for the simulator."""
-        Kp, Kd = self.gains(e, ed, self.split(theta), CASADI_OPS)
+    def feedback(self, e, ed, theta, ops=CASADI_OPS):
+        """CasADi u_fb for the simulator (``ops``: the math namespace, CASADI_OPS or one that
+        replaces some of its functions, e.g. |.| by symbols of the caller's)."""
+        Kp, Kd = self.gains(e, ed, self.split(theta), ops)
         return Kp @ e + Kd @ ed
 
     def feedback_numpy(self, e, ed, theta) -> np.ndarray:

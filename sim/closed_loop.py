@@ -576,6 +576,19 @@ def default_block(n: int) -> int:
 
 
 @dataclass(frozen=True)
+class ClosedLoopField:
+    """The closed loop's vector field as SX expressions (``ClosedLoop.field``): x' = f(t, x, m)."""
+
+    t: ca.SX  # time (s)
+    x: ca.SX  # the state (q, q'), 2n
+    m: ca.SX  # the payload (kg)
+    f: ca.SX  # x', 2n
+    u: ca.SX  # the commanded torque (N m)
+    u_applied: ca.SX  # the applied torque (clipped when the scenario saturates)
+    r: ca.SX  # the reference [q_d; q_d'; q_d''] at t
+
+
+@dataclass(frozen=True)
 class ClosedLoop:
     """A robot, a reference, a feedback law and a scenario, turned into CasADi functions.
 
@@ -642,26 +655,64 @@ class ClosedLoop:
         """r(t) = [q_d; q_d'; q_d''] (3n entries) of the trajectory at time t."""
         return ca.vertcat(*self.trajectory.function(t))
 
-    @cached_property
-    def tracking_controller(self) -> ca.Function:
-        """(q, v, r, p) -> (u_cmd, u_applied): feedforward (9) from the nominal model plus u_fb,
-        at the state the controller sees and the reference r = [q_d; q_d'; q_d'']."""
+    def controller_expressions(self, q, v, r, p, ops=None):
+        """(u_cmd, u_applied) as SX expressions of the state the controller sees, the reference r =
+        [q_d; q_d'; q_d''] and the parameters p: feedforward (9) from the nominal model plus u_fb.
+
+        ``ops`` is the math namespace the law's gains are written with (``design.families``'s
+        ``CASADI_OPS`` by default): a caller that needs the law's |.| as symbols of its own (the
+        validated transient lifts them) passes its namespace; the law must then take ``ops``.
+
+        Parameters
+        ----------
+        q, v : casadi.SX
+            The joint positions (rad) and velocities (rad/s), n entries each.
+        r : casadi.SX
+            The reference, 3n entries.
+        p : casadi.SX
+            The run-time parameters (``Layout.params``).
+        ops : SimpleNamespace or None
+            The law's math namespace (None: the law's default).
+
+        Returns
+        -------
+        u : casadi.SX
+            The commanded torque (N m).
+        u_applied : casadi.SX
+            The torque applied (clipped to the limits when the scenario saturates).
+        """
         n, params = self.n, self.layout.params
-        q, v = ca.SX.sym("q", n), ca.SX.sym("v", n)
-        r = ca.SX.sym("r", 3 * n)
-        p = ca.SX.sym("p", params.size)
         mn = p[params["payload_nominal"]]
         qd, vd, ad = r[0:n], r[n:2 * n], r[2 * n:3 * n]
         e, ed = qd - q, vd - v
         dyn = self.dynamics
         u_ff = dyn.M(q, mn) @ ad + dyn.Cw(q, v, vd, mn) + dyn.g(q, mn)
-        u_fb = ca.vertcat(self.law.feedback(e, ed, p[params["theta"]]))
+        theta = p[params["theta"]]
+        if ops is None:
+            u_fb = ca.vertcat(self.law.feedback(e, ed, theta))
+        else:
+            try:
+                u_fb = ca.vertcat(self.law.feedback(e, ed, theta, ops=ops))
+            except TypeError as error:
+                raise ConfigError("controller", "a feedback law that takes ops= (its math namespace)",
+                                  f"{self.law.name}: {error}") from None
         if u_fb.shape != (n, 1):
             raise ConfigError("controller", f"a feedback law with {n} outputs", u_fb.shape)
         u = u_ff + u_fb
         umax = p[params["torque_limits"]]
         u_applied = ca.fmin(ca.fmax(u, -umax), umax) if self.scenario.saturate else u
-        return ca.Function("tracking_controller", [q, v, r, p], [u, u_applied])
+        return u, u_applied
+
+    @cached_property
+    def tracking_controller(self) -> ca.Function:
+        """(q, v, r, p) -> (u_cmd, u_applied): feedforward (9) from the nominal model plus u_fb,
+        at the state the controller sees and the reference r = [q_d; q_d'; q_d''] (see
+        ``controller_expressions``)."""
+        n, params = self.n, self.layout.params
+        q, v = ca.SX.sym("q", n), ca.SX.sym("v", n)
+        r = ca.SX.sym("r", 3 * n)
+        p = ca.SX.sym("p", params.size)
+        return ca.Function("tracking_controller", [q, v, r, p], list(self.controller_expressions(q, v, r, p)))
 
     @cached_property
     def controller(self) -> ca.Function:
@@ -709,6 +760,33 @@ class ClosedLoop:
         ydot, e = self.plant(y, t, r[0:n], u_applied, p)
         return ca.Function("rhs", [y, t, r, p], [ydot, u, u_applied, e], ["y", "t", "r", "p"],
                            ["ydot", "u", "u_applied", "e"])
+
+    def field(self, theta, ops=None) -> "ClosedLoopField":
+        """The continuous closed loop x' = f(t, x, m) as SX expressions of the time, the state
+        x = (q, q') and the payload m, for the gains ``theta``: ``controller_expressions`` and
+        ``plant``, the simulator's own two pieces (``rhs``), so there is no second model.
+
+        Parameters
+        ----------
+        theta : array_like
+            The law's parameters.
+        ops : SimpleNamespace or None
+            The law's math namespace (see ``controller_expressions``).
+
+        Returns
+        -------
+        ClosedLoopField
+            The symbols t, x, m, and f, the torques and the reference as expressions of them.
+        """
+        n, lay = self.n, self.layout
+        t, x, m = ca.SX.sym("t"), ca.SX.sym("x", 2 * n), ca.SX.sym("m")
+        p = ca.SX(ca.DM(self.parameters(theta, 0.0, self.scenario.payload_nominal)))
+        p[lay.params.index("payload")] = m
+        r = self.reference(t)
+        u, u_applied = self.controller_expressions(x[0:n], x[n:2 * n], r, p, ops)
+        y = ca.vertcat(x, ca.SX.zeros(lay.y_size - 2 * n))
+        ydot = self.plant(y, t, r[0:n], u_applied, p)[0]
+        return ClosedLoopField(t, x, m, ydot[0:2 * n], u, u_applied, r)
 
     def _advance(self, z, stages: tuple):
         """One RK4 step of the augmented state z: (z_next, u, u_applied). ``stages`` are the
@@ -939,4 +1017,4 @@ class ClosedLoop:
 
 __all__ = ["SERIES_CHUNK", "METRICS", "metric_names", "Field", "fields", "Blocks", "Layout", "rk4_step", "repeat",
            "running_max", "vector_max", "is_running", "first_excursion", "advance_state", "initial_state", "metrics_vector",
-           "FeedbackLaw", "SERIES_FIELDS", "default_block", "ClosedLoop"]
+           "FeedbackLaw", "SERIES_FIELDS", "default_block", "ClosedLoopField", "ClosedLoop"]

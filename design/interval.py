@@ -311,4 +311,134 @@ def upper_abs(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     return np.maximum(np.abs(lo), np.abs(hi))
 
 
-__all__ = ["TWO_PI", "cells", "cells_per_dim", "enclose", "evaluate", "upper_abs", "widen"]
+# -- verified midpoint-radius linear algebra ----------------------------------------------------
+# An interval matrix is a pair (mid, rad) with rad >= 0: every A with |A - mid| <= rad. numpy's
+# products round to nearest in an unknown summation order (BLAS), and every such product obeys
+# |fl(A B) - A B| <= gamma_k |A| |B| + k eta (k the inner dimension, gamma_k = k u / (1 - k u),
+# eta the smallest subnormal: Higham, Accuracy and Stability, 3.5); the radii are computed in
+# floating point too, so each is multiplied by (1 + ROUNDING_SLACK) once and padded by ETA.
+
+UNIT = 2.0**-53
+ETA = 2.0**-1074
+ROUNDING_SLACK = 64 * UNIT
+"""The relative pad that covers the rounding of a radius computed from a few dozen floating-point
+operations (each rounds by at most 1 + u)."""
+
+
+def gamma(k: int) -> float:
+    """gamma_k = k u / (1 - k u), the bound of the relative error of a sum of k products.
+
+    Parameters
+    ----------
+    k : int
+        The number of rounded operations (the inner dimension of a product, plus one).
+
+    Returns
+    -------
+    float
+        gamma_k, rounded up a little.
+    """
+    return k * UNIT / (1 - k * UNIT) * (1 + 4 * UNIT)
+
+
+def round_up(x: np.ndarray) -> np.ndarray:
+    """A non-negative bound computed in floating point, made an upper bound of the exact value.
+
+    Parameters
+    ----------
+    x : numpy.ndarray
+        A non-negative quantity computed with at most a few dozen roundings.
+
+    Returns
+    -------
+    numpy.ndarray
+        x (1 + ROUNDING_SLACK) + ETA.
+    """
+    return np.asarray(x) * (1 + ROUNDING_SLACK) + ETA
+
+
+def mid_rad(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The midpoint-radius form of the intervals [lo, hi]: every point of [lo, hi] lies in
+    [mid - rad, mid + rad].
+
+    Parameters
+    ----------
+    lo, hi : numpy.ndarray
+        The intervals' ends (lo <= hi).
+
+    Returns
+    -------
+    tuple of numpy.ndarray
+        (mid, rad), rad >= 0 and rounded up.
+    """
+    mid = 0.5 * lo + 0.5 * hi
+    return mid, round_up(np.maximum(hi - mid, mid - lo))
+
+
+def mr_matmul(a_mid: np.ndarray, a_rad: np.ndarray | None, b_mid: np.ndarray, b_rad: np.ndarray | None
+              ) -> tuple[np.ndarray, np.ndarray]:
+    """A verified product of midpoint-radius interval matrices (batched as numpy's matmul):
+    every A B with |A - a_mid| <= a_rad, |B - b_mid| <= b_rad lies in mid +- rad.
+
+    Parameters
+    ----------
+    a_mid, a_rad : numpy.ndarray
+        The first factor, (..., n, k); a_rad None for a point matrix.
+    b_mid, b_rad : numpy.ndarray
+        The second factor, (..., k, m) (or (..., k) for a vector); b_rad None for a point.
+
+    Returns
+    -------
+    tuple of numpy.ndarray
+        (mid, rad): mid = fl(a_mid b_mid), rad >= |A B - mid| for every A, B of the factors.
+    """
+    k = a_mid.shape[-1]
+    mid = a_mid @ b_mid
+    abs_a, abs_b = np.abs(a_mid), np.abs(b_mid)
+    rad = gamma(k + 2) * (abs_a @ abs_b) + (k + 1) * ETA
+    if b_rad is not None:
+        rad = rad + abs_a @ b_rad
+    if a_rad is not None:
+        rad = rad + a_rad @ (abs_b if b_rad is None else abs_b + b_rad)
+    return mid, round_up(rad)
+
+
+def verified_inverse(a: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """An enclosure of the inverses of point matrices (batched): X = fl(inv(a)) and a radius
+    with |inv(a) - X| <= rad, from the residual R = I - X a (Rump): where ||R||_inf < 1,
+    E = inv(a) - X = R X + R E gives ||E||_inf <= ||R X||_inf / (1 - ||R||_inf) and entrywise
+    |E_ij| <= |R X|_ij + (row sum of |R|)_i ||E||_inf.
+
+    Parameters
+    ----------
+    a : numpy.ndarray
+        (..., n, n) point matrices.
+
+    Returns
+    -------
+    tuple of numpy.ndarray or None
+        (X, rad), or None when some matrix is too ill-conditioned for the residual to prove it
+        invertible (||R||_inf >= 1/2) or the inverse is not finite.
+    """
+    n = a.shape[-1]
+    with np.errstate(all="ignore"):
+        x = np.linalg.inv(a)
+    if not np.all(np.isfinite(x)):
+        return None
+    xa_mid, xa_rad = mr_matmul(x, None, a, None)
+    eye = np.broadcast_to(np.eye(n), xa_mid.shape)
+    r_mid = eye - xa_mid
+    r_abs = round_up(np.abs(r_mid) + xa_rad)  # |R| <= this, entrywise
+    row = round_up(r_abs.sum(axis=-1))  # (..., n)
+    norm = row.max(axis=-1)
+    if not np.all(norm < 0.5):
+        return None
+    rx = round_up(r_abs @ np.abs(x) + gamma(n + 2) * (r_abs @ np.abs(x)) + (n + 1) * ETA)
+    rx_norm = round_up(rx.sum(axis=-1).max(axis=-1))
+    e_norm = round_up(rx_norm / (1 - norm) * (1 + 4 * UNIT))
+    rad = round_up(rx + row[..., :, None] * e_norm[..., None, None])
+    return x, rad
+
+
+__all__ = ["ETA", "ROUNDING_SLACK", "TWO_PI", "UNIT", "cells", "cells_per_dim", "enclose", "evaluate", "gamma", "mid_rad",
+           "mr_matmul", "round_up", "upper_abs", "verified_inverse", "widen"]

@@ -16,4 +16,9 @@ SDP_SOLVES = 200
 """SDP solves of the ultimate bound at most (``[certificate] sdp_solves``): past them no new
 lambda, box or stage is tried, and what was proved so far is the result."""
 
-__all__ = ["MODEL_REFINE_CELLS", "SDP_SOLVES"]
+TRANSIENT_PIECE_STEPS = 1_000_000
+"""Piece-steps of the validated transient at most (``design.transient``): one payload piece
+advanced by one step counts one. The paper's nonlinear design enters with 256 pieces at h = 1 ms
+after about 1.0e5; past the budget the pieces left are not proved."""
+
+__all__ = ["MODEL_REFINE_CELLS", "SDP_SOLVES", "TRANSIENT_PIECE_STEPS"]

@@ -23,7 +23,7 @@ import numpy as np
 
 from .bound_types import ModelBounds
 from .families import CASADI_OPS, GainFamily
-from .interval import cells, cells_per_dim, evaluate
+from .interval import cells, cells_per_dim, evaluate, widen
 
 STRUCTURE_TOLERANCE = 1e-9
 """Relative: an off-diagonal K_p entry whose hull is at most this wide (times 1 + |entry|) is constant,
@@ -324,6 +324,98 @@ def potentials_population(family: GainFamily, thetas: np.ndarray, e0: np.ndarray
     return total
 
 
+@dataclass(frozen=True)
+class PotentialBound:
+    """Guaranteed upper bounds of the potential's diagonal part sum_i int_0^e_i s k_pii(s) ds over
+    boxes of errors, from tables of cumulative upper Riemann sums (``potential_bound``): entry k of
+    ``positive[i]`` bounds U_i on [0, k step], of ``negative[i]`` on [-k step, 0]. The constant
+    couplings' 1/2 e^T K_off e are not included (``couplings``: exact, for the caller to add)."""
+
+    step: float
+    positive: np.ndarray  # (n, cells + 1)
+    negative: np.ndarray  # (n, cells + 1)
+    couplings: np.ndarray  # (n, n): K_p's constant off-diagonal part
+
+    def upper(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+        """Upper bounds of the diagonal part of U over boxes of errors.
+
+        Parameters
+        ----------
+        lo, hi : numpy.ndarray
+            The boxes of q~, (boxes, n).
+
+        Returns
+        -------
+        numpy.ndarray
+            One bound per box (inf where a box reaches past the tables).
+        """
+        cells = self.positive.shape[1] - 1
+        total = np.zeros(lo.shape[0])
+        for i in range(lo.shape[1]):
+            reach = []
+            for table, end in ((self.positive[i], np.maximum(hi[:, i], 0.0)), (self.negative[i], np.maximum(-lo[:, i], 0.0))):
+                k = np.ceil(end / self.step * (1 + 4 * np.finfo(float).eps))
+                inside = k <= cells
+                reach.append(np.where(inside, table[np.minimum(k, cells).astype(int)], np.inf))
+            total = total + np.maximum(*reach)
+        return total * (1 + 4 * lo.shape[1] * np.finfo(float).eps)
+
+
+def potential_bound(family: GainFamily, theta, reach, cells: int = 16_384) -> PotentialBound:
+    """The tables of ``PotentialBound`` for one parameter vector, up to |q~_i| <= reach_i.
+
+    Each cell's share of int s k_pii(s) ds is at most sup_cell k_pii (interval arithmetic on the
+    family's own gains, widened for rounding) times int_cell |s| ds; a point inside a cell adds
+    at most the positive part of that; the running maximum makes each entry a bound over the
+    whole interval [0, k step], and the floating-point sums are padded by gamma_cells.
+
+    Parameters
+    ----------
+    family : GainFamily
+        The family (of structure (15): each k_pii a function of q~_i alone).
+    theta : array_like
+        The parameter vector.
+    reach : array_like
+        The largest |q~_i| the tables cover (rad), per joint.
+    cells : int
+        Cells per joint and side.
+
+    Returns
+    -------
+    PotentialBound
+        The tables (one common step: max reach / cells).
+    """
+    theta = np.asarray(theta, float)
+    n = family.n_joints
+    step = float(np.max(reach)) / cells
+    fn = gain_enclosure_function(family)
+    edges = np.arange(cells + 1) * step
+    tables = {}
+    u = np.finfo(float).eps / 2
+    for side, sign in (("positive", 1.0), ("negative", -1.0)):
+        out = np.zeros((n, cells + 1))
+        for i in range(n):
+            a, b = np.minimum(sign * edges[:-1], sign * edges[1:]), np.maximum(sign * edges[:-1], sign * edges[1:])
+            lo = np.zeros((cells, 2 * n + theta.size))
+            hi = np.zeros((cells, 2 * n + theta.size))
+            lo[:, i], hi[:, i] = a, b
+            lo[:, 2 * n:], hi[:, 2 * n:] = theta, theta
+            k_lo, k_hi = widen(*evaluate(fn, lo, hi))
+            k_hi = k_hi[:, i + n * i]
+            weight = 0.5 * np.abs(b**2 - a**2) * (1 + 8 * u)
+            share = k_hi * weight
+            share = np.where(share > 0, share * (1 + 4 * u), share * (1 - 4 * u))
+            before = np.concatenate([[0.0], np.cumsum(share)[:-1]])
+            slack = (cells + 2) * u * np.concatenate([[0.0], np.cumsum(np.abs(share))[:-1]])
+            inside = before + slack + np.maximum(share, 0.0)
+            out[i, 1:] = np.maximum.accumulate(np.maximum(inside, 0.0)) * (1 + 4 * u)
+            if not np.all(np.isfinite(out[i])):
+                out[i, ~np.isfinite(out[i])] = np.inf
+        tables[side] = out
+    Kp0 = np.asarray(family.gain_matrices(np.zeros(n), np.zeros(n), theta)[0], float)
+    return PotentialBound(step, tables["positive"], tables["negative"], Kp0 - np.diag(np.diag(Kp0)))
+
+
 def k_star(b: ModelBounds, k_d2):
     """Theorem 1's k* = k_d2 + k_C k_qd1 + k_fd2 + delta_C: the largest damping-like gain.
 
@@ -361,6 +453,6 @@ def confinement_radius(V0, epsilon, mu, c_lo):
         return np.sqrt(np.where(mu > 0, np.maximum(V0, epsilon / mu), np.inf) / c_lo)
 
 
-__all__ = ["GainGroup", "GainMatrices", "KpStructure", "STRUCTURE_TOLERANCE", "SYMMETRY_TOLERANCE",
+__all__ = ["GainGroup", "GainMatrices", "KpStructure", "PotentialBound", "potential_bound", "STRUCTURE_TOLERANCE", "SYMMETRY_TOLERANCE",
            "confinement_radius", "diagonal_damping", "gain_enclosure_function", "gain_groups", "gain_hulls",
            "k_star", "kd_coupling_row_sums", "kp_separable", "kp_structure", "potentials_population"]

@@ -815,6 +815,28 @@ class Stage:
         """Per-coordinate bounds (|q~_i|, then |q~'_i|) on {V <= level} (default: rho)."""
         return self.solution.extents(self.rho if level is None else level)
 
+    def lyapunov(self, e, ed, M, U):
+        """The stage's V at errors (e, ed): kappa (1/2 ed^T M ed + U) + eps e^T M ed + 1/2 e^T S e,
+        the function whose sublevel set {V <= level} the SDP proved (``_lyapunov_bounds``).
+
+        Parameters
+        ----------
+        e, ed : casadi.SX or numpy.ndarray
+            The position and velocity errors q~, q~' (n entries each).
+        M : casadi.SX or numpy.ndarray
+            The inertia matrix M(q, m) of the actual payload (n x n).
+        U : casadi.SX or float
+            The potential int_0^e z^T K_p(z) dz (or a part of it: V is affine in U, kappa >= 0).
+
+        Returns
+        -------
+        casadi.SX or float
+            V, of the backend of the arguments.
+        """
+        s = self.solution
+        S = ca.DM(s.S) if isinstance(e, (ca.SX, ca.MX)) else s.S
+        return s.kappa * (0.5 * (ed.T @ M @ ed) + U) + s.eps * (e.T @ M @ ed) + 0.5 * (e.T @ S @ e)
+
 
 def _margin_width(w: float) -> float:
     """1 / width^2 of a containment constraint, a little inside the width (0: unbounded; inf for a

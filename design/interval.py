@@ -421,8 +421,11 @@ def verified_inverse(a: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
         invertible (||R||_inf >= 1/2) or the inverse is not finite.
     """
     n = a.shape[-1]
-    with np.errstate(all="ignore"):
-        x = np.linalg.inv(a)
+    try:
+        with np.errstate(all="ignore"):
+            x = np.linalg.inv(a)
+    except np.linalg.LinAlgError:  # exactly singular in floating point
+        return None
     if not np.all(np.isfinite(x)):
         return None
     xa_mid, xa_rad = mr_matmul(x, None, a, None)

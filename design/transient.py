@@ -96,6 +96,7 @@ class Transient:
     level: float
     max_v: float | None  # the largest sup V at entry (<= level)
     order1_steps: int  # piece-steps taken at order 1 (a kink of the law's |.| in the box)
+    region_exit: float | None  # the first step time the enclosure left the operating region (None: never)
     tube_times: np.ndarray
     tube_lo: np.ndarray  # (steps, 2n): q~, q~'
     tube_hi: np.ndarray
@@ -108,13 +109,13 @@ class Transient:
         -------
         dict
             method, h, pieces, proved, reason, entry_time, first_entry, widths, steps, work,
-            covered, level, max_v, order1_steps (no tube).
+            covered, level, max_v, order1_steps, region_exit (no tube).
         """
         return {"method": self.method, "h": self.h, "pieces": self.pieces, "proved": self.proved,
                 "reason": self.reason, "entry_time": self.entry_time, "first_entry": self.first_entry,
                 "widths": None if self.widths is None else list(self.widths), "steps": self.steps,
                 "work": self.work, "covered": self.covered, "level": self.level, "max_v": self.max_v,
-                "order1_steps": self.order1_steps}
+                "order1_steps": self.order1_steps, "region_exit": self.region_exit}
 
 
 @dataclass(frozen=True)
@@ -422,7 +423,7 @@ def _watch(watched: dict, pieces: _Pieces, t: float, lo: np.ndarray, hi: np.ndar
 
 def validated_transient(design, stage: Stage, budget: int = TRANSIENT_PIECE_STEPS, pieces: int = PIECES,
                         h: float = STEP, max_depth: int = MAX_DEPTH, spec=None, x0_radius=None,
-                        t_max: float | None = None, watch=()) -> Transient:
+                        t_max: float | None = None, watch=(), stay_in_region: bool = True) -> Transient:
     """Enclose the closed loop from the design's initial state over its payload interval until
     every piece lies inside the stage's invariant set {V <= level}.
 
@@ -448,6 +449,9 @@ def validated_transient(design, stage: Stage, budget: int = TRANSIENT_PIECE_STEP
         The last time (s) tried (default: the scenario's horizon).
     watch : sequence of float
         Payloads whose pieces' hulls are kept at every step (``Transient.watched``).
+    stay_in_region : bool
+        Require the enclosure of (q~, q~') to stay inside the operating region (``spec.region``,
+        where the certificate's bounds hold) at every step: a design that leaves it is not proved.
 
     Returns
     -------
@@ -459,9 +463,10 @@ def validated_transient(design, stage: Stage, budget: int = TRANSIENT_PIECE_STEP
     n = loop.n
     t_max = float(design.scenario.horizon if t_max is None else t_max)
     level = float(stage.level) if stage is not None else float("nan")
+    region = np.r_[spec.region.error, spec.region.velocity_error] if stay_in_region else np.full(2 * n, np.inf)
 
     def refused(reason: str) -> Transient:
-        return Transient(METHOD, h, pieces, False, reason, None, None, None, 0, 0, 0.0, level, None, 0,
+        return Transient(METHOD, h, pieces, False, reason, None, None, None, 0, 0, 0.0, level, None, 0, None,
                          np.zeros(0), np.zeros((0, 2 * n)), np.zeros((0, 2 * n)))
 
     if stage is None or stage.kind != "invariant":
@@ -483,7 +488,7 @@ def validated_transient(design, stage: Stage, budget: int = TRANSIENT_PIECE_STEP
     queue = [(edges[:-1], edges[1:], 0)]
     entered: list[tuple[float, float, float, np.ndarray, float]] = []  # (m_lo, m_hi, t, widths, sup V)
     lost: list[tuple[float, float]] = []
-    work, steps, order1, exhausted = 0, 0, 0, False
+    work, steps, order1, exhausted, exit_time = 0, 0, 0, False, None
     tube: dict[int, tuple[np.ndarray, np.ndarray]] = {}
     watched = {float(m): [] for m in watch}
     last = int(np.floor(t_max / h + 1e-9))
@@ -492,9 +497,22 @@ def validated_transient(design, stage: Stage, budget: int = TRANSIENT_PIECE_STEP
         live = _Pieces(field, metric, x0, radius, lo_m, hi_m)
         retry = []
         k = 0
-        Ylo, Yhi = live.hull()
-        _watch(watched, live, 0.0, Ylo, Yhi)
-        while live.P and k < last:
+        while live.P:
+            t = k * h
+            Ylo, Yhi = live.hull()
+            _watch(watched, live, t, Ylo, Yhi)
+            inside, sup_v, elo, ehi = test.test(t, Ylo, Yhi)
+            row = (elo.min(axis=0), ehi.max(axis=0))
+            tube[k] = row if k not in tube else (np.minimum(tube[k][0], row[0]), np.maximum(tube[k][1], row[1]))
+            if np.any(np.maximum(np.abs(row[0]), np.abs(row[1])) > region):
+                exit_time = t
+                break
+            for j in np.where(inside)[0]:
+                entered.append((live.m_lo[j], live.m_hi[j], t, Yhi[j, :-1] - Ylo[j, :-1], float(sup_v[j])))
+            if inside.any():
+                live.keep(~inside)
+            if not live.P or k >= last:
+                break
             if work + live.P > budget:
                 exhausted = True
                 break
@@ -509,25 +527,13 @@ def validated_transient(design, stage: Stage, budget: int = TRANSIENT_PIECE_STEP
                     retry.append((np.r_[a, mid], np.r_[mid, b]))
                 else:
                     lost.extend(zip(before_lo[failed], before_hi[failed]))
-            if not live.P:
-                break
-            t = k * h
-            Ylo, Yhi = live.hull()
-            _watch(watched, live, t, Ylo, Yhi)
-            inside, sup_v, elo, ehi = test.test(t, Ylo, Yhi)
-            row = (elo.min(axis=0), ehi.max(axis=0))
-            tube[k] = row if k not in tube else (np.minimum(tube[k][0], row[0]), np.maximum(tube[k][1], row[1]))
-            for j in np.where(inside)[0]:
-                entered.append((live.m_lo[j], live.m_hi[j], t, Yhi[j, :-1] - Ylo[j, :-1], float(sup_v[j])))
-            if inside.any():
-                live.keep(~inside)
         steps = max(steps, k)
         order1 += live.order1
         if live.P:
             lost.extend(zip(live.m_lo, live.m_hi))
         if retry:
             queue.append((np.concatenate([r[0] for r in retry]), np.concatenate([r[1] for r in retry]), depth + 1))
-        if exhausted:
+        if exhausted or exit_time is not None:
             lost.extend((a, b) for lo_q, hi_q, _ in queue for a, b in zip(lo_q, hi_q))
             queue = []
     span = m_max - m_min
@@ -535,6 +541,8 @@ def validated_transient(design, stage: Stage, budget: int = TRANSIENT_PIECE_STEP
     proved = bool(entered) and not lost
     if proved:
         reason = "every payload piece entered the invariant set"
+    elif exit_time is not None:
+        reason = f"the enclosure of the errors leaves the operating region at t = {exit_time:.4g} s"
     elif exhausted:
         reason = f"the budget of {budget} piece-steps ran out"
     elif lost:
@@ -549,7 +557,7 @@ def validated_transient(design, stage: Stage, budget: int = TRANSIENT_PIECE_STEP
         max(e[2] for e in entered) if proved else None,
         min(e[2] for e in entered) if entered else None,
         widths if proved else None, steps, work, covered, level,
-        max(e[4] for e in entered) if entered else None, order1,
+        max(e[4] for e in entered) if entered else None, order1, exit_time,
         np.array([k * h for k in keys]), np.array([tube[k][0] for k in keys]).reshape(-1, 2 * n),
         np.array([tube[k][1] for k in keys]).reshape(-1, 2 * n),
         tuple(WatchedRun(m, np.array([r[0] for r in rows]), np.array([r[1] for r in rows]).reshape(-1, 2 * n),

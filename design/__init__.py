@@ -20,6 +20,7 @@ The modules, each with one job (import from them; this package re-exports nothin
 - ``theorem``: Theorem 1's constants (27)-(57) and the (alpha, rho) search;
 - ``certificate``: Theorem 1 as a certificate (``certify``, ``Certificate``, ``Requirement``);
 - ``ultimate``: the SDP ultimate bound beside it (``ultimate_bound``, ``UltimateBound``);
+- ``transient``: the validated transient that carries the initial state into the SDP's invariant set;
 - ``sdp_direct``: the ultimate bound's SDPs solved straight by Clarabel on cvxpy's compiled map, bit for bit;
 - ``describe``: the SDP ultimate bound in words, for the command line, notes and reports;
 - ``sdp``: the SDP margin of a symmetric matrix;

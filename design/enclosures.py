@@ -15,6 +15,7 @@ Both certificates read the family's gains K_p(q~), K_d(q~, q~') only through thi
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -388,6 +389,8 @@ def potential_bound(family: GainFamily, theta, reach, cells: int = 16_384) -> Po
     theta = np.asarray(theta, float)
     n = family.n_joints
     step = float(np.max(reach)) / cells
+    if not (math.isfinite(step) and step > 0):
+        raise ValueError(f"the potential's tables need a finite positive reach, not {list(reach)}")
     fn = gain_enclosure_function(family)
     edges = np.arange(cells + 1) * step
     tables = {}

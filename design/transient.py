@@ -225,7 +225,7 @@ def _times(P: int, t) -> np.ndarray:
 class _Invariant:
     """The stage's entry test on boxes of (t, q, q', m)."""
 
-    def __init__(self, design, stage: Stage, field: TransientField):
+    def __init__(self, design, stage: Stage, field: TransientField, reach: np.ndarray):
         n = field.n
         self.level = float(stage.level)
         self.box = np.r_[stage.bounds.box.error, stage.bounds.box.velocity]
@@ -235,7 +235,7 @@ class _Invariant:
         ev = field.errors(z)
         e, ed = ev[0:n], ev[n:2 * n]
         loop = design.closed_loop()
-        self.potential: PotentialBound = potential_bound(design.family, design.theta, self.box[:n])
+        self.potential: PotentialBound = potential_bound(design.family, design.theta, reach)
         coupling = 0.5 * (e.T @ ca.DM(self.potential.couplings) @ e)
         self.v = ca.Function("v", [z], [stage.lyapunov(e, ed, loop.dynamics.M(x[0:n], m), coupling)])
         self.errors = field.errors
@@ -477,7 +477,12 @@ def validated_transient(design, stage: Stage, budget: int = TRANSIENT_PIECE_STEP
         field = transient_field(design)
     except ConfigError as error:
         return refused(f"not smooth: {error}")
-    test = _Invariant(design, stage, field)
+    # the potential's tables reach the stage's box (a hull past it is not inside anyway), else the region
+    box, limit = np.asarray(stage.bounds.box.error, float), np.asarray(spec.region.error, float)
+    reach = np.where(np.isfinite(box), box, limit)
+    if not np.all(np.isfinite(reach)):
+        return refused("neither the stage's box nor the operating region bounds the errors: no table of U")
+    test = _Invariant(design, stage, field, reach)
     Q_hi = np.asarray(stage.solution.Q_hi, float)
     metric = np.linalg.cholesky(0.5 * (Q_hi + Q_hi.T)).T
     x0 = np.asarray(loop.initial_state(), float)

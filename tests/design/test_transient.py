@@ -104,13 +104,28 @@ def test_paper_nonlinear_enters_the_invariant_set(transient, stage):
     assert tr.proved, tr.reason
     assert tr.method == METHOD and tr.covered == 1.0
     assert 0.4 < tr.entry_time < 0.55 and tr.first_entry < tr.entry_time
-    assert tr.max_v <= stage.level and tr.region_exit is None
+    assert 0 < tr.max_v <= stage.level and tr.region_exit is None
     assert np.all(np.array(tr.widths[:2]) < 0.01) and np.all(np.array(tr.widths[2:]) < 0.1)
     assert tr.steps == round(tr.entry_time / tr.h) and 0 < tr.work <= 256 * tr.steps
     assert len(tr.tube_times) == tr.steps + 1 and tr.tube_lo.shape == (tr.steps + 1, 4)
     assert np.all(tr.tube_lo <= tr.tube_hi)
     block = tr.to_dict()
     assert block["entry_time"] == tr.entry_time and block["work"] == tr.work
+
+
+def test_a_design_inside_its_set_enters_at_once(paper_linear):
+    stage = certify(paper_linear).ultimate.invariant
+    tr = validated_transient(paper_linear, stage)
+    assert tr.proved and tr.entry_time == 0.0 and tr.work == 0
+    # sup V at the initial state is above V there (the potential 1/2 q~^T K_p q~ of the linear law)
+    loop = paper_linear.closed_loop()
+    x0 = loop.initial_state()
+    r = np.array(loop.reference(0.0)).ravel()
+    e, ed = r[0:2] - x0[0:2], r[2:4] - x0[2:4]
+    M = np.array(loop.dynamics.M(x0[0:2], paper_linear.certificate_spec().uncertainty.payload_max))
+    kp = np.asarray(paper_linear.family.split(np.asarray(paper_linear.theta, float))["kp"])
+    V = stage.lyapunov(e, ed, M, 0.5 * float(e @ (kp * e)))
+    assert 0 < V <= tr.max_v <= stage.level
 
 
 def test_the_enclosure_holds_simulated_runs_across_the_payload_interval(paper_nonlinear, transient):

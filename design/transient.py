@@ -71,6 +71,7 @@ class WatchedRun:
     times: np.ndarray  # (k,)
     lo: np.ndarray  # (k, 2n)
     hi: np.ndarray  # (k, 2n)
+    sets: tuple = ()  # per time (c + g mu, A, rr): the piece's set at this payload, x in c + g mu + A [-rr, rr]
 
 
 @dataclass(frozen=True)
@@ -418,7 +419,9 @@ def _watch(watched: dict, pieces: _Pieces, t: float, lo: np.ndarray, hi: np.ndar
     for m, rows in watched.items():
         j = np.where((pieces.m_lo <= m) & (m <= pieces.m_hi))[0]
         if len(j):
-            rows.append((t, lo[j[0], :-1], hi[j[0], :-1]))
+            i = j[0]
+            mu = (m - pieces.mc[i]) / pieces.gm[i] if pieces.gm[i] > 0 else 0.0
+            rows.append((t, lo[i, :-1], hi[i, :-1], (pieces.c[i] + pieces.g[i] * mu, pieces.A[i].copy(), pieces.rr[i].copy())))
 
 
 def validated_transient(design, stage: Stage, budget: int = TRANSIENT_PIECE_STEPS, pieces: int = PIECES,
@@ -566,4 +569,5 @@ def validated_transient(design, stage: Stage, budget: int = TRANSIENT_PIECE_STEP
         np.array([k * h for k in keys]), np.array([tube[k][0] for k in keys]).reshape(-1, 2 * n),
         np.array([tube[k][1] for k in keys]).reshape(-1, 2 * n),
         tuple(WatchedRun(m, np.array([r[0] for r in rows]), np.array([r[1] for r in rows]).reshape(-1, 2 * n),
-                         np.array([r[2] for r in rows]).reshape(-1, 2 * n)) for m, rows in watched.items()))
+                         np.array([r[2] for r in rows]).reshape(-1, 2 * n), tuple(r[3] for r in rows))
+              for m, rows in watched.items()))

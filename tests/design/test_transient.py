@@ -138,6 +138,9 @@ def test_the_enclosure_holds_simulated_runs_across_the_payload_interval(paper_no
         x = np.column_stack([s.q[k], s.v[k]])
         assert len(k) > 300
         assert np.all((run.lo <= x) & (x <= run.hi)), run.payload
+        for state, (centre, frame, radius) in zip(x, run.sets):  # the parallelepiped, tighter than the hull
+            r = np.linalg.solve(frame, state - centre)
+            assert np.all(np.abs(r) <= radius * (1 + 1e-9) + 1e-12), run.payload
     # the tube of the errors holds them too, while the piece of the run is outside the set
     s = sim.series(paper_nonlinear.theta, payload=0.0)
     k = np.rint(transient.watched[0].times / dt).astype(int)
@@ -197,3 +200,6 @@ def test_the_enclosure_of_an_initial_box_holds_its_corners(paper_nonlinear, stag
             k = np.rint(run.times / dt).astype(int)
             x = np.column_stack([s.q[k], s.v[k]])
             assert np.all((run.lo <= x) & (x <= run.hi)), (signs, run.payload)
+            for state, (centre, frame, half) in zip(x, run.sets):
+                r = np.linalg.solve(frame, state - centre)
+                assert np.all(np.abs(r) <= half * (1 + 1e-9) + 1e-12), (signs, run.payload)

@@ -31,6 +31,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from types import SimpleNamespace
+from typing import Sequence
 
 import casadi as ca
 import numpy as np
@@ -40,6 +41,7 @@ from .affine_compiled import affine_enclose_compiled
 from .budgets import TRANSIENT_PIECE_STEPS
 from .enclosures import PotentialBound, kp_separable, potential_bound
 from .families import CASADI_OPS
+from .files import CertificateSpec, Design
 from .interval import ETA, UNIT, gamma, mid_rad, mr_matmul, round_up, verified_inverse
 from .ultimate import Stage
 
@@ -140,7 +142,7 @@ def _non_smooth(fn: ca.Function) -> set[str]:
     return {NON_SMOOTH[fn.instruction_id(k)] for k in range(fn.n_instructions()) if fn.instruction_id(k) in NON_SMOOTH}
 
 
-def transient_field(design) -> TransientField:
+def transient_field(design: Design) -> TransientField:
     """The design's closed loop as a ``TransientField``: its law's |.| lifted, checked smooth.
 
     Parameters
@@ -226,7 +228,7 @@ def _times(P: int, t) -> np.ndarray:
 class _Invariant:
     """The stage's entry test on boxes of (t, q, q', m)."""
 
-    def __init__(self, design, stage: Stage, field: TransientField, reach: np.ndarray):
+    def __init__(self, design: Design, stage: Stage, field: TransientField, reach: np.ndarray):
         n = field.n
         self.level = float(stage.level)
         self.box = np.r_[stage.bounds.box.error, stage.bounds.box.velocity]
@@ -424,9 +426,11 @@ def _watch(watched: dict, pieces: _Pieces, t: float, lo: np.ndarray, hi: np.ndar
             rows.append((t, lo[i, :-1], hi[i, :-1], (pieces.c[i] + pieces.g[i] * mu, pieces.A[i].copy(), pieces.rr[i].copy())))
 
 
-def validated_transient(design, stage: Stage, budget: int = TRANSIENT_PIECE_STEPS, pieces: int = PIECES,
-                        h: float = STEP, max_depth: int = MAX_DEPTH, spec=None, x0_radius=None,
-                        t_max: float | None = None, watch=(), stay_in_region: bool = True) -> Transient:
+def validated_transient(design: Design, stage: Stage | None, budget: int = TRANSIENT_PIECE_STEPS,
+                        pieces: int = PIECES, h: float = STEP, max_depth: int = MAX_DEPTH,
+                        spec: CertificateSpec | None = None, x0_radius: Sequence[float] | None = None,
+                        t_max: float | None = None, watch: Sequence[float] = (),
+                        stay_in_region: bool = True) -> Transient:
     """Enclose the closed loop from the design's initial state over its payload interval until
     every piece lies inside the stage's invariant set {V <= level}.
 
@@ -434,8 +438,10 @@ def validated_transient(design, stage: Stage, budget: int = TRANSIENT_PIECE_STEP
     ----------
     design : Design
         The design (``design.files.Design``).
-    stage : Stage
-        The SDP's first stage (``certify(design).ultimate.invariant``): its V, level and box.
+    stage : Stage or None
+        The SDP's first stage of this design's gains, robot and spec
+        (``certify(design).ultimate.invariant``): its V, level and box. It does not depend on the
+        initial state. None (no invariant stage) is not proved.
     budget : int
         Piece-steps at most (one piece advanced one step counts one).
     pieces : int

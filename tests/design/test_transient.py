@@ -18,6 +18,7 @@ from gainbench.design.enclosures import potential_bound
 from gainbench.design.interval import mr_matmul, verified_inverse
 from gainbench.design.transient import METHOD, transient_field, validated_transient
 from gainbench.sim.simulator import Simulator
+from gainbench.sim.trajectory import Quintic
 
 PAYLOADS = (0.0, 0.25, 0.5, 0.75, 1.0)
 
@@ -182,6 +183,9 @@ def test_a_field_with_other_kinks_is_refused(paper_nonlinear, stage):
     clipped = replace(paper_nonlinear, scenario=replace(paper_nonlinear.scenario, saturate=True))
     tr = validated_transient(clipped, stage)
     assert not tr.proved and "fmin" in tr.reason and tr.work == 0
+    move = replace(paper_nonlinear, trajectory=Quintic((0.0, 0.0), (0.5, 0.5), 1.0))  # held at its ends: kinks
+    tr = validated_transient(move, stage)
+    assert not tr.proved and "fmax" in tr.reason and tr.work == 0
 
 
 @pytest.mark.slow

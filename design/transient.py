@@ -100,6 +100,7 @@ class Transient:
     max_v: float | None  # the largest sup V at entry (<= level)
     order1_steps: int  # piece-steps taken at order 1 (a kink of the law's |.| in the box)
     region_exit: float | None  # the first step time the enclosure left the operating region (None: never)
+    bisected: int  # pieces whose a-priori box failed and that were bisected and restarted
     tube_times: np.ndarray
     tube_lo: np.ndarray  # (steps, 2n): q~, q~'
     tube_hi: np.ndarray
@@ -112,13 +113,13 @@ class Transient:
         -------
         dict
             method, h, pieces, proved, reason, entry_time, first_entry, widths, steps, work,
-            covered, level, max_v, order1_steps, region_exit (no tube).
+            covered, level, max_v, order1_steps, region_exit, bisected (no tube).
         """
         return {"method": self.method, "h": self.h, "pieces": self.pieces, "proved": self.proved,
                 "reason": self.reason, "entry_time": self.entry_time, "first_entry": self.first_entry,
                 "widths": None if self.widths is None else list(self.widths), "steps": self.steps,
                 "work": self.work, "covered": self.covered, "level": self.level, "max_v": self.max_v,
-                "order1_steps": self.order1_steps, "region_exit": self.region_exit}
+                "order1_steps": self.order1_steps, "region_exit": self.region_exit, "bisected": self.bisected}
 
 
 @dataclass(frozen=True)
@@ -475,7 +476,7 @@ def validated_transient(design: Design, stage: Stage | None, budget: int = TRANS
     region = np.r_[spec.region.error, spec.region.velocity_error] if stay_in_region else np.full(2 * n, np.inf)
 
     def refused(reason: str) -> Transient:
-        return Transient(METHOD, h, pieces, False, reason, None, None, None, 0, 0, 0.0, level, None, 0, None,
+        return Transient(METHOD, h, pieces, False, reason, None, None, None, 0, 0, 0.0, level, None, 0, None, 0,
                          np.zeros(0), np.zeros((0, 2 * n)), np.zeros((0, 2 * n)))
 
     if stage is None or stage.kind != "invariant":
@@ -503,6 +504,7 @@ def validated_transient(design: Design, stage: Stage | None, budget: int = TRANS
     entered: list[tuple[float, float, float, np.ndarray, float]] = []  # (m_lo, m_hi, t, widths, sup V)
     lost: list[tuple[float, float]] = []
     work, steps, order1, exhausted, exit_time = 0, 0, 0, False, None
+    bisected, broken = 0, 0  # pieces bisected; pieces whose a-priori box failed at the last depth
     tube: dict[int, tuple[np.ndarray, np.ndarray]] = {}
     watched = {float(m): [] for m in watch}
     last = int(np.floor(t_max / h + 1e-9))
@@ -541,6 +543,8 @@ def validated_transient(design: Design, stage: Stage | None, budget: int = TRANS
                     retry.append((np.r_[a, mid], np.r_[mid, b]))
                 else:
                     lost.extend(zip(before_lo[failed], before_hi[failed]))
+                    broken += int(failed.sum())
+                bisected += int(failed.sum()) if depth < max_depth else 0
         steps = max(steps, k)
         order1 += live.order1
         if live.P:
@@ -560,8 +564,10 @@ def validated_transient(design: Design, stage: Stage | None, budget: int = TRANS
     elif exhausted:
         reason = f"the budget of {budget} piece-steps ran out"
     elif lost:
-        reason = (f"{len(lost)} payload piece(s) not carried into the invariant set "
-                  f"(a-priori enclosure failed after {max_depth} bisections, or still outside at {t_max:g} s)")
+        parts = [f"{broken} whose a-priori enclosure failed after {max_depth} bisection(s)"] if broken else []
+        if len(lost) > broken:
+            parts.append(f"{len(lost) - broken} still outside at t = {t_max:g} s")
+        reason = f"{len(lost)} payload piece(s) not carried into the invariant set: {', '.join(parts)}"
     else:
         reason = "nothing entered"
     keys = sorted(tube)
@@ -571,7 +577,7 @@ def validated_transient(design: Design, stage: Stage | None, budget: int = TRANS
         max(e[2] for e in entered) if proved else None,
         min(e[2] for e in entered) if entered else None,
         widths if proved else None, steps, work, covered, level,
-        max(e[4] for e in entered) if entered else None, order1, exit_time,
+        max(e[4] for e in entered) if entered else None, order1, exit_time, bisected,
         np.array([k * h for k in keys]), np.array([tube[k][0] for k in keys]).reshape(-1, 2 * n),
         np.array([tube[k][1] for k in keys]).reshape(-1, 2 * n),
         tuple(WatchedRun(m, np.array([r[0] for r in rows]), np.array([r[1] for r in rows]).reshape(-1, 2 * n),

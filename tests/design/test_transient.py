@@ -153,7 +153,7 @@ def test_same_input_same_numbers(paper_nonlinear, stage):
     a = validated_transient(paper_nonlinear, stage, pieces=64, t_max=0.02)
     b = validated_transient(paper_nonlinear, stage, pieces=64, t_max=0.02)
     assert a.to_dict() == b.to_dict() and np.array_equal(a.tube_hi, b.tube_hi)
-    assert not a.proved and a.work == 64 * 20 and "still outside" in a.reason
+    assert not a.proved and a.work == 64 * 20 and "64 still outside" in a.reason and a.bisected == 0
 
 
 def test_the_budget_stops_it(paper_nonlinear, stage):
@@ -186,6 +186,14 @@ def test_a_field_with_other_kinks_is_refused(paper_nonlinear, stage):
     move = replace(paper_nonlinear, trajectory=Quintic((0.0, 0.0), (0.5, 0.5), 1.0))  # held at its ends: kinks
     tr = validated_transient(move, stage)
     assert not tr.proved and "fmax" in tr.reason and tr.work == 0
+
+
+@pytest.mark.slow
+def test_failing_pieces_are_bisected(paper_nonlinear, stage):
+    tr = validated_transient(paper_nonlinear, stage, pieces=128)  # pieces of 1/128 kg: some fail near 0.2 s
+    assert tr.proved and tr.bisected > 0 and tr.covered == 1.0
+    tr = validated_transient(paper_nonlinear, stage, pieces=64, max_depth=1)
+    assert not tr.proved and "failed after 1 bisection" in tr.reason and 0 < tr.covered < 1
 
 
 @pytest.mark.slow

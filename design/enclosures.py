@@ -354,7 +354,8 @@ class PotentialBound:
         total = np.zeros(lo.shape[0])
         for i in range(lo.shape[1]):
             reach = []
-            for table, end in ((self.positive[i], np.maximum(hi[:, i], 0.0)), (self.negative[i], np.maximum(-lo[:, i], 0.0))):
+            sides = ((self.positive[i], np.maximum(hi[:, i], 0.0)), (self.negative[i], np.maximum(-lo[:, i], 0.0)))
+            for table, end in sides:
                 k = np.ceil(end / self.step * (1 + 4 * np.finfo(float).eps))
                 inside = k <= cells
                 reach.append(np.where(inside, table[np.minimum(k, cells).astype(int)], np.inf))
@@ -456,6 +457,7 @@ def confinement_radius(V0, epsilon, mu, c_lo):
         return np.sqrt(np.where(mu > 0, np.maximum(V0, epsilon / mu), np.inf) / c_lo)
 
 
-__all__ = ["GainGroup", "GainMatrices", "KpStructure", "PotentialBound", "potential_bound", "STRUCTURE_TOLERANCE", "SYMMETRY_TOLERANCE",
+__all__ = ["GainGroup", "GainMatrices", "KpStructure", "PotentialBound", "potential_bound", "STRUCTURE_TOLERANCE",
+           "SYMMETRY_TOLERANCE",
            "confinement_radius", "diagonal_damping", "gain_enclosure_function", "gain_groups", "gain_hulls",
            "k_star", "kd_coupling_row_sums", "kp_separable", "kp_structure", "potentials_population"]

@@ -443,5 +443,5 @@ def verified_inverse(a: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
     return x, rad
 
 
-__all__ = ["ETA", "ROUNDING_SLACK", "TWO_PI", "UNIT", "cells", "cells_per_dim", "enclose", "evaluate", "gamma", "mid_rad",
-           "mr_matmul", "round_up", "upper_abs", "verified_inverse", "widen"]
+__all__ = ["ETA", "ROUNDING_SLACK", "TWO_PI", "UNIT", "cells", "cells_per_dim", "enclose", "evaluate", "gamma",
+           "mid_rad", "mr_matmul", "round_up", "upper_abs", "verified_inverse", "widen"]

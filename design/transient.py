@@ -392,7 +392,8 @@ class _Pieces:
         dm, dr = Jm[:, :, d], Jr[:, :, d]
         Dg_m, Dg_r = mr_matmul(Dm, Dr, self.g[:, :, None], None)
         g_new = Dg_m[:, :, 0] + dm * self.gm[:, None]
-        E = round_up(Dg_r[:, :, 0] + dr * self.gm[:, None] + gamma(3) * (np.abs(Dg_m[:, :, 0]) + np.abs(dm) * self.gm[:, None]))
+        payload = np.abs(dm) * self.gm[:, None]
+        E = round_up(Dg_r[:, :, 0] + dr * self.gm[:, None] + gamma(3) * (np.abs(Dg_m[:, :, 0]) + payload))
         Cm, Cr = mr_matmul(Dm, Dr, self.A, None)
         # Lohner's QR in the V metric: A' = T^-1 Q, the columns ordered by their extent
         TC = self.T[None] @ Cm
@@ -424,7 +425,8 @@ def _watch(watched: dict, pieces: _Pieces, t: float, lo: np.ndarray, hi: np.ndar
         if len(j):
             i = j[0]
             mu = (m - pieces.mc[i]) / pieces.gm[i] if pieces.gm[i] > 0 else 0.0
-            rows.append((t, lo[i, :-1], hi[i, :-1], (pieces.c[i] + pieces.g[i] * mu, pieces.A[i].copy(), pieces.rr[i].copy())))
+            parallelepiped = (pieces.c[i] + pieces.g[i] * mu, pieces.A[i].copy(), pieces.rr[i].copy())
+            rows.append((t, lo[i, :-1], hi[i, :-1], parallelepiped))
 
 
 def validated_transient(design: Design, stage: Stage | None, budget: int = TRANSIENT_PIECE_STEPS,

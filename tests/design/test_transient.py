@@ -58,8 +58,8 @@ def test_verified_inverse_and_products_hold_the_exact_values():
     assert verified_inverse(np.array([[[1.0, 2.0], [2.0, 4.0]]])) is None  # singular: nothing proved
     b, c = rng.normal(size=(3, 4, 4)), rng.normal(size=(3, 4, 4))
     mid, r = mr_matmul(b, None, c, None)
-    exact = np.array([[[float(sum(Fraction(b[k, i, m]) * Fraction(c[k, m, j]) for m in range(4)) - Fraction(mid[k, i, j]))
-                        for j in range(4)] for i in range(4)] for k in range(3)])
+    exact = np.array([[[float(sum(Fraction(b[k, i, m]) * Fraction(c[k, m, j]) for m in range(4))
+                              - Fraction(mid[k, i, j])) for j in range(4)] for i in range(4)] for k in range(3)])
     assert np.all(np.abs(exact) <= r)
     br = np.full_like(b, 1e-3)
     mid, r = mr_matmul(b, br, c, None)

@@ -99,7 +99,7 @@ class Transient:
     level: float
     max_v: float | None  # the largest sup V at entry (<= level)
     order1_steps: int  # piece-steps taken at order 1 (a kink of the law's |.| in the box)
-    region_exit: float | None  # the first step time the enclosure left the operating region (None: never)
+    region_exit: float | None  # the end of the first step in which the enclosure left the region (None: never)
     bisected: int  # pieces whose a-priori box failed and that were bisected and restarted
     tube_times: np.ndarray
     tube_lo: np.ndarray  # (steps, 2n): q~, q~'
@@ -257,6 +257,14 @@ class _Invariant:
         in_box = np.all(np.maximum(np.abs(elo), np.abs(ehi)) < self.box, axis=1)
         return (sup_v <= self.level) & in_box, sup_v, elo, ehi
 
+    def error_bounds(self, t0: float, t1: float, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+        """max |q~_i|, |q~'_i| over times [t0, t1] and boxes (P, 2n + 1: x, m), over all boxes."""
+        P = lo.shape[0]
+        if not P:
+            return np.zeros(2 * self.n)
+        elo, ehi = _hull(self.errors, np.hstack([_times(P, t0), lo]), np.hstack([_times(P, t1), hi]))
+        return np.maximum(np.abs(elo), np.abs(ehi)).max(axis=0)
+
 
 class _Pieces:
     """The live payload pieces of one pass: x in c + A r + g mu, all advanced together."""
@@ -275,6 +283,7 @@ class _Pieces:
         self.rr = np.tile(x0_radius, (P, 1))
         self.g = np.zeros((P, d))
         self.order1 = 0
+        self.between = (np.zeros((0, d + 1)), np.zeros((0, d + 1)))
 
     @property
     def P(self) -> int:
@@ -338,6 +347,7 @@ class _Pieces:
         if not ok.all():
             self.keep(ok)
             Ylo, Yhi, Blo, Bhi = Ylo[ok], Yhi[ok], Blo[ok], Bhi[ok]
+        self.between = (Blo, Bhi)  # every solution of the live pieces over [t0, t1]
         P, d = self.P, self.c.shape[1]
         if P == 0:
             return ~ok
@@ -538,6 +548,9 @@ def validated_transient(design: Design, stage: Stage | None, budget: int = TRANS
             failed = live.step(k * h, (k + 1) * h)
             work += len(before_lo)
             k += 1
+            if np.any(test.error_bounds((k - 1) * h, k * h, *live.between) > region):  # between the steps
+                exit_time = k * h
+                break
             if failed.any():
                 if depth < max_depth:
                     a, b = before_lo[failed], before_hi[failed]
@@ -558,7 +571,7 @@ def validated_transient(design: Design, stage: Stage | None, budget: int = TRANS
             queue = []
     span = m_max - m_min
     covered = float(sum(b - a for a, b, *_ in entered) / span) if span > 0 else float(bool(entered) and not lost)
-    proved = bool(entered) and not lost
+    proved = bool(entered) and not lost and exit_time is None and not exhausted
     if proved:
         reason = "every payload piece entered the invariant set"
     elif exit_time is not None:

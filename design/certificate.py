@@ -27,6 +27,7 @@ from .model_bounds import model_bounds
 from .sdp import psd_margin
 from .theorem import AlphaRhoSearch, TheoremConstants, theorem_constants
 from .trajectory_bounds import time_scope
+from .transient import Transient, validated_transient
 from .ultimate import UltimateBound, ultimate_bound
 
 
@@ -146,6 +147,7 @@ class Certificate:
     notes: tuple[str, ...] = field(default=())
     ultimate: UltimateBound | None = None  # the SDP certificate (design.ultimate), None when not computed
     time_scope: str = ""  # the times covered: "all t >= 0" or "0 <= t <= T s" (design.trajectory_bounds.time_scope)
+    transient: Transient | None = None  # the validated transient into the SDP invariant set, None when not run
 
     @property
     def scope(self) -> str:
@@ -155,7 +157,8 @@ class Certificate:
     def invariant_in_region(self) -> bool:
         """Whether some proof keeps the errors in the region: Theorem 1's confinement set or the
         SDP invariant set (holding the initial error) lies inside it."""
-        return self.region_invariant or bool(self.ultimate is not None and self.ultimate.invariant_set_in_region)
+        return (self.region_invariant or bool(self.ultimate is not None and self.ultimate.invariant_set_in_region)
+                or bool(self.transient is not None and self.transient.proved))
 
     @property
     def verdict(self) -> str:
@@ -200,6 +203,7 @@ class Certificate:
             out[key] = constants.get(key)
         out["theorem"] = constants
         out["ultimate_bound"] = self.ultimate.to_dict() if self.ultimate is not None else None
+        out["transient"] = self.transient.to_dict() if self.transient is not None else None
         return _json_safe(out)
 
 
@@ -604,6 +608,13 @@ def certify(design: Design, spec: CertificateSpec | None = None, requirement: Re
     outside = [i for i in range(n) if abs(e0[i]) > region.error[i] or abs(ed0[i]) > region.velocity_error[i]]
     confinement = math.inf if constants is None else float(
         confinement_radius(constants.V0, constants.epsilon, constants.mu, constants.c_lo))
+    transient = None
+    if (certified and g.scope != "global" and not upgraded and not (confinement <= half and not outside)
+            and sdp is not None and sdp.feasible and sdp.invariant_set_inside and spec.transient_steps > 0):
+        # the SDP set lies in the region but does not hold q~(0): carry the start into it, guaranteed
+        transient = validated_transient(design, sdp.invariant, budget=spec.transient_steps, spec=spec)
+        notes.append(transient_note(transient, spec))
+        upgraded = transient.proved
     ball_in_region = constants is not None and constants.r <= half
     if g.scope == "global":
         region_invariant = certified
@@ -625,8 +636,35 @@ def certify(design: Design, spec: CertificateSpec | None = None, requirement: Re
     if not times.all_time:
         notes.append(time_scope_note(times))
     return Certificate(b, g, tuple(conditions), certified, constants, confinement, region_invariant,
-                       ball_in_region, tuple(notes), sdp, times.text)
+                       ball_in_region, tuple(notes), sdp, times.text, transient)
 
 
-__all__ = ["Certificate", "Condition", "LOOSE_HINTS", "NEAR_SINGULAR", "Requirement", "VERDICTS", "best_constants", "certify",
+def transient_note(transient: Transient, spec: CertificateSpec) -> str:
+    """The validated transient in one sentence of the certificate's notes.
+
+    Parameters
+    ----------
+    transient : Transient
+        The transient (``design.transient.validated_transient``).
+    spec : CertificateSpec
+        The certificate's spec (its payload interval).
+
+    Returns
+    -------
+    str
+        What was proved, or why not.
+    """
+    u = spec.uncertainty
+    interval = f"payloads [{u.payload_min:g}, {u.payload_max:g}] kg"
+    if transient.proved:
+        widths = ", ".join(f"{w:.3g}" for w in transient.widths or ())
+        return (f"validated transient: from the initial error, the enclosure of every motion over {interval} lies "
+                f"inside the SDP invariant set by t = {transient.entry_time:.4g} s (widths at entry {widths}; "
+                f"{transient.steps} steps of {transient.h:g} s, {transient.work} piece-steps); the set then holds "
+                "the errors for all later time: PROVED from where the design starts")
+    return (f"validated transient: not proved ({transient.reason}; {transient.covered:.1%} of {interval} entered "
+            f"the SDP invariant set in {transient.work} piece-steps)")
+
+
+__all__ = ["Certificate", "Condition", "LOOSE_HINTS", "NEAR_SINGULAR", "Requirement", "VERDICTS", "best_constants", "certify", "transient_note",
            "damping_condition", "hypotheses", "meets", "model_conditions", "quality_population"]

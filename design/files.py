@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Annotated, Any, Mapping
 
 import numpy as np
-from pydantic import BeforeValidator, ConfigDict, Field
+from pydantic import BeforeValidator, ConfigDict, Field, model_serializer
 from pydantic.json_schema import SkipJsonSchema
 
 from ..sim.closed_loop import ClosedLoop
@@ -26,12 +26,12 @@ from ..sim.scenario import Scenario
 from ..sim.schema import Label, NonNegative, Positive, Strict, check_length, json_schema, validate
 from ..sim.trajectory import Trajectory, check_finite
 
-from .budgets import MODEL_REFINE_CELLS, SDP_SOLVES
+from .budgets import MODEL_REFINE_CELLS, SDP_SOLVES, TRANSIENT_PIECE_STEPS
 from .bound_types import BoundsMode, HalfWidths, Region, UncertaintySet
 from .families import FAMILIES, GainFamily, GainVector, Parameter, domain_schema, get_family
 
 __all__ = [
-    "MIN_HALF_WIDTH", "REFINE_CELLS_MAX", "SDP_SOLVES_MAX", "TIME_BUDGET_REPLACED", "CertificateSpec", "CertificateTable", "parse_certificate", "family_parameters",
+    "MIN_HALF_WIDTH", "REFINE_CELLS_MAX", "SDP_SOLVES_MAX", "TRANSIENT_STEPS_MAX", "TIME_BUDGET_REPLACED", "CertificateSpec", "CertificateTable", "parse_certificate", "family_parameters",
     "family_rules", "ControllerTable", "DesignFile", "design_schema", "Design", "MAX_FILE_BYTES", "read_text",
     "check_output_file", "parse_toml", "read_toml", "parse_design", "check_reference", "content", "read_design",
     "load_design", "design_sha256",
@@ -55,11 +55,13 @@ class CertificateSpec:
     tolerance: float = 0.01  # refine each model bound to within this of its sampled value (relative)
     refine_cells: int = MODEL_REFINE_CELLS  # cells per refined model bound (design.refine)
     sdp_solves: int = SDP_SOLVES  # SDP solves of the ultimate bound at most (design.ultimate)
+    transient_steps: int = TRANSIENT_PIECE_STEPS  # piece-steps of the validated transient at most (design.transient)
 
 
 REFINE_CELLS_MAX = 100_000_000
 """The most cells per refined bound a file may ask for (hours of work on a 6-joint arm)."""
 SDP_SOLVES_MAX = 100_000
+TRANSIENT_STEPS_MAX = 10**8
 """The most SDP solves of the ultimate bound a file may ask for."""
 TIME_BUDGET_REPLACED = ("certificate.refine_cells in its place (time_budget is replaced by refine_cells: cells per "
                         "refined bound; the work, not the seconds, is budgeted)")
@@ -88,7 +90,19 @@ class CertificateTable(Strict):
     sdp_solves: Annotated[int, Field(ge=0, le=SDP_SOLVES_MAX)] = Field(
         SDP_SOLVES, description="SDP solves of the ultimate bound at most (a count of work, not seconds; what was "
                                 "proved when they run out is the result)")
+    transient_steps: Annotated[int, Field(ge=0, le=TRANSIENT_STEPS_MAX)] | None = Field(
+        None, description="piece-steps of the validated transient at most (one payload piece advanced one step is "
+                          "one; a count of work, not seconds; 0: no transient; default "
+                          f"{TRANSIENT_PIECE_STEPS})")
     time_budget: SkipJsonSchema[Annotated[None, BeforeValidator(_removed_time_budget)]] = None
+
+    @model_serializer(mode="wrap")
+    def _without_absent_transient(self, handler):
+        """A table without ``transient_steps`` means what it meant before the key existed: its hash stays."""
+        data = handler(self)
+        if self.transient_steps is None and isinstance(data, dict):
+            data.pop("transient_steps", None)
+        return data
 
     def build(self, scenario: Scenario, n: int) -> CertificateSpec:
         """The spec for an n-joint robot; the payload interval defaults to actual..nominal."""
@@ -107,7 +121,8 @@ class CertificateTable(Strict):
             raise ConfigError("certificate.payload_max", f"an interval containing the actual payload {scenario.payload}",
                               [uncertainty.payload_min, uncertainty.payload_max])
         return CertificateSpec(uncertainty, Region(tuple(self.error_bound), tuple(self.velocity_error_bound)),
-                               self.bounds, self.kd_margin, self.tolerance, self.refine_cells, self.sdp_solves)
+                               self.bounds, self.kd_margin, self.tolerance, self.refine_cells, self.sdp_solves,
+                               TRANSIENT_PIECE_STEPS if self.transient_steps is None else self.transient_steps)
 
 
 def parse_certificate(data: Mapping[str, Any] | None, scenario: Scenario, n: int) -> CertificateSpec:

@@ -631,7 +631,8 @@ def certify(design: Design, spec: CertificateSpec | None = None, requirement: Re
         if certified and not ball_in_region:
             notes.append(f"the ultimate-bound ball B(r), r = {constants.r:.4g}, is larger than the region itself")
     if sdp is not None:
-        notes.extend(ultimate_notes(sdp, certified, g.scope == "global" or region_invariant))
+        notes.extend(ultimate_notes(sdp, certified, g.scope == "global" or region_invariant,
+                                    carried=transient is not None and transient.proved))
     times = time_scope(trajectory, scenario.steps * scenario.plant_dt)
     if not times.all_time:
         notes.append(time_scope_note(times))
@@ -661,7 +662,8 @@ def transient_note(transient: Transient, spec: CertificateSpec) -> str:
         return (f"validated transient: from the initial error, the enclosure of every motion over {interval} lies "
                 f"inside the SDP invariant set by t = {transient.entry_time:.4g} s (widths at entry {widths}; "
                 f"{transient.steps} steps of {transient.h:g} s, {transient.work} piece-steps); the set then holds "
-                "the errors for all later time: PROVED from where the design starts")
+                "the errors for all later time, and the SDP's settling times count from that entry: PROVED from "
+                "where the design starts")
     return (f"validated transient: not proved ({transient.reason}; {transient.covered:.1%} of {interval} entered "
             f"the SDP invariant set in {transient.work} piece-steps)")
 

@@ -57,7 +57,7 @@ def ultimate_lines(u: UltimateBound | None, r: float | None = None, indent: str 
             + (" (read from the bounds store)" if u.from_cache else f" in {u.solve_time:.2f} s")]
 
 
-def ultimate_notes(u: UltimateBound, certified: bool, invariant: bool) -> list[str]:
+def ultimate_notes(u: UltimateBound, certified: bool, invariant: bool, carried: bool = False) -> list[str]:
     """What the SDP certificate adds to a certificate's notes: its bound, and the verdict it proves.
 
     Parameters
@@ -69,6 +69,9 @@ def ultimate_notes(u: UltimateBound, certified: bool, invariant: bool) -> list[s
     invariant : bool
         Whether Theorem 1 already shows the errors stay where its bounds hold (global, or the
         region invariant).
+    carried : bool
+        Whether a validated transient carries the design's own initial error into the SDP's
+        invariant set (``design.transient``).
 
     Returns
     -------
@@ -79,8 +82,9 @@ def ultimate_notes(u: UltimateBound, certified: bool, invariant: bool) -> list[s
     if not u.feasible:
         return [_none(u.notes)]
     out = [f"{HEADLINE}: |q~_i| <= ({_vector(u.position_bound, 3)}) rad"
-           + ("" if u.contains_initial_error else " for initial errors in its invariant set (which does not hold "
-              "the design's own)")]
+           + ("" if u.contains_initial_error else
+              " from the design's own initial error, which the validated transient carries into its invariant set"
+              if carried else " for initial errors in its invariant set (which does not hold the design's own)")]
     if certified and not invariant and u.invariant_set_in_region:
         out.append("PROVED by the SDP certificate: its invariant set holds the initial error and lies inside the "
                    "operating region, so the errors never leave it and the regional bounds hold throughout")

@@ -7,6 +7,7 @@ lists its public names in its own ``__all__``:
 
 - ``layout``: pages, and text and tables that flow onto continuation pages;
 - ``figures``: the plots (Figure 1, convergence, robustness, rate sweep, Pareto front);
+- ``tube``: the validated transient's enclosure tube over simulated runs;
 - ``analysis``: what a report says about a design (its run, certificates, robustness);
 - ``campaign_report``: the campaign report, one function per page;
 - ``compare``: designs side by side (``gainbench compare``).

@@ -121,10 +121,11 @@ def _wall_limit(seconds: float | None) -> list[_WallLimit]:
 
 def _certify(args: argparse.Namespace) -> int:
     from .design.certificate import certify
-    from .design.files import REFINE_CELLS_MAX, SDP_SOLVES_MAX, load_design
+    from .design.files import REFINE_CELLS_MAX, SDP_SOLVES_MAX, TRANSIENT_STEPS_MAX, load_design
 
     refine_cells = _count_flag("--refine-cells", args.refine_cells, REFINE_CELLS_MAX)
     sdp_solves = _count_flag("--sdp-solves", args.sdp_solves, SDP_SOLVES_MAX)
+    transient_steps = _count_flag("--transient-steps", args.transient_steps, TRANSIENT_STEPS_MAX)
     fired = _wall_limit(args.wall_limit)
     design = load_design(args.file)
     try:
@@ -137,6 +138,8 @@ def _certify(args: argparse.Namespace) -> int:
         spec = replace(spec, refine_cells=refine_cells)
     if sdp_solves is not None:
         spec = replace(spec, sdp_solves=sdp_solves)
+    if transient_steps is not None:
+        spec = replace(spec, transient_steps=transient_steps)
     try:
         cert = certify(design, spec)
     except BaseException as exc:
@@ -482,6 +485,9 @@ def build_parser() -> argparse.ArgumentParser:
                       help="cells per refined model bound (overrides the file's [certificate] refine_cells)")
     cert.add_argument("--sdp-solves", type=int, metavar="N",
                       help="SDP solves of the ultimate bound at most (overrides the file's [certificate] sdp_solves)")
+    cert.add_argument("--transient-steps", type=int, metavar="N",
+                      help="piece-steps of the validated transient at most (overrides the file's [certificate] "
+                           "transient_steps; 0: none)")
     cert.add_argument("--wall-limit", type=float, metavar="SECONDS",
                       help="stop with exit 1 and no result after SECONDS of wall time (a guard: results never "
                            "depend on time)")

@@ -57,7 +57,7 @@ def nonlinear_certificate(paper_nonlinear):
     return _certify(paper_nonlinear)
 
 
-def test_paper_designs_meet_the_conditions(paper_linear, nonlinear_certificate):
+def test_paper_designs_meet_the_conditions(paper_linear, paper_nonlinear, nonlinear_certificate):
     linear = _certify(paper_linear)
     for cert in (linear, nonlinear_certificate):
         assert cert.certified, cert.notes
@@ -68,10 +68,13 @@ def test_paper_designs_meet_the_conditions(paper_linear, nonlinear_certificate):
     assert nl.scope == "regional"
     # the theorem's ball is far larger than the region: the certificate must say so plainly
     assert not nl.region_invariant and not nl.ball_in_region
-    assert any(note.startswith("CONDITIONAL") for note in nl.notes)
-    assert linear.verdict == "proved" and nl.verdict == "conditional"
+    # Theorem 1 alone leaves it conditional; the validated transient into the SDP set proves it (issue 23)
+    assert nl.transient is not None and nl.transient.proved
+    assert linear.verdict == "proved" and nl.verdict == "proved"
+    theorem_only = certify(paper_nonlinear, CertificateSpec(PAPER_SET, PAPER_REGION, "paper", transient_steps=0))
+    assert any(note.startswith("CONDITIONAL") for note in theorem_only.notes) and theorem_only.verdict == "conditional"
     d = nl.to_dict()
-    assert d["verdict"] == "conditional"
+    assert d["verdict"] == "proved"
     for key in ("k_C", "k_C_delta", "delta_C", "delta_M", "delta_g", "m1", "m2", "k_qd1", "k_qd2", "k_p1", "k_p2",
                 "k_d1", "k_d2", "alpha", "rho", "mu", "epsilon", "r", "conditions", "conditions_hold", "verdict", "scope",
                 "region_invariant", "bounds_mode"):

@@ -480,17 +480,21 @@ def meets(cert: "Certificate", requirement: Requirement) -> tuple[bool, list[str
     if requirement.damping_margin > 0 and not cert.gains.k_d1 >= (1 + requirement.damping_margin) * cert.bounds.delta_C:
         misses.append(f"k_d1 {cert.gains.k_d1:.4g} < (1 + {requirement.damping_margin:g}) delta_C")
     if requirement.max_position_bound is not None:
-        misses.extend(_position_misses(cert.ultimate, requirement.max_position_bound, requirement.position_from_start))
+        carried = getattr(cert, "transient", None) is not None and cert.transient.proved
+        misses.extend(_position_misses(cert.ultimate, requirement.max_position_bound, requirement.position_from_start,
+                                       carried))
     return not misses, misses
 
 
-def _position_misses(sdp: "UltimateBound | None", limits: tuple[float, ...], from_start: bool = True) -> list[str]:
+def _position_misses(sdp: "UltimateBound | None", limits: tuple[float, ...], from_start: bool = True,
+                     carried: bool = False) -> list[str]:
     """Why an SDP ultimate bound does not meet ``limits`` (nothing when it does); ``from_start``:
-    its invariant set must hold the initial error."""
+    the design's initial error must reach its invariant set (the set holds it, or the validated
+    transient carries it there: ``carried``)."""
     if sdp is None or not sdp.feasible or sdp.position_bound is None:
         return ["no SDP ultimate bound proved" + (f" ({sdp.notes[0]})" if sdp is not None and sdp.notes else "")]
-    if from_start and not sdp.contains_initial_error:
-        return ["the SDP invariant set does not hold the initial error"]
+    if from_start and not (sdp.contains_initial_error or carried):
+        return ["the SDP invariant set does not hold the initial error, and no validated transient carries it there"]
     over = [f"joint {i + 1}: {b:.4g} > {m:.4g}" for i, (b, m) in enumerate(zip(sdp.position_bound, limits))
             if not b <= m]
     return [f"SDP ultimate bound over max_position_bound ({', '.join(over)}) rad"] if over else []

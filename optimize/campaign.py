@@ -436,11 +436,12 @@ def _as_strong_as_baseline(campaign: Campaign, search: FamilySearch) -> Requirem
     gains = gain_bounds_population(search.family, theta, study.certificate.region)
     quality = quality_population(judge.bounds, gains, potentials_population(search.family, theta, e0), e0, ed0,
                                  Requirement(), study.certificate.region)
-    sdp = certify(study.design(search.family, theta[0]), study.certificate).ultimate
+    full = certify(study.design(search.family, theta[0]), study.certificate)
+    sdp, carried = full.ultimate, full.transient is not None and full.transient.proved
     proved = sdp is not None and sdp.feasible and sdp.position_bound is not None
     return Requirement(paper.verdict, float(quality["mu"][0]) * (1 - ROUNDING), float(quality["r"][0]) * (1 + ROUNDING),
                        max_position_bound=tuple(float(b) for b in sdp.position_bound) if proved else None,
-                       position_from_start=bool(sdp.contains_initial_error) if proved else True)
+                       position_from_start=bool(sdp.contains_initial_error or carried) if proved else True)
 
 
 def _requirements(store: Store, campaign: Campaign) -> dict[str, Requirement]:

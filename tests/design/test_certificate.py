@@ -284,5 +284,8 @@ def test_a_design_meets_the_requirement_set_from_its_own_screening(design, theta
     gains = gain_bounds_population(d.family, d.theta[None, :], spec.region)
     potentials = potentials_population(d.family, d.theta[None, :], e0)
     plain = quality_population(cert.bounds, gains, potentials, e0, ed0, Requirement(), spec.region)
-    own = Requirement(cert.verdict, float(plain["mu"][0]), float(plain["r"][0]))
+    # the screening judges Theorem 1 alone, as the campaign's requirement does (optimize.campaign): a verdict the
+    # SDP or the validated transient upgrades is checked on the finalists' full certificates, not here
+    screened = certify(d, spec, ultimate=False)
+    own = Requirement(screened.verdict, float(plain["mu"][0]), float(plain["r"][0]))
     assert quality_population(cert.bounds, gains, potentials, e0, ed0, own, spec.region)["violation"][0] == 0.0

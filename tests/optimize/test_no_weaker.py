@@ -68,11 +68,16 @@ def test_the_requirement_holds_every_claim_of_the_baseline(no_weaker):
         baseline = certify(campaign.study.design(search.family, np.asarray(search.baseline.theta, float)),
                            campaign.study.certificate)
         req = stored[search.name]
-        assert req["verdict"] == baseline.verdict
+        # the verdict as the screening judges it (Theorem 1 alone): the SDP's and the transient's upgrades are
+        # checked on the finalists' full certificates
+        theorem_only = certify(campaign.study.design(search.family, np.asarray(search.baseline.theta, float)),
+                               campaign.study.certificate, ultimate=False)
+        assert req["verdict"] == theorem_only.verdict
         assert req["min_mu"] == pytest.approx(baseline.mu, rel=1e-3) and req["max_r"] == pytest.approx(baseline.r, rel=1e-3)
         assert baseline.ultimate.feasible
         assert req["max_position_bound"] == pytest.approx(list(baseline.ultimate.position_bound), rel=1e-12)
-        assert req["position_from_start"] == baseline.ultimate.contains_initial_error
+        carried = baseline.transient is not None and baseline.transient.proved
+        assert req["position_from_start"] == (baseline.ultimate.contains_initial_error or carried)
 
 
 def test_the_exported_design_is_no_weaker_on_any_claim_or_is_the_baseline(no_weaker):

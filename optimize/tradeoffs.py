@@ -75,7 +75,9 @@ class Standing:
     """What one design is on every axis: its objective, its tail error (rad) and peak torque
     (N m) per joint, and its certificate's claims in the spec's own bounds mode: Theorem 1's
     verdict, rate mu (1/s; 0 without the theorem's constants) and radius r (inf without them),
-    and the SDP ultimate bound's record (``UltimateBound.to_dict``); None where not certified."""
+    and the SDP ultimate bound's record (``UltimateBound.to_dict``); None where not certified.
+    ``carried``: whether the validated transient (``design.transient``) carries the design's
+    initial error into the SDP's invariant set."""
 
     objective: float
     tail: tuple[float, ...]
@@ -84,6 +86,7 @@ class Standing:
     mu: float | None = None
     r: float | None = None
     sdp: Mapping | None = None
+    carried: bool = False
 
 
 @dataclass(frozen=True)
@@ -228,7 +231,8 @@ def standing(record: Evaluation, certificate: Mapping | None) -> Standing:
     verdict, mu, r = _theorem(certificate or None)
     return Standing(float(record.objective), tuple(float(t) for t in tail),
                     tuple(float(p) for p in metrics.get("peak_torque", [])), verdict, mu, r,
-                    certificate.get("ultimate_bound") if certificate else None)
+                    certificate.get("ultimate_bound") if certificate else None,
+                    bool(certificate and (certificate.get("transient") or {}).get("proved")))
 
 
 def _numbers(values: Sequence[float], digits: int = 3) -> str:
@@ -283,7 +287,8 @@ def _sdp(sdp: Mapping | None) -> tuple[str, Mapping | None]:
     return "proved", sdp
 
 
-def _sdp_axes(best: Mapping | None, base: Mapping | None) -> tuple[Axis, Axis]:
+def _sdp_axes(best: Mapping | None, base: Mapping | None, carried: tuple[bool, bool] = (False, False)
+              ) -> tuple[Axis, Axis]:
     """The SDP ultimate position bound per joint (no larger is better; proved beats not proved)
     and whether its invariant set holds the initial error (yes beats no)."""
     (state_a, a), (state_b, b) = _sdp(best), _sdp(base)
@@ -305,14 +310,15 @@ def _sdp_axes(best: Mapping | None, base: Mapping | None) -> tuple[Axis, Axis]:
         way = WORSE if WORSE in ways else BETTER if BETTER in ways else SAME
         words = say_change(pa[worst], pb[worst]) + (f" (joint {worst + 1})" if len(pa) > 1 and way != SAME else "")
         bound = Axis(name, text(state_a, a), text(state_b, b), way, words, True)
-    holds = lambda sdp: None if sdp is None else bool(sdp.get("contains_initial_error"))  # noqa: E731
-    ha, hb = holds(a), holds(b)
+    holds = lambda sdp, by_transient: (None if sdp is None  # noqa: E731
+                                       else bool(sdp.get("contains_initial_error")) or by_transient)
+    ha, hb = holds(a, carried[0]), holds(b, carried[1])
     if ha is None or hb is None:
         way = UNKNOWN
     else:
         way = SAME if ha == hb else (BETTER if ha else WORSE)
     yes = lambda h: "not computed" if h is None else "yes" if h else "no"  # noqa: E731
-    held = Axis("SDP set holds q~(0)", yes(ha), yes(hb), way,
+    held = Axis("q~(0) reaches the SDP set", yes(ha), yes(hb), way,
                 {SAME: "equal", UNKNOWN: "not known", BETTER: "holds it, the other's does not",
                  WORSE: "does not, the other's does"}[way], True)
     return bound, held
@@ -351,7 +357,7 @@ def compare_standings(best: Standing, baseline: Standing, limits: Sequence[float
         _verdict_axis(va, vb),
         Axis("mu, 1/s", number(mua), number(mub), direction(mua, mub, True), say_change(mua, mub, True), True),
         Axis("r", number(ra), number(rb), direction(ra, rb), say_change(ra, rb), True),
-        *_sdp_axes(best.sdp, baseline.sdp),
+        *_sdp_axes(best.sdp, baseline.sdp, (best.carried, baseline.carried)),
     )
 
 

@@ -43,7 +43,7 @@ def test_the_title_page_names_tail_error_and_the_sdp_bound(tiny):
     text = _texts(pages)
     for needle in ("Best against baseline, every axis",
                    "best searched linear_pd against the paper's gains (paper_linear.toml)",
-                   "tail error, rad", "SDP bound |q~_i|, rad", "SDP set holds q~(0)", "mu, 1/s",
+                   "tail error, rad", "SDP bound |q~_i|, rad", "q~(0) reaches the SDP set", "mu, 1/s",
                    "peak torque, N m (% of 200, 80)", "verdict (Theorem 1)", "Warnings"):
         assert needle in text, needle
     assert "WORSE: " in text  # this tiny search's best is worse than the paper's gains
@@ -87,6 +87,6 @@ def test_compare_shows_every_design_against_the_first_on_every_axis(capsys, tmp_
     first, second = json.loads(capsys.readouterr().out)["designs"]
     assert first["against"] is None
     assert second["against"]["design"] == "paper_linear"
-    assert second["against"]["worse"] == ["verdict (Theorem 1)", "mu, 1/s", "r", "SDP set holds q~(0)"]
+    assert second["against"]["worse"] == ["verdict (Theorem 1)", "mu, 1/s", "r", "q~(0) reaches the SDP set"]
     assert [a["name"] for a in second["against"]["axes"]][:3] == ["ISE", "tail error, rad",
                                                                  "peak torque, N m (% of 200, 80)"]

@@ -275,7 +275,7 @@ def _verdict_axis(a: str | None, b: str | None) -> Axis:
     else:
         way = SAME if a == b else (BETTER if rank[a] > rank[b] else WORSE)
     words = {SAME: "equal", UNKNOWN: "not known", BETTER: "stronger", WORSE: "weaker"}[way]
-    return Axis("verdict (Theorem 1)", a or "not certified", b or "not certified", way, words, certified=True)
+    return Axis("verdict", a or "not certified", b or "not certified", way, words, certified=True)
 
 
 def _sdp(sdp: Mapping | None) -> tuple[str, Mapping | None]:

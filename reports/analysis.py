@@ -155,6 +155,7 @@ def comparison_rows(views: list[DesignView]) -> list[dict]:
             "verdict": v.verdict, "diverged": r.diverged,
             "mu": _rate(v.certificate), "r": _radius(v.certificate),
             "ultimate_bound": v.certificate.get("ultimate_bound") if v.certificate else None,
+            "transient": v.certificate.get("transient") if v.certificate else None,
             "peak_velocity": list(r.peak_velocity), "velocity_limits_ok": r.velocity_limits_ok,
             "peak_torque_rate": list(r.peak_torque_rate), "torque_rate_ok": r.torque_rate_ok,
             "position_min": list(r.position_min), "position_max": list(r.position_max),

@@ -104,7 +104,8 @@ def row_standing(row: dict) -> Standing:
         The design on every axis (no certificate claims when it was not certified).
     """
     return Standing(row["ise"], tuple(row["tail_max_error"]), tuple(row["peak_torque"]), row.get("verdict"),
-                    row.get("mu"), row.get("r"), row.get("ultimate_bound"))
+                    row.get("mu"), row.get("r"), row.get("ultimate_bound"),
+                    bool((row.get("transient") or {}).get("proved")))
 
 
 def against_first(rows: list[dict], limits: Sequence[float] | None) -> list[dict]:

@@ -77,7 +77,7 @@ def test_every_axis_on_which_the_best_is_worse_is_flagged():
     base = Standing(1.0, (0.03, 0.02), (200.0, 80.0), "proved", 1e-4, 928.0, _sdp((0.0936, 0.215)))
     axes = {a.name: a for a in compare_standings(best, base, (200.0, 80.0))}
     worse = {name for name, a in axes.items() if a.worse}
-    assert worse == {"verdict (Theorem 1)", "r", "SDP bound |q~_i|, rad", "q~(0) reaches the SDP set"}
+    assert worse == {"verdict", "r", "SDP bound |q~_i|, rad", "q~(0) reaches the SDP set"}
     assert all(axes[name].certified for name in worse)
     assert axes["objective"].words == "10.0 % better"
     assert axes["mu, 1/s"].words == "2.0 x better"
@@ -209,7 +209,7 @@ def test_a_campaign_whose_best_is_worse_than_its_baseline_warns(tiny):
     warning = next(line for line in text.splitlines() if line.startswith("WARNING: the search found no design"))
     assert ("better than the paper's gains (paper_linear.toml) under the requirement; best searched linear_pd is "
             "worse on objective" in warning and warning.endswith("the baseline is exported instead"))
-    for axis in ("objective", "tail error, rad", "peak torque, N m", "verdict (Theorem 1)", "mu, 1/s", "r ",
+    for axis in ("objective", "tail error, rad", "peak torque, N m", "verdict", "mu, 1/s", "r ",
                  "SDP bound |q~_i|, rad", "q~(0) reaches the SDP set"):
         assert f"    {axis}" in text, axis
     assert not NEGATIVE.search(text)

@@ -44,7 +44,7 @@ def test_the_title_page_names_tail_error_and_the_sdp_bound(tiny):
     for needle in ("Best against baseline, every axis",
                    "best searched linear_pd against the paper's gains (paper_linear.toml)",
                    "tail error, rad", "SDP bound |q~_i|, rad", "q~(0) reaches the SDP set", "mu, 1/s",
-                   "peak torque, N m (% of 200, 80)", "verdict (Theorem 1)", "Warnings"):
+                   "peak torque, N m (% of 200, 80)", "verdict", "Warnings"):
         assert needle in text, needle
     assert "WORSE: " in text  # this tiny search's best is worse than the paper's gains
     assert ("WARNING: the search found no design better than the paper's gains (paper_linear.toml) under the "
@@ -77,16 +77,17 @@ def test_compare_shows_every_design_against_the_first_on_every_axis(capsys, tmp_
     assert main(["compare", *files]) == 0
     out = capsys.readouterr().out
     assert "paper_nonlinear against paper_linear, every axis:" in out
-    for axis, words in (("ISE", "35.0 % better"), ("verdict (Theorem 1)", "WORSE: weaker"),
+    # the validated transient proves the nonlinear design as the SDP proves the linear one (issue 23): the
+    # trade-off left is Theorem 1's rate and radius
+    for axis, words in (("ISE", "35.0 % better"), ("verdict", "equal"), ("q~(0) reaches the SDP set", "equal"),
                         ("SDP bound |q~_i|, rad", "6.7 x better (joint 1)")):
         assert re.search(rf"^{re.escape(axis)} .* {re.escape(words)}$", out, re.M), (axis, words)
-    assert ("paper_nonlinear is worse than paper_linear on: verdict (Theorem 1); mu, 1/s; r; SDP set holds q~(0)"
-            in out.splitlines())
+    assert "paper_nonlinear is worse than paper_linear on: mu, 1/s; r" in out.splitlines()
     assert not NEGATIVE.search(out)
     assert main(["compare", *files, "--json"]) == 0
     first, second = json.loads(capsys.readouterr().out)["designs"]
     assert first["against"] is None
     assert second["against"]["design"] == "paper_linear"
-    assert second["against"]["worse"] == ["verdict (Theorem 1)", "mu, 1/s", "r", "q~(0) reaches the SDP set"]
+    assert second["against"]["worse"] == ["mu, 1/s", "r"]
     assert [a["name"] for a in second["against"]["axes"]][:3] == ["ISE", "tail error, rad",
                                                                  "peak torque, N m (% of 200, 80)"]

@@ -94,7 +94,9 @@ CERT_KEYS = {"k_C", "k_C_delta", "delta_C", "delta_M", "delta_g", "m1", "m2", "k
 
 @pytest.mark.parametrize("mode", ["paper", "tight"])
 def test_certify_json(capsys, mode):
-    assert main(["certify", str(ROOT / "examples" / "paper_nonlinear.toml"), "--json", "--bounds", mode]) == 3
+    # without the validated transient (issue 23 proves it from its start) the regional certificate is conditional
+    assert main(["certify", str(ROOT / "examples" / "paper_nonlinear.toml"), "--json", "--bounds", mode,
+                 "--transient-steps", "0"]) == 3
     out = json.loads(capsys.readouterr().out)
     assert out["verdict"] == "conditional"
     assert CERT_KEYS <= set(out)
@@ -105,7 +107,7 @@ def test_certify_json(capsys, mode):
 
 
 def test_certify_text_says_when_the_region_is_not_invariant(capsys):
-    assert main(["certify", str(ROOT / "examples" / "paper_nonlinear.toml")]) == 3
+    assert main(["certify", str(ROOT / "examples" / "paper_nonlinear.toml"), "--transient-steps", "0"]) == 3
     text = capsys.readouterr().out
     assert text.startswith("design paper_nonlinear (paper_nonlinear): CONDITIONAL")
     assert "region invariant: NO" in text and "exit 3" in text

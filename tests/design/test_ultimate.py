@@ -300,8 +300,9 @@ def test_the_paper_nonlinear_initial_error_is_not_claimed(certificates):
     cert = certificates["paper_nonlinear"]
     u = cert.ultimate
     assert not u.contains_initial_error and u.initial_level > 1 and not u.invariant_set_in_region
-    assert cert.verdict == "conditional"
-    assert any("does not hold the design's own" in note for note in cert.notes)
+    # the SDP alone does not claim it; the validated transient (design.transient) carries q~(0) into the set
+    assert cert.transient is not None and cert.transient.proved and cert.verdict == "proved"
+    assert any("which the validated transient carries into its invariant set" in note for note in cert.notes)
 
 
 def test_json_carries_the_ultimate_bound_without_nan(certificates):

@@ -126,7 +126,7 @@ def test_compare_the_paper_designs(tmp_path, capsys):
     lin, nl = data["designs"]
     assert lin["design"] == "paper_linear" and nl["design"] == "paper_nonlinear"
     assert nl["ise"] < lin["ise"] and max(nl["tail_max_error"]) < max(lin["tail_max_error"])
-    assert lin["verdict"] == "proved" and nl["verdict"] == "conditional"
+    assert lin["verdict"] == "proved" and nl["verdict"] == "proved"  # the nonlinear by its validated transient
     pages, text = _text(out)
     assert pages == 3 and "paper_linear" in text and "paper_nonlinear" in text
     assert main(["compare", str(ROOT / "examples" / "paper_linear.toml"), str(ROOT / "examples" / "paper_nonlinear.toml")]) == 0

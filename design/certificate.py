@@ -19,7 +19,7 @@ import numpy as np
 from ..sim.scenario import initial_error
 
 from .bound_types import CONSTANTS, GainBounds, ModelBounds, Region
-from .describe import time_scope_note, ultimate_notes
+from .describe import time_scope_note, transient_note, ultimate_notes
 from .enclosures import confinement_radius, k_star, potentials_population
 from .files import CertificateSpec, Design
 from .gain_bounds import gain_bounds
@@ -161,6 +161,19 @@ class Certificate:
                 or bool(self.transient is not None and self.transient.proved))
 
     @property
+    def proved_by(self) -> str:
+        """What shows the errors stay where the bounds hold: Theorem 1 alone (global, or its
+        confinement set inside the region), with the SDP invariant set, or with the validated
+        transient that carries the initial error into that set. "Theorem 1" when nothing does."""
+        if self.scope == "global" or self.region_invariant:
+            return "Theorem 1"
+        if self.ultimate is not None and self.ultimate.invariant_set_in_region:
+            return "Theorem 1 and the SDP invariant set"
+        if self.transient is not None and self.transient.proved:
+            return "Theorem 1, the SDP invariant set and the validated transient"
+        return "Theorem 1"
+
+    @property
     def verdict(self) -> str:
         """``proved``: every condition holds and the conclusion is valid where it is claimed (a
         global certificate, or a regional one whose confinement set, or SDP invariant set holding
@@ -192,6 +205,7 @@ class Certificate:
             kp_min=list(g.kp_min), kp_max=list(g.kp_max), Kp_m=g.Kp_m.tolist(), Kp_M=g.Kp_M.tolist(),
             scope=g.scope, scope_note=g.scope_note, time_scope=self.time_scope,
             conditions=[asdict(c) for c in self.conditions], conditions_hold=self.certified, verdict=self.verdict,
+            proved_by=self.proved_by,
             refinement={name: {"bound": r.bound, "sampled": r.sampled, "tightness": r.tightness, "cells": r.cells,
                                "max_cells": r.max_cells, "converged": r.converged, "from_cache": r.from_cache}
                         for name, r in b.refinement.items()},
@@ -644,33 +658,5 @@ def certify(design: Design, spec: CertificateSpec | None = None, requirement: Re
                        ball_in_region, tuple(notes), sdp, times.text, transient)
 
 
-def transient_note(transient: Transient, spec: CertificateSpec) -> str:
-    """The validated transient in one sentence of the certificate's notes.
-
-    Parameters
-    ----------
-    transient : Transient
-        The transient (``design.transient.validated_transient``).
-    spec : CertificateSpec
-        The certificate's spec (its payload interval).
-
-    Returns
-    -------
-    str
-        What was proved, or why not.
-    """
-    u = spec.uncertainty
-    interval = f"payloads [{u.payload_min:g}, {u.payload_max:g}] kg"
-    if transient.proved:
-        widths = ", ".join(f"{w:.3g}" for w in transient.widths or ())
-        return (f"validated transient: from the initial error, the enclosure of every motion over {interval} lies "
-                f"inside the SDP invariant set by t = {transient.entry_time:.4g} s (widths at entry {widths}; "
-                f"{transient.steps} steps of {transient.h:g} s, {transient.work} piece-steps); the set then holds "
-                "the errors for all later time, and the SDP's settling times count from that entry: PROVED from "
-                "where the design starts")
-    return (f"validated transient: not proved ({transient.reason}; {transient.covered:.1%} of {interval} entered "
-            f"the SDP invariant set in {transient.work} piece-steps)")
-
-
-__all__ = ["Certificate", "Condition", "LOOSE_HINTS", "NEAR_SINGULAR", "Requirement", "VERDICTS", "best_constants", "certify", "transient_note",
+__all__ = ["Certificate", "Condition", "LOOSE_HINTS", "NEAR_SINGULAR", "Requirement", "VERDICTS", "best_constants", "certify",
            "damping_condition", "hypotheses", "meets", "model_conditions", "quality_population"]

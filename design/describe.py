@@ -3,14 +3,18 @@
 ``ultimate_lines`` is what ``gainbench certify`` prints beside Theorem 1's radius r,
 ``ultimate_notes`` what a certificate's notes say of it (and the verdict it proves),
 ``ultimate_cells`` the two table cells of a stored certificate record (``UltimateBound.to_dict``),
-``time_scope_note`` what the notes say of the times a certificate covers.
+``time_scope_note`` what the notes say of the times a certificate covers,
+``transient_note`` and ``transient_lines`` the validated transient (``design.transient``) in a
+certificate's notes and on the command line.
 """
 from __future__ import annotations
 
 import math
 from collections.abc import Mapping
 
+from .files import CertificateSpec
 from .trajectory_bounds import TimeScope
+from .transient import Transient
 from .ultimate import UltimateBound
 
 HEADLINE = "SDP ultimate bound"
@@ -145,4 +149,61 @@ def ultimate_cells(record: UltimateBound | Mapping | None) -> tuple[str, str]:
     return bound, held + (", in region" if sdp.get("invariant_set_in_region") else "")
 
 
-__all__ = ["HEADLINE", "time_scope_note", "ultimate_cells", "ultimate_lines", "ultimate_notes"]
+__all__ = ["HEADLINE", "time_scope_note", "transient_lines", "transient_note", "ultimate_cells", "ultimate_lines",
+           "ultimate_notes"]
+
+
+def transient_note(transient: Transient, spec: CertificateSpec) -> str:
+    """The validated transient in one sentence of the certificate's notes.
+
+    Parameters
+    ----------
+    transient : Transient
+        The transient (``design.transient.validated_transient``).
+    spec : CertificateSpec
+        The certificate's spec (its payload interval).
+
+    Returns
+    -------
+    str
+        What was proved, or why not.
+    """
+    u = spec.uncertainty
+    interval = f"payloads [{u.payload_min:g}, {u.payload_max:g}] kg"
+    if transient.proved:
+        widths = ", ".join(f"{w:.3g}" for w in transient.widths or ())
+        return (f"validated transient: from the initial error, the enclosure of every motion over {interval} lies "
+                f"inside the SDP invariant set by t = {transient.entry_time:.4g} s (widths at entry {widths}; "
+                f"{transient.steps} steps of {transient.h:g} s, {transient.work} piece-steps); the set then holds "
+                "the errors for all later time, and the SDP's settling times count from that entry: PROVED from "
+                "where the design starts")
+    return (f"validated transient: not proved ({transient.reason}; {transient.covered:.1%} of {interval} entered "
+            f"the SDP invariant set in {transient.work} piece-steps)")
+
+
+def transient_lines(transient: Transient | None, indent: str = "  ") -> list[str]:
+    """The validated transient as the command line shows it, under the SDP bound.
+
+    Parameters
+    ----------
+    transient : Transient or None
+        The transient (None: not run, nothing to show).
+    indent : str
+        The line's indentation.
+
+    Returns
+    -------
+    list of str
+        No line or one.
+    """
+    if transient is None:
+        return []
+    work = (f"{transient.steps} steps of {transient.h:g} s, {transient.work} piece-steps, {transient.order1_steps} at "
+            f"order 1, {transient.pieces} payload pieces ({transient.method})")
+    if transient.proved:
+        widths = _vector(transient.widths or (), 3)
+        return [f"{indent}validated transient: every payload inside the SDP invariant set by t = "
+                f"{transient.entry_time:.4g} s (first {transient.first_entry:.4g} s); widths at entry [{widths}]; "
+                + work]
+    return [f"{indent}validated transient: NOT proved ({transient.reason}); {transient.covered:.1%} of the payload "
+            f"interval entered; " + work]

@@ -31,7 +31,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from types import SimpleNamespace
-from typing import Sequence
+from typing import Mapping, Sequence
 
 import casadi as ca
 import numpy as np
@@ -45,8 +45,8 @@ from .files import CertificateSpec, Design
 from .interval import ETA, UNIT, gamma, mid_rad, mr_matmul, round_up, verified_inverse
 from .ultimate import Stage
 
-__all__ = ["METHOD", "NON_SMOOTH", "PIECES", "STEP", "MAX_DEPTH", "Transient", "WatchedRun", "TransientField",
-           "transient_field", "validated_transient"]
+__all__ = ["METHOD", "NON_SMOOTH", "PIECES", "STEP", "MAX_DEPTH", "TUBE_POINTS", "Transient", "WatchedRun",
+           "TransientField", "entry_time_at", "transient_field", "validated_transient"]
 
 METHOD = "taylor2-lohner-qr"
 """Taylor order 2 (order 1 with the Clarke hull of sign where a |.| argument of the law may
@@ -57,6 +57,8 @@ STEP = 1e-3
 """The step (s)."""
 MAX_DEPTH = 3
 """Bisections of a piece whose a-priori box fails."""
+TUBE_POINTS = 120
+"""Time windows of the tube a certificate stores (``Transient.tube_dict``): enough for a plot."""
 
 NON_SMOOTH = {getattr(ca, name): name[3:].lower() for name in (
     "OP_FABS", "OP_SIGN", "OP_FMIN", "OP_FMAX", "OP_IF_ELSE_ZERO", "OP_LT", "OP_LE", "OP_EQ", "OP_NE", "OP_NOT",
@@ -105,6 +107,27 @@ class Transient:
     tube_lo: np.ndarray  # (steps, 2n): q~, q~'
     tube_hi: np.ndarray
     watched: tuple[WatchedRun, ...] = ()
+    entries: tuple[tuple[float, float, float], ...] = ()  # (m_lo, m_hi, entry time) per piece that entered
+
+    def tube_dict(self, points: int = TUBE_POINTS) -> dict:
+        """The tube thinned to at most ``points`` time windows for storage and plots: per window,
+        its first and last step times and the hull of the tube's bounds over its steps (a
+        window's box holds every enclosure of the steps in it, so thinning loses no guarantee),
+        with the pieces' entry times.
+
+        Returns
+        -------
+        dict
+            start, end (s, per window), lo, hi (per window, q~ then q~'), entries [m_lo, m_hi, t].
+        """
+        k = len(self.tube_times)
+        edges = np.unique(np.linspace(0, k, min(points, k) + 1).round().astype(int)) if k else np.array([0])
+        windows = list(zip(edges[:-1], edges[1:]))
+        return {"start": [float(self.tube_times[a]) for a, _ in windows],
+                "end": [float(self.tube_times[b - 1]) for _, b in windows],
+                "lo": [[float(v) for v in self.tube_lo[a:b].min(axis=0)] for a, b in windows],
+                "hi": [[float(v) for v in self.tube_hi[a:b].max(axis=0)] for a, b in windows],
+                "entries": [[float(a), float(b), float(t)] for a, b, t in self.entries]}
 
     def to_dict(self) -> dict:
         """The JSON block of the certificate's ``transient``.
@@ -113,13 +136,34 @@ class Transient:
         -------
         dict
             method, h, pieces, proved, reason, entry_time, first_entry, widths, steps, work,
-            covered, level, max_v, order1_steps, region_exit, bisected (no tube).
+            covered, level, max_v, order1_steps, region_exit, bisected, and the thinned tube
+            (``tube_dict``).
         """
         return {"method": self.method, "h": self.h, "pieces": self.pieces, "proved": self.proved,
                 "reason": self.reason, "entry_time": self.entry_time, "first_entry": self.first_entry,
                 "widths": None if self.widths is None else list(self.widths), "steps": self.steps,
                 "work": self.work, "covered": self.covered, "level": self.level, "max_v": self.max_v,
-                "order1_steps": self.order1_steps, "region_exit": self.region_exit, "bisected": self.bisected}
+                "order1_steps": self.order1_steps, "region_exit": self.region_exit, "bisected": self.bisected,
+                "tube": self.tube_dict()}
+
+
+def entry_time_at(tube: Mapping, payload: float) -> float | None:
+    """When the piece holding ``payload`` entered the invariant set, from a stored tube.
+
+    Parameters
+    ----------
+    tube : mapping
+        A stored tube (``Transient.tube_dict``), its ``entries`` [m_lo, m_hi, t].
+    payload : float
+        The payload (kg).
+
+    Returns
+    -------
+    float or None
+        The entry time (s) of the first piece holding it to enter; None when none did.
+    """
+    times = [t for low, high, t in tube.get("entries", ()) if low <= payload <= high]
+    return min(times) if times else None
 
 
 @dataclass(frozen=True)
@@ -597,4 +641,5 @@ def validated_transient(design: Design, stage: Stage | None, budget: int = TRANS
         np.array([tube[k][1] for k in keys]).reshape(-1, 2 * n),
         tuple(WatchedRun(m, np.array([r[0] for r in rows]), np.array([r[1] for r in rows]).reshape(-1, 2 * n),
                          np.array([r[2] for r in rows]).reshape(-1, 2 * n), tuple(r[3] for r in rows))
-              for m, rows in watched.items()))
+              for m, rows in watched.items()),
+        tuple(sorted((float(e[0]), float(e[1]), float(e[2])) for e in entered)))

@@ -161,10 +161,11 @@ CERTIFY_EXIT = {"proved": 0, "conditional": 3, "failed": 1}
 
 
 def _certificate_text(name: str, family: str, cert) -> str:
-    from .design.describe import ultimate_lines
+    from .design.describe import transient_lines, ultimate_lines
 
     b, g, c = cert.bounds, cert.gains, cert.constants
-    lines = [f"design {name} ({family}): {cert.verdict.upper()} (Theorem 1, {g.scope} scope, bounds mode {b.mode})"
+    lines = [f"design {name} ({family}): {cert.verdict.upper()} ({cert.proved_by}, {g.scope} scope, bounds mode "
+             f"{b.mode})"
              + (f" for {cert.time_scope}" if cert.time_scope else ""),
              f"  model: m1 {b.m1:.4g}  m2 {b.m2:.4g}  k_C {b.k_C:.4g}  k_C_delta {b.k_C_delta:.4g}  "
              f"delta_C {b.delta_C:.4g}  delta_M {b.delta_M:.4g}  delta_g {b.delta_g:.4g}  "
@@ -178,6 +179,7 @@ def _certificate_text(name: str, family: str, cert) -> str:
         lines.append(f"  alpha {c.alpha:.4g}  rho {c.rho:.4g}  beta2 {c.beta2:.4g}  rate mu {c.mu:.4g} 1/s  "
                      f"epsilon {c.epsilon:.4g}  radius r {c.r:.4g}")
     lines += ultimate_lines(cert.ultimate, c.r if c is not None else None)
+    lines += transient_lines(cert.transient)
     if g.scope == "global":
         lines.append("  region: not needed (global bounds)")
     else:

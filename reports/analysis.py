@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Mapping
 
 import numpy as np
@@ -38,6 +38,15 @@ class DesignView:
     sweep: dict = field(default_factory=dict)  # payloads, ise, tail, peak (payloads x joints)
     primary_mode: str | None = None  # the bounds mode of the [certificate] table: the verdict that counts
     limit_sources: dict = field(default_factory=dict)  # velocity / position limits: "scenario", "robot" or None
+    transient_runs: tuple = ()  # (label, payload, TimeSeries) at the payload interval's ends, when a tube is stored
+
+    @property
+    def tube(self) -> dict | None:
+        """The validated transient's stored tube (``Transient.tube_dict``) in the spec's own
+        bounds mode, when the transient ran and stored one."""
+        transient = (self.certificate or {}).get("transient") or {}
+        tube = transient.get("tube")
+        return tube if tube and tube.get("start") else None
 
     @property
     def certificate(self) -> dict | None:
@@ -121,8 +130,13 @@ class Views:
         sweep = {"payloads": payloads, "ise": np.array([r.ise for r in runs]),
                  "tail": np.array([max(r.tail_max_error) for r in runs]),
                  "peak": np.array([r.peak_torque for r in runs])}
-        return DesignView(label, family, theta, ts, ts.result, _settle_time(ts), certificates, sweep, primary,
+        view = DesignView(label, family, theta, ts, ts.result, _settle_time(ts), certificates, sweep, primary,
                           dict(self.limit_sources))
+        if view.tube is None:
+            return view
+        ends = dict.fromkeys((float(low), float(high)))
+        return replace(view, transient_runs=tuple((f"payload {m:g} kg", m, sim.series(theta, payload=m))
+                                                  for m in ends))
 
 
 def _ultimate_cell(sdp: dict | None) -> str:

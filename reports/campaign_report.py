@@ -36,6 +36,7 @@ from ..optimize.evaluate import infeasible_reasons
 from ..optimize.store import Damage, Store
 from ..sim.errors import ConfigError, EnvironmentFault
 from ..sim.robot import armature_line
+from .tube import transient_pages
 
 __all__ = ["FIGURES", "FORMULA_SHOWN", "PER_JOINT_ROWS", "report_colours", "gains_rows", "waypoint_table",
            "robustness_page",
@@ -700,6 +701,7 @@ def report_pages(data: CampaignResult) -> list[Page]:
         *_figure1_page(data, views, limits, colours),
         *_convergence_page(data, colours),
         *robustness_page(views, limits, colours),
+        *transient_pages(views),
         *_checks_page(data),
         *_rate_sweep_page(data, colours),
         *_pareto_page(data, colours),

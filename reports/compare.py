@@ -234,10 +234,11 @@ def comparison_pages(views: list[DesignView], rows: list[dict], first: Design, p
     Returns
     -------
     list of Page
-        The table's pages, then Figure 1 and the robustness page.
+        The table's pages, then Figure 1, the robustness page and the validated transients' tubes.
     """
     from .figures import figure1, robustness_figure, role_colours, sdp_bounds
     from .layout import LANDSCAPE, Flow, plot_page
+    from .tube import transient_pages
 
     limits = first.scenario.torque_limits
     colours = role_colours([(v.label, v.family.name, role) for v, role in zip(views, design_roles(paths, views))])
@@ -270,4 +271,5 @@ def comparison_pages(views: list[DesignView], rows: list[dict], first: Design, p
         *plot_page("figure1", figure1([(v.label, v.series) for v in views], limits, colours,
                                       sdp_bounds=sdp_bounds(views))),
         *plot_page("robustness", robustness_figure(views, limits, colours)),
+        *transient_pages(views),
     ]

@@ -33,13 +33,16 @@ def test_the_json_carries_the_transient(nonlinear):
     _, cert = nonlinear
     block = json.loads(json.dumps(cert.to_dict(), allow_nan=False))["transient"]
     assert block["method"] and block["proved"] is True and block["steps"] > 0 and block["work"] >= block["steps"]
+    assert block["tube"]["start"] and block["tube"]["entries"]
+    assert json.loads(json.dumps(cert.to_dict()))["proved_by"] == cert.proved_by
+    assert cert.proved_by == "Theorem 1, the SDP invariant set and the validated transient"
     assert len(block["widths"]) == 4 and block["entry_time"] == pytest.approx(cert.transient.entry_time)
 
 
 def test_no_budget_means_no_transient_and_the_old_verdict(nonlinear):
     design, _ = nonlinear
     cert = certify(design, replace(design.certificate_spec(), transient_steps=0))
-    assert cert.transient is None and cert.verdict == "conditional"
+    assert cert.transient is None and cert.verdict == "conditional" and cert.proved_by == "Theorem 1"
 
 
 def test_a_budget_too_small_is_not_proved_and_says_so(nonlinear):
@@ -54,11 +57,15 @@ def test_a_design_the_sdp_proves_needs_no_transient():
     design = load_design(EXAMPLES / "paper_linear.toml")
     cert = certify(design)
     assert cert.verdict == "proved" and cert.transient is None
+    assert cert.proved_by == "Theorem 1"  # its confinement set lies in the region
 
 
 def test_certify_exits_0_and_the_budget_flag_is_checked(capsys):
     assert main(["certify", str(EXAMPLES / "paper_nonlinear.toml")]) == 0
-    assert "validated transient" in capsys.readouterr().out
+    lines = capsys.readouterr().out.splitlines()
+    assert "PROVED (Theorem 1, the SDP invariant set and the validated transient, regional scope" in lines[0]
+    assert any(line.startswith("  validated transient: every payload inside the SDP invariant set by t = ")
+               for line in lines)
     assert main(["certify", str(EXAMPLES / "paper_nonlinear.toml"), "--transient-steps", "0"]) == 3
     assert main(["certify", str(EXAMPLES / "paper_nonlinear.toml"), "--transient-steps", "-1"]) == 2
 

@@ -16,7 +16,7 @@ import pytest
 from gainbench.design.certificate import certify
 from gainbench.design.enclosures import potential_bound
 from gainbench.design.interval import mr_matmul, verified_inverse
-from gainbench.design.transient import METHOD, transient_field, validated_transient
+from gainbench.design.transient import METHOD, entry_time_at, transient_field, validated_transient
 from gainbench.sim.simulator import Simulator
 from gainbench.sim.trajectory import Quintic
 
@@ -215,3 +215,21 @@ def test_the_enclosure_of_an_initial_box_holds_its_corners(paper_nonlinear, stag
             for state, (centre, frame, half) in zip(x, run.sets):
                 r = np.linalg.solve(frame, state - centre)
                 assert np.all(np.abs(r) <= half * (1 + 1e-9) + 1e-12), (signs, run.payload)
+
+
+def test_the_stored_tube_holds_every_step_and_the_entries_cover_the_interval(transient):
+    tube = transient.tube_dict(points=50)
+    assert len(tube["start"]) == 50 and tube["start"][0] == 0.0 and tube["end"][-1] == transient.tube_times[-1]
+    lo, hi = np.asarray(tube["lo"]), np.asarray(tube["hi"])
+    for start, end, low, high in zip(tube["start"], tube["end"], lo, hi):
+        inside = (transient.tube_times >= start) & (transient.tube_times <= end)
+        assert inside.any()
+        assert np.all(low <= transient.tube_lo[inside]) and np.all(transient.tube_hi[inside] <= high)
+    entries = sorted(tube["entries"])
+    assert entries[0][0] == 0.0 and entries[-1][1] == 1.0
+    assert all(a[1] == b[0] for a, b in zip(entries, entries[1:]))  # the pieces tile the payload interval
+    assert max(t for *_, t in entries) == transient.entry_time and min(t for *_, t in entries) == transient.first_entry
+    for payload in PAYLOADS:
+        assert transient.first_entry <= entry_time_at(tube, payload) <= transient.entry_time
+    assert entry_time_at(tube, 1.5) is None
+    assert transient.to_dict()["tube"] == transient.tube_dict()

@@ -164,7 +164,7 @@ def test_pages_are_named_and_every_page_function_has_its_page(realism_pages):
     _, pages = realism_pages
     names = list(dict.fromkeys(p.name for p in pages))
     assert names == ["title", "setup", "certificates", "figure1", "convergence", "robustness",
-                     "checks", "rate_sweep", "pareto", "provenance"]
+                     "transient", "checks", "rate_sweep", "pareto", "provenance"]
     assert len(pages) == len(names)
 
 

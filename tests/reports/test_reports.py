@@ -43,7 +43,7 @@ def finished(tmp_path_factory):
 def test_report_names_families_gains_and_verdicts(finished, tmp_path):
     pdf = write_campaign_report(finished.folder, tmp_path / "r.pdf", figures=tmp_path / "figs")
     pages, text = _text(pdf)
-    assert pages == 7  # the gains share the set-up's page, the runs the certificates' (issue 21)
+    assert pages == 8  # the gains share the set-up's page, the runs the certificates' (issue 21); a transient page
     for needle in ("linear_pd", "paper_nonlinear", "Theorem 1 certificates", "paper's gains", "Provenance",
                    "Set-up", "Verdict", finished.config_hash):
         assert needle in text, needle
@@ -128,7 +128,9 @@ def test_compare_the_paper_designs(tmp_path, capsys):
     assert nl["ise"] < lin["ise"] and max(nl["tail_max_error"]) < max(lin["tail_max_error"])
     assert lin["verdict"] == "proved" and nl["verdict"] == "proved"  # the nonlinear by its validated transient
     pages, text = _text(out)
-    assert pages == 3 and "paper_linear" in text and "paper_nonlinear" in text
+    assert pages == 4 and "paper_linear" in text and "paper_nonlinear" in text
+    assert "Validated transient of paper_nonlinear" in text and "Validated transient of paper_linear" not in text
+    assert "every payload inside the SDP invariant set by t = 0.474 s" in text
     assert main(["compare", str(ROOT / "examples" / "paper_linear.toml"), str(ROOT / "examples" / "paper_nonlinear.toml")]) == 0
     assert "paper_nonlinear" in capsys.readouterr().out
 

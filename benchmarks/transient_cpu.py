@@ -4,11 +4,14 @@ paper's nonlinear design).
 For each design file (default: the paper's nonlinear example): in a fresh process, the SDP
 certificate without the transient (``[certificate] transient_steps = 0``) gives the invariant
 stage; then ``design.transient.validated_transient`` runs with the file's own budget, timed by
-``time.process_time`` plus its children's (the compiler's, on a cold cache folder). Cold: an empty
-cache folder (the transient's compiled kernels built anew); warm: the folder the cold run filled.
+``time.process_time`` plus its children's (a compiler's, if it ran). Twice, each in a fresh
+process: first with an empty cache folder, then with the folder the first run filled. The
+transient has no kernel of its own: it evaluates its expressions with the affine kernel of
+``design.affine_compiled``, which the certificate before it has already built (that compile is
+in ``benchmarks/certify_speed.py --cpu``'s cold column), so both runs should cost the same.
 Printed beside the CPU: whether it is proved, the entry time (the last payload piece's, and the
-first's), the widths of the enclosure at entry, the steps and piece-steps, and whether the cold
-and warm runs agree to the bit (the work is counted in piece-steps, never seconds).
+first's), the widths of the enclosure at entry, the steps and piece-steps, and whether the two
+runs agree to the bit (the work is counted in piece-steps, never seconds).
 
 Run from the repository root:  python benchmarks/transient_cpu.py [--markdown] [--json] [--design FILE ...]
 """
@@ -57,28 +60,30 @@ def _child(path: Path, cache: Path) -> dict:
 
 
 def rows(designs: list[Path]) -> list[dict]:
-    """One row per design: the transient cold and warm, each in a fresh process."""
+    """One row per design: the transient twice, each in a fresh process (a fresh cache folder,
+    then the one it filled)."""
     out = []
     with tempfile.TemporaryDirectory(prefix="gainbench-transient-") as tmp:
         for k, path in enumerate(designs):
             cache = Path(tmp) / f"cache-{k}"
-            cold, warm = _child(path, cache), _child(path, cache)
-            same = {key: value for key, value in cold.items() if "seconds" not in key} == \
-                   {key: value for key, value in warm.items() if "seconds" not in key}
+            first, again = _child(path, cache), _child(path, cache)
+            same = {key: value for key, value in first.items() if "seconds" not in key} == \
+                   {key: value for key, value in again.items() if "seconds" not in key}
             out.append({"design": str(path.relative_to(ROOT) if path.is_relative_to(ROOT) else path),
-                        "cold": cold, "warm": warm, "same": same})
+                        "first": first, "again": again, "same": same})
     return out
 
 
 def markdown(results: list[dict]) -> str:
     lines = ["| design | proved | entry time, s (first) | widths at entry: q~ rad, q~' rad/s | steps | piece-steps "
-             "(order 1) | cold, CPU s (compiler) | warm, CPU s | cold = warm |",
+             "(order 1) | CPU s, fresh cache (compiler) | CPU s, again | same numbers |",
              "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for r in results:
-        c, w = r["cold"], r["warm"]
+        c, w = r["first"], r["again"]
         entry = f"{c['entry_time']:.3f} ({c['first_entry']:.3f})" if c["proved"] else "-"
         widths = ", ".join(f"{x:.3g}" for x in c["widths"]) if c["widths"] else "-"
-        met = f" ({'met' if w['cpu_seconds'] <= TARGET_CPU_SECONDS else 'MISSED'}: {TARGET_CPU_SECONDS:g} s)"
+        worst = max(c["cpu_seconds"], w["cpu_seconds"])
+        met = f" ({'met' if worst <= TARGET_CPU_SECONDS else 'MISSED'}: {TARGET_CPU_SECONDS:g} s)"
         lines.append(f"| {r['design']} | {'yes' if c['proved'] else 'no: ' + c['reason']} | {entry} | {widths} | "
                      f"{c['steps']} | {c['work']} ({c['order1_steps']}) | {c['cpu_seconds']:.2f} "
                      f"({c['compiler_seconds']:.2f}) | {w['cpu_seconds']:.2f}{met} | {'yes' if r['same'] else 'NO'} |")

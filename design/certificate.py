@@ -27,7 +27,7 @@ from .model_bounds import model_bounds
 from .sdp import psd_margin
 from .theorem import AlphaRhoSearch, TheoremConstants, theorem_constants
 from .trajectory_bounds import time_scope
-from .transient import Transient, validated_transient
+from .transient import Transient, stored_transient
 from .ultimate import UltimateBound, ultimate_bound
 
 
@@ -630,7 +630,7 @@ def certify(design: Design, spec: CertificateSpec | None = None, requirement: Re
     if (certified and g.scope != "global" and not upgraded and not (confinement <= half and not outside)
             and sdp is not None and sdp.feasible and sdp.invariant_set_inside and spec.transient_steps > 0):
         # the SDP set lies in the region but does not hold q~(0): carry the start into it, guaranteed
-        transient = validated_transient(design, sdp.invariant, budget=spec.transient_steps, spec=spec)
+        transient = stored_transient(design, sdp.invariant, budget=spec.transient_steps, spec=spec)
         notes.append(transient_note(transient, spec))
         upgraded = transient.proved
     ball_in_region = constants is not None and constants.r <= half

@@ -199,7 +199,8 @@ def transient_lines(transient: Transient | None, indent: str = "  ") -> list[str
     if transient is None:
         return []
     work = (f"{transient.steps} steps of {transient.h:g} s, {transient.work} piece-steps, {transient.order1_steps} at "
-            f"order 1, {transient.pieces} payload pieces ({transient.method})")
+            f"order 1, {transient.pieces} payload pieces ({transient.method})"
+            + (", read from the bounds store" if transient.from_cache else ""))
     if transient.proved:
         widths = _vector(transient.widths or (), 3)
         return [f"{indent}validated transient: every payload inside the SDP invariant set by t = "

@@ -38,15 +38,16 @@ import numpy as np
 
 from ..sim.errors import ConfigError
 from .affine_compiled import affine_enclose_compiled
+from .bounds_store import stored_record
 from .budgets import TRANSIENT_PIECE_STEPS
 from .enclosures import PotentialBound, kp_separable, potential_bound
 from .families import CASADI_OPS
 from .files import CertificateSpec, Design
 from .interval import ETA, UNIT, gamma, mid_rad, mr_matmul, round_up, verified_inverse
-from .ultimate import Stage
+from .ultimate import Stage, certificate_code_digest, inputs_digest
 
 __all__ = ["METHOD", "NON_SMOOTH", "PIECES", "STEP", "MAX_DEPTH", "TUBE_POINTS", "Transient", "WatchedRun",
-           "TransientField", "entry_time_at", "transient_field", "validated_transient"]
+           "TransientField", "entry_time_at", "stored_transient", "transient_field", "validated_transient"]
 
 METHOD = "taylor2-lohner-qr"
 """Taylor order 2 (order 1 with the Clarke hull of sign where a |.| argument of the law may
@@ -108,6 +109,43 @@ class Transient:
     tube_hi: np.ndarray
     watched: tuple[WatchedRun, ...] = ()
     entries: tuple[tuple[float, float, float], ...] = ()  # (m_lo, m_hi, entry time) per piece that entered
+    from_cache: bool = False  # read from the bounds' disk store (``stored_transient``), not integrated now
+
+    def to_record(self) -> dict:
+        """Every field as JSON data for the disk store (the tube whole; no watched runs).
+
+        Returns
+        -------
+        dict
+            The fields by name, arrays as nested lists.
+        """
+        scalars = {f: getattr(self, f) for f in _SCALARS}
+        return {**scalars, "widths": None if self.widths is None else list(self.widths),
+                "tube_times": self.tube_times.tolist(), "tube_lo": self.tube_lo.tolist(),
+                "tube_hi": self.tube_hi.tolist(), "columns": int(self.tube_lo.shape[1]),
+                "entries": [list(e) for e in self.entries]}
+
+    @classmethod
+    def from_record(cls, data: dict) -> "Transient":
+        """The transient ``to_record`` wrote, marked ``from_cache``.
+
+        Parameters
+        ----------
+        data : dict
+            ``to_record``'s data.
+
+        Returns
+        -------
+        Transient
+            The record.
+        """
+        shape = (-1, int(data["columns"]))
+        return cls(**{f: data[f] for f in _SCALARS},
+                   widths=None if data["widths"] is None else tuple(float(w) for w in data["widths"]),
+                   tube_times=np.array(data["tube_times"], float),
+                   tube_lo=np.array(data["tube_lo"], float).reshape(shape),
+                   tube_hi=np.array(data["tube_hi"], float).reshape(shape),
+                   entries=tuple((float(a), float(b), float(t)) for a, b, t in data["entries"]), from_cache=True)
 
     def tube_dict(self, points: int = TUBE_POINTS) -> dict:
         """The tube thinned to at most ``points`` time windows for storage and plots: per window,
@@ -136,15 +174,20 @@ class Transient:
         -------
         dict
             method, h, pieces, proved, reason, entry_time, first_entry, widths, steps, work,
-            covered, level, max_v, order1_steps, region_exit, bisected, and the thinned tube
-            (``tube_dict``).
+            covered, level, max_v, order1_steps, region_exit, bisected, from_cache, and the
+            thinned tube (``tube_dict``).
         """
         return {"method": self.method, "h": self.h, "pieces": self.pieces, "proved": self.proved,
                 "reason": self.reason, "entry_time": self.entry_time, "first_entry": self.first_entry,
                 "widths": None if self.widths is None else list(self.widths), "steps": self.steps,
                 "work": self.work, "covered": self.covered, "level": self.level, "max_v": self.max_v,
                 "order1_steps": self.order1_steps, "region_exit": self.region_exit, "bisected": self.bisected,
-                "tube": self.tube_dict()}
+                "from_cache": self.from_cache, "tube": self.tube_dict()}
+
+
+_SCALARS = ("method", "h", "pieces", "proved", "reason", "entry_time", "first_entry", "steps", "work", "covered",
+            "level", "max_v", "order1_steps", "region_exit", "bisected")
+"""The fields of a Transient that are plain numbers or text (``Transient.to_record``)."""
 
 
 def entry_time_at(tube: Mapping, payload: float) -> float | None:
@@ -643,3 +686,39 @@ def validated_transient(design: Design, stage: Stage | None, budget: int = TRANS
                          np.array([r[2] for r in rows]).reshape(-1, 2 * n), tuple(r[3] for r in rows))
               for m, rows in watched.items()),
         tuple(sorted((float(e[0]), float(e[1]), float(e[2])) for e in entered)))
+
+
+def stored_transient(design: Design, stage: Stage | None, budget: int = TRANSIENT_PIECE_STEPS,
+                     spec: CertificateSpec | None = None) -> Transient:
+    """``validated_transient`` with the method's defaults, kept in the bounds' disk store
+    (``design.bounds_store.stored_record``) under the SHA-256 of everything it is a function of
+    (the design, the spec, the stage, the budget, the method's constants) and of the code and
+    solvers: the same input gives the same record, so a second certify of a design reads it
+    back (``from_cache``) instead of integrating again.
+
+    Parameters
+    ----------
+    design : Design
+        The design.
+    stage : Stage or None
+        The SDP's invariant stage to enter.
+    budget : int
+        Piece-steps at most.
+    spec : CertificateSpec, optional
+        The certificate's spec (default: the design's).
+
+    Returns
+    -------
+    Transient
+        The transient, computed or read back.
+    """
+    spec = design.certificate_spec() if spec is None else spec
+    key = inputs_digest(design.robot, design.trajectory, design.scenario, design.family,
+                        np.asarray(design.theta, float), spec, stage, int(budget), METHOD, PIECES, STEP, MAX_DEPTH)
+
+    def compute() -> Transient:
+        return validated_transient(design, stage, budget=budget, spec=spec)
+    if key is None:
+        return compute()
+    return stored_record("validated-transient", (key,), compute, Transient.to_record, Transient.from_record,
+                         certificate_code_digest())

@@ -1179,23 +1179,47 @@ def _canonical(x):
     return ["pickle", hashlib.sha256(pickle.dumps(x, protocol=5)).hexdigest()]
 
 
-def _inputs_digest(design, spec, bounds, gains, potential0, solves) -> str | None:
-    """SHA-256 of everything the SDP certificate is a function of (None if it cannot be pickled);
-    whether a model bound was read from the disk store is not among them (the same numbers)."""
-    fresh = replace(bounds, refinement={k: replace(r, from_cache=False) for k, r in bounds.refinement.items()})
+def inputs_digest(*inputs) -> str | None:
+    """The SHA-256 of a certificate's inputs as plain data (records by their fields, numbers
+    exactly), so equal inputs give one digest whether a number was computed or read back from
+    the disk store; None when an input cannot be pickled (it is then only not remembered).
+
+    Parameters
+    ----------
+    *inputs
+        What the result is a function of (designs, specs, bounds, stages, budgets...).
+
+    Returns
+    -------
+    str or None
+        64 hexadecimal digits, or None.
+    """
     try:
-        data = _canonical((design.robot, design.trajectory, design.scenario, design.family,
-                           np.asarray(design.theta, float), spec, fresh, gains, potential0, solves))
+        data = _canonical(inputs)
     except Exception:  # noqa: BLE001 - an unpicklable input is only not remembered
         return None
     return hashlib.sha256(json.dumps(data).encode()).hexdigest()
 
 
+def _inputs_digest(design, spec, bounds, gains, potential0, solves) -> str | None:
+    """SHA-256 of everything the SDP certificate is a function of (None if it cannot be pickled);
+    whether a model bound was read from the disk store is not among them (the same numbers)."""
+    fresh = replace(bounds, refinement={k: replace(r, from_cache=False) for k, r in bounds.refinement.items()})
+    return inputs_digest(design.robot, design.trajectory, design.scenario, design.family,
+                         np.asarray(design.theta, float), spec, fresh, gains, potential0, solves)
+
+
 @lru_cache(maxsize=1)
-def _code_digest() -> str:
-    """The SHA-256 of the code and solvers an SDP certificate comes from: every module of
-    design/ and sim/, and the versions of cvxpy, Clarabel, numpy, scipy and CasADi (a stored
-    certificate is never served to other code or another solver)."""
+def certificate_code_digest() -> str:
+    """The SHA-256 of the code and solvers a stored certificate record comes from: every module
+    of design/ and sim/, and the versions of cvxpy, Clarabel, numpy, scipy and CasADi (a stored
+    record is never served to other code or another solver).
+
+    Returns
+    -------
+    str
+        64 hexadecimal digits.
+    """
     root = Path(__file__).resolve().parents[1]
     digest = hashlib.sha256()
     for path in sorted([*root.glob("design/*.py"), *root.glob("sim/*.py")]):
@@ -1262,7 +1286,8 @@ def ultimate_bound(design, spec, bounds: ModelBounds, gains: GainBounds, potenti
     else:  # kept on disk beside the model bounds: a warm certify solves nothing
         result = stored_record("ultimate-bound", (key,), lambda: _solve_ultimate(design, spec, bounds, gains,
                                                                                   potential0, solves),
-                               UltimateBound.to_record, UltimateBound.from_record, _code_digest())
+                               UltimateBound.to_record, UltimateBound.from_record,
+                               certificate_code_digest())
     if key is not None:
         with _SOLVED_LOCK:
             _SOLVED[key] = result
@@ -1339,4 +1364,5 @@ def _solve_ultimate(design, spec, bounds: ModelBounds, gains: GainBounds, potent
 
 
 __all__ = ["Box", "MAX_STAGES", "METHOD", "SETTLE_MARGIN", "Solution", "Stage", "SolveBudget", "StageBounds",
-           "UltimateBound", "forget_solved", "stage_bounds", "ultimate_bound"]
+           "UltimateBound", "certificate_code_digest", "forget_solved", "inputs_digest", "stage_bounds",
+           "ultimate_bound"]

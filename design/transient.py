@@ -359,7 +359,6 @@ class _Pieces:
     def __init__(self, field: TransientField, metric: np.ndarray, x0: np.ndarray, x0_radius: np.ndarray,
                  m_lo: np.ndarray, m_hi: np.ndarray):
         self.field, self.T = field, metric
-        self.T_inv = verified_inverse(metric[None])
         P, d = len(m_lo), len(x0)
         self.m_lo, self.m_hi = m_lo, m_hi
         self.mc = 0.5 * m_lo + 0.5 * m_hi
@@ -551,7 +550,9 @@ def validated_transient(design: Design, stage: Stage | None, budget: int = TRANS
     max_depth : int
         Bisections of a piece whose a-priori box fails.
     spec : CertificateSpec, optional
-        The payload interval's source (default: the design's own [certificate]).
+        The payload interval's and the region's source (default: the design's own
+        [certificate]); it must be the spec the stage was certified against (``certify``
+        passes it), since the stage's invariance holds only for its payload interval.
     x0_radius : array_like, optional
         Half-widths of a box of initial states (q, q') around the design's (default: a point).
     t_max : float, optional
@@ -619,7 +620,7 @@ def validated_transient(design: Design, stage: Stage | None, budget: int = TRANS
             inside, sup_v, elo, ehi = test.test(t, Ylo, Yhi)
             row = (elo.min(axis=0), ehi.max(axis=0))
             tube[k] = row if k not in tube else (np.minimum(tube[k][0], row[0]), np.maximum(tube[k][1], row[1]))
-            if np.any(np.maximum(np.abs(row[0]), np.abs(row[1])) > region):
+            if not np.all(np.maximum(np.abs(row[0]), np.abs(row[1])) <= region):  # a NaN is outside too
                 exit_time = t
                 break
             for j in np.where(inside)[0]:
@@ -635,7 +636,7 @@ def validated_transient(design: Design, stage: Stage | None, budget: int = TRANS
             failed = live.step(k * h, (k + 1) * h)
             work += len(before_lo)
             k += 1
-            if np.any(test.error_bounds((k - 1) * h, k * h, *live.between) > region):  # between the steps
+            if not np.all(test.error_bounds((k - 1) * h, k * h, *live.between) <= region):  # between the steps
                 exit_time = k * h
                 break
             if failed.any():

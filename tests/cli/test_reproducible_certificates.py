@@ -67,5 +67,8 @@ def test_certify_is_the_same_cold_warm_quiet_and_loaded(tmp_path):
             assert proved == cold_proved, case
         assert not any(r["from_cache"] for r in cold["refinement"].values()), case
         assert all(r["from_cache"] for r in warm["refinement"].values()), case
+        if cold["transient"] is not None:  # the validated transient: integrated cold, read back warm
+            assert not cold["transient"]["from_cache"] and warm["transient"]["from_cache"], case
     verdicts = {case: runs[0][1]["verdict"] for case, runs in results.items()}
     assert verdicts[("ur5_linear.toml", ())] == "proved", verdicts  # the defaults prove the UR5
+    assert verdicts[("paper_nonlinear.toml", ())] == "proved", verdicts  # by its validated transient

@@ -15,7 +15,8 @@ Every number in the README that comes from a run sits between two markers,
   campaign into block NAME (``ur5-campaign``, ``panda-campaign``);
 - from a benchmark's markdown output (``--insert NAME=FILE``): ``sim-speed``, ``campaign-speed``,
   ``certify-cpu`` (``benchmarks/certify_speed.py --cpu --markdown``), ``controller-speed``
-  (``benchmarks/controller_speed.py --markdown``).
+  (``benchmarks/controller_speed.py --markdown``), ``transient-cpu``
+  (``benchmarks/transient_cpu.py --markdown``).
 
 ``--check`` compares instead of writing and exits 1 naming each block that differs (the tests
 use it). Run from the repository root:
